@@ -1,0 +1,498 @@
+"""The vsynth corpus directory format (see docs/corpus-format.md).
+
+::
+
+    corpus/
+      manifest.json     format, version, fps, counts, phone set, speaker, provenance, licence
+      frames.npy        float32 [n_frames, n_vertices, 3], all sentences back to back (memory-mapped)
+      faces.npy         int32 [n_faces, 3] triangles (shape (0, 3) for point data)
+      sentences.csv     id, split, frame_start, n_frames, audio, text
+      segments.csv      sentence, start, end, label   (seconds; the project phone set)
+      audio/<id>.wav    per-sentence audio at its native rate
+      regions.json      vertex index lists: lip, upper, lower, ...     (optional)
+      jaw_closed.npy, jaw_open.npy   [n_vertices, 3] jaw extremes   (optional)
+      extra/<name>.npy  per-frame arrays [n_frames, ...], e.g. the virtual speaker's articulation
+
+No pickle anywhere; every file is readable with numpy, csv and json alone.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .._io import NpyStreamWriter, atomic_directory
+from ..errors import CorpusError, LabelError
+from ..labels import Segments
+from ..phones import PHONES
+
+__all__ = ["FORMAT", "FORMAT_VERSION", "Sentence", "Corpus", "CorpusWriter", "load_corpus"]
+
+FORMAT = "vsynth-corpus"
+FORMAT_VERSION = 1
+PHONE_SET = "vsynth-gb"
+_AUDIO_TOLERANCE_S = 0.1  # segments and frames must cover the audio to within this
+
+
+@dataclass(frozen=True)
+class Sentence:
+    """One sentence of a corpus: its frames are ``frames[frame_start:frame_start + n_frames]``."""
+
+    id: str
+    text: str
+    frame_start: int
+    n_frames: int
+    audio: str  # path relative to the corpus directory
+    split: str = "train"
+
+    @property
+    def frame_stop(self) -> int:
+        return self.frame_start + self.n_frames
+
+
+class Corpus:
+    """A loaded corpus.  Frames are memory-mapped; audio is read on demand.
+
+    Use :func:`load_corpus` to open one.
+    """
+
+    def __init__(self, path: Path, manifest: dict, frames: np.ndarray, faces: np.ndarray,
+                 sentences: list[Sentence], segments: list[Segments], regions: dict[str, np.ndarray]):
+        self.path = Path(path)
+        self.manifest = manifest
+        self.frames = frames
+        self.faces = faces
+        self.sentences = sentences
+        self.segments = segments
+        self.regions = regions
+        self._audio_cache: dict[int, tuple[np.ndarray, int]] = {}
+
+    # --- basic facts
+    @property
+    def fps(self) -> float:
+        return float(self.manifest["fps"])
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.frames.shape[0])
+
+    @property
+    def n_vertices(self) -> int:
+        return int(self.frames.shape[1])
+
+    @property
+    def n_sentences(self) -> int:
+        return len(self.sentences)
+
+    @property
+    def duration(self) -> float:
+        """Total duration in seconds (frames / fps)."""
+        return self.n_frames / self.fps
+
+    @property
+    def fingerprint(self) -> str:
+        return str(self.manifest["fingerprint"])
+
+    @property
+    def name(self) -> str:
+        return str(self.manifest.get("name") or self.path.name)
+
+    @property
+    def offsets(self) -> np.ndarray:
+        """Frame offsets [shape=(n_sentences + 1,)]: sentence i is ``offsets[i]:offsets[i+1]``."""
+        return np.array([s.frame_start for s in self.sentences] + [self.n_frames], dtype=np.int64)
+
+    def sentence_frames(self, i: int) -> np.ndarray:
+        s = self.sentences[i]
+        return self.frames[s.frame_start:s.frame_stop]
+
+    def sentence_index(self, sentence_id: str) -> int:
+        for i, s in enumerate(self.sentences):
+            if s.id == sentence_id:
+                return i
+        raise CorpusError(f"no sentence with id {sentence_id!r}", path=self.path)
+
+    def frame_sentence(self, frame: int) -> int:
+        """Index of the sentence holding global ``frame``."""
+        return int(np.searchsorted(self.offsets, frame, side="right") - 1)
+
+    def audio(self, i: int) -> tuple[np.ndarray, int]:
+        """Audio of sentence ``i`` as (float32 mono samples, rate in Hz)."""
+        if i not in self._audio_cache:
+            from ..audio import load_audio
+
+            if len(self._audio_cache) > 256:
+                self._audio_cache.clear()
+            self._audio_cache[i] = load_audio(self.path / self.sentences[i].audio)
+        return self._audio_cache[i]
+
+    def extra(self, name: str) -> np.ndarray | None:
+        """A per-frame extra array (e.g. ``articulation``), memory-mapped, or None."""
+        p = self.path / "extra" / f"{name}.npy"
+        return np.load(p, mmap_mode="r", allow_pickle=False) if p.exists() else None
+
+    def jaw_extremes(self) -> tuple[np.ndarray, np.ndarray] | None:
+        a, b = self.path / "jaw_closed.npy", self.path / "jaw_open.npy"
+        if a.exists() and b.exists():
+            return np.load(a, allow_pickle=False), np.load(b, allow_pickle=False)
+        return None
+
+    def split_indices(self, split: str) -> list[int]:
+        return [i for i, s in enumerate(self.sentences) if s.split == split]
+
+    def all_labels(self) -> list[str]:
+        return [lab for seg in self.segments for lab in seg.labels]
+
+    def phone_counts(self) -> dict[str, int]:
+        counts = {p: 0 for p in PHONES}
+        for lab in self.all_labels():
+            counts[lab] = counts.get(lab, 0) + 1
+        return counts
+
+    def mean_shape(self) -> np.ndarray:
+        """Mean of all frames [shape=(n_vertices, 3)], computed in chunks."""
+        acc = np.zeros((self.n_vertices, 3))
+        for a in range(0, self.n_frames, 4096):
+            acc += self.frames[a:a + 4096].sum(axis=0, dtype=np.float64)
+        return (acc / max(self.n_frames, 1)).astype(np.float32)
+
+    def __repr__(self) -> str:
+        return (f"Corpus({str(self.path)!r}, sentences={self.n_sentences}, frames={self.n_frames}, "
+                f"vertices={self.n_vertices}, fps={self.fps:g})")
+
+
+# --------------------------------------------------------------------------- writing
+class CorpusWriter:
+    """Write a corpus sentence by sentence, streaming frames to disk.
+
+    The corpus is built in a temporary directory beside ``path`` and renamed into place by
+    :meth:`close` (or on leaving the ``with`` block without an exception); a failure or a
+    cancellation leaves nothing behind.  An existing ``path`` is replaced only with ``force``.
+
+    Parameters
+    ----------
+    path : path-like
+    fps : float
+        Mesh frame rate.
+    faces : np.ndarray [shape=(n_faces, 3)], int
+    n_vertices : int
+    speaker, provenance : dict
+        Free-form descriptions stored in the manifest.
+    licence : str
+        Licence or usage note for the data.
+    name : str, optional
+    force : bool
+    """
+
+    def __init__(self, path, *, fps: float, n_vertices: int, faces: np.ndarray | None = None,
+                 speaker: dict | None = None, provenance: dict | None = None, licence: str = "",
+                 name: str | None = None, force: bool = False):
+        if not (fps > 0 and np.isfinite(fps)):
+            raise CorpusError(f"fps={fps} must be a positive number", path=path)
+        self.path = Path(path)
+        self.fps = float(fps)
+        self.n_vertices = int(n_vertices)
+        self.faces = np.zeros((0, 3), np.int32) if faces is None else np.asarray(faces, np.int32)
+        self.meta = {"speaker": speaker or {}, "provenance": provenance or {}, "licence": licence,
+                     "name": name or self.path.name}
+        self._ctx = atomic_directory(self.path, force=force, error=CorpusError)
+        self.tmp: Path = self._ctx.__enter__()
+        (self.tmp / "audio").mkdir()
+        self._frames = NpyStreamWriter(self.tmp / "frames.npy", (self.n_vertices, 3))
+        self._extras: dict[str, NpyStreamWriter] = {}
+        self._hash = hashlib.blake2b(digest_size=16)
+        self.sentences: list[Sentence] = []
+        self.segments: list[Segments] = []
+        self._closed = False
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort(exc_type, exc, tb)
+        return False
+
+    def add_sentence(self, sentence_id: str, text: str, frames: np.ndarray, audio: np.ndarray, sr: int,
+                     segments: Segments, *, split: str = "train", extras: dict[str, np.ndarray] | None = None) -> None:
+        """Append one sentence.
+
+        Parameters
+        ----------
+        frames : np.ndarray [shape=(T, n_vertices, 3)]
+        audio : np.ndarray [shape=(n,)], float
+        sr : int
+        segments : Segments
+            Phone segments in seconds, in the project phone set.
+        extras : dict of str to np.ndarray [shape=(T, ...)], optional
+        """
+        from ..audio import write_wav
+
+        frames = np.asarray(frames, dtype=np.float32)
+        where = f"sentence {sentence_id}"
+        if frames.ndim != 3 or frames.shape[1:] != (self.n_vertices, 3):
+            raise CorpusError(f"{where}: frames of shape {frames.shape}, expected (T, {self.n_vertices}, 3)")
+        if not np.all(np.isfinite(frames)):
+            bad = int(np.flatnonzero(~np.isfinite(frames).all(axis=(1, 2)))[0])
+            raise CorpusError(f"{where}: frame {bad} holds NaN or infinite vertices")
+        if any(s.id == sentence_id for s in self.sentences):
+            raise CorpusError(f"{where}: duplicate sentence id")
+        audio_name = f"audio/{sentence_id}.wav"
+        write_wav(self.tmp / audio_name, audio, sr)
+        start = self._frames.n_rows
+        self._frames.append(frames)
+        self._hash.update(frames.tobytes())
+        for key, arr in (extras or {}).items():
+            arr = np.asarray(arr, dtype=np.float32)
+            if len(arr) != len(frames):
+                raise CorpusError(f"{where}: extra {key!r} has {len(arr)} rows for {len(frames)} frames")
+            if key not in self._extras:
+                if start:
+                    raise CorpusError(f"{where}: extra {key!r} missing from earlier sentences")
+                (self.tmp / "extra").mkdir(exist_ok=True)
+                self._extras[key] = NpyStreamWriter(self.tmp / "extra" / f"{key}.npy", arr.shape[1:])
+            self._extras[key].append(arr)
+        self.sentences.append(Sentence(sentence_id, text, start, len(frames), audio_name, split))
+        self.segments.append(segments)
+
+    def set_regions(self, regions: dict[str, np.ndarray]) -> None:
+        clean = {k: [int(i) for i in np.asarray(v).ravel()] for k, v in regions.items()}
+        (self.tmp / "regions.json").write_text(json.dumps(clean) + "\n")
+
+    def set_jaw_extremes(self, closed: np.ndarray, opened: np.ndarray) -> None:
+        np.save(self.tmp / "jaw_closed.npy", np.asarray(closed, np.float32), allow_pickle=False)
+        np.save(self.tmp / "jaw_open.npy", np.asarray(opened, np.float32), allow_pickle=False)
+
+    def abort(self, *exc_info) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._frames.abort()
+        for w in self._extras.values():
+            w.abort()
+        exc_info = exc_info if exc_info and exc_info[0] else (CorpusError, CorpusError("aborted"), None)
+        try:
+            self._ctx.__exit__(*exc_info)
+        except BaseException:
+            pass
+
+    def close(self) -> Path:
+        """Finish the corpus and move it into place; returns its path."""
+        if self._closed:
+            return self.path
+        if not self.sentences:
+            self.abort()
+            raise CorpusError("no sentences were written", path=self.path)
+        self._frames.close()
+        for w in self._extras.values():
+            w.close()
+        np.save(self.tmp / "faces.npy", self.faces, allow_pickle=False)
+        _write_csv(self.tmp / "sentences.csv", ["id", "split", "frame_start", "n_frames", "audio", "text"],
+                   [[s.id, s.split, s.frame_start, s.n_frames, s.audio, s.text] for s in self.sentences])
+        rows = [[s.id, f"{a:.6f}", f"{b:.6f}", lab]
+                for s, seg in zip(self.sentences, self.segments) for a, b, lab in zip(seg.starts, seg.ends, seg.labels)]
+        _write_csv(self.tmp / "segments.csv", ["sentence", "start", "end", "label"], rows)
+        self._hash.update(json.dumps(rows).encode())
+        manifest = {
+            "format": FORMAT, "format_version": FORMAT_VERSION, "name": self.meta["name"],
+            "fps": self.fps, "n_frames": self._frames.n_rows, "n_vertices": self.n_vertices,
+            "n_sentences": len(self.sentences), "phone_set": PHONE_SET, "phones": list(PHONES),
+            "speaker": self.meta["speaker"], "provenance": self.meta["provenance"], "licence": self.meta["licence"],
+            "extras": sorted(self._extras), "fingerprint": self._hash.hexdigest(),
+        }
+        (self.tmp / "manifest.json").write_text(json.dumps(manifest, indent=2, ensure_ascii=False) + "\n")
+        self._closed = True
+        self._ctx.__exit__(None, None, None)
+        return self.path
+
+
+def _write_csv(path: Path, header: list[str], rows: list[list]) -> None:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    w.writerows(rows)
+    path.write_text(buf.getvalue(), encoding="utf-8")
+
+
+# --------------------------------------------------------------------------- reading
+def _read_csv(path: Path, required: list[str]) -> list[dict]:
+    if not path.exists():
+        raise CorpusError("missing file", path=path)
+    try:
+        with open(path, newline="", encoding="utf-8") as f:
+            reader = csv.DictReader(f)
+            missing = [c for c in required if c not in (reader.fieldnames or [])]
+            if missing:
+                raise CorpusError(f"missing column(s) {', '.join(missing)}", path=path, row=1)
+            return list(reader)
+    except UnicodeDecodeError as exc:
+        raise CorpusError(f"not UTF-8 text ({exc})", path=path) from None
+
+
+def load_corpus(path, *, check_values: bool = True) -> Corpus:
+    """Open and validate a corpus directory.
+
+    Parameters
+    ----------
+    path : path-like
+    check_values : bool
+        Also scan every frame for NaN/inf (about a second for a paper-scale corpus).
+
+    Raises
+    ------
+    CorpusError
+        Naming the file (and row) of the first problem found.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise CorpusError("no such corpus directory", path=path)
+    if not path.is_dir():
+        raise CorpusError("a corpus is a directory (see docs/corpus-format.md)", path=path)
+    mpath = path / "manifest.json"
+    if not mpath.exists():
+        raise CorpusError("missing manifest.json: not a vsynth corpus", path=path)
+    try:
+        manifest = json.loads(mpath.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise CorpusError(f"not valid JSON ({exc})", path=mpath) from None
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+        raise CorpusError(f"not a vsynth corpus manifest (format={manifest.get('format') if isinstance(manifest, dict) else None!r})", path=mpath)
+    if manifest.get("format_version") != FORMAT_VERSION:
+        raise CorpusError(f"corpus format version {manifest.get('format_version')!r}; this vsynth reads "
+                          f"version {FORMAT_VERSION}", path=mpath)
+    for key in ("fps", "n_frames", "n_vertices"):
+        if not isinstance(manifest.get(key), (int, float)) or manifest[key] <= 0:
+            raise CorpusError(f"{key}={manifest.get(key)!r} must be a positive number", path=mpath)
+    fpath = path / "frames.npy"
+    if not fpath.exists():
+        raise CorpusError("missing file", path=fpath)
+    try:
+        frames = np.load(fpath, mmap_mode="r", allow_pickle=False)
+    except (ValueError, OSError) as exc:
+        raise CorpusError(f"not a readable .npy array ({exc})", path=fpath) from None
+    nf, nv = int(manifest["n_frames"]), int(manifest["n_vertices"])
+    if frames.dtype != np.float32 or frames.shape != (nf, nv, 3):
+        raise CorpusError(f"{frames.dtype} array of shape {frames.shape}; the manifest expects float32 "
+                          f"({nf}, {nv}, 3)", path=fpath)
+    faces = _load_faces(path / "faces.npy", nv)
+
+    rows = _read_csv(path / "sentences.csv", ["id", "frame_start", "n_frames", "audio", "text"])
+    sentences, expected = [], 0
+    for r, row in enumerate(rows, start=2):
+        try:
+            s = Sentence(row["id"], row["text"], int(row["frame_start"]), int(row["n_frames"]), row["audio"],
+                         row.get("split") or "train")
+        except (TypeError, ValueError):
+            raise CorpusError("frame_start and n_frames must be integers", path=path / "sentences.csv", row=r) from None
+        if s.frame_start != expected or s.n_frames <= 0:
+            raise CorpusError(f"sentence {s.id!r} starts at frame {s.frame_start} with {s.n_frames} frames; "
+                              f"expected to start at {expected} with at least 1", path=path / "sentences.csv", row=r)
+        if not (path / s.audio).exists():
+            raise CorpusError(f"audio file {s.audio!r} of sentence {s.id!r} is missing", path=path / "sentences.csv", row=r)
+        expected = s.frame_stop
+        sentences.append(s)
+    if expected != nf:
+        raise CorpusError(f"sentences cover {expected} frames; frames.npy has {nf}", path=path / "sentences.csv")
+
+    segments = _load_segments(path, sentences, manifest)
+    regions = {}
+    rpath = path / "regions.json"
+    if rpath.exists():
+        try:
+            raw = json.loads(rpath.read_text())
+            regions = {k: np.asarray(v, dtype=np.int64) for k, v in raw.items()}
+        except (json.JSONDecodeError, TypeError, ValueError) as exc:
+            raise CorpusError(f"not a JSON object of index lists ({exc})", path=rpath) from None
+        for k, v in regions.items():
+            if v.size and (v.min() < 0 or v.max() >= nv):
+                raise CorpusError(f"region {k!r} holds vertex indices outside 0..{nv - 1}", path=rpath)
+    corpus = Corpus(path, manifest, frames, faces, sentences, segments, regions)
+    if check_values:
+        _check_finite(corpus)
+    return corpus
+
+
+def _load_faces(fpath: Path, nv: int) -> np.ndarray:
+    if not fpath.exists():
+        raise CorpusError("missing file", path=fpath)
+    try:
+        faces = np.load(fpath, allow_pickle=False)
+    except (ValueError, OSError) as exc:
+        raise CorpusError(f"not a readable .npy array ({exc})", path=fpath) from None
+    if faces.ndim != 2 or faces.shape[1] != 3 or not np.issubdtype(faces.dtype, np.integer):
+        raise CorpusError(f"faces must be an integer array of shape (n, 3), got {faces.dtype} {faces.shape}", path=fpath)
+    if faces.size and (faces.min() < 0 or faces.max() >= nv):
+        bad = int(np.flatnonzero((faces < 0).any(1) | (faces >= nv).any(1))[0])
+        raise CorpusError(f"face {bad} refers to a vertex outside 0..{nv - 1}", path=fpath, row=bad + 1)
+    return faces.astype(np.int32, copy=False)
+
+
+def _load_segments(path: Path, sentences: list[Sentence], manifest: dict) -> list[Segments]:
+    import soundfile as sf
+
+    spath = path / "segments.csv"
+    rows = _read_csv(spath, ["sentence", "start", "end", "label"])
+    by_id: dict[str, list] = {s.id: [] for s in sentences}
+    known = set(PHONES)
+    for r, row in enumerate(rows, start=2):
+        sid = row["sentence"]
+        if sid not in by_id:
+            raise CorpusError(f"segment of unknown sentence {sid!r}", path=spath, row=r)
+        try:
+            a, b = float(row["start"]), float(row["end"])
+        except (TypeError, ValueError):
+            raise CorpusError(f"start/end {row['start']!r}, {row['end']!r} are not numbers", path=spath, row=r) from None
+        if row["label"] not in known:
+            raise CorpusError(f"label {row['label']!r} is not in the phone set ({manifest.get('phone_set', PHONE_SET)})",
+                              path=spath, row=r)
+        by_id[sid].append((a, b, row["label"], r))
+    fps = float(manifest["fps"])
+    out = []
+    for s in sentences:
+        segs = by_id[s.id]
+        if not segs:
+            raise CorpusError(f"sentence {s.id!r} has no phone segments", path=spath)
+        try:
+            info = sf.info(str(path / s.audio))
+        except Exception as exc:
+            raise CorpusError(f"cannot read audio of sentence {s.id!r} ({exc})", path=path / s.audio) from None
+        dur = info.frames / info.samplerate
+        prev_end = 0.0
+        for a, b, lab, r in segs:
+            if not (np.isfinite(a) and np.isfinite(b)) or b <= a:
+                raise CorpusError(f"segment {lab!r} from {a} to {b} s has no duration", path=spath, row=r)
+            if abs(a - prev_end) > 1e-3:
+                what = "overlaps the previous one" if a < prev_end else "leaves a gap after the previous one"
+                raise CorpusError(f"segment {lab!r} at {a:.3f} s {what} (ends {prev_end:.3f} s)", path=spath, row=r)
+            prev_end = b
+        if abs(prev_end - dur) > _AUDIO_TOLERANCE_S:
+            raise CorpusError(f"segments of sentence {s.id!r} end at {prev_end:.3f} s but its audio lasts {dur:.3f} s",
+                              path=spath, row=segs[-1][3])
+        if abs(s.n_frames / fps - dur) > _AUDIO_TOLERANCE_S:
+            raise CorpusError(f"sentence {s.id!r} has {s.n_frames} frames ({s.n_frames / fps:.3f} s) but "
+                              f"{dur:.3f} s of audio", path=path / "sentences.csv")
+        out.append(Segments(starts=np.array([x[0] for x in segs]), ends=np.array([x[1] for x in segs]),
+                            labels=tuple(x[2] for x in segs)))
+    return out
+
+
+def _check_finite(corpus: Corpus) -> None:
+    f = corpus.frames
+    for a in range(0, corpus.n_frames, 2048):
+        block = np.asarray(f[a:a + 2048])
+        ok = np.isfinite(block).all(axis=(1, 2))
+        if not ok.all():
+            frame = a + int(np.flatnonzero(~ok)[0])
+            si = corpus.frame_sentence(frame)
+            s = corpus.sentences[si]
+            raise CorpusError(f"frame {frame} (sentence {s.id!r}, frame {frame - s.frame_start}) holds NaN or "
+                              "infinite vertices", path=corpus.path / "frames.npy", row=frame + 1)

@@ -1,0 +1,75 @@
+"""One exception root for everything vsynth raises on purpose.
+
+Every error a user can cause (a bad file, a bad parameter) is a :class:`VSynthError`.
+The message names the file and, where there is one, the row, so the CLI and the app
+can show it as it is, without a traceback.
+"""
+
+from __future__ import annotations
+
+import os
+
+__all__ = [
+    "VSynthError",
+    "CorpusError",
+    "ModelError",
+    "AudioError",
+    "LabelError",
+    "ParameterError",
+    "Cancelled",
+]
+
+
+class VSynthError(Exception):
+    """Root of all vsynth errors.
+
+    Parameters
+    ----------
+    message : str
+        What is wrong, in one sentence.
+    path : str or os.PathLike, optional
+        The file the problem is in.
+    row : int, optional
+        The 1-based row (line, segment, frame) of that file.
+    """
+
+    def __init__(self, message: str, *, path: str | os.PathLike | None = None, row: int | None = None):
+        self.message = message
+        self.path = None if path is None else os.fspath(path)
+        self.row = row
+        super().__init__(self.__str__())
+
+    def __str__(self) -> str:  # "file.csv, row 12: label 'qq' is not a phone"
+        where = ""
+        if self.path is not None:
+            where = self.path
+            if self.row is not None:
+                where += f", row {self.row}"
+            where += ": "
+        elif self.row is not None:
+            where = f"row {self.row}: "
+        return where + self.message
+
+
+class CorpusError(VSynthError):
+    """A corpus directory is missing, malformed or inconsistent."""
+
+
+class ModelError(VSynthError):
+    """A model file is missing, of another format version, or of another corpus."""
+
+
+class AudioError(VSynthError):
+    """Audio is missing, empty, corrupt, silent, non-finite or too short."""
+
+
+class LabelError(VSynthError):
+    """A phone label file is malformed, out of order, or holds unknown phones."""
+
+
+class ParameterError(VSynthError, ValueError):
+    """A parameter is outside its allowed range (the message quotes value and range)."""
+
+
+class Cancelled(VSynthError):
+    """A long job was cancelled by its caller."""

@@ -1,0 +1,353 @@
+"""The fitted model: everything synthesis needs, built from a corpus (method steps 2-5).
+
+:func:`build_job` is the build as a job (a generator yielding :class:`~vsynth.jobs.Progress`);
+:func:`build` runs it.  A model is saved as one ``.npz`` file of plain arrays plus a JSON
+header (no pickle), versioned, recording every parameter and the corpus fingerprint.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .errors import ModelError, ParameterError
+from .features import FeatureConfig, Normaliser, mfcc
+from .jobs import Progress, run
+from .manifold import Manifold, StateScaling, velocities
+from .pca import ShapePCA
+from .states import StateModel
+from .units import UnitDatabase
+
+__all__ = ["BuildConfig", "Model", "build", "build_job", "load_model", "MODEL_FORMAT_VERSION"]
+
+MODEL_FORMAT = "vsynth-model"
+MODEL_FORMAT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class BuildConfig:
+    """Every parameter of a build (stored in the model).
+
+    Attributes
+    ----------
+    n_components : int
+        Shape PCA components (100).
+    pca_solver : {'randomized', 'em', 'full'}
+    pca_max_fit_frames : int
+        Fit the shape PCA on at most this many frames (evenly spread).
+    n_dims : int
+        Manifold dimensions (10).
+    manifold_mode : {'auto', 'exact', 'landmark'}
+    n_landmarks : int
+    n_states : int
+        N (200).
+    shrinkage : float
+        Covariance shrinkage pseudo-count.
+    features : FeatureConfig
+    random_state : int
+    """
+
+    n_components: int = 100
+    pca_solver: str = "randomized"
+    pca_max_fit_frames: int = 40_000
+    n_dims: int = 10
+    manifold_mode: str = "auto"
+    n_landmarks: int = 2000
+    n_states: int = 200
+    shrinkage: float = 20.0
+    features: FeatureConfig = field(default_factory=FeatureConfig)
+    random_state: int = 0
+
+    def to_dict(self) -> dict:
+        d = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "features"}
+        d["features"] = self.features.to_dict()
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "BuildConfig":
+        d = dict(d)
+        feats = FeatureConfig(**d.pop("features", {}))
+        return cls(features=feats, **d)
+
+
+class Model:
+    """A built model.  Attributes are plain numpy arrays and the fitted stage objects."""
+
+    def __init__(self, *, config: BuildConfig, meta: dict, pca: ShapePCA, normaliser: Normaliser, mfcc: np.ndarray,
+                 positions: np.ndarray, velocities: np.ndarray, scaling: StateScaling, manifold: Manifold,
+                 states: StateModel, units: UnitDatabase, offsets: np.ndarray, frame_phone: np.ndarray,
+                 faces: np.ndarray, regions: dict[str, np.ndarray], jaw: tuple[np.ndarray, np.ndarray] | None):
+        self.config = config
+        self.meta = meta
+        self.pca = pca
+        self.normaliser = normaliser
+        self.mfcc = mfcc
+        self.positions = positions
+        self.velocities = velocities
+        self.scaling = scaling
+        self.manifold = manifold
+        self.states = states
+        self.units = units
+        self.offsets = offsets
+        self.frame_phone = frame_phone
+        self.faces = faces
+        self.regions = regions
+        self.jaw = jaw
+
+    # ---- facts
+    @property
+    def fps(self) -> float:
+        return float(self.meta["fps"])
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.positions)
+
+    @property
+    def n_vertices(self) -> int:
+        return int(self.meta["n_vertices"])
+
+    @property
+    def corpus_fingerprint(self) -> str:
+        return str(self.meta["corpus"]["fingerprint"])
+
+    @property
+    def phones(self) -> list[str]:
+        return sorted(self.units.counts())
+
+    def state_matrix(self, positions: np.ndarray, velocities: np.ndarray) -> np.ndarray:
+        return self.scaling.transform(positions, velocities)
+
+    def to_manifold(self, positions: np.ndarray, velocities: np.ndarray) -> np.ndarray:
+        """Manifold coordinates [shape=(n, n_dims)] of arbitrary position/velocity pairs."""
+        return self.manifold.transform(self.state_matrix(positions, velocities))
+
+    def meshes(self, positions: np.ndarray) -> np.ndarray:
+        """Shape PCA coefficients [shape=(n, k)] -> vertices [shape=(n, V, 3)], float32."""
+        return self.pca.inverse_transform(positions).reshape(len(positions), -1, 3)
+
+    def summary(self) -> str:
+        from .report import model_summary
+
+        return model_summary(self)
+
+    # ---- persistence
+    def save(self, path) -> Path:
+        """Write the model to ``path`` (``.npz``) atomically."""
+        path = Path(path)
+        if path.suffix != ".npz":
+            path = path.with_suffix(path.suffix + ".npz") if path.suffix else path.with_suffix(".npz")
+        header = {"format": MODEL_FORMAT, "format_version": MODEL_FORMAT_VERSION, "vsynth_version": __version__,
+                  "config": self.config.to_dict(), "meta": self.meta}
+        arrays = {
+            "header": np.array(json.dumps(header)),
+            "pca_mean": self.pca.mean_, "pca_components": self.pca.components_,
+            "pca_explained_variance": self.pca.explained_variance_,
+            "pca_explained_variance_ratio": self.pca.explained_variance_ratio_,
+            "pca_total_variance": np.array(self.pca.total_variance_),
+            "mfcc_mean": self.normaliser.mean, "mfcc_std": self.normaliser.std, "mfcc": self.mfcc,
+            "positions": self.positions, "velocities": self.velocities,
+            "scale_mu": self.scaling.mu_, "scale_mu_v": self.scaling.mu_v_,
+            "scale_gamma_beta": np.array([self.scaling.gamma_, self.scaling.beta_]),
+            "manifold_Y": self.manifold.Y_, "manifold_components": self.manifold.components_,
+            "manifold_col_mean": self.manifold.col_mean_, "manifold_landmarks": self.manifold.landmarks_,
+            "manifold_landmark_states": self.manifold.landmark_states_,
+            "manifold_evr": self.manifold.explained_variance_ratio_,
+            "manifold_singular_values": self.manifold.singular_values_,
+            "state_labels": self.states.labels_, "state_centroids": self.states.centroids_,
+            "state_counts": self.states.counts_, "state_transitions": self.states.transitions_,
+            "state_means": self.states.means_, "state_covariances": self.states.covariances_,
+            "offsets": self.offsets, "frame_phone": self.frame_phone, "faces": self.faces,
+            **self.units.to_arrays(),
+            **{f"region_{k}": v for k, v in self.regions.items()},
+        }
+        if self.jaw is not None:
+            arrays["jaw_closed"], arrays["jaw_open"] = self.jaw
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+        try:
+            with open(tmp, "wb") as f:
+                np.savez(f, **arrays)
+            os.replace(tmp, path)
+        finally:
+            if tmp.exists():
+                tmp.unlink()
+        return path
+
+
+def load_model(path, *, corpus=None) -> Model:
+    """Load a model saved by :meth:`Model.save`.
+
+    Parameters
+    ----------
+    path : path-like
+    corpus : Corpus, optional
+        If given, the model must have been built from this corpus (same fingerprint).
+
+    Raises
+    ------
+    ModelError
+        Missing or unreadable file, another format or version, or another corpus.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise ModelError("no such model file", path=path)
+    try:
+        z = np.load(path, allow_pickle=False)
+        header = json.loads(str(z["header"][()]))
+    except Exception as exc:
+        raise ModelError(f"not a vsynth model ({type(exc).__name__}: {exc})", path=path) from None
+    if header.get("format") != MODEL_FORMAT:
+        raise ModelError(f"not a vsynth model (format={header.get('format')!r})", path=path)
+    if header.get("format_version") != MODEL_FORMAT_VERSION:
+        raise ModelError(f"model format version {header.get('format_version')!r} (written by vsynth "
+                         f"{header.get('vsynth_version')}); this vsynth {__version__} reads version "
+                         f"{MODEL_FORMAT_VERSION}: rebuild it with 'vsynth build'", path=path)
+    try:
+        config = BuildConfig.from_dict(header["config"])
+        meta = header["meta"]
+        pca = ShapePCA(config.n_components, solver=config.pca_solver)
+        pca.mean_, pca.components_ = z["pca_mean"], z["pca_components"]
+        pca.explained_variance_, pca.explained_variance_ratio_ = z["pca_explained_variance"], z["pca_explained_variance_ratio"]
+        pca.total_variance_ = float(z["pca_total_variance"])
+        scaling = StateScaling()
+        scaling.mu_, scaling.mu_v_ = z["scale_mu"], z["scale_mu_v"]
+        scaling.gamma_, scaling.beta_ = (float(x) for x in z["scale_gamma_beta"])
+        man = Manifold(config.n_dims, mode=config.manifold_mode, n_landmarks=config.n_landmarks)
+        man.Y_, man.components_, man.col_mean_ = z["manifold_Y"], z["manifold_components"], z["manifold_col_mean"]
+        man.landmarks_, man.landmark_states_ = z["manifold_landmarks"], z["manifold_landmark_states"]
+        man.explained_variance_ratio_, man.singular_values_ = z["manifold_evr"], z["manifold_singular_values"]
+        man.mode_ = meta.get("manifold_mode", config.manifold_mode)
+        st = StateModel(config.n_states, shrinkage=config.shrinkage)
+        st.labels_, st.centroids_, st.counts_ = z["state_labels"], z["state_centroids"], z["state_counts"]
+        st.transitions_, st.means_, st.covariances_ = z["state_transitions"], z["state_means"], z["state_covariances"]
+        regions = {k[len("region_"):]: z[k] for k in z.files if k.startswith("region_")}
+        jaw = (z["jaw_closed"], z["jaw_open"]) if "jaw_closed" in z.files else None
+        model = Model(config=config, meta=meta, pca=pca, normaliser=Normaliser(z["mfcc_mean"], z["mfcc_std"]),
+                      mfcc=z["mfcc"], positions=z["positions"], velocities=z["velocities"], scaling=scaling,
+                      manifold=man, states=st, units=UnitDatabase.from_arrays(z), offsets=z["offsets"],
+                      frame_phone=z["frame_phone"], faces=z["faces"], regions=regions, jaw=jaw)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ModelError(f"the model file is incomplete or damaged ({exc})", path=path) from None
+    if corpus is not None and corpus.fingerprint != model.corpus_fingerprint:
+        raise ModelError(f"this model was built from another corpus ({meta['corpus'].get('name')!r}, "
+                         f"fingerprint {model.corpus_fingerprint[:12]}), not {corpus.name!r} "
+                         f"({corpus.fingerprint[:12]})", path=path)
+    model.meta["path"] = str(path)
+    return model
+
+
+def corpus_features(corpus, config: FeatureConfig):
+    """MFCCs of every corpus sentence at the mesh rate (a job returning [n_frames, n_features])."""
+    out = np.empty((corpus.n_frames, config.n_features), np.float32)
+    for i, s in enumerate(corpus.sentences):
+        y, sr = corpus.audio(i)
+        out[s.frame_start:s.frame_stop] = mfcc(y, sr=sr, fps=corpus.fps, n_frames=s.n_frames, config=config)
+        if i % 8 == 0:
+            yield Progress("features", (i + 1) / corpus.n_sentences, f"MFCCs of sentence {i + 1}/{corpus.n_sentences}")
+    return out
+
+
+def build_job(corpus, config: BuildConfig | None = None):
+    """Build a model from ``corpus`` (a job: yields Progress, returns a :class:`Model`).
+
+    Stages and their share of the progress bar: features, shape PCA, state matrix, manifold,
+    states, units.  Wall-clock seconds per stage end up in ``model.meta['timings']``.
+    """
+    from .jobs import stage
+
+    config = config or BuildConfig()
+    if config.n_states > corpus.n_frames:
+        raise ParameterError(f"n_states={config.n_states} exceeds the corpus's {corpus.n_frames} frames")
+    timings = {}
+    t = time.perf_counter()
+    yield Progress("features", 0.0, "audio features")
+    feats = yield from stage(corpus_features(corpus, config.features), 0.0, 0.08)
+    normaliser = Normaliser.fit(feats)
+    feats = normaliser(feats)
+    timings["features"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    yield Progress("pca", 0.08, f"shape PCA ({config.pca_solver}, {config.n_components} components)")
+    k = min(config.n_components, corpus.n_frames - 1, corpus.n_vertices * 3)
+    pca = ShapePCA(k, solver=config.pca_solver, max_fit_frames=config.pca_max_fit_frames,
+                   random_state=config.random_state).fit(corpus.frames)
+    yield Progress("pca", 0.40, "projecting frames")
+    positions = pca.transform(corpus.frames)
+    timings["pca"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    offsets = corpus.offsets
+    vel = velocities(positions, offsets)
+    scaling = StateScaling().fit(positions, vel)
+    M = scaling.transform(positions, vel)
+    timings["state_matrix"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    yield Progress("manifold", 0.45, f"distance matrix and its PCA ({corpus.n_frames} states)")
+    manifold = Manifold(config.n_dims, mode=config.manifold_mode, n_landmarks=config.n_landmarks,
+                        random_state=config.random_state).fit(M)
+    del M
+    timings["manifold"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    yield Progress("states", 0.85, f"{config.n_states} states, transitions and Gaussians")
+    states = StateModel(config.n_states, shrinkage=config.shrinkage, random_state=config.random_state).fit(
+        manifold.Y_, positions, vel, offsets)
+    timings["states"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    yield Progress("units", 0.97, "unit database")
+    units = UnitDatabase.from_corpus(corpus)
+    frame_phone = np.empty(corpus.n_frames, dtype="U8")
+    for s, seg in zip(corpus.sentences, corpus.segments):
+        frame_phone[s.frame_start:s.frame_stop] = np.asarray(seg.labels)[seg.to_frames(corpus.fps, s.n_frames)]
+    timings["units"] = time.perf_counter() - t
+    meta = {
+        "fps": corpus.fps, "n_vertices": corpus.n_vertices, "manifold_mode": manifold.mode_,
+        "corpus": {"fingerprint": corpus.fingerprint, "name": corpus.name, "path": str(corpus.path),
+                   "n_sentences": corpus.n_sentences, "n_frames": corpus.n_frames,
+                   "sentence_ids": [s.id for s in corpus.sentences]},
+        "timings": timings, "state_report": states.report(), "built": time.strftime("%Y-%m-%d %H:%M:%S"),
+    }
+    model = Model(config=config, meta=meta, pca=pca, normaliser=normaliser, mfcc=feats, positions=positions,
+                  velocities=vel, scaling=scaling, manifold=manifold, states=states, units=units, offsets=offsets,
+                  frame_phone=frame_phone, faces=np.asarray(corpus.faces), regions=dict(corpus.regions),
+                  jaw=corpus.jaw_extremes())
+    yield Progress("done", 1.0, "model built")
+    return model
+
+
+def build(corpus, config: BuildConfig | None = None, *, progress=None, cancelled=None, **params) -> Model:
+    """Build a model (see :func:`build_job`).
+
+    Parameters
+    ----------
+    corpus : Corpus or path-like
+    config : BuildConfig, optional
+    progress : callable, optional
+        Called with each :class:`~vsynth.jobs.Progress`.
+    cancelled : callable, optional
+        Polled between stages; returning True raises :class:`~vsynth.errors.Cancelled`.
+    **params
+        Overrides of :class:`BuildConfig` fields (``n_states=100``, ...).
+    """
+    from dataclasses import replace
+
+    from .corpus import load_corpus
+
+    if not hasattr(corpus, "frames"):
+        corpus = load_corpus(corpus)
+    config = config or BuildConfig()
+    if params:
+        unknown = set(params) - set(BuildConfig.__dataclass_fields__)
+        if unknown:
+            raise ParameterError(f"unknown build parameter(s): {', '.join(sorted(unknown))}")
+        config = replace(config, **params)
+    return run(build_job(corpus, config), progress, cancelled)

@@ -1,0 +1,198 @@
+"""Articulatory model of the virtual speaker: phones -> articulator trajectories at the mesh rate.
+
+Two stages, as in the coarticulation literature:
+
+1. **Targets and dominance** (Cohen & Massaro): every phone instance has, for each articulator,
+   a target value and a dominance that decays exponentially away from the phone centre.  The
+   commanded articulator position is the dominance-weighted mean of all targets, so a weakly
+   constrained articulator (lip rounding during /s/) takes its value from its neighbours
+   (anticipatory and carry-over coarticulation) while a strongly constrained one (lip closure
+   in /p/) keeps its own.  Diphthongs have two targets.
+2. **Second-order dynamics**: each articulator follows its command as a damped mass-spring
+   system, ``x'' = w^2 (u - x) - 2 zeta w x'``, integrated at 1 kHz.  Position and velocity are
+   therefore coupled, short phones are undershot at fast rates, and the stiffness differs
+   between opening and closing movements (closing is faster), so opening and closing differ.
+
+Stressed vowels get larger movements, every instance gets random variation, and the sentence
+gets a random effort level; all from one ``numpy.random.Generator``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+__all__ = ["PARAMETERS", "UNITS", "NEUTRAL", "articulate", "Articulation", "phone_targets"]
+
+PARAMETERS = ("jaw", "lip_open", "closure", "round", "spread", "tuck", "raise")
+UNITS = ("deg", "mm", "1", "1", "1", "1", "1")
+#                  jaw  lip  clo  rnd  spr  tuck rse
+NEUTRAL = np.array([2.0, 1.0, 0.0, 0.1, 0.1, 0.0, 0.0])
+_RANGE = np.array([10.0, 7.0, 1.5, 1.0, 1.0, 1.0, 1.0])
+
+# natural frequency (Hz) for opening (increasing) and closing (decreasing) movements
+_F_UP = np.array([4.2, 5.5, 9.0, 4.0, 4.5, 7.0, 5.0])
+_F_DOWN = np.array([5.6, 7.0, 7.0, 3.6, 4.0, 6.0, 4.5])
+_ZETA = 0.8
+
+# target (jaw deg, lip_open mm, closure, round, spread, tuck, raise); None = neutral value
+_V = {
+    "aa": (9.1, 4.5, 0, 0.10, 0.20, 0, 0.30), "ae": (8.4, 4.0, 0, 0.00, 0.50, 0, 0.40),
+    "ah": (7.0, 3.5, 0, 0.05, 0.20, 0, 0.20), "ao": (7.0, 4.0, 0, 0.75, 0.00, 0, 0.10),
+    "ax": (3.5, 2.5, 0, 0.10, 0.10, 0, 0.00), "eh": (6.3, 4.0, 0, 0.00, 0.45, 0, 0.20),
+    "er": (4.2, 3.0, 0, 0.25, 0.10, 0, 0.10), "ih": (4.2, 3.0, 0, 0.00, 0.55, 0, 0.10),
+    "iy": (2.8, 2.0, 0, 0.00, 0.95, 0, 0.10), "oh": (7.0, 4.5, 0, 0.60, 0.00, 0, 0.10),
+    "uh": (3.5, 2.5, 0, 0.70, 0.00, 0, 0.00), "uw": (2.8, 1.5, 0, 1.00, 0.00, 0, 0.00),
+}
+_DIPHTHONGS = {"aw": ("aa", "uh"), "ay": ("aa", "ih"), "ey": ("eh", "ih"), "oy": ("ao", "ih"),
+               "ow": ("ax", "uh"), "ia": ("ih", "ax"), "ea": ("eh", "ax"), "ua": ("uh", "ax")}
+_C = {
+    "p": (2.1, 0.0, 1.5, None, None, 0, None), "b": (2.1, 0.0, 1.5, None, None, 0, None),
+    "m": (2.1, 0.0, 1.5, None, None, 0, None),
+    "f": (2.1, 1.0, 0, None, 0.20, 1.0, 0.40), "v": (2.1, 1.0, 0, None, 0.20, 1.0, 0.40),
+    "th": (3.1, 3.0, 0, None, 0.30, 0, 0.10), "dh": (3.1, 3.0, 0, None, 0.30, 0, 0.10),
+    "t": (2.1, 2.0, 0, None, None, 0, None), "d": (2.1, 2.0, 0, None, None, 0, None),
+    "n": (2.1, 2.0, 0, None, None, 0, None), "l": (2.8, 2.5, 0, None, None, 0, None),
+    "s": (1.0, 1.5, 0, None, 0.35, 0, None), "z": (1.0, 1.5, 0, None, 0.35, 0, None),
+    "sh": (1.4, 2.5, 0, 0.65, 0.00, 0, 0.50), "zh": (1.4, 2.5, 0, 0.65, 0.00, 0, 0.50),
+    "ch": (1.4, 2.0, 0, 0.60, 0.00, 0, 0.45), "jh": (1.4, 2.0, 0, 0.60, 0.00, 0, 0.45),
+    "k": (2.8, 2.5, 0, None, None, 0, None), "g": (2.8, 2.5, 0, None, None, 0, None),
+    "ng": (2.8, 2.5, 0, None, None, 0, None), "hh": (None, None, 0, None, None, 0, None),
+    "r": (2.8, 2.0, 0, 0.50, 0.00, 0, 0.20), "w": (2.1, 0.8, 0, 1.00, 0.00, 0, None),
+    "y": (2.1, 1.5, 0, None, 0.70, 0, None), "sil": (1.4, 0.5, 0.8, 0.10, 0.10, 0, 0.00),
+}
+# dominance: how strongly a phone holds each articulator to its own target
+_DOM_VOWEL = np.array([1.0, 1.0, 1.0, 0.6, 0.6, 1.0, 0.5])
+_DOM_CONS = np.array([0.3, 0.3, 0.5, 0.1, 0.12, 1.0, 0.3])
+_DOM_OVERRIDE = {
+    ("p", 2): 12.0, ("b", 2): 12.0, ("m", 2): 12.0, ("p", 1): 2.0, ("b", 1): 2.0, ("m", 1): 2.0,
+    ("f", 5): 12.0, ("v", 5): 12.0, ("s", 0): 1.5, ("z", 0): 1.5,
+    ("sh", 3): 3.0, ("zh", 3): 3.0, ("ch", 3): 3.0, ("jh", 3): 3.0, ("w", 3): 6.0, ("r", 3): 1.5,
+    ("y", 4): 1.0, ("sil", 0): 0.4, ("sil", 1): 0.4, ("sil", 2): 0.6, ("hh", 0): 0.02, ("hh", 1): 0.02,
+}
+# dominance decay width (s) = _WIDTH_A * duration + _WIDTH_B; rounding is anticipated further ahead
+_WIDTH_A = np.array([0.45, 0.45, 0.30, 0.60, 0.55, 0.30, 0.45])
+_WIDTH_B = np.array([0.030, 0.030, 0.015, 0.070, 0.050, 0.015, 0.030])
+_STRESS_GAIN = {0: 0.8, 1: 1.2, 2: 1.05}
+
+
+def phone_targets(phone: str) -> list[np.ndarray]:
+    """Target vectors of ``phone`` (two for a diphthong), missing entries set to neutral."""
+    if phone in _DIPHTHONGS:
+        return [phone_targets(p)[0] for p in _DIPHTHONGS[phone]]
+    row = _V.get(phone) or _C.get(phone)
+    if row is None:
+        raise KeyError(phone)
+    return [np.array([NEUTRAL[i] if v is None else float(v) for i, v in enumerate(row)])]
+
+
+def _dominance(phone: str) -> np.ndarray:
+    base = phone_targets(phone) and (_DOM_VOWEL if (phone in _V or phone in _DIPHTHONGS) else _DOM_CONS)
+    dom = base.copy()
+    for (p, i), v in _DOM_OVERRIDE.items():
+        if p == phone:
+            dom[i] = v
+    return dom
+
+
+@dataclass(frozen=True)
+class Articulation:
+    """Articulator trajectories of one sentence.
+
+    Attributes
+    ----------
+    values : np.ndarray [shape=(n_frames, 7)]
+        ``PARAMETERS`` at each mesh frame (frame i at time i / fps).
+    velocity : np.ndarray [shape=(n_frames, 7)]
+        Their time derivatives, per second.
+    command : np.ndarray [shape=(n_frames, 7)]
+        The coarticulated command the dynamics follow.
+    """
+
+    values: np.ndarray
+    velocity: np.ndarray
+    command: np.ndarray
+
+
+@numba.njit(cache=True)
+def _integrate(command, dt, w_up, w_down, zeta, x0):  # pragma: no cover - compiled
+    n, p = command.shape
+    x = x0.copy()
+    v = np.zeros(p)
+    xs = np.empty((n, p))
+    vs = np.empty((n, p))
+    for t in range(n):
+        for j in range(p):
+            w = w_up[j] if command[t, j] > x[j] else w_down[j]
+            a = w * w * (command[t, j] - x[j]) - 2.0 * zeta * w * v[j]
+            v[j] += a * dt  # semi-implicit Euler: stable at this step size
+            x[j] += v[j] * dt
+            xs[t, j] = x[j]
+            vs[t, j] = v[j]
+    return xs, vs
+
+
+def articulate(phones, starts, ends, stress, *, n_frames: int, fps: float, rng: np.random.Generator,
+               variation: float = 1.0, rate_hz: float = 1000.0) -> Articulation:
+    """Articulator trajectories for a timed phone sequence.
+
+    Parameters
+    ----------
+    phones : sequence of str [shape=(p,)]
+        Project phones.
+    starts, ends : np.ndarray [shape=(p,)]
+        Segment times in seconds.
+    stress : np.ndarray [shape=(p,)], int
+        0 unstressed, 1 primary, 2 secondary (vowels only).
+    n_frames : int
+        Output frames; frame i is at time ``i / fps``.
+    fps : float
+    rng : numpy.random.Generator
+        Source of the per-instance and per-sentence variation.
+    variation : float
+        Scale of the random variation (0 = the canonical speaker).
+    rate_hz : float
+        Integration rate of the dynamics.
+    """
+    starts = np.asarray(starts, float)
+    ends = np.asarray(ends, float)
+    events_t, events_w, events_tau, events_dom = [], [], [], []
+    effort = np.exp(rng.normal(0.0, 0.06 * variation))
+    for ph, s, e, st in zip(phones, starts, ends, stress):
+        dur = max(e - s, 1e-3)
+        targets = phone_targets(ph)
+        dom = _dominance(ph) * np.exp(rng.normal(0.0, 0.15 * variation, 7))
+        centres = [0.5] if len(targets) == 1 else [0.3, 0.8]
+        is_vowel = ph in _V or ph in _DIPHTHONGS
+        gain = _STRESS_GAIN.get(int(st), 1.0) if is_vowel else 1.0
+        for tau, c in zip(targets, centres):
+            tau = tau.copy()
+            if is_vowel:
+                tau[:2] = NEUTRAL[:2] + (tau[:2] - NEUTRAL[:2]) * gain * effort
+            tau += rng.normal(0.0, 0.06 * variation, 7) * _RANGE * (tau != 0)
+            tau[2:] = np.clip(tau[2:], 0.0, 1.6)
+            events_t.append(s + c * dur + rng.normal(0.0, 0.004 * variation))
+            events_w.append(_WIDTH_A * dur / len(targets) + _WIDTH_B)
+            events_tau.append(tau)
+            events_dom.append(dom)
+    ev_t = np.array(events_t)[:, None, None]
+    ev_w = np.array(events_w)[:, None, :]
+    ev_tau = np.array(events_tau)[:, None, :]
+    ev_dom = np.array(events_dom)[:, None, :]
+
+    dt = 1.0 / rate_hz
+    t_end = n_frames / fps
+    n_hi = int(np.ceil(t_end * rate_hz)) + 2
+    t_hi = np.arange(n_hi) * dt
+    # command: dominance-weighted mean of targets, in time chunks to bound memory
+    command = np.empty((n_hi, 7))
+    for a in range(0, n_hi, 2048):
+        tt = t_hi[a:a + 2048][None, :, None]
+        d = ev_dom * np.exp(-np.abs(tt - ev_t) / ev_w)
+        command[a:a + 2048] = (d * ev_tau).sum(0) / (d.sum(0) + 1e-12)
+    x0 = command[0].copy()
+    xs, vs = _integrate(command, dt, 2 * np.pi * _F_UP, 2 * np.pi * _F_DOWN, _ZETA, x0)
+    idx = np.minimum(np.round(np.arange(n_frames) / fps * rate_hz).astype(np.int64), n_hi - 1)
+    return Articulation(values=xs[idx], velocity=vs[idx], command=command[idx])

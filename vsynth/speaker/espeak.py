@@ -1,0 +1,161 @@
+"""eSpeak NG front end: text -> speech audio with timed phoneme events.
+
+eSpeak NG is loaded through the ``espeakng-loader`` wheel, which ships the shared
+library and its voice data, so nothing has to be installed system-wide.  The library
+keeps global state, so all calls go through one process-wide lock.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import VSynthError
+
+__all__ = ["Utterance", "synthesize", "DEFAULT_VOICE", "sample_rate"]
+
+DEFAULT_VOICE = "en"  # eSpeak NG's British English (keeps the RP centring diphthongs, e.g. tour /tʊə/)
+
+_AUDIO_OUTPUT_SYNCHRONOUS = 2
+_INIT_PHONEME_EVENTS = 0x0001
+_INIT_PHONEME_IPA = 0x0002
+_POS_CHARACTER = 1
+_CHARS_UTF8 = 1
+_EVENT_LIST_TERMINATED = 0
+_EVENT_PHONEME = 7
+_PARAM = {"rate": 1, "volume": 2, "pitch": 3, "range": 4}
+
+
+class _Event(ctypes.Structure):
+    _fields_ = [
+        ("type", ctypes.c_int),
+        ("unique_identifier", ctypes.c_uint),
+        ("text_position", ctypes.c_int),
+        ("length", ctypes.c_int),
+        ("audio_position", ctypes.c_int),
+        ("sample", ctypes.c_int),
+        ("user_data", ctypes.c_void_p),
+        ("id", ctypes.c_char * 8),
+    ]
+
+
+_CALLBACK = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.POINTER(ctypes.c_short), ctypes.c_int, ctypes.POINTER(_Event))
+
+
+@dataclass(frozen=True)
+class Utterance:
+    """What eSpeak NG said.
+
+    Attributes
+    ----------
+    audio : np.ndarray [shape=(n,)], float32 in [-1, 1]
+    sr : int
+        Sample rate of ``audio`` in Hz.
+    onsets : np.ndarray [shape=(p,)], int
+        Sample index where each phoneme starts.
+    names : tuple of str
+        The IPA name eSpeak gave each phoneme (stress marks included, ``""`` for a pause).
+    """
+
+    audio: np.ndarray
+    sr: int
+    onsets: np.ndarray
+    names: tuple[str, ...]
+
+
+class _Engine:
+    def __init__(self) -> None:
+        try:
+            import espeakng_loader
+        except ImportError as exc:  # pragma: no cover - listed dependency
+            raise VSynthError("eSpeak NG is not available: install the 'espeakng-loader' package") from exc
+        self.lib = ctypes.CDLL(espeakng_loader.get_library_path())
+        self.lib.espeak_Initialize.restype = ctypes.c_int
+        self.lib.espeak_Synth.argtypes = [
+            ctypes.c_char_p, ctypes.c_size_t, ctypes.c_uint, ctypes.c_int, ctypes.c_uint,
+            ctypes.c_uint, ctypes.c_void_p, ctypes.c_void_p,
+        ]
+        self.lib.espeak_SetVoiceByName.argtypes = [ctypes.c_char_p]
+        sr = self.lib.espeak_Initialize(
+            _AUDIO_OUTPUT_SYNCHRONOUS, 0, espeakng_loader.get_data_path().encode(),
+            _INIT_PHONEME_EVENTS | _INIT_PHONEME_IPA,
+        )
+        if sr <= 0:
+            raise VSynthError(f"eSpeak NG failed to initialise (returned {sr})")
+        self.sr = int(sr)
+        self._chunks: list[np.ndarray] = []
+        self._events: list[tuple[int, str]] = []
+        self._cb = _CALLBACK(self._callback)  # keep a reference: ctypes does not
+        self.lib.espeak_SetSynthCallback(self._cb)
+
+    def _callback(self, wav, n, events) -> int:
+        if n > 0:
+            self._chunks.append(np.ctypeslib.as_array(wav, shape=(n,)).copy())
+        i = 0
+        while events[i].type != _EVENT_LIST_TERMINATED:
+            ev = events[i]
+            if ev.type == _EVENT_PHONEME:
+                name = bytes(ev.id).split(b"\0")[0].decode("utf-8", "replace")
+                self._events.append((int(ev.sample), name))
+            i += 1
+        return 0
+
+    def say(self, text: str, voice: str, rate: int, pitch: int, pitch_range: int) -> Utterance:
+        if self.lib.espeak_SetVoiceByName(voice.encode()) != 0:
+            raise VSynthError(f"eSpeak NG has no voice named {voice!r}")
+        for name, value in (("rate", rate), ("pitch", pitch), ("range", pitch_range), ("volume", 100)):
+            self.lib.espeak_SetParameter(_PARAM[name], int(value), 0)
+        self._chunks, self._events = [], []
+        data = text.encode("utf-8")
+        err = self.lib.espeak_Synth(data, len(data) + 1, 0, _POS_CHARACTER, 0, _CHARS_UTF8, None, None)
+        self.lib.espeak_Synchronize()
+        if err != 0 or not self._chunks:
+            raise VSynthError(f"eSpeak NG could not synthesise {text!r} (error {err})")
+        audio = np.concatenate(self._chunks).astype(np.float32) / 32768.0
+        onsets = np.array([s for s, _ in self._events], dtype=np.int64)
+        names = tuple(n for _, n in self._events)
+        return Utterance(audio=audio, sr=self.sr, onsets=np.clip(onsets, 0, len(audio)), names=names)
+
+
+_engine: _Engine | None = None
+_lock = threading.Lock()
+
+
+def sample_rate() -> int:
+    """The rate eSpeak NG synthesises at (22050 Hz)."""
+    with _lock:
+        return _get().sr
+
+
+def _get() -> _Engine:
+    global _engine
+    if _engine is None:
+        _engine = _Engine()
+    return _engine
+
+
+def synthesize(text: str, *, voice: str = DEFAULT_VOICE, rate: int = 175, pitch: int = 50,
+               pitch_range: int = 50) -> Utterance:
+    """Speak ``text`` with eSpeak NG.
+
+    Parameters
+    ----------
+    text : str
+    voice : str
+        eSpeak NG voice name (``en-gb-x-rp``, ``en``, ``en-us``, ...).
+    rate : int
+        Speaking rate in words per minute (80-450).
+    pitch, pitch_range : int
+        Base pitch and pitch range, 0-100.
+
+    Returns
+    -------
+    Utterance
+    """
+    if not 80 <= rate <= 450:
+        raise VSynthError(f"rate={rate} words/min is outside the allowed range 80-450")
+    with _lock:
+        return _get().say(text, voice, rate, pitch, pitch_range)

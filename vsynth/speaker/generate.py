@@ -1,0 +1,340 @@
+"""The virtual speaker: a deterministic generator of a paper-scale visual speech corpus.
+
+For every sentence: eSpeak NG speaks it (British English, with a speaking rate and pitch drawn
+per sentence) and reports when each phoneme starts; the phonemes are mapped to the project phone
+set; the articulatory model turns the timed phones into articulator trajectories at the mesh
+rate; the face model turns those into registered lower-face meshes; a little measurement noise
+is added.  The same seed gives the same corpus, byte for byte.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .._resources import resource_path
+from ..corpus.format import CorpusWriter, load_corpus
+from ..errors import CorpusError, ParameterError
+from ..jobs import Progress
+from ..labels import Segments
+from ..phones import map_phones
+from . import espeak
+from .articulation import PARAMETERS, articulate
+from .face import FaceModel
+
+__all__ = ["GENERATOR_VERSION", "SpokenSentence", "load_sentences", "speak", "rearticulate",
+           "generate_corpus", "demo_corpus", "cache_dir", "DEFAULT_MINUTES"]
+
+GENERATOR_VERSION = 1
+FPS = 60.0
+DEFAULT_MINUTES = 8.0
+NOISE_MM = 0.03  # measurement noise, standard deviation per coordinate
+_STRESS = {"ˈ": 1, "ˌ": 2}
+
+
+@dataclass(frozen=True)
+class SentenceText:
+    id: str
+    split: str
+    text: str
+
+
+@dataclass(frozen=True)
+class SpokenSentence:
+    """One sentence as the virtual speaker said it.
+
+    Attributes
+    ----------
+    audio : np.ndarray [shape=(n,)], float32; sr : int
+    segments : Segments
+        Project phones, covering the audio.
+    stress : np.ndarray [shape=(p,)], int
+    articulation : np.ndarray [shape=(T, 7)]
+        Articulator values (``PARAMETERS``) at each frame.
+    frames : np.ndarray [shape=(T, V, 3)], float32
+        Meshes, with measurement noise.
+    voice : dict
+        eSpeak NG voice, rate (words/min), pitch and range used.
+    """
+
+    text: str
+    audio: np.ndarray
+    sr: int
+    segments: Segments
+    stress: np.ndarray
+    articulation: np.ndarray
+    frames: np.ndarray
+    voice: dict
+
+
+def load_sentences(split: str | None = None) -> list[SentenceText]:
+    """The bundled sentences (``resources/sentences.tsv``), optionally one split ('train'/'heldout')."""
+    out = []
+    for line in resource_path("sentences.tsv").read_text(encoding="utf-8").splitlines():
+        if not line or line.startswith("#") or line.startswith("id\t"):
+            continue
+        sid, sp, text = line.split("\t", 2)
+        if split is None or sp == split:
+            out.append(SentenceText(sid, sp, text))
+    return out
+
+
+_PHONE_CACHE: dict[str, list[str]] = {}
+
+
+def _map_one(name: str) -> list[str]:
+    if name not in _PHONE_CACHE:
+        _PHONE_CACHE[name] = list(map_phones([name], alphabet="espeak"))
+    return _PHONE_CACHE[name]
+
+
+def espeak_segments(onsets: np.ndarray, names, n_samples: int, sr: int, *, min_duration: float = 0.01):
+    """Turn eSpeak NG phoneme events into contiguous project-phone segments.
+
+    Events sharing an onset (zero-length phones) split the time to the next distinct onset
+    equally; pauses become ``sil``; a phoneme that maps to two project phones is split in half;
+    segments shorter than ``min_duration`` are merged into a neighbour.
+
+    Returns
+    -------
+    segments : Segments
+    stress : np.ndarray [shape=(p,)], int
+    """
+    total = n_samples / sr
+    items = []  # (time, label, stress)
+    for onset, name in zip(onsets, names):
+        st = 0
+        base = name
+        while base and base[0] in _STRESS:
+            st = max(st, _STRESS[base[0]])
+            base = base[1:]
+        base = base.strip()
+        labels = ["sil"] if base in ("", "_", "_:", "||", "|") else _map_one(base)
+        items.append((onset / sr, labels, st))
+    # distinct onsets: equal split among events sharing one
+    times, labels, stresses = [], [], []
+    i = 0
+    onset_t = [t for t, _, _ in items]
+    while i < len(items):
+        j = i
+        while j + 1 < len(items) and onset_t[j + 1] <= onset_t[i] + 1e-9:
+            j += 1
+        t0 = onset_t[i]
+        t1 = onset_t[j + 1] if j + 1 < len(items) else total
+        group = [(lab, st) for _, labs, st in items[i:j + 1] for lab in labs]
+        for k, (lab, st) in enumerate(group):
+            times.append(t0 + (t1 - t0) * k / len(group))
+            labels.append(lab)
+            stresses.append(st)
+        i = j + 1
+    if not times or times[0] > 1e-9:
+        times.insert(0, 0.0)
+        labels.insert(0, "sil")
+        stresses.insert(0, 0)
+    starts = np.array(times, float)
+    ends = np.append(starts[1:], total)
+    # merge consecutive silences and drop too-short pieces into the previous segment
+    out_s, out_e, out_l, out_st = [], [], [], []
+    for a, b, lab, st in zip(starts, ends, labels, stresses):
+        if b - a <= 0:
+            continue
+        if out_l and (lab == "sil" and out_l[-1] == "sil"):
+            out_e[-1] = b
+            continue
+        if out_l and b - a < min_duration:
+            out_e[-1] = b
+            continue
+        if out_l and out_e[-1] - out_s[-1] < min_duration:  # previous too short: absorb it
+            out_e.pop(); s0 = out_s.pop(); out_l.pop(); out_st.pop()
+            a = s0
+        out_s.append(a); out_e.append(b); out_l.append(lab); out_st.append(st)
+    return (Segments(starts=np.array(out_s), ends=np.array(out_e), labels=tuple(out_l)),
+            np.array(out_st, dtype=np.int64))
+
+
+_FACE: FaceModel | None = None
+
+
+def face_model() -> FaceModel:
+    global _FACE
+    if _FACE is None:
+        _FACE = FaceModel()
+    return _FACE
+
+
+def _draw_voice(rng: np.random.Generator, voice: str) -> dict:
+    return {"voice": voice, "rate": int(rng.integers(120, 201)), "pitch": int(rng.integers(30, 71)),
+            "range": int(rng.integers(35, 76))}
+
+
+def speak(text: str, *, rng: np.random.Generator, voice: dict | None = None, fps: float = FPS,
+          variation: float = 1.0, noise_mm: float = NOISE_MM) -> SpokenSentence:
+    """Say ``text`` with the virtual speaker.
+
+    Parameters
+    ----------
+    text : str
+    rng : numpy.random.Generator
+        Draws the voice (when ``voice`` is None), the articulatory variation and the noise.
+    voice : dict, optional
+        ``{"voice", "rate", "pitch", "range"}`` for eSpeak NG; drawn from ``rng`` when None
+        (British English, 120-200 words/min).
+    """
+    voice = dict(voice) if voice else _draw_voice(rng, espeak.DEFAULT_VOICE)
+    utt = espeak.synthesize(text, voice=voice["voice"], rate=voice["rate"], pitch=voice["pitch"],
+                            pitch_range=voice["range"])
+    segments, stress = espeak_segments(utt.onsets, utt.names, len(utt.audio), utt.sr)
+    n_frames = int(round(len(utt.audio) / utt.sr * fps))
+    return _articulate(text, utt.audio, utt.sr, segments, stress, n_frames, fps, rng, variation, noise_mm, voice)
+
+
+def _articulate(text, audio, sr, segments, stress, n_frames, fps, rng, variation, noise_mm, voice):
+    art = articulate(segments.labels, segments.starts, segments.ends, stress, n_frames=n_frames, fps=fps,
+                     rng=rng, variation=variation)
+    frames = face_model().deform(art.values, residual_motion(len(art.values), fps, rng, variation))
+    if noise_mm > 0:
+        frames += rng.normal(0.0, noise_mm, frames.shape).astype(np.float32)
+    return SpokenSentence(text, audio, sr, segments, stress, art.values.astype(np.float32), frames, voice)
+
+
+RESIDUAL_MM = 0.25  # RMS (mm) of the largest idiosyncratic mode
+RESIDUAL_DECAY = 0.95  # ... each further mode is this much smaller
+
+
+def residual_motion(n_frames: int, fps: float, rng: np.random.Generator, variation: float = 1.0) -> np.ndarray:
+    """Weights [shape=(n_frames, N_RESIDUAL)] of the residual modes: smooth random processes
+    (first-order low-pass noise, time constants 80-400 ms), amplitudes falling off by 0.8 a mode."""
+    from scipy.signal import lfilter
+
+    from .face import N_RESIDUAL
+
+    tau = np.geomspace(0.08, 0.4, N_RESIDUAL)
+    a = np.exp(-1.0 / (tau * fps))
+    amp = RESIDUAL_MM * variation * RESIDUAL_DECAY ** np.arange(N_RESIDUAL)
+    noise = rng.normal(size=(n_frames + 60, N_RESIDUAL))
+    out = np.empty_like(noise)
+    for k in range(N_RESIDUAL):  # unit-variance AR(1) per mode
+        out[:, k] = lfilter([np.sqrt(1 - a[k] ** 2)], [1, -a[k]], noise[:, k])
+    return (out[60:] * amp).astype(np.float32)
+
+
+def rearticulate(spoken: SpokenSentence, *, rng: np.random.Generator, fps: float = FPS,
+                 variation: float = 1.0, noise_mm: float = NOISE_MM) -> SpokenSentence:
+    """A second take: the same audio and phone timing, articulated again with fresh variation."""
+    n_frames = len(spoken.frames)
+    return _articulate(spoken.text, spoken.audio, spoken.sr, spoken.segments, spoken.stress, n_frames, fps, rng,
+                       variation, noise_mm, spoken.voice)
+
+
+def _sentence_rng(seed: int, index: int, repetition: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence([int(seed), int(index), int(repetition)]))
+
+
+def generate_corpus(path, *, seed: int = 0, n_sentences: int | None = None, minutes: float | None = None,
+                    split: str = "train", force: bool = False, fps: float = FPS):
+    """Generate a virtual-speaker corpus at ``path`` (a job: yields Progress, returns the path).
+
+    Parameters
+    ----------
+    path : path-like
+    seed : int
+    n_sentences : int, optional
+        Use only the first ``n_sentences`` sentences of the split (small corpora for tests).
+    minutes : float, optional
+        Keep going, sentences recurring with a fresh voice and variation, until this much
+        speech exists.  Default: every sentence of the split once, then more until
+        ``DEFAULT_MINUTES`` minutes when neither option is given.
+    split : str
+        ``train`` (default) or ``heldout``.
+    """
+    texts = load_sentences(split)
+    if n_sentences is not None:
+        if not 1 <= n_sentences <= len(texts) * 1000:
+            raise ParameterError(f"n_sentences={n_sentences} must be at least 1")
+        if minutes is None and n_sentences > len(texts):
+            minutes = float("inf")
+    if minutes is not None and not minutes > 0:
+        raise ParameterError(f"minutes={minutes} must be positive")
+    if n_sentences is None and minutes is None:
+        minutes = DEFAULT_MINUTES
+    face = face_model()
+    target_s = None if minutes is None else minutes * 60.0
+    limit = n_sentences if n_sentences is not None else None
+    provenance = {"generator": "vsynth virtual speaker", "generator_version": GENERATOR_VERSION, "seed": seed,
+                  "split": split, "tts": "eSpeak NG (espeakng-loader)", "parameters": list(PARAMETERS)}
+    speaker = {"name": "virtual speaker", "accent": "British English (eSpeak NG en-gb-x-rp)", "sentences": {}}
+    writer = CorpusWriter(path, fps=fps, n_vertices=face.n_vertices, faces=face.faces(), speaker=speaker,
+                          provenance=provenance, name=f"virtual speaker (seed {seed})",
+                          licence="Synthetic data generated by vsynth; CC0.", force=force)
+    try:
+        done_s, count, rep = 0.0, 0, 0
+        while True:
+            for idx, st in enumerate(texts):
+                if limit is not None and count >= limit:
+                    break
+                if target_s is not None and done_s >= target_s and (limit is None or count >= limit):
+                    break
+                rng = _sentence_rng(seed, idx, rep)
+                spoken = speak(st.text, rng=rng, fps=fps)
+                sid = st.id if rep == 0 else f"{st.id}-r{rep + 1}"
+                writer.add_sentence(sid, st.text, spoken.frames, spoken.audio, spoken.sr, spoken.segments,
+                                    split=split, extras={"articulation": spoken.articulation})
+                speaker["sentences"][sid] = spoken.voice
+                done_s += len(spoken.frames) / fps
+                count += 1
+                if target_s is not None and np.isfinite(target_s):
+                    frac = min(done_s / target_s, 1.0)
+                else:
+                    frac = count / max(limit or len(texts), 1)
+                yield Progress("speak", 0.97 * frac, f"sentence {count}: {st.text}")
+            else:
+                rep += 1
+                if target_s is None:
+                    break
+                continue
+            break
+        rest = face.deform(np.array([[0.0, 0.0, 0.0, 0.1, 0.1, 0.0, 0.0], [12.0, 0.0, 0.0, 0.1, 0.1, 0.0, 0.0]]))
+        writer.set_jaw_extremes(rest[0], rest[1])
+        writer.set_regions(face.regions())
+        yield Progress("write", 0.98, "writing the corpus")
+        out = writer.close()
+    except BaseException:
+        writer.abort()
+        raise
+    yield Progress("done", 1.0, f"{count} sentences, {done_s / 60:.1f} min")
+    return out
+
+
+def cache_dir() -> Path:
+    """Where generated corpora and models are cached (``$VSYNTH_CACHE_DIR`` or the user cache)."""
+    env = os.environ.get("VSYNTH_CACHE_DIR")
+    if env:
+        return Path(env)
+    import platformdirs
+
+    return Path(platformdirs.user_cache_dir("vsynth", appauthor=False))
+
+
+def demo_corpus_path(*, seed: int = 0, n_sentences: int | None = None, minutes: float | None = None) -> Path:
+    key = f"speaker-g{GENERATOR_VERSION}-seed{seed}"
+    if n_sentences is not None:
+        key += f"-n{n_sentences}"
+    if minutes is not None:
+        key += f"-m{minutes:g}"
+    return cache_dir() / key
+
+
+def demo_corpus(*, seed: int = 0, n_sentences: int | None = None, minutes: float | None = None, refresh: bool = False):
+    """The cached virtual-speaker corpus for these settings, generating it if needed (a job)."""
+    path = demo_corpus_path(seed=seed, n_sentences=n_sentences, minutes=minutes)
+    if path.exists() and not refresh:
+        try:
+            load_corpus(path, check_values=False)
+            yield Progress("cached", 1.0, f"using cached corpus {path}")
+            return path
+        except CorpusError:
+            pass  # damaged cache: regenerate
+    return (yield from generate_corpus(path, seed=seed, n_sentences=n_sentences, minutes=minutes, force=True))

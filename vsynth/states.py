@@ -1,0 +1,117 @@
+"""The state model (method §4): clusters on the manifold, transitions, per-state Gaussians.
+
+``N`` states (200) come from k-means on the manifold coordinates ``Y``.  The binary transition
+matrix ``T`` records which state-to-state steps occur between consecutive frames of a sentence
+(``0`` = observed, ``inf`` = never seen); every state may also stay where it is.  Each state
+keeps the mean and full covariance of ``[position, velocity]`` (shape PCA coefficients and
+their frame difference), shrunk towards the pooled covariance so it stays positive definite
+even for states with fewer members than dimensions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import ParameterError
+
+__all__ = ["StateModel"]
+
+
+class StateModel:
+    """Clusters on the manifold with their dynamics.
+
+    Parameters
+    ----------
+    n_states : int
+        N (200 in the original work).
+    shrinkage : float
+        Pseudo-count of the pooled covariance mixed into each state's covariance.
+    min_members : int
+        States with fewer members are reported as sparse.
+    random_state : int
+
+    Attributes
+    ----------
+    labels_ : np.ndarray [shape=(n,)], int32
+        State of every corpus frame.
+    centroids_ : np.ndarray [shape=(N, n_dims)]
+    counts_ : np.ndarray [shape=(N,)]
+    transitions_ : np.ndarray [shape=(N, N)], bool
+        ``transitions_[k, j]``: a step from state k to state j was observed (diagonal always True).
+    means_ : np.ndarray [shape=(N, 2k)]
+        Mean ``[position, velocity]`` per state.
+    covariances_ : np.ndarray [shape=(N, 2k, 2k)]
+    """
+
+    def __init__(self, n_states: int = 200, *, shrinkage: float = 20.0, min_members: int = 10,
+                 random_state: int | None = 0):
+        self.n_states = n_states
+        self.shrinkage = shrinkage
+        self.min_members = min_members
+        self.random_state = random_state
+
+    def fit(self, Y: np.ndarray, positions: np.ndarray, velocities: np.ndarray, offsets: np.ndarray) -> "StateModel":
+        from sklearn.cluster import KMeans
+
+        n = len(Y)
+        if not 2 <= self.n_states <= n:
+            raise ParameterError(f"n_states={self.n_states} is outside the allowed range 2-{n} (frames)")
+        km = KMeans(n_clusters=self.n_states, n_init=3, random_state=self.random_state, max_iter=300)
+        labels = km.fit_predict(np.asarray(Y, np.float64))
+        # order states by their first manifold coordinate, so state numbers mean something
+        order = np.argsort(km.cluster_centers_[:, 0])
+        rank = np.empty_like(order)
+        rank[order] = np.arange(len(order))
+        self.labels_ = rank[labels].astype(np.int32)
+        self.centroids_ = km.cluster_centers_[order].astype(np.float32)
+        N = self.n_states
+        self.counts_ = np.bincount(self.labels_, minlength=N)
+        self.transitions_ = self._transitions(self.labels_, offsets, N)
+        self._gaussians(np.hstack([positions, velocities]).astype(np.float64))
+        return self
+
+    @staticmethod
+    def _transitions(labels: np.ndarray, offsets: np.ndarray, N: int) -> np.ndarray:
+        T = np.zeros((N, N), bool)
+        within = np.ones(len(labels) - 1, bool)
+        within[np.asarray(offsets[1:-1]) - 1] = False  # no step across a sentence boundary
+        T[labels[:-1][within], labels[1:][within]] = True
+        T[np.arange(N), np.arange(N)] = True
+        return T
+
+    def _gaussians(self, Z: np.ndarray) -> None:
+        N, d = self.n_states, Z.shape[1]
+        means = np.zeros((N, d))
+        np.add.at(means, self.labels_, Z)
+        means /= np.maximum(self.counts_, 1)[:, None]
+        covs = np.zeros((N, d, d))
+        for j in range(N):
+            X = Z[self.labels_ == j] - means[j]
+            covs[j] = X.T @ X
+        pooled = covs.sum(0) / max(len(Z) - N, 1)
+        k = self.shrinkage
+        eps = 1e-6 * np.trace(pooled) / d
+        for j in range(N):
+            covs[j] = (covs[j] + k * pooled) / (self.counts_[j] + k) + eps * np.eye(d)
+        self.means_ = means.astype(np.float32)
+        self.covariances_ = covs.astype(np.float32)
+        self.pooled_covariance_ = pooled.astype(np.float32)
+
+    def transition_costs(self) -> np.ndarray:
+        """``T`` as in the paper: 0 where a transition was observed, ``inf`` elsewhere [shape=(N, N)]."""
+        return np.where(self.transitions_, 0.0, np.inf)
+
+    def report(self) -> dict:
+        """Sparse states, unreachable states (no incoming step from another state), dead ends."""
+        off = self.transitions_ & ~np.eye(self.n_states, dtype=bool)
+        return {
+            "n_states": int(self.n_states),
+            "members_min": int(self.counts_.min()), "members_median": float(np.median(self.counts_)),
+            "members_max": int(self.counts_.max()),
+            "sparse_states": [int(i) for i in np.flatnonzero(self.counts_ < self.min_members)],
+            "unreachable_states": [int(i) for i in np.flatnonzero(~off.any(0))],
+            "dead_end_states": [int(i) for i in np.flatnonzero(~off.any(1))],
+            "transitions": int(off.sum()),
+            "transition_density": float(off.sum() / max(self.n_states * (self.n_states - 1), 1)),
+            "mean_out_degree": float(off.sum(1).mean()),
+        }
