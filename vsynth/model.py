@@ -21,6 +21,7 @@ from .features import FeatureConfig, Normaliser, mfcc
 from .jobs import Progress, run
 from .manifold import Manifold, StateScaling, velocities
 from .pca import ShapePCA
+from .phones import PHONES
 from .states import StateModel
 from .units import UnitDatabase
 
@@ -307,7 +308,7 @@ def build_job(corpus, config: BuildConfig | None = None):
     units = UnitDatabase.from_corpus(corpus)
     frame_phone = np.empty(corpus.n_frames, dtype="U8")
     for s, seg in zip(corpus.sentences, corpus.segments):
-        frame_phone[s.frame_start:s.frame_stop] = np.asarray(seg.labels)[seg.to_frames(corpus.fps, s.n_frames)]
+        frame_phone[s.frame_start:s.frame_stop] = np.asarray(PHONES)[seg.to_frames(corpus.fps, s.n_frames)]
     timings["units"] = time.perf_counter() - t
     meta = {
         "fps": corpus.fps, "n_vertices": corpus.n_vertices, "manifold_mode": manifold.mode_,

@@ -206,19 +206,25 @@ RESIDUAL_DECAY = 0.95  # ... each further mode is this much smaller
 
 def residual_motion(n_frames: int, fps: float, rng: np.random.Generator, variation: float = 1.0) -> np.ndarray:
     """Weights [shape=(n_frames, N_RESIDUAL)] of the residual modes: smooth random processes
-    (first-order low-pass noise, time constants 80-400 ms), amplitudes falling off by 0.8 a mode."""
-    from scipy.signal import lfilter
+    (white noise through a 2nd-order Butterworth low-pass, 1.5-5 Hz, unit variance), amplitudes
+    falling off geometrically by ``RESIDUAL_DECAY`` a mode.  Smooth like tissue: their velocity
+    is small and continuous, not white."""
+    from scipy.signal import butter, lfilter
 
     from .face import N_RESIDUAL
 
-    tau = np.geomspace(0.08, 0.4, N_RESIDUAL)
-    a = np.exp(-1.0 / (tau * fps))
+    cutoff = np.geomspace(5.0, 1.5, N_RESIDUAL)
     amp = RESIDUAL_MM * variation * RESIDUAL_DECAY ** np.arange(N_RESIDUAL)
-    noise = rng.normal(size=(n_frames + 60, N_RESIDUAL))
+    warm = int(fps)  # let the filters settle
+    noise = rng.normal(size=(n_frames + warm, N_RESIDUAL))
     out = np.empty_like(noise)
-    for k in range(N_RESIDUAL):  # unit-variance AR(1) per mode
-        out[:, k] = lfilter([np.sqrt(1 - a[k] ** 2)], [1, -a[k]], noise[:, k])
-    return (out[60:] * amp).astype(np.float32)
+    impulse = np.zeros(4 * int(fps))
+    impulse[0] = 1.0
+    for k in range(N_RESIDUAL):
+        b, a = butter(2, cutoff[k], fs=fps)
+        gain = np.sqrt((lfilter(b, a, impulse) ** 2).sum())
+        out[:, k] = lfilter(b, a, noise[:, k]) / gain
+    return (out[warm:] * amp).astype(np.float32)
 
 
 def rearticulate(spoken: SpokenSentence, *, rng: np.random.Generator, fps: float = FPS,
