@@ -1,0 +1,251 @@
+"""The result of a synthesis, with its trace: everything the app needs to show *why*.
+
+Saved as one ``.npz`` of plain arrays plus a JSON header (no pickle).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .errors import VSynthError
+from .labels import Segments
+
+__all__ = ["Selection", "Repair", "Trace", "Result", "RESULT_FORMAT_VERSION"]
+
+RESULT_FORMAT = "vsynth-result"
+RESULT_FORMAT_VERSION = 1
+
+
+@dataclass
+class Selection:
+    """Unit selection for one target phone.
+
+    Attributes
+    ----------
+    phone : str
+        Target phone (as given).
+    unit_phone : str
+        Phone whose stored units were searched (differs when a fallback class was used).
+    fallback : bool
+    start, stop : int
+        Target frames ``[start, stop)`` of the centre-to-centre segment.
+    candidates : np.ndarray [shape=(c,)], int
+        Unit indices (into the model's unit database), best first: all alternatives ranked.
+    costs : np.ndarray [shape=(c,)]
+        Their normalised DTW costs.
+    n_used : int
+        How many of the ranked candidates were used (K, plus any added by repair).
+    forced : int or None
+        A unit forced by the user for this segment (re-synthesis), else None.
+    """
+
+    phone: str
+    unit_phone: str
+    fallback: bool
+    start: int
+    stop: int
+    candidates: np.ndarray
+    costs: np.ndarray
+    n_used: int
+    forced: int | None = None
+
+    @property
+    def used(self) -> np.ndarray:
+        """Unit indices whose frames were relevant examples."""
+        if self.forced is not None:
+            return np.array([self.forced], dtype=np.int64)
+        return self.candidates[: self.n_used]
+
+
+@dataclass
+class Repair:
+    """One break of the state path and what fixed it.
+
+    Attributes
+    ----------
+    frame : int
+        First target frame with no finite accumulated distance.
+    segments : list of int
+        Target segments (phones) whose relevant examples were widened.
+    added : int
+        Units added in total.
+    method : str
+        ``"units"`` (next-ranked units, as in the paper) or ``"all-states"`` (last resort: every
+        state allowed at that frame).
+    """
+
+    frame: int
+    segments: list
+    added: int
+    method: str = "units"
+
+
+@dataclass
+class Trace:
+    """Intermediate results of a synthesis.
+
+    Attributes
+    ----------
+    selections : list of Selection
+        One per target phone.
+    Sd : np.ndarray [shape=(L, N)]
+        State distance matrix (inf where a state has no relevant example).
+    SD : np.ndarray [shape=(L, N)]
+        Accumulated distance.
+    state_path : np.ndarray [shape=(L,)], int
+    repairs : list of Repair
+    positions, velocities : np.ndarray [shape=(L, k)]
+        Trajectory in shape-PCA coefficients (MLPG output and its frame difference).
+    manifold : np.ndarray [shape=(L, n_dims)]
+        The trajectory in manifold coordinates.
+    mfcc : np.ndarray [shape=(L, n_features)]
+        Normalised target MFCCs.
+    timings : dict
+        Seconds per stage.
+    """
+
+    selections: list
+    Sd: np.ndarray
+    SD: np.ndarray
+    state_path: np.ndarray
+    repairs: list
+    positions: np.ndarray
+    velocities: np.ndarray
+    manifold: np.ndarray
+    mfcc: np.ndarray
+    timings: dict = field(default_factory=dict)
+
+
+@dataclass
+class Result:
+    """A synthesised utterance.
+
+    Attributes
+    ----------
+    meshes : np.ndarray [shape=(L, V, 3)], float32
+        Synthetic lower-face vertices per frame (``positions @ basis + basis_mean``).
+    faces : np.ndarray [shape=(F, 3)], int32
+    fps : float
+    audio : np.ndarray [shape=(n,)], float32
+    sr : int
+    segments : Segments
+        The target phones (project phone set) in seconds.
+    trace : Trace
+    basis_mean : np.ndarray [shape=(V * 3,)]
+    basis : np.ndarray [shape=(k, V * 3)]
+        Shape PCA modes (morph targets for export).
+    meta : dict
+        Model path/fingerprint, config, input files, text.
+    truth : np.ndarray [shape=(L, V, 3)] or None
+        Ground-truth meshes when known (virtual speaker, training sentence).
+    """
+
+    meshes: np.ndarray
+    faces: np.ndarray
+    fps: float
+    audio: np.ndarray
+    sr: int
+    segments: Segments
+    trace: Trace
+    basis_mean: np.ndarray
+    basis: np.ndarray
+    meta: dict = field(default_factory=dict)
+    truth: np.ndarray | None = None
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.meshes)
+
+    @property
+    def duration(self) -> float:
+        return self.n_frames / self.fps
+
+    def summary(self) -> str:
+        tr = self.trace
+        sel = tr.selections
+        n_fb = sum(s.fallback for s in sel)
+        lines = [
+            f"synthesised {self.n_frames} frames ({self.duration:.2f} s at {self.fps:g} fps), {len(sel)} phones",
+            f"units       K={self.meta.get('config', {}).get('n_units', '?')} per phone; "
+            f"{n_fb} phone(s) used a fallback class" + (
+                " (" + ", ".join(f"{s.phone}->{s.unit_phone}" for s in sel if s.fallback) + ")" if n_fb else ""),
+            f"states      path visits {len(np.unique(tr.state_path))} distinct states, "
+            f"{int((np.diff(tr.state_path) != 0).sum())} changes",
+            f"repairs     {len(tr.repairs)}" + ("" if not tr.repairs else " at frames " + ", ".join(
+                str(r.frame) for r in tr.repairs)),
+        ]
+        if tr.timings:
+            total = sum(tr.timings.values())
+            lines.append("timings     " + ", ".join(f"{k} {1000 * v:.0f} ms" for k, v in tr.timings.items())
+                         + f"; total {1000 * total:.0f} ms = {self.duration / max(total, 1e-9):.0f}x real time")
+        return "\n".join(lines)
+
+    # ------------------------------------------------------------------ persistence
+    def save(self, path) -> Path:
+        """Write ``.npz`` + JSON header atomically."""
+        path = Path(path)
+        tr = self.trace
+        header = {
+            "format": RESULT_FORMAT, "format_version": RESULT_FORMAT_VERSION, "vsynth_version": __version__,
+            "fps": self.fps, "sr": self.sr, "meta": self.meta, "labels": list(self.segments.labels),
+            "selections": [{"phone": s.phone, "unit_phone": s.unit_phone, "fallback": bool(s.fallback),
+                            "start": int(s.start), "stop": int(s.stop), "n_used": int(s.n_used),
+                            "forced": None if s.forced is None else int(s.forced)} for s in tr.selections],
+            "repairs": [{"frame": int(r.frame), "segments": [int(x) for x in r.segments], "added": int(r.added),
+                         "method": r.method} for r in tr.repairs],
+            "timings": tr.timings,
+        }
+        arrays = {"header": np.array(json.dumps(header)), "meshes": self.meshes, "faces": self.faces,
+                  "audio": self.audio, "seg_starts": self.segments.starts, "seg_ends": self.segments.ends,
+                  "Sd": tr.Sd, "SD": tr.SD, "state_path": tr.state_path, "positions": tr.positions,
+                  "velocities": tr.velocities, "manifold": tr.manifold, "mfcc": tr.mfcc,
+                  "basis_mean": self.basis_mean, "basis": self.basis}
+        for i, s in enumerate(tr.selections):
+            arrays[f"sel{i}_candidates"] = s.candidates
+            arrays[f"sel{i}_costs"] = s.costs
+        if self.truth is not None:
+            arrays["truth"] = self.truth
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+        try:
+            with open(tmp, "wb") as f:
+                np.savez(f, **arrays)
+            os.replace(tmp, path)
+        finally:
+            if tmp.exists():
+                tmp.unlink()
+        return path
+
+    @classmethod
+    def load(cls, path) -> "Result":
+        path = Path(path)
+        if not path.exists():
+            raise VSynthError("no such result file", path=path)
+        try:
+            z = np.load(path, allow_pickle=False)
+            h = json.loads(str(z["header"][()]))
+        except Exception as exc:
+            raise VSynthError(f"not a vsynth result ({type(exc).__name__}: {exc})", path=path) from None
+        if h.get("format") != RESULT_FORMAT:
+            raise VSynthError(f"not a vsynth result (format={h.get('format')!r})", path=path)
+        if h.get("format_version") != RESULT_FORMAT_VERSION:
+            raise VSynthError(f"result format version {h.get('format_version')!r}; this vsynth reads "
+                              f"{RESULT_FORMAT_VERSION}", path=path)
+        try:
+            sels = [Selection(candidates=z[f"sel{i}_candidates"], costs=z[f"sel{i}_costs"], **s)
+                    for i, s in enumerate(h["selections"])]
+            trace = Trace(selections=sels, Sd=z["Sd"], SD=z["SD"], state_path=z["state_path"],
+                          repairs=[Repair(**r) for r in h["repairs"]], positions=z["positions"],
+                          velocities=z["velocities"], manifold=z["manifold"], mfcc=z["mfcc"], timings=h["timings"])
+            segs = Segments(starts=z["seg_starts"], ends=z["seg_ends"], labels=tuple(h["labels"]))
+            return cls(meshes=z["meshes"], faces=z["faces"], fps=float(h["fps"]), audio=z["audio"], sr=int(h["sr"]),
+                       segments=segs, trace=trace, basis_mean=z["basis_mean"], basis=z["basis"], meta=h["meta"],
+                       truth=z["truth"] if "truth" in z.files else None)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise VSynthError(f"the result file is incomplete or damaged ({exc})", path=path) from None
