@@ -352,3 +352,28 @@ def build(corpus, config: BuildConfig | None = None, *, progress=None, cancelled
             raise ParameterError(f"unknown build parameter(s): {', '.join(sorted(unknown))}")
         config = replace(config, **params)
     return run(build_job(corpus, config), progress, cancelled)
+
+
+def cached_build_job(corpus, config: BuildConfig | None = None):
+    """Like :func:`build_job`, but reuse a model cached for this corpus fingerprint and config.
+
+    Models live in ``<cache_dir>/models/<fingerprint>-<config hash>.npz`` (see
+    :func:`vsynth.speaker.generate.cache_dir`).  Returns the :class:`Model`.
+    """
+    import hashlib
+
+    from .speaker.generate import cache_dir
+
+    config = config or BuildConfig()
+    key = hashlib.blake2b(json.dumps(config.to_dict(), sort_keys=True).encode(), digest_size=6).hexdigest()
+    path = cache_dir() / "models" / f"{corpus.fingerprint[:16]}-{key}-v{MODEL_FORMAT_VERSION}.npz"
+    if path.exists():
+        try:
+            model = load_model(path, corpus=corpus)
+            yield Progress("cached", 1.0, f"using cached model {path.name}")
+            return model
+        except ModelError:
+            pass
+    model = yield from build_job(corpus, config)
+    model.save(path)
+    return model

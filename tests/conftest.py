@@ -1,0 +1,64 @@
+"""Shared fixtures: one small virtual-speaker corpus and model per test session.
+
+Everything is generated into a session temporary directory (``VSYNTH_CACHE_DIR`` points
+there), so tests never touch the user's cache and CI starts from nothing.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _isolated_cache(tmp_path_factory):
+    cache = tmp_path_factory.mktemp("vsynth-cache")
+    old = os.environ.get("VSYNTH_CACHE_DIR")
+    os.environ["VSYNTH_CACHE_DIR"] = str(cache)
+    yield cache
+    if old is None:
+        os.environ.pop("VSYNTH_CACHE_DIR", None)
+    else:
+        os.environ["VSYNTH_CACHE_DIR"] = old
+
+
+SMALL_SENTENCES = 24
+
+
+@pytest.fixture(scope="session")
+def small_corpus_path(_isolated_cache):
+    """A 24-sentence virtual-speaker corpus (about 1 minute, seed 0)."""
+    from vsynth.jobs import run
+    from vsynth.speaker.generate import demo_corpus
+
+    return run(demo_corpus(seed=0, n_sentences=SMALL_SENTENCES))
+
+
+@pytest.fixture(scope="session")
+def small_corpus(small_corpus_path):
+    from vsynth.corpus import load_corpus
+
+    return load_corpus(small_corpus_path)
+
+
+SMALL_BUILD = dict(n_states=60, n_components=40, n_dims=10)
+
+
+@pytest.fixture(scope="session")
+def small_model(small_corpus):
+    """A model of ``small_corpus`` with 60 states and 40 shape components."""
+    from vsynth.model import build
+
+    return build(small_corpus, **SMALL_BUILD)
+
+
+@pytest.fixture(scope="session")
+def small_model_path(small_model, tmp_path_factory):
+    return small_model.save(tmp_path_factory.mktemp("model") / "small.npz")
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(0)
