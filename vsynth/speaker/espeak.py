@@ -26,6 +26,7 @@ _POS_CHARACTER = 1
 _CHARS_UTF8 = 1
 _EVENT_LIST_TERMINATED = 0
 _EVENT_PHONEME = 7
+_EVENT_WORD = 1
 _PARAM = {"rate": 1, "volume": 2, "pitch": 3, "range": 4}
 
 
@@ -64,6 +65,7 @@ class Utterance:
     sr: int
     onsets: np.ndarray
     names: tuple[str, ...]
+    words: tuple[tuple[int, int, int], ...] = ()  # (sample, 1-based text position, length) per word
 
 
 class _Engine:
@@ -88,6 +90,7 @@ class _Engine:
         self.sr = int(sr)
         self._chunks: list[np.ndarray] = []
         self._events: list[tuple[int, str]] = []
+        self._words: list[tuple[int, int, int]] = []
         self._cb = _CALLBACK(self._callback)  # keep a reference: ctypes does not
         self.lib.espeak_SetSynthCallback(self._cb)
 
@@ -100,6 +103,8 @@ class _Engine:
             if ev.type == _EVENT_PHONEME:
                 name = bytes(ev.id).split(b"\0")[0].decode("utf-8", "replace")
                 self._events.append((int(ev.sample), name))
+            elif ev.type == _EVENT_WORD:
+                self._words.append((int(ev.sample), int(ev.text_position), int(ev.length)))
             i += 1
         return 0
 
@@ -108,7 +113,7 @@ class _Engine:
             raise VSynthError(f"eSpeak NG has no voice named {voice!r}")
         for name, value in (("rate", rate), ("pitch", pitch), ("range", pitch_range), ("volume", 100)):
             self.lib.espeak_SetParameter(_PARAM[name], int(value), 0)
-        self._chunks, self._events = [], []
+        self._chunks, self._events, self._words = [], [], []
         data = text.encode("utf-8")
         err = self.lib.espeak_Synth(data, len(data) + 1, 0, _POS_CHARACTER, 0, _CHARS_UTF8, None, None)
         self.lib.espeak_Synchronize()
@@ -117,7 +122,8 @@ class _Engine:
         audio = np.concatenate(self._chunks).astype(np.float32) / 32768.0
         onsets = np.array([s for s, _ in self._events], dtype=np.int64)
         names = tuple(n for _, n in self._events)
-        return Utterance(audio=audio, sr=self.sr, onsets=np.clip(onsets, 0, len(audio)), names=names)
+        return Utterance(audio=audio, sr=self.sr, onsets=np.clip(onsets, 0, len(audio)), names=names,
+                         words=tuple(self._words))
 
 
 _engine: _Engine | None = None

@@ -1,0 +1,287 @@
+"""The one shared state of vsynth-studio: what is loaded, the playhead, the selection.
+
+A psygnal evented dataclass, no widgets: every view takes the session in its ``__init__`` and
+connects to the per-field events (``session.events.time``, ``session.events.utterance``, ...).
+Selecting in one view sets a field here; every other view hears it and highlights.
+
+The *utterance* is what the playhead plays: a corpus sentence (real meshes, the model's states
+and features for its frames) or a synthesis result (synthetic meshes, the trace, and the truth
+when known).  :class:`Utterance` gathers the arrays every view needs so views never dig in the
+engine objects themselves.
+"""
+
+from __future__ import annotations
+
+import operator
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+from psygnal import evented
+
+__all__ = ["Session", "Utterance", "UnitSpan"]
+
+
+@dataclass(frozen=True, eq=False)
+class UnitSpan:
+    """A selected unit drawn on the timeline: target frames ``[start, stop)`` from a corpus sentence."""
+
+    segment: int  # target segment (phone) index
+    start: int
+    stop: int
+    phone: str
+    unit: int  # unit index in the model's database
+    sentence: int  # source corpus sentence index
+    sentence_id: str
+    forced: bool = False
+
+
+@dataclass(eq=False)
+class Utterance:
+    """The arrays of one playable utterance (see module doc).
+
+    Attributes
+    ----------
+    kind : {'sentence', 'result'}
+    title : str
+    fps : float
+    n_frames : int
+    audio : np.ndarray [shape=(n,)], sr : int
+    segments : Segments or None
+    real : array [shape=(L, V, 3)] or None
+        The recording (corpus frames) or the result's ground truth.
+    synth : array [shape=(L, V, 3)] or None
+    faces : np.ndarray [shape=(F, 3)]
+    frame0 : int or None
+        Global corpus frame of frame 0 (corpus sentences only).
+    sentence : int or None
+    states : np.ndarray [shape=(L,)] or None
+        State per frame (the model's clustering, or the Viterbi path of a result).
+    mfcc : np.ndarray [shape=(L, d)] or None
+    manifold : np.ndarray [shape=(L, n_dims)] or None
+    units : list of UnitSpan
+    result : Result or None
+    """
+
+    kind: str
+    title: str
+    fps: float
+    n_frames: int
+    audio: np.ndarray
+    sr: int
+    segments: Any = None
+    real: Any = None
+    synth: Any = None
+    faces: Any = None
+    frame0: int | None = None
+    sentence: int | None = None
+    states: Any = None
+    mfcc: Any = None
+    manifold: Any = None
+    units: list = field(default_factory=list)
+    result: Any = None
+
+    @property
+    def duration(self) -> float:
+        return self.n_frames / self.fps
+
+    def frame_at(self, t: float) -> int:
+        """Frame shown at time ``t`` seconds (clamped to the utterance)."""
+        return int(min(max(int(t * self.fps + 1e-9), 0), max(self.n_frames - 1, 0)))
+
+    def segment_at(self, t: float) -> int:
+        """Index of the phone segment holding time ``t`` (-1 without segments)."""
+        if self.segments is None or not len(self.segments):
+            return -1
+        i = int(np.searchsorted(self.segments.ends, t, side="right"))
+        return min(i, len(self.segments) - 1)
+
+    # ---- construction from engine objects -------------------------------------------
+    @classmethod
+    def from_sentence(cls, corpus, i: int, model=None) -> "Utterance":
+        s = corpus.sentences[i]
+        y, sr = corpus.audio(i)
+        a, b = s.frame_start, s.frame_stop
+        states = mfcc = man = None
+        if model is not None and model.n_frames == corpus.n_frames:
+            states = np.asarray(model.states.labels_[a:b])
+            mfcc = np.asarray(model.mfcc[a:b])
+            man = np.asarray(model.manifold.Y_[a:b])
+        return cls(kind="sentence", title=f"sentence {s.id}: {s.text}", fps=corpus.fps, n_frames=s.n_frames,
+                   audio=y, sr=sr, segments=corpus.segments[i], real=corpus.frames[a:b], synth=None,
+                   faces=np.asarray(corpus.faces), frame0=a, sentence=i, states=states, mfcc=mfcc, manifold=man)
+
+    @classmethod
+    def from_result(cls, result, model=None, corpus=None) -> "Utterance":
+        tr = result.trace
+        units = []
+        if model is not None:
+            db = model.units
+            ids = model.meta.get("corpus", {}).get("sentence_ids", [])
+            for k, sel in enumerate(tr.selections):
+                used = sel.used
+                if not len(used):
+                    continue
+                u = int(used[0])
+                if not 0 <= u < len(db):
+                    continue
+                si = int(db.sentence[u])
+                units.append(UnitSpan(segment=k, start=int(sel.start), stop=int(sel.stop), phone=str(db.phone[u]),
+                                      unit=u, sentence=si, sentence_id=str(ids[si]) if si < len(ids) else str(si),
+                                      forced=sel.forced is not None))
+        text = result.meta.get("text") or result.meta.get("sentence_id") or result.meta.get("audio") or ""
+        return cls(kind="result", title=f"synthesis: {text}" if text else "synthesis", fps=result.fps,
+                   n_frames=result.n_frames, audio=np.asarray(result.audio), sr=int(result.sr),
+                   segments=result.segments, real=result.truth, synth=result.meshes, faces=np.asarray(result.faces),
+                   frame0=None, sentence=None, states=np.asarray(tr.state_path), mfcc=np.asarray(tr.mfcc),
+                   manifold=np.asarray(tr.manifold), units=units, result=result)
+
+
+@evented
+@dataclass
+class Session:
+    """Shared state (see module doc).  Set fields from the GUI thread only.
+
+    Attributes
+    ----------
+    corpus, model : the loaded Corpus and Model (or None)
+    result : the current synthesis Result (or None)
+    previous : the result before the latest re-synthesis, kept to compare
+    utterance : Utterance or None
+        What the playhead plays.
+    time : float
+        Playhead in seconds within the utterance.
+    playing : bool
+    selected_frame : int
+        A global corpus frame (-1: none), e.g. a picked manifold point.
+    selected_phone : int
+        A segment index of the utterance (-1: none).
+    selected_state : int
+        A state index (-1: none).
+    paths : dict
+        Files the loaded things came from (``corpus``, ``model``, ``result``).
+    """
+
+    __eq_operators__: ClassVar[dict] = {"corpus": operator.is_, "model": operator.is_, "result": operator.is_,
+                                        "previous": operator.is_, "utterance": operator.is_, "paths": operator.eq}
+
+    corpus: Any = None
+    model: Any = None
+    result: Any = None
+    previous: Any = None
+    utterance: Any = None
+    time: float = 0.0
+    playing: bool = False
+    selected_frame: int = -1
+    selected_phone: int = -1
+    selected_state: int = -1
+    paths: dict = field(default_factory=dict)
+
+    # ---- derived facts ------------------------------------------------------------
+    @property
+    def frame(self) -> int:
+        """Frame of the utterance under the playhead (0 without one)."""
+        u = self.utterance
+        return u.frame_at(self.time) if u is not None else 0
+
+    @property
+    def corpus_frame(self) -> int | None:
+        """Global corpus frame under the playhead when playing a corpus sentence."""
+        u = self.utterance
+        if u is None or u.frame0 is None:
+            return None
+        return u.frame0 + self.frame
+
+    # ---- actions (plain state changes; views react) ----------------------------------
+    def show_sentence(self, i: int, *, time: float = 0.0) -> None:
+        """Play corpus sentence ``i``."""
+        if self.corpus is None:
+            return
+        i = int(np.clip(i, 0, self.corpus.n_sentences - 1))
+        self.playing = False
+        self.selected_phone = -1
+        self.utterance = Utterance.from_sentence(self.corpus, i, self.model)
+        self.time = float(time)
+
+    def show_result(self, result=None, *, keep_previous: bool = False) -> None:
+        """Play ``result`` (default: the current one); with ``keep_previous`` the old one is kept to compare."""
+        if result is not None and result is not self.result:
+            if keep_previous and self.result is not None:
+                self.previous = self.result
+            elif not keep_previous:
+                self.previous = None
+            self.result = result
+        if self.result is None:
+            return
+        self.playing = False
+        t = self.time if self.utterance is not None and self.utterance.kind == "result" else 0.0
+        self.utterance = Utterance.from_result(self.result, self.model, self.corpus)
+        self.time = float(min(t, self.utterance.duration))
+
+    def swap_results(self) -> None:
+        """Toggle between the current and the previous result (compare)."""
+        if self.previous is None:
+            return
+        self.result, self.previous = self.previous, self.result
+        self.show_result()
+
+    def refresh_utterance(self) -> None:
+        """Rebuild the utterance (e.g. the model arrived and brings states and features)."""
+        u = self.utterance
+        if u is None:
+            return
+        t = self.time
+        if u.kind == "sentence" and self.corpus is not None:
+            self.utterance = Utterance.from_sentence(self.corpus, u.sentence, self.model)
+        elif u.kind == "result" and self.result is not None:
+            self.utterance = Utterance.from_result(self.result, self.model, self.corpus)
+        self.time = t
+
+    def seek(self, t: float) -> None:
+        u = self.utterance
+        if u is None:
+            return
+        self.time = float(min(max(t, 0.0), u.duration))
+
+    def seek_frame(self, frame: int) -> None:
+        """Move the playhead to the start of utterance frame ``frame``."""
+        u = self.utterance
+        if u is not None:
+            self.seek((int(frame) + 0.5) / u.fps)
+
+    def seek_corpus_frame(self, frame: int) -> None:
+        """Select global corpus frame ``frame`` and play its sentence from there."""
+        if self.corpus is None:
+            return
+        frame = int(np.clip(frame, 0, self.corpus.n_frames - 1))
+        i = self.corpus.frame_sentence(frame)
+        u = self.utterance
+        local = frame - self.corpus.sentences[i].frame_start
+        if u is None or u.kind != "sentence" or u.sentence != i:
+            self.show_sentence(i)
+        self.selected_frame = frame
+        self.seek_frame(local)
+
+    def select_phone(self, k: int, *, seek: bool = True) -> None:
+        u = self.utterance
+        if u is None or u.segments is None or not 0 <= k < len(u.segments):
+            self.selected_phone = -1
+            return
+        self.selected_phone = int(k)
+        if seek:
+            self.seek(float(u.segments.starts[k]) + 1e-6)
+
+    def select_state(self, s: int) -> None:
+        n = self.model.states.n_states if self.model is not None else 0
+        self.selected_state = int(s) if 0 <= s < n else -1
+
+    def clear(self) -> None:
+        self.playing = False
+        self.utterance = None
+        self.result = None
+        self.previous = None
+        self.model = None
+        self.corpus = None
+        self.time = 0.0
+        self.selected_frame = self.selected_phone = self.selected_state = -1
+        self.paths = {}

@@ -1,0 +1,131 @@
+"""Maximum-likelihood parameter generation (method §4, eq. 4; Tokuda et al. / Brand).
+
+Given a state per frame with Gaussian ``[position, velocity]`` statistics, find the position
+trajectory ``c`` maximising ``sum_t log N(o_t; mu_t, C_t)`` where ``o_t = [c_t, c_t - c_{t-1}]``
+(velocity = frame difference, as in the model).  The normal equations ``(W' P W) c = W' P mu``
+are block-tridiagonal, solved by one banded Cholesky (:func:`scipy.linalg.solveh_banded`).
+
+The first ``coupled_dims`` shape dimensions keep their full joint covariance (all positions
+and velocities coupled: band width 2 d); the remaining dimensions use their own 2 x 2
+position/velocity marginals and are solved together as one tridiagonal system.  With
+``coupled_dims`` equal to the number of components the solve is the full joint one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import solveh_banded
+
+__all__ = ["mlpg", "StatePrecisions"]
+
+
+class StatePrecisions:
+    """Per-state precision matrices for MLPG, computed once per model.
+
+    Parameters
+    ----------
+    means : np.ndarray [shape=(N, 2k)]
+    covariances : np.ndarray [shape=(N, 2k, 2k)]
+    coupled_dims : int
+        How many leading shape dimensions are solved jointly.
+    """
+
+    def __init__(self, means: np.ndarray, covariances: np.ndarray, coupled_dims: int):
+        N, two_k = means.shape
+        k = two_k // 2
+        m = int(min(max(coupled_dims, 0), k))
+        self.k, self.m = k, m
+        self.mu_p = means[:, :k].astype(np.float64)
+        self.mu_v = means[:, k:].astype(np.float64)
+        cov = covariances.astype(np.float64)
+        if m:
+            idx = np.r_[0:m, k:k + m]
+            Cc = cov[:, idx][:, :, idx]
+            self.P = np.linalg.inv(Cc)                                # (N, 2m, 2m)
+            self.P0 = np.linalg.inv(cov[:, :m, :m])                   # position only, first frame
+        rest = np.arange(m, k)
+        if len(rest):
+            a = cov[:, rest, rest]                                    # var(position)
+            b = cov[:, rest, rest + k]                                # cov(position, velocity)
+            c = cov[:, rest + k, rest + k]                            # var(velocity)
+            det = a * c - b * b
+            self.r_pp, self.r_pv, self.r_vv = c / det, -b / det, a / det
+            self.r0 = 1.0 / a
+        self.rest = rest
+
+
+def _band_upper(diag_blocks: np.ndarray, off_blocks: np.ndarray) -> np.ndarray:
+    """Upper banded storage of a symmetric block-tridiagonal matrix.
+
+    diag_blocks [L, d, d]; off_blocks [L-1, d, d] with off_blocks[t] = A[block t, block t+1].
+    """
+    L, d, _ = diag_blocks.shape
+    u = 2 * d - 1
+    ab = np.zeros((u + 1, L * d))
+    p, q = np.triu_indices(d)
+    cols = (np.arange(L)[:, None] * d + q[None, :])
+    ab[(u + p - q)[None, :].repeat(L, 0), cols] = diag_blocks[:, p, q]
+    if L > 1:
+        pp, qq = np.meshgrid(np.arange(d), np.arange(d), indexing="ij")
+        pp, qq = pp.ravel(), qq.ravel()
+        cols = (np.arange(1, L)[:, None] * d + qq[None, :])
+        ab[(u + pp - qq - d)[None, :].repeat(L - 1, 0), cols] = off_blocks[:, pp, qq]
+    return ab
+
+
+def mlpg(states: np.ndarray, precisions: StatePrecisions) -> np.ndarray:
+    """Smooth position trajectory for a state sequence.
+
+    Parameters
+    ----------
+    states : np.ndarray [shape=(L,)], int
+    precisions : StatePrecisions
+
+    Returns
+    -------
+    np.ndarray [shape=(L, k)], float32
+        Shape PCA coefficients per frame.
+    """
+    s = np.asarray(states, np.int64)
+    L = len(s)
+    k, m = precisions.k, precisions.m
+    out = np.empty((L, k))
+    if m:
+        P = precisions.P[s]                       # (L, 2m, 2m)
+        Ppp, Ppv, Pvp, Pvv = P[:, :m, :m], P[:, :m, m:], P[:, m:, :m], P[:, m:, m:]
+        mu = np.concatenate([precisions.mu_p[s, :m], precisions.mu_v[s, :m]], axis=1)
+        a = np.einsum("tij,tj->ti", P, mu)        # P_t mu_t
+        ap, av = a[:, :m], a[:, m:]
+        # o_t = [c_t, c_t - c_{t-1}] for t >= 1; position only at t = 0
+        diag = Ppp + Ppv + Pvp + Pvv
+        diag[0] = precisions.P0[s[0]]
+        diag[:-1] += Pvv[1:]
+        off = -(Pvp[1:] + Pvv[1:])                # A[block t-1, block t], from o_t
+        b = ap + av
+        b[0] = precisions.P0[s[0]] @ precisions.mu_p[s[0], :m]
+        b[:-1] -= av[1:]
+        ab = _band_upper(diag, off)
+        out[:, :m] = solveh_banded(ab, b.ravel(), check_finite=False).reshape(L, m)
+    rest = precisions.rest
+    if len(rest):
+        rpp, rpv, rvv = precisions.r_pp[s], precisions.r_pv[s], precisions.r_vv[s]   # (L, r)
+        mp, mv = precisions.mu_p[s][:, rest], precisions.mu_v[s][:, rest]
+        ap = rpp * mp + rpv * mv
+        av = rpv * mp + rvv * mv
+        diag = rpp + 2 * rpv + rvv
+        diag[0] = precisions.r0[s[0]]
+        diag[:-1] += rvv[1:]
+        off = -(rpv[1:] + rvv[1:])                # A[t-1, t]
+        b = ap + av
+        b[0] = precisions.r0[s[0]] * mp[0]
+        b[:-1] -= av[1:]
+        # one tridiagonal system per dimension, stacked dimension-major with zero coupling between them
+        r = len(rest)
+        n = L * r
+        ab = np.zeros((2, n))
+        ab[1] = diag.T.ravel()
+        up = np.zeros((r, L))
+        up[:, 1:] = off.T
+        ab[0] = up.ravel()
+        out[:, rest] = solveh_banded(ab, b.T.ravel(), check_finite=False).reshape(r, L).T
+    return out.astype(np.float32)

@@ -1,0 +1,308 @@
+"""Synthesis (method §4): audio + phones -> lower-face motion, keeping every intermediate result.
+
+Steps, each a module named after it:
+
+1. target MFCCs with the model's own front end and normalisation (:mod:`vsynth.features`);
+2. unit selection (:mod:`vsynth.select`): for each target phone's centre-to-centre segment,
+   DTW against every stored unit of that phone (or of the closest phone class when there is
+   none), all alternatives ranked and kept, the best ``K`` used;
+3. the state distance matrix ``S^d`` from the frames of the selected units (two overlapping
+   units per target frame), accumulation ``S^D`` with the transition matrix and back-pointers,
+   and repair of breaks by adding next-ranked units (:mod:`vsynth.viterbi`);
+4. the state path -> a smooth trajectory by MLPG (:mod:`vsynth.mlpg`) -> meshes.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, replace
+
+import numpy as np
+
+from .errors import AudioError, LabelError, ParameterError
+from .features import mfcc
+from .jobs import Progress, run
+from .labels import Segments
+from .mlpg import StatePrecisions, mlpg
+from .phones import fallback_phone
+from .result import Repair, Result, Selection, Trace
+from .select import dtw_costs
+from .units import unit_spans
+from .viterbi import accumulate, backtrack, combine, first_break, predecessors, segment_state_distances, windowed
+
+__all__ = ["SynthesisConfig", "synthesis_job", "synthesise", "resynthesis_job", "resynthesise", "synthesise_file",
+           "target_segments"]
+
+
+@dataclass(frozen=True)
+class SynthesisConfig:
+    """Synthesis settings.
+
+    Attributes
+    ----------
+    n_units : int
+        K, the best-ranked units per target phone whose frames are relevant examples.
+    window, window_sigma : int, float
+        The Gaussian-weighted window of eq. 2 (5 frames, sigma in frames).
+    repair : bool
+        Add next-ranked units where the state path breaks (else lift the transition
+        constraint there, recorded as ``relaxed``).
+    max_repairs : int
+        Repair rounds before the last resort (lifting the transition constraint at the break).
+    coupled_dims : int
+        Leading shape dimensions solved with their full joint covariance in MLPG.
+    selection : {'dtw', 'duration'}
+        Rank units by DTW on MFCCs (the method) or by duration similarity only (ablation).
+    relevance : {'units', 'all'}
+        Relevant examples: the selected units (the hybrid) or every corpus frame (the global
+        state-model baseline, no unit selection).
+    """
+
+    n_units: int = 3
+    window: int = 5
+    window_sigma: float = 1.0
+    repair: bool = True
+    max_repairs: int = 200
+    coupled_dims: int = 30
+    selection: str = "dtw"
+    relevance: str = "units"
+
+    def __post_init__(self):
+        if not 1 <= self.n_units <= 1000:
+            raise ParameterError(f"n_units={self.n_units} is outside the allowed range 1-1000")
+        if self.window < 1 or self.window % 2 == 0:
+            raise ParameterError(f"window={self.window} must be a positive odd number of frames")
+        if self.selection not in ("dtw", "duration"):
+            raise ParameterError(f"selection={self.selection!r} is not one of dtw, duration")
+        if self.relevance not in ("units", "all"):
+            raise ParameterError(f"relevance={self.relevance!r} is not one of units, all")
+
+
+def _cache(model, config: SynthesisConfig) -> dict:
+    """Per-model precomputations (windowed corpus features, predecessor lists, MLPG precisions)."""
+    c = model.__dict__.setdefault("_synthesis_cache", {})
+    key = ("win", config.window, config.window_sigma)
+    if key not in c:
+        c[key] = windowed(model.mfcc, model.offsets, width=config.window, sigma=config.window_sigma)
+    if "preds" not in c:
+        c["preds"] = predecessors(model.states.transitions_)
+    pkey = ("prec", config.coupled_dims)
+    if pkey not in c:
+        c[pkey] = StatePrecisions(model.states.means_, model.states.covariances_, config.coupled_dims)
+    return {"V": c[key], "preds": c["preds"], "prec": c[pkey]}
+
+
+def target_segments(segments: Segments, duration: float, *, path=None) -> Segments:
+    """Check phone segments against the audio and fill leading/trailing/inner gaps with ``sil``."""
+    if len(segments) == 0:
+        raise LabelError("no phone segments", path=path)
+    segments.validate(path=path, audio_duration=duration, tolerance=0.05)
+    return segments.fill_gaps(start=0.0, end=max(duration, float(segments.ends[-1])))
+
+
+def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments, *, config: SynthesisConfig | None = None,
+                  forced: dict[int, int] | None = None, truth: np.ndarray | None = None, meta: dict | None = None):
+    """Synthesise motion for ``audio`` with phone ``segments`` (a job returning a :class:`Result`).
+
+    Parameters
+    ----------
+    model : Model
+    audio : np.ndarray [shape=(n,)]
+    sr : int
+        Sample rate of ``audio`` (any; resampled for the features).
+    segments : Segments
+        Target phones in the project phone set, seconds.
+    config : SynthesisConfig
+    forced : dict of int to int, optional
+        ``{segment index: unit index}``: use exactly that unit for that segment.
+    truth : np.ndarray [shape=(L, V, 3)], optional
+        Ground truth to keep with the result.
+    meta : dict, optional
+        Stored in ``Result.meta``.
+    """
+    from .audio import check_audio
+
+    config = config or SynthesisConfig()
+    forced = dict(forced or {})
+    timings: dict[str, float] = {}
+    t = time.perf_counter()
+    audio = check_audio(np.asarray(audio, np.float32), sr, min_duration=0.1)
+    duration = len(audio) / sr
+    segments = target_segments(segments, duration)
+    fps = model.fps
+    L = max(int(round(duration * fps)), 2)
+    feats = model.normaliser(mfcc(audio, sr=sr, fps=fps, n_frames=L, config=model.config.features))
+    timings["features"] = time.perf_counter() - t
+    yield Progress("features", 0.1, f"{L} frames of MFCCs")
+
+    # ---- unit selection (eq. 1)
+    t = time.perf_counter()
+    cache = _cache(model, config)
+    first, stop = unit_spans(segments.starts, segments.ends, fps=fps, n_frames=L)
+    units = model.units
+    available = set(units.counts())
+    selections: list[Selection] = []
+    for i, (ph, a, b) in enumerate(zip(segments.labels, first, stop)):
+        unit_phone, fb = ph, False
+        if ph not in available:
+            unit_phone, fb = fallback_phone(ph, available), True
+        cand = units.of_phone(unit_phone)
+        if config.selection == "dtw":
+            costs = dtw_costs(feats[a:b], model.mfcc, units.start[cand], units.stop[cand])
+        else:  # duration only: how far the unit's length is from the target's, in frames
+            costs = np.abs((units.stop[cand] - units.start[cand]) - (b - a)).astype(np.float64)
+        order = np.argsort(costs, kind="stable")
+        f = forced.get(i)
+        if f is not None and f not in set(cand.tolist()):
+            raise ParameterError(f"unit {f} is not a candidate for segment {i} ({ph})")
+        selections.append(Selection(phone=ph, unit_phone=unit_phone, fallback=fb, start=int(a), stop=int(b),
+                                    candidates=cand[order], costs=costs[order],
+                                    n_used=min(config.n_units, len(cand)), forced=f))
+    timings["selection"] = time.perf_counter() - t
+    yield Progress("selection", 0.35, f"ranked units for {len(selections)} phones")
+
+    # ---- state distances (eq. 2), accumulation (eq. 3), repair
+    t = time.perf_counter()
+    U = windowed(feats, np.array([0, L]), width=config.window, sigma=config.window_sigma)
+    V = cache["V"]
+    labels = model.states.labels_
+    N = model.states.n_states
+    spans = [(s.start, s.stop) for s in selections]
+
+    def examples(sel: Selection) -> np.ndarray:
+        if config.relevance == "all":
+            return np.arange(model.n_frames)
+        used = sel.used
+        return np.concatenate([np.arange(units.start[u], units.stop[u]) for u in used])
+
+    if config.relevance == "all":
+        from .viterbi import segment_state_distances as ssd
+
+        Sd = ssd(U, V, labels, N)
+        blocks = None
+    else:
+        blocks = [segment_state_distances(U[a:b], V[ex], labels[ex], N)
+                  for (a, b), ex in zip(spans, (examples(s) for s in selections))]
+        Sd = combine(L, N, spans, blocks)
+    timings["state_distances"] = time.perf_counter() - t
+    t = time.perf_counter()
+    free = np.zeros(L, bool)
+    SD, bp = accumulate(Sd, model.states.transitions_, preds=cache["preds"])
+    repairs: list[Repair] = []
+    rounds = 0
+    while (b := first_break(SD)) is not None:
+        rounds += 1
+        touched = [i for i, (a, z) in enumerate(spans) if a <= b < z or a <= b - 1 < z]
+        added = 0
+        if config.repair and blocks is not None and rounds <= config.max_repairs:
+            for i in touched:
+                sel = selections[i]
+                if sel.forced is None and sel.n_used < len(sel.candidates):
+                    sel.n_used += 1
+                    added += 1
+                    a, z = spans[i]
+                    ex = examples(sel)
+                    blocks[i] = segment_state_distances(U[a:z], V[ex], labels[ex], N)
+        method = "units"
+        if added == 0:
+            free[b] = True
+            method = "all-states" if config.repair else "relaxed"
+        if repairs and repairs[-1].frame == b and repairs[-1].method == method:
+            repairs[-1].added += added
+        else:
+            repairs.append(Repair(frame=int(b), segments=touched, added=added, method=method))
+        if added:
+            Sd = combine(L, N, spans, blocks)
+        SD, bp = accumulate(Sd, model.states.transitions_, free_rows=free, preds=cache["preds"])
+    path = backtrack(SD, bp)
+    timings["viterbi"] = time.perf_counter() - t
+    yield Progress("viterbi", 0.6, f"state path ({len(repairs)} repairs)")
+
+    # ---- trajectory (eq. 4) and meshes
+    t = time.perf_counter()
+    positions = mlpg(path, cache["prec"])
+    velocities = np.empty_like(positions)
+    velocities[1:] = positions[1:] - positions[:-1]
+    velocities[0] = velocities[1] if L > 1 else 0.0
+    timings["mlpg"] = time.perf_counter() - t
+    t = time.perf_counter()
+    meshes = model.meshes(positions)
+    timings["meshes"] = time.perf_counter() - t
+    yield Progress("trajectory", 0.85, "trajectory and meshes")
+    t = time.perf_counter()
+    manifold = model.to_manifold(positions, velocities)
+    timings["trace_manifold"] = time.perf_counter() - t
+
+    meta = dict(meta or {})
+    meta.update({"model": model.meta.get("path"), "model_fingerprint": model.corpus_fingerprint,
+                 "config": asdict(config), "forced": {str(k): int(v) for k, v in forced.items()}})
+    if truth is not None and len(truth) != L:
+        truth = truth[:L] if len(truth) > L else np.concatenate([truth, np.repeat(truth[-1:], L - len(truth), 0)])
+    trace = Trace(selections=selections, Sd=Sd.astype(np.float32), SD=SD.astype(np.float32), state_path=path,
+                  repairs=repairs, positions=positions, velocities=velocities, manifold=manifold, mfcc=feats,
+                  timings=timings)
+    result = Result(meshes=meshes, faces=np.asarray(model.faces), fps=fps, audio=audio, sr=int(sr), segments=segments,
+                    trace=trace, basis_mean=model.pca.mean_, basis=model.pca.components_, meta=meta,
+                    truth=None if truth is None else np.asarray(truth, np.float32))
+    yield Progress("done", 1.0, "synthesis done")
+    return result
+
+
+def synthesise(model, audio, sr, segments, *, config: SynthesisConfig | None = None, forced=None, truth=None,
+               meta=None, progress=None, cancelled=None, **params) -> Result:
+    """Run :func:`synthesis_job` to completion.  ``**params`` override :class:`SynthesisConfig` fields."""
+    config = config or SynthesisConfig()
+    if params:
+        config = replace(config, **params)
+    return run(synthesis_job(model, audio, sr, segments, config=config, forced=forced, truth=truth, meta=meta),
+               progress, cancelled)
+
+
+def resynthesis_job(model, result: Result, *, segment: int, unit: int):
+    """Re-synthesise ``result`` with ``unit`` forced for target ``segment`` (earlier forcings kept)."""
+    if not 0 <= segment < len(result.trace.selections):
+        raise ParameterError(f"segment={segment} is outside 0-{len(result.trace.selections) - 1}")
+    cfg = SynthesisConfig(**result.meta.get("config", {}))
+    forced = {int(k): int(v) for k, v in result.meta.get("forced", {}).items()}
+    forced[int(segment)] = int(unit)
+    meta = {k: v for k, v in result.meta.items() if k not in ("config", "forced", "model", "model_fingerprint")}
+    return (yield from synthesis_job(model, result.audio, result.sr, result.segments, config=cfg, forced=forced,
+                                     truth=result.truth, meta=meta))
+
+
+def resynthesise(model, result: Result, *, segment: int, unit: int) -> Result:
+    return run(resynthesis_job(model, result, segment=segment, unit=unit))
+
+
+def synthesise_file(model, audio_path, *, phones=None, text=None, config: SynthesisConfig | None = None,
+                    alphabet: str = "auto") -> Result:
+    """Synthesise from files: audio plus a label file (``phones``) or a transcript (``text``).
+
+    Without either, phones are recognised from the audio (pocketsphinx all-phone decoding).
+    """
+    from .audio import load_audio
+
+    y, sr = load_audio(audio_path, min_duration=0.1)
+    meta = {"audio": str(audio_path)}
+    if phones is not None:
+        from .labels import read_labels
+
+        segments = read_labels(phones, alphabet=alphabet)
+        try:
+            segments = target_segments(segments, len(y) / sr, path=phones)
+        except LabelError:
+            raise
+        meta["phones"] = str(phones)
+    elif text is not None:
+        from .align import align_text
+
+        segments = align_text(y, sr, text)
+        meta["text"] = text
+    else:
+        from .align import recognise_phones
+
+        segments = recognise_phones(y, sr)
+        meta["recognised"] = True
+    if len(y) / sr < 0.1:
+        raise AudioError("the audio is too short to synthesise", path=audio_path)
+    return synthesise(model, y, sr, segments, config=config, meta=meta)
