@@ -147,6 +147,8 @@ class Session:
     corpus, model : the loaded Corpus and Model (or None)
     result : the current synthesis Result (or None)
     previous : the result before the latest re-synthesis, kept to compare
+    mean_shape : np.ndarray [shape=(V, 3)] or None
+        The corpus's mean face.
     utterance : Utterance or None
         What the playhead plays.
     time : float
@@ -163,12 +165,14 @@ class Session:
     """
 
     __eq_operators__: ClassVar[dict] = {"corpus": operator.is_, "model": operator.is_, "result": operator.is_,
-                                        "previous": operator.is_, "utterance": operator.is_, "paths": operator.eq}
+                                        "previous": operator.is_, "utterance": operator.is_, "mean_shape": operator.is_,
+                                        "paths": operator.eq}
 
     corpus: Any = None
     model: Any = None
     result: Any = None
     previous: Any = None
+    mean_shape: Any = None
     utterance: Any = None
     time: float = 0.0
     playing: bool = False
@@ -282,6 +286,7 @@ class Session:
         self.previous = None
         self.model = None
         self.corpus = None
+        self.mean_shape = None
         self.time = 0.0
         self.selected_frame = self.selected_phone = self.selected_state = -1
         self.paths = {}

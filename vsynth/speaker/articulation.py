@@ -33,8 +33,8 @@ NEUTRAL = np.array([2.0, 1.0, 0.0, 0.1, 0.1, 0.0, 0.0])
 _RANGE = np.array([10.0, 7.0, 1.5, 1.0, 1.0, 1.0, 1.0])
 
 # natural frequency (Hz) for opening (increasing) and closing (decreasing) movements
-_F_UP = np.array([4.2, 5.5, 9.0, 4.0, 4.5, 7.0, 5.0])
-_F_DOWN = np.array([5.6, 7.0, 7.0, 3.6, 4.0, 6.0, 4.5])
+_F_UP = np.array([3.8, 5.0, 9.0, 4.0, 4.5, 7.0, 5.0])
+_F_DOWN = np.array([6.2, 7.5, 7.0, 3.6, 4.0, 6.0, 4.5])
 _ZETA = 0.8
 
 # target (jaw deg, lip_open mm, closure, round, spread, tuck, raise); None = neutral value
@@ -67,14 +67,14 @@ _C = {
 _DOM_VOWEL = np.array([1.0, 1.0, 1.0, 0.6, 0.6, 1.0, 0.5])
 _DOM_CONS = np.array([0.3, 0.3, 0.5, 0.1, 0.12, 1.0, 0.3])
 _DOM_OVERRIDE = {
-    ("p", 2): 12.0, ("b", 2): 12.0, ("m", 2): 12.0, ("p", 1): 2.0, ("b", 1): 2.0, ("m", 1): 2.0,
+    ("p", 2): 10.0, ("b", 2): 10.0, ("m", 2): 10.0, ("p", 1): 2.0, ("b", 1): 2.0, ("m", 1): 2.0,
     ("f", 5): 12.0, ("v", 5): 12.0, ("s", 0): 1.5, ("z", 0): 1.5,
     ("sh", 3): 3.0, ("zh", 3): 3.0, ("ch", 3): 3.0, ("jh", 3): 3.0, ("w", 3): 6.0, ("r", 3): 1.5,
     ("y", 4): 1.0, ("sil", 0): 0.4, ("sil", 1): 0.4, ("sil", 2): 0.6, ("hh", 0): 0.02, ("hh", 1): 0.02,
 }
 # dominance decay width (s) = _WIDTH_A * duration + _WIDTH_B; rounding is anticipated further ahead
-_WIDTH_A = np.array([0.45, 0.45, 0.30, 0.60, 0.55, 0.30, 0.45])
-_WIDTH_B = np.array([0.030, 0.030, 0.015, 0.070, 0.050, 0.015, 0.030])
+_WIDTH_A = np.array([0.45, 0.45, 0.20, 0.60, 0.55, 0.30, 0.45])
+_WIDTH_B = np.array([0.030, 0.030, 0.010, 0.070, 0.050, 0.015, 0.030])
 _STRESS_GAIN = {0: 0.8, 1: 1.2, 2: 1.05}
 
 

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..errors import VSynthError
 
-__all__ = ["Utterance", "synthesize", "DEFAULT_VOICE", "sample_rate"]
+__all__ = ["Utterance", "synthesize", "synthesize_fresh", "DEFAULT_VOICE", "sample_rate"]
 
 DEFAULT_VOICE = "en"  # eSpeak NG's British English (keeps the RP centring diphthongs, e.g. tour /tʊə/)
 
@@ -108,12 +108,14 @@ class _Engine:
             i += 1
         return 0
 
-    def say(self, text: str, voice: str, rate: int, pitch: int, pitch_range: int) -> Utterance:
+    def say(self, text: str, voice: str, rate: int, pitch: int, pitch_range: int, seed: int = 0) -> Utterance:
         if self.lib.espeak_SetVoiceByName(voice.encode()) != 0:
             raise VSynthError(f"eSpeak NG has no voice named {voice!r}")
         for name, value in (("rate", rate), ("pitch", pitch), ("range", pitch_range), ("volume", 100)):
             self.lib.espeak_SetParameter(_PARAM[name], int(value), 0)
         self._chunks, self._events, self._words = [], [], []
+        if hasattr(self.lib, "espeak_ng_SetRandSeed"):  # eSpeak NG's noise sources: make them repeatable
+            self.lib.espeak_ng_SetRandSeed(ctypes.c_long(int(seed)))
         data = text.encode("utf-8")
         err = self.lib.espeak_Synth(data, len(data) + 1, 0, _POS_CHARACTER, 0, _CHARS_UTF8, None, None)
         self.lib.espeak_Synchronize()
@@ -144,7 +146,7 @@ def _get() -> _Engine:
 
 
 def synthesize(text: str, *, voice: str = DEFAULT_VOICE, rate: int = 175, pitch: int = 50,
-               pitch_range: int = 50) -> Utterance:
+               pitch_range: int = 50, seed: int = 0) -> Utterance:
     """Speak ``text`` with eSpeak NG.
 
     Parameters
@@ -156,6 +158,8 @@ def synthesize(text: str, *, voice: str = DEFAULT_VOICE, rate: int = 175, pitch:
         Speaking rate in words per minute (80-450).
     pitch, pitch_range : int
         Base pitch and pitch range, 0-100.
+    seed : int
+        Seed of eSpeak NG's internal random noise, so the same call gives the same samples.
 
     Returns
     -------
@@ -164,4 +168,29 @@ def synthesize(text: str, *, voice: str = DEFAULT_VOICE, rate: int = 175, pitch:
     if not 80 <= rate <= 450:
         raise VSynthError(f"rate={rate} words/min is outside the allowed range 80-450")
     with _lock:
-        return _get().say(text, voice, rate, pitch, pitch_range)
+        return _get().say(text, voice, rate, pitch, pitch_range, seed)
+
+
+def _batch(requests):
+    return [synthesize(**r) for r in requests]
+
+
+def synthesize_fresh(requests: list[dict]) -> list[Utterance]:
+    """Synthesise several utterances in a fresh process, so the samples do not depend on history.
+
+    eSpeak NG keeps internal state between utterances (e.g. its pitch-flutter phase), so the
+    same call gives slightly different samples depending on what was said before in the process.
+    Running each batch in a newly spawned interpreter makes every batch reproducible.
+
+    Parameters
+    ----------
+    requests : list of dict
+        Keyword arguments of :func:`synthesize` (``text``, ``voice``, ``rate``, ...).
+    """
+    import multiprocessing as mp
+
+    if not requests:
+        return []
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(1) as pool:
+        return pool.apply(_batch, (list(requests),))

@@ -63,7 +63,7 @@ class FaceModel:
         self.profile = sn ** 0.8                               # vertical opening across the mouth
         x = self.rest[:, 0]
         lateral = 1.0 / (1.0 + np.exp((np.abs(x) - 52.0) / 6.0))  # cheeks follow the jaw less
-        self.w_jaw = np.clip(self.lower * (0.35 + 0.65 * lateral) + 0.15 * self.upper * self.w_lip * (1 - sn), 0, 1)
+        self.w_jaw = np.clip(self.lower * (0.5 + 0.5 * lateral) + 0.15 * self.upper * self.w_lip * (1 - sn), 0, 1)
         self.residual_basis = self._residual_basis(N_RESIDUAL)
         # the column on the other side of the mouth: upper theta <-> lower 2 pi - theta
         self.mirror = (self.n_angles - np.arange(self.n_angles)) % self.n_angles
@@ -153,7 +153,7 @@ class FaceModel:
         # rounding narrows and protrudes, spreading widens and retracts
         scale = 1.0 + (0.14 * spread - 0.25 * rnd) * self.w_width
         x *= scale
-        z += (8.0 * rnd - 2.0 * spread) * self.w_bulge
+        z += (9.0 * rnd - 2.0 * spread) * self.w_bulge
         # the mouth becomes rounder when rounded: lateral parts open more
         prof = self.profile ** (1.0 - 0.5 * np.clip(rnd, 0, 1))
         aperture = np.maximum(lip_open, 0.0)

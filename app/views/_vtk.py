@@ -1,0 +1,49 @@
+"""pyvistaqt helpers shared by the 3D views."""
+
+from __future__ import annotations
+
+import numpy as np
+import pyvista as pv
+from pyvistaqt import QtInteractor
+
+__all__ = ["make_interactor", "surface", "add_lights", "BACKGROUND", "REAL_COLOUR", "SYNTH_COLOUR", "GHOST_COLOUR"]
+
+BACKGROUND = "#1e2127"
+REAL_COLOUR = "#d9a38c"
+SYNTH_COLOUR = "#8fb8de"
+GHOST_COLOUR = "#555a63"
+
+
+def make_interactor(parent, *, shape=(1, 1)) -> QtInteractor:
+    """A QtInteractor that renders only when asked (``auto_update=False``), without multisampling
+    (8x MSAA costs ~3x the frame time in software GL) and with a simple two-light rig."""
+    p = QtInteractor(parent, auto_update=False, multi_samples=0, border=False, shape=shape, lighting="none")
+    p.set_background(BACKGROUND)
+    rows, cols = shape
+    for r in range(rows):
+        for c in range(cols):
+            p.subplot(r, c)
+            add_lights(p)
+    if shape != (1, 1):
+        p.subplot(0, 0)
+    return p
+
+
+def add_lights(p) -> None:
+    p.add_light(pv.Light(light_type="headlight", intensity=0.75))
+    key = pv.Light(position=(0.6, 0.8, 1.0), light_type="camera light", intensity=0.45)
+    p.add_light(key)
+
+
+def surface(points: np.ndarray, faces: np.ndarray) -> pv.PolyData:
+    """A PolyData of ``points`` [V, 3] with triangle ``faces`` [F, 3] (points only when F == 0)."""
+    pts = np.array(points, dtype=np.float32, copy=True)
+    faces = np.asarray(faces)
+    if faces.size == 0:
+        return pv.PolyData(pts)
+    cells = np.hstack([np.full((len(faces), 1), 3, np.int64), faces.astype(np.int64)]).ravel()
+    return pv.PolyData(pts, cells)
+
+
+def is_points(faces) -> bool:
+    return faces is None or np.asarray(faces).size == 0

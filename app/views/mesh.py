@@ -1,0 +1,283 @@
+"""Mesh playback: the recording and the synthesis side by side, with the transport controls.
+
+One QtInteractor with two viewports sharing one camera (linked views).  The two meshes are built
+once per topology; every frame only writes ``mesh.points[:]`` (and the error scalars) and calls
+one ``render()``.  The synthetic face can be coloured by its per-vertex distance to the recording.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from PySide6.QtCore import Qt, Signal
+from PySide6.QtWidgets import (QCheckBox, QComboBox, QHBoxLayout, QLabel, QSlider, QStyle, QToolButton, QVBoxLayout,
+                               QWidget)
+
+from vsynth.views_data import vertex_error
+
+from ._vtk import GHOST_COLOUR, REAL_COLOUR, SYNTH_COLOUR, is_points, make_interactor, surface
+
+__all__ = ["MeshView", "TransportBar", "MeshPair"]
+
+SPEEDS = (0.25, 0.5, 1.0, 1.5, 2.0)
+
+
+class TransportBar(QWidget):
+    """Play/pause, scrub slider, time, loop and speed for the session's clock."""
+
+    def __init__(self, session, clock, parent=None):
+        super().__init__(parent)
+        self.session, self.clock = session, clock
+        lay = QHBoxLayout(self)
+        lay.setContentsMargins(4, 2, 4, 2)
+        self.play_button = QToolButton()
+        self.play_button.setToolTip("Play / pause (Space)")
+        self.play_button.clicked.connect(clock.toggle)
+        self.slider = QSlider(Qt.Horizontal)
+        self.slider.setRange(0, 0)
+        self.slider.setToolTip("Scrub (Left/Right: one frame)")
+        self.slider.valueChanged.connect(self._scrubbed)
+        self.time_label = QLabel("–")
+        self.time_label.setMinimumWidth(170)
+        self.loop_box = QCheckBox("loop")
+        self.loop_box.toggled.connect(clock.set_loop)
+        self.speed_box = QComboBox()
+        for s in SPEEDS:
+            self.speed_box.addItem(f"{s:g}×", s)
+        self.speed_box.setCurrentIndex(SPEEDS.index(1.0))
+        self.speed_box.setToolTip("Playback speed")
+        self.speed_box.currentIndexChanged.connect(lambda i: clock.set_speed(self.speed_box.itemData(i)))
+        for w in (self.play_button, self.slider, self.time_label, self.loop_box, self.speed_box):
+            lay.addWidget(w)
+        lay.setStretch(1, 1)
+        session.events.time.connect(self._on_time)
+        session.events.utterance.connect(self._on_utterance)
+        session.events.playing.connect(self._on_playing)
+        self._on_playing(False)
+        self._on_utterance(session.utterance)
+
+    def _on_playing(self, playing: bool) -> None:
+        icon = QStyle.SP_MediaPause if playing else QStyle.SP_MediaPlay
+        self.play_button.setIcon(self.style().standardIcon(icon))
+
+    def _on_utterance(self, u) -> None:
+        self.slider.blockSignals(True)
+        self.slider.setRange(0, max((u.n_frames - 1) if u is not None else 0, 0))
+        self.slider.blockSignals(False)
+        self.setEnabled(u is not None)
+        self._on_time(self.session.time)
+
+    def _on_time(self, t: float) -> None:
+        u = self.session.utterance
+        if u is None:
+            self.time_label.setText("–")
+            return
+        f = u.frame_at(t)
+        if self.slider.value() != f:
+            self.slider.blockSignals(True)
+            self.slider.setValue(f)
+            self.slider.blockSignals(False)
+        self.time_label.setText(f"{t:6.2f} / {u.duration:.2f} s   frame {f + 1}/{u.n_frames}")
+
+    def _scrubbed(self, f: int) -> None:
+        self.clock.pause()
+        self.session.seek_frame(f)
+
+
+class MeshPair(QWidget):
+    """Two faces in one render window: recording (left) and synthesis (right), one shared camera."""
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        lay = QVBoxLayout(self)
+        lay.setContentsMargins(0, 0, 0, 0)
+        self.plotter = make_interactor(self, shape=(1, 2))
+        lay.addWidget(self.plotter)
+        self.meshes: list = [None, None]
+        self.actors: list = [None, None]
+        self._topology = None
+        self._bars: list = [None, None]
+        self.error_visible = False
+        self.renders = 0
+        self.plotter.link_views()
+
+    def build(self, points: np.ndarray, faces: np.ndarray) -> bool:
+        """(Re)build both meshes if the topology changed; returns True when it did."""
+        faces = np.asarray(faces)
+        key = (len(points), faces.shape, hash(faces.tobytes()[:4096]))
+        if key == self._topology:
+            return False
+        self._topology = key
+        p = self.plotter
+        for k in range(2):
+            p.subplot(0, k)
+            if self.actors[k] is not None:
+                p.remove_actor(self.actors[k], render=False)
+            mesh = surface(points, faces)
+            mesh.point_data["error"] = np.zeros(len(points), np.float32)
+            kw = dict(style="points", point_size=6, render_points_as_spheres=True) if is_points(faces) else {}
+            actor = p.add_mesh(mesh, scalars="error", clim=(0.0, 3.0), cmap="inferno", show_scalar_bar=False,
+                               color=REAL_COLOUR if k == 0 else SYNTH_COLOUR, name=f"face{k}", render=False,
+                               specular=0.25, specular_power=20, **kw)
+            actor.mapper.scalar_visibility = False
+            self.meshes[k], self.actors[k] = mesh, actor
+        p.subplot(0, 1)
+        bar = p.add_scalar_bar("error (mm)", mapper=self.actors[1].mapper, vertical=True, n_labels=4, fmt="%.1f",
+                               position_x=0.86, position_y=0.2, height=0.6, width=0.06, title_font_size=11,
+                               label_font_size=10)
+        bar.SetVisibility(self.error_visible)
+        self._bars[1] = bar
+        p.subplot(0, 0)
+        p.view_xy()
+        p.reset_camera()
+        p.camera.zoom(1.25)
+        return True
+
+    def set_labels(self, left: str, right: str) -> None:
+        p = self.plotter
+        for k, text in enumerate((left, right)):
+            p.subplot(0, k)
+            p.add_text(text, position="upper_left", font_size=9, color="#c8ccd4", name=f"label{k}", render=False)
+        p.subplot(0, 0)
+
+    def set_points(self, k: int, points, *, ghost: bool = False) -> None:
+        m = self.meshes[k]
+        if m is None:
+            return
+        m.points[:] = points
+        prop = self.actors[k].prop
+        want = GHOST_COLOUR if ghost else (REAL_COLOUR if k == 0 else SYNTH_COLOUR)
+        prop.color = want
+
+    def set_error(self, err: np.ndarray | None, clim: float | None = None) -> None:
+        """Colour the synthetic face by ``err`` per vertex (None: plain colour)."""
+        a = self.actors[1]
+        if a is None:
+            return
+        show = err is not None
+        if show:
+            self.meshes[1].point_data["error"][:] = err
+            if clim is not None:
+                a.mapper.scalar_range = (0.0, float(clim))
+        a.mapper.scalar_visibility = show
+        if self._bars[1] is not None:
+            self._bars[1].SetVisibility(show)
+
+    def render(self) -> None:
+        self.renders += 1
+        self.plotter.render()
+
+    def close_plotter(self) -> None:
+        self.plotter.close()
+
+
+class MeshView(QWidget):
+    """The mesh playback panel: :class:`MeshPair` + :class:`TransportBar` + error colouring."""
+
+    frame_shown = Signal(int)
+
+    def __init__(self, session, clock, parent=None):
+        super().__init__(parent)
+        self.session, self.clock = session, clock
+        lay = QVBoxLayout(self)
+        lay.setContentsMargins(0, 0, 0, 0)
+        lay.setSpacing(0)
+        self.pair = MeshPair(self)
+        self.transport = TransportBar(session, clock, self)
+        self.error_box = QCheckBox("error colours")
+        self.error_box.setToolTip("Colour the synthetic face by its distance to the recording (mm)")
+        self.error_box.toggled.connect(self._on_error_toggled)
+        self.transport.layout().addWidget(self.error_box)
+        lay.addWidget(self.pair, 1)
+        lay.addWidget(self.transport)
+        self._frame = -1
+        self._clim = 3.0
+        session.events.utterance.connect(self._on_utterance)
+        session.events.time.connect(self._on_time)
+        session.events.mean_shape.connect(self._on_mean_shape)
+        self._on_utterance(session.utterance)
+
+    @property
+    def plotter(self):
+        return self.pair.plotter
+
+    def close_plotters(self) -> None:
+        self.pair.close_plotter()
+
+    def _ghost(self):
+        s = self.session
+        if s.mean_shape is not None:
+            return s.mean_shape
+        u = s.utterance
+        if u is not None:
+            arr = u.real if u.real is not None else u.synth
+            if arr is not None:
+                return np.asarray(arr[0])
+        return None
+
+    def _on_mean_shape(self, _m) -> None:
+        if self.session.utterance is None:
+            self._on_utterance(None)
+
+    def _on_utterance(self, u) -> None:
+        self._frame = -1
+        if u is None:
+            ghost = self._ghost()
+            if ghost is not None and self.session.corpus is not None:
+                self.pair.build(ghost, self.session.corpus.faces)
+                self.pair.set_points(0, ghost)
+                self.pair.set_points(1, ghost, ghost=True)
+                self.pair.set_labels("mean face", "no synthesis yet")
+                self.pair.set_error(None)
+                self.pair.render()
+            return
+        first = u.real if u.real is not None else u.synth
+        if first is None:
+            return
+        self.pair.build(np.asarray(first[0]), u.faces)
+        left = "recording" if u.kind == "sentence" else ("ground truth" if u.real is not None else "no recording")
+        right = "synthesis" if u.synth is not None else "no synthesis (Synthesis ▸ Synthesise this sentence)"
+        self.pair.set_labels(left, right)
+        self._clim = self._error_clim(u)
+        self.error_box.setEnabled(u.real is not None and u.synth is not None)
+        self._show(u.frame_at(self.session.time), force=True)
+
+    @staticmethod
+    def _error_clim(u) -> float:
+        if u.real is None or u.synth is None:
+            return 3.0
+        idx = np.linspace(0, u.n_frames - 1, min(u.n_frames, 12)).astype(int)
+        d = np.linalg.norm(np.asarray(u.real[idx], np.float32) - np.asarray(u.synth[idx], np.float32), axis=2)
+        return float(max(np.percentile(d, 98), 0.1))
+
+    def _on_time(self, t: float) -> None:
+        u = self.session.utterance
+        if u is not None:
+            self._show(u.frame_at(t))
+
+    def _on_error_toggled(self, _on: bool) -> None:
+        self._show(self._frame, force=True)
+
+    def _show(self, f: int, force: bool = False) -> None:
+        u = self.session.utterance
+        if u is None or (f == self._frame and not force) or f < 0:
+            return
+        self._frame = f
+        ghost = None
+        if u.real is not None:
+            self.pair.set_points(0, u.real[f])
+        else:
+            ghost = self._ghost()
+            if ghost is not None:
+                self.pair.set_points(0, ghost, ghost=True)
+        if u.synth is not None:
+            self.pair.set_points(1, u.synth[f])
+        else:
+            ghost = ghost if ghost is not None else self._ghost()
+            if ghost is not None:
+                self.pair.set_points(1, ghost, ghost=True)
+        if self.error_box.isChecked() and u.real is not None and u.synth is not None:
+            self.pair.set_error(vertex_error(u.real[f], u.synth[f]), self._clim)
+        else:
+            self.pair.set_error(None)
+        self.pair.render()
+        self.frame_shown.emit(f)

@@ -1,0 +1,314 @@
+"""Timeline (pyqtgraph): waveform, MFCC image, phones, selected units, states, one playhead.
+
+Everything is drawn once per utterance (the MFCC image with ``ImageItem.setImage`` + ``setRect``
+in seconds, phones and units as one ``BarGraphItem`` each, the state track as a one-row image);
+per frame only the ``InfiniteLine`` playheads move.  All rows share the x axis (seconds): wheel
+zooms, drag pans, a click seeks (and on the phone/unit/state rows also selects).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pyqtgraph as pg
+from PySide6.QtCore import QRectF, Qt
+from PySide6.QtWidgets import QVBoxLayout, QWidget
+
+from vsynth.phones import PHONES, phone_class
+from vsynth.views_data import runs
+
+__all__ = ["TimelineView", "state_colours", "phone_brush"]
+
+ROWS = ("wave", "MFCC", "phones", "units", "states")
+_STRETCH = {"wave": 3, "MFCC": 3, "phones": 2, "units": 2, "states": 2}
+PLAYHEAD_PEN = pg.mkPen("#ffcc33", width=2)
+_KIND_COLOURS = {"vowel": (214, 120, 90), "consonant": (90, 140, 200), "silence": (90, 90, 90)}
+
+
+def state_colours(n: int) -> np.ndarray:
+    """A categorical palette of ``n`` RGBA colours (uint8), neighbours well apart."""
+    golden = 0.618033988749895
+    h = (np.arange(n) * golden) % 1.0
+    s = 0.55 + 0.35 * ((np.arange(n) * 7) % 3) / 2
+    v = 0.80 + 0.15 * ((np.arange(n) * 5) % 2)
+    i = np.floor(h * 6).astype(int)
+    f = h * 6 - i
+    p, q, t = v * (1 - s), v * (1 - f * s), v * (1 - (1 - f) * s)
+    rgb = np.choose(i[:, None] % 6, [np.stack(x, 1) for x in ((v, t, p), (q, v, p), (p, v, t), (p, q, v),
+                                                                (t, p, v), (v, p, q))])
+    out = np.empty((n, 4), np.uint8)
+    out[:, :3] = np.round(rgb * 255)
+    out[:, 3] = 255
+    return out
+
+
+def phone_brush(label: str):
+    try:
+        kind = phone_class(label).kind
+    except Exception:
+        kind = "silence"
+    return pg.mkBrush(*_KIND_COLOURS.get(kind, (120, 120, 120)))
+
+
+def _sentence_colour(i: int):
+    c = state_colours(max(i + 1, 1))[i]
+    return pg.mkBrush(int(c[0]), int(c[1]), int(c[2]), 200)
+
+
+class TimelineView(QWidget):
+    """The timeline panel over ``session``."""
+
+    def __init__(self, session, parent=None):
+        super().__init__(parent)
+        self.session = session
+        lay = QVBoxLayout(self)
+        lay.setContentsMargins(0, 0, 0, 0)
+        self.glw = pg.GraphicsLayoutWidget()
+        self.glw.setBackground("#1e2127")
+        lay.addWidget(self.glw)
+        self.plots: dict[str, pg.PlotItem] = {}
+        self.playheads: dict[str, pg.InfiniteLine] = {}
+        for r, name in enumerate(ROWS):
+            p = self.glw.addPlot(row=r, col=0)
+            p.setMenuEnabled(False)
+            p.hideButtons()
+            p.setMouseEnabled(x=True, y=False)
+            ax = p.getAxis("left")
+            ax.setWidth(58)
+            p.setLabel("left", name)
+            if name != "wave":
+                ax.setTicks([[]])
+            if name != "states":
+                p.getAxis("bottom").setStyle(showValues=False)
+                p.getAxis("bottom").setHeight(2)
+            else:
+                p.setLabel("bottom", "time (s)")
+            p.vb.setDefaultPadding(0.0)
+            line = pg.InfiniteLine(0.0, angle=90, pen=PLAYHEAD_PEN, movable=False)
+            line.setZValue(100)
+            p.addItem(line, ignoreBounds=True)
+            self.plots[name], self.playheads[name] = p, line
+            self.glw.ci.layout.setRowStretchFactor(r, _STRETCH[name])
+            if r:
+                p.setXLink(self.plots[ROWS[0]])
+        for name in ("phones", "units", "states"):
+            self.plots[name].setYRange(0, 1, padding=0.02)
+        self.wave = pg.PlotDataItem(pen=pg.mkPen("#7fb7e0", width=1))
+        self.wave.setDownsampling(auto=True, method="peak")
+        self.wave.setClipToView(True)
+        self.plots["wave"].addItem(self.wave)
+        self.mfcc = pg.ImageItem()
+        self.mfcc.setColorMap(pg.colormap.get("viridis"))
+        self.plots["MFCC"].addItem(self.mfcc)
+        self.phone_bars = pg.BarGraphItem(x0=[], x1=[], y0=[], y1=[], pen=pg.mkPen("#1e2127"))
+        self.plots["phones"].addItem(self.phone_bars)
+        self.unit_bars = pg.BarGraphItem(x0=[], x1=[], y0=[], y1=[], pen=pg.mkPen("#1e2127"))
+        self.plots["units"].addItem(self.unit_bars)
+        self.state_image = pg.ImageItem()
+        self.plots["states"].addItem(self.state_image)
+        self.state_sel = pg.BarGraphItem(x0=[], x1=[], y0=[], y1=[], pen=pg.mkPen("w", width=2), brush=None)
+        self.state_sel.setZValue(50)
+        self.plots["states"].addItem(self.state_sel)
+        self.regions = {}
+        for name in ("wave", "phones", "units"):
+            reg = pg.LinearRegionItem((0, 0), movable=False, brush=pg.mkBrush(255, 255, 255, 45),
+                                      pen=pg.mkPen(255, 255, 255, 120))
+            reg.setZValue(40)
+            reg.hide()
+            self.plots[name].addItem(reg, ignoreBounds=True)
+            self.regions[name] = reg
+        self.labels: dict[str, list] = {"phones": [], "units": [], "states": []}
+        self._label_spans: dict[str, np.ndarray] = {k: np.zeros((0, 2)) for k in self.labels}
+        self._duration = 0.0
+        self.plots["wave"].vb.sigXRangeChanged.connect(self._update_label_visibility)
+        self.glw.scene().sigMouseClicked.connect(self._clicked)
+        session.events.utterance.connect(self._on_utterance)
+        session.events.time.connect(self._on_time)
+        session.events.selected_phone.connect(self._on_selected_phone)
+        session.events.selected_state.connect(self._on_selected_state)
+        self._on_utterance(session.utterance)
+
+    # ---- building (once per utterance) -------------------------------------------------
+    def _clear_labels(self, name: str) -> None:
+        for item in self.labels[name]:
+            self.plots[name].removeItem(item)
+        self.labels[name] = []
+        self._label_spans[name] = np.zeros((0, 2))
+
+    def _add_labels(self, name: str, spans, texts, y: float = 0.5, colour="#f0f0f0") -> None:
+        self._clear_labels(name)
+        items = []
+        for (a, b), txt in zip(spans, texts):
+            ti = pg.TextItem(txt, color=colour, anchor=(0.5, 0.5))
+            ti.setPos((a + b) / 2, y if np.isscalar(y) else y)
+            self.plots[name].addItem(ti, ignoreBounds=True)
+            items.append(ti)
+        self.labels[name] = items
+        self._label_spans[name] = np.asarray(spans, float).reshape(-1, 2)
+
+    def _on_utterance(self, u) -> None:
+        for name in self.labels:
+            self._clear_labels(name)
+        for reg in self.regions.values():
+            reg.hide()
+        if u is None:
+            self.wave.setData([], [])
+            self.mfcc.clear()
+            self.state_image.clear()
+            self.phone_bars.setOpts(x0=[], x1=[], y0=[], y1=[])
+            self.unit_bars.setOpts(x0=[], x1=[], y0=[], y1=[])
+            self.state_sel.setOpts(x0=[], x1=[], y0=[], y1=[])
+            self._duration = 0.0
+            return
+        dur = u.duration
+        self._duration = dur
+        y = np.asarray(u.audio, np.float32)
+        t = np.arange(len(y), dtype=np.float64) / u.sr
+        self.wave.setData(t, y)
+        peak = float(np.abs(y).max()) if len(y) else 1.0
+        self.plots["wave"].setYRange(-peak, peak, padding=0.05)
+        if u.mfcc is not None and len(u.mfcc):
+            m = np.asarray(u.mfcc, np.float32)
+            self.mfcc.setImage(m, autoLevels=False, levels=(-2.5, 2.5))
+            self.mfcc.setRect(QRectF(0.0, 0.0, len(m) / u.fps, m.shape[1]))
+            self.plots["MFCC"].setYRange(0, m.shape[1], padding=0)
+        else:
+            self.mfcc.clear()
+        seg = u.segments
+        if seg is not None and len(seg):
+            self.phone_bars.setOpts(x0=seg.starts, x1=seg.ends, y0=np.zeros(len(seg)), y1=np.ones(len(seg)),
+                                    brushes=[phone_brush(lab) for lab in seg.labels], pen=pg.mkPen("#1e2127"))
+            self._add_labels("phones", np.stack([seg.starts, seg.ends], 1), list(seg.labels))
+        else:
+            self.phone_bars.setOpts(x0=[], x1=[], y0=[], y1=[])
+        if u.units:
+            x0 = np.array([s.start / u.fps for s in u.units])
+            x1 = np.array([s.stop / u.fps for s in u.units])
+            lane = np.arange(len(u.units)) % 2
+            y0, y1 = np.where(lane, 0.0, 0.5), np.where(lane, 0.5, 1.0)
+            pens = [pg.mkPen("#ff5555", width=2) if s.forced else pg.mkPen("#1e2127") for s in u.units]
+            self.unit_bars.setOpts(x0=x0, x1=x1, y0=y0, y1=y1, brushes=[_sentence_colour(s.sentence) for s in u.units],
+                                   pens=pens)
+            self._clear_labels("units")
+            items = []
+            for s, a, b, lo, hi in zip(u.units, x0, x1, y0, y1):
+                ti = pg.TextItem(s.sentence_id, color="#101010", anchor=(0.5, 0.5))
+                ti.setPos((a + b) / 2, (lo + hi) / 2)
+                ti.setToolTip(f"{s.phone}: unit {s.unit} from sentence {s.sentence_id}")
+                self.plots["units"].addItem(ti, ignoreBounds=True)
+                items.append(ti)
+            self.labels["units"] = items
+            self._label_spans["units"] = np.stack([x0, x1], 1)
+        else:
+            self.unit_bars.setOpts(x0=[], x1=[], y0=[], y1=[])
+        if u.states is not None and len(u.states):
+            st = np.asarray(u.states, np.int64)
+            n = int(self.session.model.states.n_states) if self.session.model is not None else int(st.max()) + 1
+            lut = state_colours(max(n, int(st.max()) + 1))
+            self.state_image.setImage(lut[st][:, None, :], autoLevels=False)
+            self.state_image.setRect(QRectF(0.0, 0.0, len(st) / u.fps, 1.0))
+            a, b, v = runs(st)
+            self._add_labels("states", np.stack([a / u.fps, b / u.fps], 1), [str(int(x)) for x in v], colour="#101010")
+        else:
+            self.state_image.clear()
+        for p in self.plots.values():
+            p.vb.setLimits(xMin=0.0, xMax=max(dur, 1e-3), minXRange=min(0.05, dur))
+        self.plots["wave"].setXRange(0.0, max(dur, 1e-3), padding=0)
+        self._on_selected_phone(self.session.selected_phone)
+        self._on_selected_state(self.session.selected_state)
+        self._on_time(self.session.time)
+        self._update_label_visibility()
+
+    # ---- per frame ---------------------------------------------------------------------
+    def _on_time(self, t: float) -> None:
+        for line in self.playheads.values():
+            line.setValue(t)
+        if self.session.playing:
+            lo, hi = self.plots["wave"].vb.viewRange()[0]
+            if t > hi or t < lo:  # page the view along with the playhead
+                w = hi - lo
+                a = min(max(t - 0.1 * w, 0.0), max(self._duration - w, 0.0))
+                self.plots["wave"].setXRange(a, a + w, padding=0)
+
+    # ---- selection ---------------------------------------------------------------------
+    def _on_selected_phone(self, k: int) -> None:
+        u = self.session.utterance
+        ok = u is not None and u.segments is not None and 0 <= k < len(u.segments)
+        for name, reg in self.regions.items():
+            if not ok:
+                reg.hide()
+                continue
+            a, b = float(u.segments.starts[k]), float(u.segments.ends[k])
+            if name == "units":
+                span = next((s for s in u.units if s.segment == k), None)
+                if span is not None:
+                    a, b = span.start / u.fps, span.stop / u.fps
+            reg.setRegion((a, b))
+            reg.show()
+
+    def _on_selected_state(self, s: int) -> None:
+        u = self.session.utterance
+        if u is None or u.states is None or s < 0:
+            self.state_sel.setOpts(x0=[], x1=[], y0=[], y1=[])
+            return
+        a, b, v = runs(np.asarray(u.states))
+        keep = v == s
+        self.state_sel.setOpts(x0=a[keep] / u.fps, x1=b[keep] / u.fps, y0=np.zeros(keep.sum()),
+                               y1=np.ones(keep.sum()), brush=None, pen=pg.mkPen("w", width=2))
+
+    def _update_label_visibility(self, *_args) -> None:
+        vb = self.plots["wave"].vb
+        lo, hi = vb.viewRange()[0]
+        width_px = max(vb.width(), 1.0)
+        px_per_s = width_px / max(hi - lo, 1e-9)
+        for name, items in self.labels.items():
+            spans = self._label_spans[name]
+            if not len(items):
+                continue
+            need = 9.0 if name == "phones" else 26.0
+            visible = (spans[:, 1] - spans[:, 0]) * px_per_s > need
+            visible &= (spans[:, 1] > lo) & (spans[:, 0] < hi)
+            for item, vis in zip(items, visible):
+                if item.isVisible() != vis:
+                    item.setVisible(bool(vis))
+
+    def resizeEvent(self, ev) -> None:
+        super().resizeEvent(ev)
+        self._update_label_visibility()
+
+    # ---- clicks ------------------------------------------------------------------------
+    def row_at(self, scene_pos) -> str | None:
+        for name, p in self.plots.items():
+            if p.vb.sceneBoundingRect().contains(scene_pos):
+                return name
+        return None
+
+    def _clicked(self, ev) -> None:
+        if ev.button() != Qt.LeftButton:
+            return
+        pos = ev.scenePos()
+        name = self.row_at(pos)
+        if name is None:
+            return
+        pt = self.plots[name].vb.mapSceneToView(pos)
+        self.click(name, pt.x(), pt.y())
+        ev.accept()
+
+    def click(self, row: str, t: float, y: float = 0.5) -> None:
+        """What a click at time ``t`` on ``row`` does (also used by tests)."""
+        s = self.session
+        u = s.utterance
+        if u is None:
+            return
+        t = float(min(max(t, 0.0), u.duration))
+        if row == "phones":
+            s.select_phone(u.segment_at(t), seek=False)
+        elif row == "units" and u.units:
+            f = u.frame_at(t)
+            lane_top = y >= 0.5
+            hits = [sp for i, sp in enumerate(u.units) if sp.start <= f < sp.stop and (i % 2 == 0) == lane_top]
+            hits = hits or [sp for sp in u.units if sp.start <= f < sp.stop]
+            if hits:
+                s.select_phone(hits[0].segment, seek=False)
+        elif row == "states" and u.states is not None:
+            s.select_state(int(u.states[u.frame_at(t)]))
+        s.seek(t)

@@ -1,0 +1,267 @@
+"""Run :mod:`vsynth.jobs` generators in worker threads, with progress and cancel.
+
+A job is a generator yielding :class:`vsynth.jobs.Progress` and returning its result.  It runs in
+a superqt ``GeneratorWorker`` (a ``QThreadPool`` thread); ``worker.quit()`` asks it to stop, which
+takes effect at the job's next yield: the worker then *closes* the job generator in its own thread,
+so the job's cleanup (``finally`` blocks removing partial files) runs before ``finished`` is
+emitted.  Results, progress and errors arrive in the GUI thread through the worker's Qt signals.
+
+:class:`JobRunner` adds the user-facing part: a progress dialog (or a compact progress bar in the
+status bar for background jobs) with a Cancel button, and a one-line error dialog for failures
+(``str`` of the :class:`vsynth.errors.VSynthError`; never a traceback).
+"""
+
+from __future__ import annotations
+
+import logging
+import traceback
+from typing import Any, Callable
+
+from PySide6.QtCore import QObject, Qt, QThreadPool, Signal
+from PySide6.QtWidgets import QHBoxLayout, QLabel, QProgressBar, QProgressDialog, QToolButton, QWidget
+from superqt.utils import GeneratorWorker
+
+from vsynth.errors import VSynthError
+from vsynth.jobs import Progress
+
+__all__ = ["JobWorker", "JobError", "JobRunner", "as_job", "error_message"]
+
+log = logging.getLogger("vsynth.app")
+
+
+class JobError(Exception):
+    """An unexpected (non-VSynthError) failure inside a job, wrapped so the worker reports it."""
+
+
+def error_message(exc: BaseException) -> str:
+    """The one line shown to the user for ``exc``."""
+    if isinstance(exc, VSynthError):
+        return str(exc)
+    if isinstance(exc, JobError) and exc.__cause__ is not None:
+        exc = exc.__cause__
+    if isinstance(exc, MemoryError):
+        return "out of memory"
+    if isinstance(exc, OSError):
+        return f"{exc.strerror or exc}" + (f": {exc.filename}" if getattr(exc, "filename", None) else "")
+    return f"unexpected error ({type(exc).__name__}: {exc})"
+
+
+def _drive(job):
+    """Wrap a job so a RuntimeError inside it is reported as an error (superqt treats RuntimeError
+    from a generator as 'worker deleted' and would swallow it)."""
+    try:
+        return (yield from job)
+    except GeneratorExit:
+        raise
+    except RuntimeError as exc:
+        raise JobError(str(exc)) from exc
+
+
+def as_job(fn: Callable, *args, message: str = "", **kwargs):
+    """A plain function as a one-step job (so it can run in a worker like any other)."""
+    yield Progress("start", 0.0, message)
+    return fn(*args, **kwargs)
+
+
+class JobWorker(GeneratorWorker):
+    """A GeneratorWorker that closes its job when it is asked to quit (cleanup runs in the worker)."""
+
+    def __init__(self, job, name: str = "job"):
+        super().__init__(_drive, job)
+        self.name = name
+        self.cancelled = False
+        self.error: BaseException | None = None
+        self.result: Any = None
+        self.done = False
+        self.last_progress: Progress | None = None
+
+    def work(self):
+        try:
+            return super().work()
+        finally:
+            if self.abort_requested:
+                self.cancelled = True
+                try:
+                    self._gen.close()
+                except Exception:  # cleanup failures must not hide the cancel
+                    log.exception("error while closing a cancelled job")
+
+
+class _StatusProgress(QWidget):
+    """Compact progress bar + cancel button for the status bar."""
+
+    def __init__(self, text: str, parent=None):
+        super().__init__(parent)
+        lay = QHBoxLayout(self)
+        lay.setContentsMargins(0, 0, 0, 0)
+        self.label = QLabel(text)
+        self.bar = QProgressBar()
+        self.bar.setRange(0, 1000)
+        self.bar.setMaximumWidth(160)
+        self.bar.setMaximumHeight(16)
+        self.cancel = QToolButton()
+        self.cancel.setText("✕")
+        self.cancel.setToolTip("Cancel")
+        lay.addWidget(self.label)
+        lay.addWidget(self.bar)
+        lay.addWidget(self.cancel)
+
+
+class JobRunner(QObject):
+    """Starts jobs in workers and shows their progress; keeps the workers alive while they run.
+
+    Parameters
+    ----------
+    parent : QWidget
+        Owner of the progress dialogs.
+    error_handler : callable(title, message)
+        Shows a failure to the user.
+    status_bar : QStatusBar, optional
+        Where background jobs show their progress.
+    """
+
+    job_finished = Signal(str)  # name
+
+    def __init__(self, parent: QWidget, error_handler: Callable[[str, str], None], status_bar=None):
+        super().__init__(parent)
+        self._parent = parent
+        self._error = error_handler
+        self._status = status_bar
+        self.active: list[JobWorker] = []
+        self.history: list[JobWorker] = []
+        pool = QThreadPool.globalInstance()
+        pool.setMaxThreadCount(max(pool.maxThreadCount(), 6))
+
+    def run(self, job, *, name: str, title: str, on_result: Callable[[Any], None] | None = None,
+            on_error: Callable[[BaseException], None] | None = None, on_cancel: Callable[[], None] | None = None,
+            dialog: bool = True, on_progress: Callable[[Progress], None] | None = None) -> JobWorker:
+        """Run ``job`` (a generator) in a worker thread.
+
+        ``on_result`` gets the job's return value in the GUI thread.  With ``dialog`` a modeless
+        progress dialog with Cancel appears (after 300 ms); otherwise a bar in the status bar.
+        Errors go to ``on_error`` or the error dialog; a cancel calls ``on_cancel``.
+        """
+        worker = JobWorker(job, name)
+        ui = self._make_ui(worker, title, dialog)
+
+        def progress(p):
+            if not isinstance(p, Progress):
+                return
+            worker.last_progress = p
+            if ui is not None:
+                _set_progress(ui, p)
+            if on_progress is not None:
+                on_progress(p)
+
+        def returned(value):
+            worker.result = value
+            if on_result is not None:
+                try:
+                    on_result(value)
+                except VSynthError as exc:
+                    self._error(title, str(exc))
+                except Exception as exc:  # a view failing on a result must not kill the app
+                    log.error("handling the result of %s failed:\n%s", name, traceback.format_exc())
+                    self._error(title, error_message(exc))
+
+        def errored(exc):
+            worker.error = exc
+            if not isinstance(exc, VSynthError):
+                log.error("job %s failed:\n%s", name, "".join(traceback.format_exception(exc)))
+            if on_error is not None:
+                on_error(exc)
+            else:
+                self._error(title, error_message(exc))
+
+        def finished():
+            worker.done = True
+            _close_ui(ui, self._status)
+            if worker in self.active:
+                self.active.remove(worker)
+            if worker.cancelled and on_cancel is not None:
+                on_cancel()
+            self.job_finished.emit(name)
+
+        worker.yielded.connect(progress)
+        worker.returned.connect(returned)
+        worker.errored.connect(errored)
+        worker.finished.connect(finished)
+        self.active.append(worker)
+        self.history = (self.history + [worker])[-50:]
+        worker.start()
+        return worker
+
+    def _make_ui(self, worker: JobWorker, title: str, dialog: bool):
+        if dialog:
+            dlg = QProgressDialog(title, "Cancel", 0, 1000, self._parent)
+            dlg.setWindowTitle(title)
+            dlg.setWindowModality(Qt.NonModal)
+            dlg.setMinimumDuration(300)
+            dlg.setAutoClose(False)
+            dlg.setAutoReset(False)
+            dlg.setMinimumWidth(420)
+            dlg.setValue(0)
+            dlg.canceled.connect(worker.quit)
+            worker.ui = dlg
+            return dlg
+        if self._status is None:
+            return None
+        w = _StatusProgress(title)
+        w.cancel.clicked.connect(worker.quit)
+        self._status.addPermanentWidget(w)
+        worker.ui = w
+        return w
+
+    def cancel(self, name: str | None = None) -> None:
+        for w in list(self.active):
+            if name is None or w.name == name:
+                w.quit()
+
+    def is_running(self, name: str) -> bool:
+        return any(w.name == name for w in self.active)
+
+    def worker(self, name: str) -> JobWorker | None:
+        for w in reversed(self.active):
+            if w.name == name:
+                return w
+        return None
+
+    def wait_all(self, timeout_ms: int = 30000) -> bool:
+        """Cancel nothing; wait (processing events) until every worker finished."""
+        from PySide6.QtCore import QCoreApplication, QElapsedTimer
+
+        t = QElapsedTimer()
+        t.start()
+        while self.active and t.elapsed() < timeout_ms:
+            QCoreApplication.processEvents()
+            QThreadPool.globalInstance().waitForDone(10)
+        QCoreApplication.processEvents()
+        return not self.active
+
+
+def _set_progress(ui, p: Progress) -> None:
+    value = int(round(1000 * min(max(p.fraction, 0.0), 1.0)))
+    if isinstance(ui, QProgressDialog):
+        if not ui.wasCanceled():
+            ui.setLabelText(_elide(p.message or p.step))
+            ui.setValue(value)
+    else:
+        ui.bar.setValue(value)
+        ui.bar.setToolTip(p.message)
+
+
+def _close_ui(ui, status) -> None:
+    if ui is None:
+        return
+    if isinstance(ui, QProgressDialog):
+        ui.reset()
+        ui.hide()
+        ui.deleteLater()
+    else:
+        if status is not None:
+            status.removeWidget(ui)
+        ui.deleteLater()
+
+
+def _elide(text: str, n: int = 80) -> str:
+    return text if len(text) <= n else text[: n - 1] + "…"

@@ -1,0 +1,153 @@
+"""The virtual speaker: physics of the generated motion, determinism, phone coverage."""
+
+from collections import defaultdict
+
+import numpy as np
+import pytest
+
+from vsynth.pca import ShapePCA
+from vsynth.phones import PHONES
+from vsynth.speaker.generate import espeak_segments, face_model, load_sentences, rearticulate, speak, speak_many
+
+
+@pytest.fixture(scope="module")
+def spoken():
+    texts = [s.text for s in load_sentences("train")[:40]]
+    return speak_many(texts, rngs=[np.random.default_rng(i) for i in range(len(texts))])
+
+
+def _at_centres(spoken, fn):
+    out = defaultdict(list)
+    for sp in spoken:
+        values = fn(sp)
+        for a, b, lab in sp.segments:
+            out[lab].append(values[min(int(round((a + b) / 2 * 60)), len(values) - 1)])
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def test_lips_close_at_bilabials_and_open_wide_for_aa(spoken):
+    gap = _at_centres(spoken, lambda sp: face_model().lip_gap(sp.frames))
+    bilabial = np.concatenate([gap[p] for p in ("p", "b", "m")])
+    assert len(bilabial) > 100
+    assert np.mean(bilabial < 0.3) >= 0.97          # closed (mm, measurement noise ~0.03 mm)
+    vowels = np.concatenate([gap[v] for v in ("ax", "ih", "iy", "eh", "uw")])
+    assert np.median(gap["aa"]) > 1.4 * np.median(vowels)
+    assert np.median(gap["aa"]) > 8.0
+
+
+def test_rounded_vowels_protrude_and_labiodentals_tuck(spoken):
+    fm = face_model()
+    up, lo = fm.n_angles // 4, 3 * fm.n_angles // 4
+    prot = _at_centres(spoken, lambda sp: sp.frames[:, [up, lo], 2].mean(1))
+    spread = np.concatenate([prot["iy"], prot["ih"]])
+    assert np.median(np.concatenate([prot["uw"], prot["w"]])) > np.median(spread) + 2.5
+    lower_z = _at_centres(spoken, lambda sp: sp.frames[:, lo, 2])
+    lower_y = _at_centres(spoken, lambda sp: fm.lip_gap(sp.frames))
+    fv_z = np.concatenate([lower_z["f"], lower_z["v"]])
+    other = np.concatenate([lower_z[p] for p in ("t", "d", "s", "n")])
+    assert np.median(fv_z) < np.median(other) - 2.0   # lower lip pulled back under the upper teeth
+    assert np.median(np.concatenate([lower_y["f"], lower_y["v"]])) < np.median(
+        np.concatenate([lower_y[p] for p in ("t", "d", "s", "n")]))
+
+
+def test_motion_is_smooth(spoken):
+    for sp in spoken:
+        v = np.diff(sp.articulation, axis=0) * 60.0            # per second
+        acc = np.diff(v, axis=0) * 60.0
+        jaw_speed = np.abs(v[:, 0])
+        assert jaw_speed.max() < 150.0                          # deg/s: physiological range
+        assert np.abs(acc[:, 0]).max() < 6000.0
+        # most energy of the jaw trajectory lies below 8 Hz
+        spec = np.abs(np.fft.rfft(sp.articulation[:, 0] - sp.articulation[:, 0].mean())) ** 2
+        freqs = np.fft.rfftfreq(len(sp.articulation), 1 / 60)
+        assert spec[freqs < 8].sum() / spec.sum() > 0.97
+
+
+def test_opening_and_closing_differ(spoken):
+    v = np.concatenate([np.diff(sp.articulation[:, 0]) * 60 for sp in spoken])
+    # closing movements are stiffer than opening ones: the jaw covers the same distance in
+    # fewer frames, at a higher mean speed
+    assert (v < 0).sum() < 0.97 * (v > 0).sum()
+    assert np.mean(-v[v < 0]) > 1.03 * np.mean(v[v > 0])
+
+
+def test_first_shape_component_is_jaw_opening(spoken):
+    frames = np.concatenate([sp.frames for sp in spoken])
+    jaw = np.concatenate([sp.articulation[:, 0] for sp in spoken])
+    rnd = np.concatenate([sp.articulation[:, 3] for sp in spoken])
+    pca = ShapePCA(30).fit(frames)
+    z = pca.transform(frames)
+    assert abs(np.corrcoef(z[:, 0], jaw)[0, 1]) > 0.9
+    assert abs(np.corrcoef(z[:, 1], rnd)[0, 1]) > 0.8     # second: rounding / protrusion, as in the paper
+    cum = np.cumsum(pca.explained_variance_ratio_)
+    assert 0.90 < cum[9] < 0.99 and cum[29] > 0.99           # a realistic scree, not 7 exact dimensions
+
+
+def test_faster_speech_undershoots(spoken):
+    slow = speak("Bob hopes to buy a boat.", rng=np.random.default_rng(5),
+                 voice={"voice": "en", "rate": 120, "pitch": 50, "range": 50}, variation=0.0)
+    fast = speak("Bob hopes to buy a boat.", rng=np.random.default_rng(5),
+                 voice={"voice": "en", "rate": 320, "pitch": 50, "range": 50}, variation=0.0)
+    assert np.ptp(fast.articulation[:, 0]) < 0.9 * np.ptp(slow.articulation[:, 0])
+
+
+def test_deterministic_for_a_seed_and_varied_across_takes():
+    from vsynth.speaker.espeak import synthesize
+
+    a = speak("A purple plum fell.", rng=np.random.default_rng(3))
+    synthesize("Something else first, to change eSpeak NG's internal state.")
+    b = speak("A purple plum fell.", rng=np.random.default_rng(3))
+    assert np.array_equal(a.frames, b.frames) and np.array_equal(a.audio, b.audio)
+    c = rearticulate(a, rng=np.random.default_rng(4))
+    assert c.frames.shape == a.frames.shape and not np.allclose(c.frames, a.frames)
+    assert np.array_equal(c.audio, a.audio) and c.segments == a.segments
+
+
+def test_zero_length_events_are_split_and_pauses_become_silence():
+    onsets = np.array([0, 1000, 1000, 1000, 4000, 4000, 6000])
+    names = ["", "p", "ˈɑː", "t", "s", "", ""]
+    seg, stress = espeak_segments(onsets, names, 8000, 16000)
+    assert np.all(seg.durations > 0)
+    assert seg.labels[:4] == ("sil", "p", "aa", "t")
+    assert np.allclose(seg.starts[1:4], [1000 / 16000, 2000 / 16000, 3000 / 16000])
+    assert stress[2] == 1 and seg.labels[-1] == "sil" and seg.ends[-1] == 0.5
+
+
+def test_training_sentences_cover_every_phone():
+    from vsynth.align import text_phones
+
+    seen = {"sil"}
+    for s in load_sentences("train"):
+        for _, phones in text_phones(s.text):
+            seen.update(phones)
+    assert set(PHONES) <= seen, sorted(set(PHONES) - seen)
+
+
+def test_heldout_split_is_fixed_and_disjoint():
+    train = {s.text for s in load_sentences("train")}
+    held = [s for s in load_sentences("heldout")]
+    assert len(train) + len(held) >= 150 and len(held) >= 20
+    assert not train & {s.text for s in held}
+
+
+def test_small_corpus_is_a_valid_corpus(small_corpus):
+    c = small_corpus
+    assert c.n_sentences == 24 and c.fps == 60
+    assert 4000 < c.n_vertices < 4600
+    assert all(s.split == "train" for s in c.sentences)
+    assert "lip" in c.regions and c.jaw_extremes() is not None
+    art = c.extra("articulation")
+    assert art.shape == (c.n_frames, 7)
+
+
+def test_corpus_generation_is_deterministic(tmp_path, small_corpus):
+    from vsynth.corpus import load_corpus
+    from vsynth.jobs import run
+    from vsynth.speaker.generate import generate_corpus
+
+    a = load_corpus(run(generate_corpus(tmp_path / "a", seed=0, n_sentences=4)))
+    b = load_corpus(run(generate_corpus(tmp_path / "b", seed=1, n_sentences=4)))
+    assert a.fingerprint != b.fingerprint
+    # the first sentences of the session's 24-sentence corpus (same seed) are byte-identical
+    assert np.array_equal(np.asarray(a.frames), np.asarray(small_corpus.frames[: a.n_frames]))
+    assert a.segments == small_corpus.segments[:4]

@@ -1,0 +1,212 @@
+"""Import one subject of VOCASET (see docs/importing.md).
+
+The layout, as distributed::
+
+    vocaset/
+      data_verts.npy          float [N, 5023, 3]: every registered FLAME mesh of every subject, 60 fps
+      raw_audio_fixed.pkl     {subject: {sequence: {"audio": int16 array, "sample_rate": 22000}}}
+      subj_seq_to_idx.pkl     {subject: {sequence: {frame_index: row of data_verts}}}
+      templates.pkl           {subject: [5023, 3] neutral mesh}        (checked when present)
+      FLAME_sample.ply | template.ply | template.obj   a FLAME mesh: its faces   (optional)
+
+Pickles can run arbitrary code when loaded, so they are read only with ``trust_pickle=True``
+(``--trust-pickle``), and even then through an unpickler that accepts nothing but numpy arrays,
+numbers, strings and containers.  The pickles of the original release were written by
+Python 2, so they are read with ``encoding="latin1"``.
+
+Phone labels come from ``--labels`` (a folder of alignment files named ``<sequence>.<ext>`` or
+``<subject>_<sequence>.<ext>``), or, when only texts are given (``texts.csv`` / ``sentences.txt``
+in the source folder mapping sequence -> text), from the forced aligner
+(``vsynth.align.align_text``).
+"""
+
+from __future__ import annotations
+
+import pickle
+from pathlib import Path
+
+import numpy as np
+
+from ...errors import CorpusError, ParameterError
+from .common import (LABEL_SUFFIXES, SentenceData, check_duration, find_by_stem, natural_key, positive_fps,
+                     provenance, read_texts, sentence_segments, stream_corpus)
+from .meshio import read_mesh
+from .regions import mesh_regions, parse_landmarks, read_lip_index
+
+__all__ = ["import_vocaset", "load_trusted_pickle", "VOCASET_FPS", "PICKLES"]
+
+VOCASET_FPS = 60.0
+PICKLES = ("raw_audio_fixed.pkl", "subj_seq_to_idx.pkl", "templates.pkl")
+_FACE_FILES = ("FLAME_sample.ply", "template.ply", "template.obj", "FLAME_sample.obj")
+
+_ALLOWED = {
+    ("numpy.core.multiarray", "_reconstruct"), ("numpy._core.multiarray", "_reconstruct"),
+    ("numpy.core.multiarray", "scalar"), ("numpy._core.multiarray", "scalar"),
+    ("numpy", "ndarray"), ("numpy", "dtype"), ("numpy.core.numeric", "_frombuffer"),
+    ("numpy._core.numeric", "_frombuffer"), ("collections", "OrderedDict"), ("collections", "defaultdict"),
+    ("builtins", "dict"), ("builtins", "list"), ("builtins", "tuple"), ("builtins", "set"),
+    ("builtins", "frozenset"), ("builtins", "int"), ("builtins", "float"), ("builtins", "complex"),
+    ("builtins", "str"), ("builtins", "bytes"), ("builtins", "bytearray"), ("builtins", "bool"),
+    ("__builtin__", "dict"), ("__builtin__", "list"), ("__builtin__", "set"), ("copy_reg", "_reconstructor"),
+    ("copyreg", "_reconstructor"), ("__builtin__", "object"), ("builtins", "object"), ("_codecs", "encode"),
+}
+
+
+class _DataUnpickler(pickle.Unpickler):
+    def find_class(self, module, name):
+        if (module, name) in _ALLOWED:
+            return super().find_class(module, name)
+        raise pickle.UnpicklingError(f"refers to {module}.{name}, which is not plain data")
+
+
+def load_trusted_pickle(path: Path, *, trust: bool):
+    """Unpickle a VOCASET part: only with ``trust``; only numpy arrays, numbers and containers."""
+    path = Path(path)
+    if not path.is_file():
+        raise CorpusError("missing VOCASET file", path=path)
+    if not trust:
+        raise CorpusError("this VOCASET part is a Python pickle, and unpickling a file can run any code in it; "
+                          "vsynth loads it only when you trust the file: pass --trust-pickle "
+                          "(trust_pickle=True)", path=path)
+    try:
+        with open(path, "rb") as f:
+            return _DataUnpickler(f, encoding="latin1").load()
+    except pickle.UnpicklingError as exc:
+        raise CorpusError(f"not a VOCASET data pickle: {exc}", path=path) from None
+    except (EOFError, ValueError, TypeError, AttributeError, ImportError, IndexError, KeyError, OSError) as exc:
+        raise CorpusError(f"cannot unpickle the file ({type(exc).__name__}: {exc})", path=path) from None
+
+
+def _subject_table(table, subject: str, path: Path):
+    if not isinstance(table, dict):
+        raise CorpusError(f"expected a dict of subjects, got {type(table).__name__}", path=path)
+    if subject not in table:
+        known = ", ".join(sorted(map(str, table)))
+        raise CorpusError(f"subject {subject!r} is not in the file (subjects: {known})", path=path)
+    return table[subject]
+
+
+def _audio(entry, where: str, path: Path) -> tuple[np.ndarray, int]:
+    if not isinstance(entry, dict) or "audio" not in entry or "sample_rate" not in entry:
+        raise CorpusError(f"{where}: expected {{'audio': array, 'sample_rate': int}}", path=path)
+    y = np.asarray(entry["audio"])
+    if y.ndim == 2:
+        y = y.mean(axis=1) if y.shape[1] <= 8 else y.mean(axis=0)
+    if y.dtype.kind in "iu":
+        y = y.astype(np.float32) / float(np.iinfo(y.dtype).max + 1)
+    from ...audio import check_audio
+
+    sr = int(entry["sample_rate"])
+    return check_audio(y.astype(np.float32), sr, path=f"{path} [{where}]"), sr
+
+
+def _faces(src: Path, n_vertices: int):
+    for name in _FACE_FILES:
+        p = src / name
+        if p.is_file():
+            verts, faces = read_mesh(p)
+            if len(verts) != n_vertices:
+                raise CorpusError(f"this mesh has {len(verts)} vertices but data_verts.npy has {n_vertices}: "
+                                  "not the FLAME topology of the data", path=p)
+            return faces, p
+    return None, None
+
+
+def import_vocaset(source, output, *, subject=None, trust_pickle=False, fps=None, labels=None, lip_index=None,
+                   landmarks=None, licence=None, force=False, **_ignored):
+    """Import one VOCASET subject (checks now, returns the job: yields Progress, returns the path)."""
+    src = Path(source)
+    if not subject:
+        raise ParameterError("VOCASET holds several subjects: name one with --subject "
+                             "(e.g. FaceTalk_170725_00137_TA)", path=src)
+    fps = VOCASET_FPS if fps is None else positive_fps(fps)
+    vpath = src / "data_verts.npy"
+    if not vpath.is_file():
+        raise CorpusError("missing VOCASET file data_verts.npy", path=src)
+    for name in PICKLES[:2]:
+        if not (src / name).is_file():
+            raise CorpusError(f"missing VOCASET file {name}", path=src)
+    labels_dir = None if labels is None else Path(labels)
+    if labels_dir is not None and not labels_dir.is_dir():
+        raise CorpusError("the --labels folder does not exist", path=labels_dir)
+    if landmarks is not None:
+        parse_landmarks(landmarks)
+    try:
+        verts = np.load(vpath, mmap_mode="r", allow_pickle=False)
+    except (ValueError, OSError) as exc:
+        raise CorpusError(f"not a readable numeric .npy array ({exc})", path=vpath) from None
+    if verts.ndim != 3 or verts.shape[2] != 3:
+        raise CorpusError(f"data_verts.npy has shape {verts.shape}; expected [N, vertices, 3]", path=vpath)
+    n_vertices = int(verts.shape[1])
+
+    index_path = src / "subj_seq_to_idx.pkl"
+    seqs = _subject_table(load_trusted_pickle(index_path, trust=trust_pickle), subject, index_path)
+    audio_path = src / "raw_audio_fixed.pkl"
+    audio_table = _subject_table(load_trusted_pickle(audio_path, trust=trust_pickle), subject, audio_path)
+    tpath = src / "templates.pkl"
+    if tpath.is_file():
+        tmpl = np.asarray(_subject_table(load_trusted_pickle(tpath, trust=trust_pickle), subject, tpath))
+        if tmpl.shape != (n_vertices, 3):
+            raise CorpusError(f"the template of {subject!r} has shape {tmpl.shape}; data_verts.npy has "
+                              f"{n_vertices} vertices", path=tpath)
+    if lip_index is not None:
+        read_lip_index(lip_index, n_vertices)
+    faces, fpath = _faces(src, n_vertices)
+    texts = read_texts(src)
+    names = sorted(map(str, seqs), key=natural_key)
+    if not names:
+        raise CorpusError(f"subject {subject!r} has no sequences", path=index_path)
+
+    def label_file(seq: str):
+        dirs = [labels_dir] if labels_dir is not None else [src / "labels", src / "alignments", src]
+        for stem in (seq, f"{subject}_{seq}", f"{subject}/{seq}"):
+            p = find_by_stem(stem, dirs, LABEL_SUFFIXES)
+            if p is not None:
+                return p
+        return None
+
+    def sentences():
+        for seq in names:
+            where = f"{index_path} [{subject}/{seq}]"
+            frame_rows = seqs[seq]
+            if not isinstance(frame_rows, dict) or not frame_rows:
+                raise CorpusError(f"sequence {seq!r}: expected a non-empty {{frame_index: row}} dict", path=index_path)
+            order = sorted(frame_rows)
+            missing = sorted(set(range(order[0], order[-1] + 1)) - set(order))
+            if missing:
+                raise CorpusError(f"sequence {seq!r} of {subject!r}: frame {missing[0]} is missing "
+                                  f"({len(missing)} missing in all)", path=index_path)
+            rows = np.asarray([frame_rows[k] for k in order], dtype=np.int64)
+            if rows.min() < 0 or rows.max() >= len(verts):
+                raise CorpusError(f"sequence {seq!r} of {subject!r} refers to row {int(rows.max())} of "
+                                  f"data_verts.npy, which has {len(verts)} rows", path=index_path)
+            if np.all(np.diff(rows) == 1):
+                frames = np.asarray(verts[rows[0]:rows[-1] + 1], dtype=np.float32)
+            else:
+                frames = np.asarray(verts[rows], dtype=np.float32)
+            ok = np.isfinite(frames).all(axis=2)
+            if not ok.all():
+                f, v = np.argwhere(~ok)[0]
+                raise CorpusError(f"sequence {seq!r} of {subject!r}: frame {int(f)} (data_verts row {int(rows[f])}) "
+                                  f"holds a NaN or infinite vertex (vertex {int(v)})", path=vpath)
+            if seq not in audio_table:
+                raise CorpusError(f"sequence {seq!r} of {subject!r} has no audio", path=audio_path)
+            audio, sr = _audio(audio_table[seq], f"{subject}/{seq}", audio_path)
+            check_duration(len(frames), fps, len(audio) / sr, sentence=seq, path=where, audio_path=audio_path)
+            info = texts.get(seq) or texts.get(f"{subject}_{seq}") or {}
+            segs = sentence_segments(seq, audio, sr, label_path=label_file(seq), text=info.get("text"), where=where)
+            yield SentenceData(seq, info.get("text", ""), frames, audio, sr, segs, info.get("split", "train"), where)
+
+    opts = {"subject": subject, "fps": fps, "labels": labels, "lip_index": lip_index, "landmarks": landmarks,
+            "trust_pickle": bool(trust_pickle)}
+    prov = provenance("vocaset", src, opts)
+    prov["subject"] = subject
+    if fpath is not None:
+        prov["faces_from"] = fpath.name
+    speaker = {"name": subject, "capture": "VOCASET (FLAME registrations, 60 fps)"}
+
+    def regions(mean):
+        return mesh_regions(mean, lip_index=lip_index, landmarks=landmarks)
+
+    return stream_corpus(output, sentences(), total=len(names), fps=fps, provenance=prov, licence=licence,
+                         speaker=speaker, name=f"VOCASET {subject}", force=force, faces=faces, regions=regions)

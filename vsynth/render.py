@@ -1,0 +1,523 @@
+"""Offscreen rendering of results to frames and to MP4 with the audio muxed in (paper §5).
+
+One :class:`MeshRenderer` (a ``pyvista.Plotter(off_screen=True)``) is built per video and the
+mesh points are updated in place for every frame, so the cost per frame is one render and one
+read-back.  Views: the synthetic sequence alone, or a *real* sequence (the result's ground
+truth or any given [L, V, 3] array) beside it, with the phone under the playhead burnt in.
+
+Video is written by the ffmpeg binary shipped with ``imageio-ffmpeg``: raw RGB frames are piped
+in, H.264 (``libx264``, ``yuv420p``, even frame sizes) comes out, and the audio (written to a
+temporary WAV) is encoded as AAC in the same pass.  Everything goes to a temporary file beside
+the target that is renamed into place at the end; closing the job generator (cancel) or any
+error removes it.
+
+Meshes are shown in the y-up, z-towards-the-viewer convention of the virtual speaker (and of
+VOCASET/FLAME); pass ``view_up``/``view_dir`` for other captures.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+import wave
+from pathlib import Path
+from typing import Iterable, Iterator
+
+import numpy as np
+
+from .errors import ParameterError, VSynthError
+from .jobs import Job, Progress, run
+
+__all__ = ["MeshRenderer", "frame_labels", "render_frames", "render_video_job", "render_video", "write_mp4_job",
+           "probe_video", "vertex_colors", "regions_for", "SKIN", "LIP", "TEETH"]
+
+SKIN = (0.86, 0.66, 0.56)
+LIP = (0.72, 0.36, 0.38)
+TEETH = (0.95, 0.93, 0.86)
+MOUTH = (0.16, 0.05, 0.06)
+BACKGROUND = (0.16, 0.17, 0.20)
+
+
+def _prepare_vtk() -> None:
+    if sys.platform.startswith("linux"):
+        os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
+
+
+def _even(n: int) -> int:
+    return int(n) + (int(n) % 2)
+
+
+def _check_size(size) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in size)
+    except (TypeError, ValueError):
+        raise ParameterError(f"size={size!r} must be (width, height)") from None
+    if not (16 <= w <= 8192 and 16 <= h <= 8192):
+        raise ParameterError(f"size={size!r} must be between 16 and 8192 pixels a side")
+    return _even(w), _even(h)
+
+
+# ----------------------------------------------------------------------------- helpers
+def frame_labels(segments, n_frames: int, fps: float) -> list[str]:
+    """The segment label at every frame time ``i / fps`` ('' where no segment covers it)."""
+    t = np.arange(n_frames) / float(fps)
+    starts, ends = np.asarray(segments.starts), np.asarray(segments.ends)
+    idx = np.searchsorted(starts, t, side="right") - 1
+    out = []
+    for i, ti in zip(idx, t):
+        out.append(segments.labels[i] if 0 <= i < len(starts) and ti < ends[i] + 1e-9 else "")
+    return out
+
+
+def regions_for(n_vertices: int, model=None) -> dict | None:
+    """Vertex regions for meshes of ``n_vertices``: the model's, else the virtual speaker's if it
+    has that many vertices, else None."""
+    if model is not None and getattr(model, "regions", None):
+        return dict(model.regions)
+    from .speaker.generate import face_model
+
+    face = face_model()
+    return face.regions() if n_vertices == face.n_vertices else None
+
+
+def vertex_colors(n_vertices: int, regions: dict | None = None) -> np.ndarray:
+    """RGB per vertex [shape=(V, 3)], float: skin, with the ``lip`` region in lip colour (a smooth
+    fall-off on the virtual speaker's mesh)."""
+    col = np.tile(np.asarray(SKIN, np.float32), (n_vertices, 1))
+    from .speaker.generate import face_model
+
+    face = face_model()
+    if n_vertices == face.n_vertices and regions is not None and "inner_contour" in regions:
+        w = np.clip(1.25 * np.exp(-(face.s / 0.13) ** 4), 0, 1).astype(np.float32)[:, None]
+        return col * (1 - w) + np.asarray(LIP, np.float32) * w
+    if regions and len(regions.get("lip", [])):
+        col[np.asarray(regions["lip"], np.int64)] = LIP
+    return col
+
+
+class _Normals:
+    """Vertex normals of a fixed triangulation, by a sparse vertex-face incidence product."""
+
+    def __init__(self, faces: np.ndarray, n_vertices: int):
+        from scipy.sparse import csr_matrix
+
+        self.faces = np.asarray(faces, np.int64)
+        F = len(self.faces)
+        rows = self.faces.ravel()
+        cols = np.repeat(np.arange(F), 3)
+        self.inc = csr_matrix((np.ones(3 * F, np.float32), (rows, cols)), shape=(n_vertices, F))
+
+    def __call__(self, v: np.ndarray) -> np.ndarray:
+        a, b, c = (v[self.faces[:, i]] for i in range(3))
+        fn = np.cross(b - a, c - a)  # area-weighted
+        n = self.inc @ fn
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+        return n.astype(np.float32)
+
+
+def _polydata(points: np.ndarray, faces: np.ndarray):
+    import pyvista as pv
+
+    f = np.asarray(faces, np.int64)
+    cells = np.hstack([np.full((len(f), 1), 3, np.int64), f]).ravel()
+    return pv.PolyData(np.array(points, dtype=np.float32, copy=True), cells)
+
+
+class MeshRenderer:
+    """An offscreen renderer for one or more mesh views side by side (built once, reused).
+
+    Parameters
+    ----------
+    faces : np.ndarray [shape=(F, 3)]
+    n_vertices : int
+    size : (int, int)
+        Width and height of *one* view in pixels (made even); the image is ``n_views`` wide.
+    n_views : int
+    titles : list of str, optional
+        A caption per view ("real", "synthetic").
+    extent : np.ndarray [shape=(n, 3)], optional
+        Points the camera must frame (e.g. all frames' bounds); default: set by the first frame.
+    colors : np.ndarray [shape=(V, 3)], optional
+        RGB per vertex in [0, 1] (default: plain skin).
+    teeth_faces : np.ndarray [shape=(m, 3)], optional
+        Triangles of a teeth mesh drawn in every view (its vertices given to :meth:`render`).
+    view_up, view_dir : 3-vectors
+        Camera up and the direction from the face towards the camera.
+    label_size : int, optional
+        Font size of the burnt-in label (default scales with the height).
+    """
+
+    def __init__(self, faces, n_vertices: int, *, size=(640, 480), n_views: int = 1, titles=None, extent=None,
+                 colors=None, teeth_faces=None, view_up=(0.0, 1.0, 0.0), view_dir=(0.0, 0.0, 1.0),
+                 label_size: int | None = None, background=BACKGROUND, mouth_backdrop: np.ndarray | None = None):
+        _prepare_vtk()
+        import pyvista as pv
+
+        self.w, self.h = _check_size(size)
+        self.n_views = int(n_views)
+        self.faces = np.asarray(faces, np.int32)
+        self.n_vertices = int(n_vertices)
+        self._normals = _Normals(self.faces, self.n_vertices)
+        self.view_up = np.asarray(view_up, float)
+        self.view_dir = np.asarray(view_dir, float) / np.linalg.norm(view_dir)
+        self.plotter = pv.Plotter(off_screen=True, window_size=(self.w * self.n_views, self.h),
+                                  shape=(1, self.n_views), border=False)
+        self.plotter.set_background(background)
+        self.meshes, self.teeth_meshes, self.labels = [], [], []
+        rest = np.zeros((self.n_vertices, 3), np.float32)
+        fs = label_size or max(8, int(round(self.h / 26)))
+        for i in range(self.n_views):
+            self.plotter.subplot(0, i)
+            m = _polydata(rest, self.faces)
+            m.point_data["Normals"] = np.zeros((self.n_vertices, 3), np.float32)
+            m.point_data.active_normals_name = "Normals"
+            kw = dict(smooth_shading=False, specular=0.25, specular_power=20, diffuse=0.85, ambient=0.15)
+            if colors is not None:
+                m.point_data["rgb"] = (np.clip(np.asarray(colors, float), 0, 1) * 255).astype(np.uint8)
+                self.plotter.add_mesh(m, scalars="rgb", rgb=True, show_scalar_bar=False, **kw)
+            else:
+                self.plotter.add_mesh(m, color=SKIN, **kw)
+            self.meshes.append(m)
+            if teeth_faces is not None:
+                tf = np.asarray(teeth_faces, np.int32)
+                t = _polydata(np.zeros((int(tf.max()) + 1, 3), np.float32), tf)
+                self.plotter.add_mesh(t, color=TEETH, specular=0.4, ambient=0.25)
+                self.teeth_meshes.append(t)
+            if mouth_backdrop is not None:
+                self.plotter.add_mesh(_polydata(mouth_backdrop, [[0, 1, 2], [0, 2, 3]]), color=MOUTH, ambient=0.6,
+                                      lighting=True)
+            if titles:
+                self.plotter.add_text(str(titles[i]), position="upper_right", font_size=fs, color="white")
+            self.labels.append(self.plotter.add_text(" ", position="upper_left", font_size=fs, color="white"))
+        self._camera_set = False
+        if extent is not None:
+            self._set_camera(np.asarray(extent, float).reshape(-1, 3))
+
+    def _set_camera(self, pts: np.ndarray) -> None:
+        lo, hi = pts.min(0), pts.max(0)
+        centre = 0.5 * (lo + hi)
+        up = self.view_up / np.linalg.norm(self.view_up)
+        right = np.cross(up, self.view_dir)
+        rel = pts - centre
+        half_w = np.abs(rel @ right).max()
+        half_h = np.abs(rel @ up).max()
+        depth = np.abs(rel @ self.view_dir).max()
+        tan = np.tan(np.deg2rad(30.0) / 2)
+        aspect = self.w / self.h
+        dist = 1.12 * max(half_h / tan, half_w / (tan * aspect)) + depth
+        for i in range(self.n_views):
+            self.plotter.subplot(0, i)
+            cam = self.plotter.camera
+            cam.focal_point = tuple(centre)
+            cam.position = tuple(centre + dist * self.view_dir)
+            cam.up = tuple(up)
+            cam.view_angle = 30.0
+            self.plotter.renderer.ResetCameraClippingRange()
+            cam.clipping_range = (max(dist - 4 * depth - 200.0, 1.0), dist + 4 * depth + 200.0)
+        self._camera_set = True
+
+    def camera_matrix(self, view: int = 0) -> np.ndarray:
+        """The 4x4 world -> normalised-device matrix of ``view`` (for projecting points to pixels)."""
+        self.plotter.subplot(0, view)
+        cam = self.plotter.renderer.GetActiveCamera()
+        m = cam.GetCompositeProjectionTransformMatrix(self.w / self.h, -1, 1)
+        return np.array([[m.GetElement(i, j) for j in range(4)] for i in range(4)])
+
+    def project(self, points: np.ndarray, view: int = 0) -> np.ndarray:
+        """Pixel coordinates [shape=(n, 2)] (x right, y down, in one view's image) of 3-D points."""
+        M = self.camera_matrix(view)
+        p = np.c_[np.asarray(points, float), np.ones(len(points))] @ M.T
+        ndc = p[:, :2] / p[:, 3:4]
+        x = (ndc[:, 0] + 1) * 0.5 * self.w
+        y = (1 - (ndc[:, 1] + 1) * 0.5) * self.h
+        return np.stack([x, y], 1)
+
+    def render(self, views: list, *, label: str | None = None, teeth: list | None = None) -> np.ndarray:
+        """One image [shape=(h, w * n_views, 3)], uint8, of the given vertex arrays (one per view)."""
+        if len(views) != self.n_views:
+            raise ParameterError(f"{len(views)} vertex arrays for {self.n_views} views")
+        if not self._camera_set:
+            self._set_camera(np.concatenate([np.asarray(v, float) for v in views]))
+        for i, (m, v) in enumerate(zip(self.meshes, views)):
+            v = np.asarray(v, np.float32)
+            if v.shape != (self.n_vertices, 3):
+                raise ParameterError(f"vertices of shape {v.shape} for a mesh of {self.n_vertices}")
+            m.points[:] = v
+            m.GetPoints().Modified()
+            m.point_data["Normals"][:] = self._normals(v)
+            m.GetPointData().GetNormals().Modified()
+            if teeth is not None and self.teeth_meshes:
+                tv = np.asarray(teeth[i], np.float32)
+                self.teeth_meshes[i].points[:] = tv
+                self.teeth_meshes[i].GetPoints().Modified()
+            if label is not None:
+                self._set_text(self.labels[i], label if i == 0 else "")
+        self.plotter.render()
+        img = self.plotter.screenshot(return_img=True)
+        return np.ascontiguousarray(img[..., :3])
+
+    @staticmethod
+    def _set_text(actor, text: str) -> None:
+        text = text or " "
+        if hasattr(actor, "SetText") and actor.__class__.__name__ == "CornerAnnotation":
+            actor.SetText(2, text)
+        elif hasattr(actor, "SetInput"):
+            actor.SetInput(text)
+        else:  # pragma: no cover
+            actor.SetText(2, text)
+
+    def close(self) -> None:
+        try:
+            self.plotter.close()
+        except Exception:  # pragma: no cover - teardown of a half-built plotter
+            pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _mouth_backdrop(regions, ref: np.ndarray, view_dir) -> np.ndarray | None:
+    """A dark quad behind the mouth (the oral cavity seen through the lips)."""
+    if not regions or not len(regions.get("lip", [])):
+        return None
+    P = ref[np.asarray(regions["lip"], np.int64)].astype(float)
+    c = P.mean(0)
+    d = np.asarray(view_dir, float) / np.linalg.norm(view_dir)
+    up = np.array([0.0, 1.0, 0.0]) - d[1] * d
+    up /= np.linalg.norm(up)
+    right = np.cross(up, d)
+    hw = 0.9 * np.abs((P - c) @ right).max()
+    hh = 1.2 * np.abs((P - c) @ up).max() + 0.6 * hw
+    back = c - d * (0.9 * hw)
+    return np.array([back - hw * right - hh * up, back + hw * right - hh * up, back + hw * right + hh * up,
+                     back - hw * right + hh * up], np.float32)
+
+
+def _views_for(result, side_by_side: bool, real):
+    syn = np.asarray(result.meshes)
+    if not side_by_side and real is None:
+        return [syn], None
+    if real is None:
+        real = result.truth
+        if real is None:
+            raise VSynthError("the result has no ground truth to show beside it; give the real meshes "
+                              "(--real FILE.npy)")
+    real = np.asarray(real)
+    if real.ndim != 3 or real.shape[1:] != syn.shape[1:]:
+        raise VSynthError(f"real meshes of shape {real.shape} do not match the result's {syn.shape}")
+    return [real, syn], ["real", "synthetic"]
+
+
+def render_frames(result, *, size=(640, 480), side_by_side: bool = False, real=None, labels: bool = True,
+                  jaw=None, teeth: bool = False, model=None, colors=None) -> Iterator[np.ndarray]:
+    """Yield one RGB image [shape=(h, w * n_views, 3)], uint8, per frame of ``result``.
+
+    Parameters
+    ----------
+    result : vsynth.result.Result
+    size : (int, int)
+        One view's size; side by side doubles the width.
+    side_by_side : bool
+        Show the real sequence (``real``, else ``result.truth``) left of the synthetic one.
+    real : np.ndarray [shape=(L', V, 3)], optional
+        Real meshes; frames beyond its end repeat its last frame.
+    labels : bool
+        Burn in the phone label (and time) at each frame.
+    teeth : bool
+        Draw the lower teeth posed by the jaw fitted to every frame (``jaw``, default
+        :meth:`vsynth.jaw.JawModel.for_result`).
+    model : vsynth.model.Model, optional
+        Gives the regions (lip colour) and the jaw model for imported corpora.
+    """
+    views, titles = _views_for(result, side_by_side, real)
+    L = result.n_frames
+    V = result.meshes.shape[1]
+    regions = regions_for(V, model)
+    cols = vertex_colors(V, regions) if colors is None else colors
+    names = frame_labels(result.segments, L, result.fps) if labels else None
+    teeth_seq = None
+    if teeth:
+        from .jaw import JawModel
+
+        jaw = jaw or JawModel.for_result(result, model)
+        if jaw.teeth_geometry is not None:
+            teeth_seq = [jaw.teeth(jaw.fit(np.asarray(v[:L]))) for v in views]
+    sample = np.concatenate([np.asarray(v[:: max(1, len(v) // 50)], np.float32).reshape(-1, 3) for v in views])
+    ref = np.asarray(views[-1][0], np.float32)
+    backdrop = _mouth_backdrop(regions, ref, (0, 0, 1)) if teeth_seq is not None else None
+    renderer = MeshRenderer(result.faces, V, size=size, n_views=len(views), titles=titles, extent=sample,
+                            colors=cols, teeth_faces=None if teeth_seq is None else jaw.teeth_faces,
+                            mouth_backdrop=backdrop)
+    try:
+        for t in range(L):
+            vs = [v[min(t, len(v) - 1)] for v in views]
+            label = None
+            if names is not None:
+                label = f"{names[t] or '-'}   {t / result.fps:5.2f} s"
+            th = None if teeth_seq is None else [ts[min(t, len(ts) - 1)] for ts in teeth_seq]
+            yield renderer.render(vs, label=label, teeth=th)
+    finally:
+        renderer.close()
+
+
+# ----------------------------------------------------------------------------- video
+def _write_wav(path: Path, audio: np.ndarray, sr: int) -> None:
+    a = np.asarray(audio, np.float64).reshape(-1)
+    a = np.nan_to_num(a)
+    pcm = (np.clip(a, -1.0, 1.0) * 32767.0).round().astype("<i2")
+    with wave.open(str(path), "wb") as w:
+        w.setnchannels(1)
+        w.setsampwidth(2)
+        w.setframerate(int(sr))
+        w.writeframes(pcm.tobytes())
+
+
+def _tmp_for(path: Path) -> Path:
+    return path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix or '.mp4'}")
+
+
+def write_mp4_job(frames: Iterable[np.ndarray], n_frames: int, path, *, fps: float, audio=None, sr: int | None = None,
+                  force: bool = False, crf: int = 20, step: str = "render", message: str = "frame") -> Job[Path]:
+    """Encode ``frames`` (RGB uint8 images of one size) to an H.264 MP4 with optional audio (a job).
+
+    Frames go to a temporary file (and the audio to a temporary WAV) beside ``path``; the MP4 is
+    renamed into place when complete.  Closing the generator or an error removes both.
+    """
+    import imageio_ffmpeg
+
+    path = Path(path)
+    if path.exists() and not force:
+        raise VSynthError("already exists; pass force=True (--force) to overwrite it", path=path)
+    if not fps > 0:
+        raise ParameterError(f"fps={fps} must be positive")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _tmp_for(path)
+    wav = None
+    writer = None
+    ok = False
+    try:
+        if audio is not None and len(audio):
+            if not sr or sr <= 0:
+                raise ParameterError(f"sr={sr} must be positive")
+            wav = path.with_name(f".{path.stem}.tmp-{os.getpid()}.wav")
+            _write_wav(wav, audio, int(sr))
+        count = 0
+        for img in frames:
+            img = np.asarray(img)
+            if img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3:
+                raise VSynthError(f"frames must be RGB uint8 images; got {img.shape} {img.dtype}")
+            h, w = img.shape[:2]
+            if w % 2 or h % 2:  # H.264 yuv420p needs even sizes
+                img = np.pad(img, ((0, h % 2), (0, w % 2), (0, 0)), mode="edge")
+                h, w = img.shape[:2]
+            if writer is None:
+                size = (w, h)
+                writer = imageio_ffmpeg.write_frames(
+                    str(tmp), size, fps=float(fps), codec="libx264", pix_fmt_in="rgb24", pix_fmt_out="yuv420p",
+                    quality=None, macro_block_size=2, ffmpeg_log_level="error",
+                    output_params=["-crf", str(int(crf)), "-preset", "veryfast", "-movflags", "+faststart",
+                                   "-f", "mp4"] + (["-b:a", "128k"] if wav else []),
+                    audio_path=None if wav is None else str(wav), audio_codec=None if wav is None else "aac")
+                writer.send(None)
+            elif (w, h) != size:
+                raise VSynthError(f"frame {count} is {w}x{h}, the video {size[0]}x{size[1]}")
+            writer.send(np.ascontiguousarray(img))
+            count += 1
+            if count % 5 == 0 or count == n_frames:
+                yield Progress(step, min(count / max(n_frames, 1), 1.0) * 0.98, f"{message} {count}/{n_frames}")
+        if writer is None:
+            raise VSynthError("no frames to write")
+        writer.close()
+        writer = None
+        os.replace(tmp, path)
+        ok = True
+    finally:
+        if writer is not None:
+            try:
+                writer.close()
+            except Exception:  # pragma: no cover - ffmpeg already gone
+                pass
+        if wav is not None:
+            wav.unlink(missing_ok=True)
+        if not ok:
+            tmp.unlink(missing_ok=True)
+    yield Progress("done", 1.0, f"wrote {path}")
+    return path
+
+
+def render_video_job(result, path, *, size=(640, 480), side_by_side: bool = False, real=None, labels: bool = True,
+                     teeth: bool = False, jaw=None, model=None, audio: bool = True, force: bool = False,
+                     crf: int = 20) -> Job[Path]:
+    """Render ``result`` to an MP4 at its fps with its audio (a job yielding Progress; returns the path).
+
+    See :func:`render_frames` for the options; ``audio=False`` writes a silent video.
+    """
+    path = Path(path)
+    if path.exists() and not force:
+        raise VSynthError("already exists; pass force=True (--force) to overwrite it", path=path)
+    _check_size(size)
+    yield Progress("render", 0.0, "setting up the renderer")
+    frames = render_frames(result, size=size, side_by_side=side_by_side, real=real, labels=labels, teeth=teeth,
+                           jaw=jaw, model=model)
+    try:
+        return (yield from write_mp4_job(frames, result.n_frames, path, fps=result.fps,
+                                         audio=result.audio if audio else None, sr=result.sr, force=force,
+                                         crf=crf))
+    finally:
+        frames.close()
+
+
+def render_video(result, path, **kw) -> Path:
+    """:func:`render_video_job` run to completion."""
+    return run(render_video_job(result, path, **kw))
+
+
+# ----------------------------------------------------------------------------- probing
+_DUR = re.compile(r"Duration:\s*(\d+):(\d+):(\d+(?:\.\d+)?)")
+_VID = re.compile(r"Stream #\S+.*Video:\s*(\w+).*?,\s*(\d+)x(\d+)")
+_FPS = re.compile(r"(\d+(?:\.\d+)?)\s*fps")
+_AUD = re.compile(r"Stream #\S+.*Audio:\s*(\w+).*?(\d+)\s*Hz")
+
+
+def probe_video(path, *, decode_audio: bool = True) -> dict:
+    """Facts about a video file from the bundled ffmpeg.
+
+    Returns
+    -------
+    dict with ``n_frames`` (decoded), ``seconds`` (video), ``fps`` (stream rate), ``width``,
+    ``height``, ``video_codec``, ``pix_fmt``, ``has_audio``, ``audio_codec``, ``audio_sr`` and
+    ``audio_seconds`` (decoded sample count / rate; None without audio).
+    """
+    import imageio_ffmpeg
+
+    exe = imageio_ffmpeg.get_ffmpeg_exe()
+    path = str(path)
+    if not os.path.exists(path):
+        raise VSynthError("no such video", path=path)
+    info = subprocess.run([exe, "-hide_banner", "-i", path], capture_output=True, text=True).stderr
+    out: dict = {"has_audio": False, "audio_codec": None, "audio_sr": None, "audio_seconds": None}
+    m = _VID.search(info)
+    if not m:
+        raise VSynthError("no video stream", path=path)
+    out["video_codec"], out["width"], out["height"] = m.group(1), int(m.group(2)), int(m.group(3))
+    vline = next(line for line in info.splitlines() if "Video:" in line)
+    out["pix_fmt"] = "yuv420p" if "yuv420p" in vline else None
+    f = _FPS.search(vline)
+    out["fps"] = float(f.group(1)) if f else None
+    n, secs = imageio_ffmpeg.count_frames_and_secs(path)
+    out["n_frames"], out["seconds"] = int(n), float(secs)
+    a = _AUD.search(info)
+    if a:
+        out["has_audio"] = True
+        out["audio_codec"], out["audio_sr"] = a.group(1), int(a.group(2))
+        if decode_audio:
+            pcm = subprocess.run([exe, "-hide_banner", "-loglevel", "error", "-i", path, "-map", "0:a:0", "-f", "s16le",
+                                  "-acodec", "pcm_s16le", "-ac", "1", "-ar", str(out["audio_sr"]), "-"],
+                                 capture_output=True).stdout
+            out["audio_seconds"] = len(pcm) / 2 / out["audio_sr"]
+    return out
