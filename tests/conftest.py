@@ -43,12 +43,12 @@ def small_corpus(small_corpus_path):
     return load_corpus(small_corpus_path)
 
 
-SMALL_BUILD = dict(n_states=60, n_components=40, n_dims=10)
+SMALL_BUILD = dict(n_states=120, n_components=40, n_dims=10)
 
 
 @pytest.fixture(scope="session")
 def small_model(small_corpus):
-    """A model of ``small_corpus`` with 60 states and 40 shape components."""
+    """A model of ``small_corpus`` with 120 states and 40 shape components."""
     from vsynth.model import build
 
     return build(small_corpus, **SMALL_BUILD)

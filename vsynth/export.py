@@ -297,7 +297,8 @@ def _glb_bytes(doc: dict, blob: bytes) -> bytes:
 
 def export_gltf(result, path, *, n_modes: int = 20, jaw=None, scale: float | None = None, teeth: bool = True,
                 force: bool = False) -> Path:
-    """Write ``result`` as a glTF 2.0 binary (``.glb``) with animated morph-target weights.
+    """Write ``result`` as glTF 2.0 with animated morph-target weights: binary ``.glb`` (or, for a
+    ``.gltf`` suffix, JSON with the buffer embedded as a base64 data URI).
 
     Parameters
     ----------
@@ -313,7 +314,13 @@ def export_gltf(result, path, *, n_modes: int = 20, jaw=None, scale: float | Non
     path = Path(path)
     _refuse_existing(path, force)
     doc, blob = gltf_document(result, n_modes, jaw=jaw, scale=scale, teeth=teeth)
-    data = _glb_bytes(doc, blob)
+    if path.suffix.lower() == ".gltf":  # JSON glTF with the buffer embedded as a data URI
+        import base64
+
+        doc["buffers"][0]["uri"] = "data:application/octet-stream;base64," + base64.b64encode(blob).decode("ascii")
+        data = (json.dumps(doc, separators=(",", ":")) + "\n").encode("utf-8")
+    else:
+        data = _glb_bytes(doc, blob)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:

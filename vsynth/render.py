@@ -30,7 +30,7 @@ import numpy as np
 from .errors import ParameterError, VSynthError
 from .jobs import Job, Progress, run
 
-__all__ = ["MeshRenderer", "frame_labels", "render_frames", "render_video_job", "render_video", "write_mp4_job",
+__all__ = ["playback_result", "MeshRenderer", "frame_labels", "render_frames", "render_video_job", "render_video", "write_mp4_job",
            "probe_video", "vertex_colors", "regions_for", "SKIN", "LIP", "TEETH"]
 
 SKIN = (0.86, 0.66, 0.56)
@@ -60,6 +60,38 @@ def _check_size(size) -> tuple[int, int]:
 
 
 # ----------------------------------------------------------------------------- helpers
+def playback_result(frames, faces, *, fps: float, audio, sr: int, segments, n_components: int = 20,
+                    meta: dict | None = None):
+    """A :class:`~vsynth.result.Result` that plays recorded (or virtual-speaker) frames back.
+
+    The paper's "real data played back using the animation system": ``meshes`` (and ``truth``)
+    are the frames themselves; ``positions``/``basis`` are their shape PCA (``n_components``
+    modes fitted to these frames), so the glTF export has morph targets; the state path is all
+    zeros and there are no unit selections.
+    """
+    from .labels import Segments
+    from .pca import ShapePCA
+    from .result import Result, Trace
+
+    frames = np.asarray(frames, np.float32)
+    if frames.ndim != 3 or frames.shape[2] != 3 or len(frames) < 2:
+        raise VSynthError(f"frames must be [n >= 2, V, 3]; got {frames.shape}")
+    k = int(min(n_components, len(frames), frames.shape[1] * 3))
+    pca = ShapePCA(k, solver="full").fit(frames)
+    pos = pca.transform(frames)
+    L = len(frames)
+    if not isinstance(segments, Segments):
+        raise VSynthError("segments must be a vsynth.labels.Segments")
+    trace = Trace(selections=[], Sd=np.zeros((L, 0), np.float32), SD=np.zeros((L, 0), np.float32),
+                  state_path=np.zeros(L, np.int64), repairs=[], positions=pos,
+                  velocities=np.gradient(pos, axis=0).astype(np.float32) * np.float32(fps),
+                  manifold=np.zeros((L, 0), np.float32), mfcc=np.zeros((L, 0), np.float32))
+    return Result(meshes=frames, faces=np.asarray(faces, np.int32), fps=float(fps),
+                  audio=np.asarray(audio, np.float32), sr=int(sr), segments=segments, trace=trace,
+                  basis_mean=pca.mean_, basis=pca.components_, meta=dict(meta or {"source": "playback"}),
+                  truth=frames)
+
+
 def frame_labels(segments, n_frames: int, fps: float) -> list[str]:
     """The segment label at every frame time ``i / fps`` ('' where no segment covers it)."""
     t = np.arange(n_frames) / float(fps)

@@ -33,6 +33,9 @@ def corpus_summary(corpus, *, pca: bool = True) -> str:
     prov = m.get("provenance") or {}
     if prov:
         lines.append("provenance  " + ", ".join(f"{k}={v}" for k, v in prov.items() if not isinstance(v, (list, dict))))
+        opts = prov.get("options")
+        if isinstance(opts, dict) and opts:
+            lines.append("options     " + ", ".join(f"{k}={v}" for k, v in opts.items()))
     lines.append(f"licence     {m.get('licence') or '-'}")
     if corpus.regions:
         lines.append("regions     " + ", ".join(f"{k} ({len(v)})" for k, v in corpus.regions.items()))

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["dtw_cost", "dtw_path", "dtw_costs"]
+__all__ = ["dtw_cost", "dtw_path", "dtw_costs", "aligned_band"]
 
 
 @numba.njit(cache=True)
@@ -98,20 +98,46 @@ def dtw_cost(x: np.ndarray, y: np.ndarray) -> float:
                  / (len(x) + len(y)))
 
 
+@numba.njit(cache=True)
+def _backtrack(D, x, y):  # pragma: no cover - compiled
+    i, j = D.shape[0] - 1, D.shape[1] - 1
+    out = np.empty((D.shape[0] + D.shape[1], 2), np.int64)
+    n = 0
+    out[n, 0], out[n, 1] = i, j
+    n += 1
+    while i > 0 or j > 0:
+        s = 0.0
+        for k in range(x.shape[1]):
+            t = x[i, k] - y[j, k]
+            s += t * t
+        d = np.sqrt(s)
+        best, bi, bj = np.inf, i, j
+        if i > 0 and j > 0 and D[i - 1, j - 1] + d < best:  # the diagonal step costs 2d, the others d
+            best, bi, bj = D[i - 1, j - 1] + d, i - 1, j - 1
+        if i > 0 and D[i - 1, j] < best:
+            best, bi, bj = D[i - 1, j], i - 1, j
+        if j > 0 and D[i, j - 1] < best:
+            best, bi, bj = D[i, j - 1], i, j - 1
+        i, j = bi, bj
+        out[n, 0], out[n, 1] = i, j
+        n += 1
+    return out[:n][::-1].copy()
+
+
 def dtw_path(x: np.ndarray, y: np.ndarray) -> tuple[float, np.ndarray]:
     """Normalised cost and the optimal alignment path [shape=(p, 2)] of (i, j) pairs, from (0, 0)."""
-    D = _dtw_matrix(np.ascontiguousarray(x, np.float64), np.ascontiguousarray(y, np.float64))
-    i, j = D.shape[0] - 1, D.shape[1] - 1
-    path = [(i, j)]
-    while i > 0 or j > 0:
-        d = float(np.linalg.norm(np.asarray(x[i], float) - np.asarray(y[j], float)))
-        cands = []
-        if i > 0 and j > 0:
-            cands.append((D[i - 1, j - 1] + d, i - 1, j - 1))  # the diagonal step costs 2d, the others d
-        if i > 0:
-            cands.append((D[i - 1, j], i - 1, j))
-        if j > 0:
-            cands.append((D[i, j - 1], i, j - 1))
-        _, i, j = min(cands)
-        path.append((i, j))
-    return float(D[-1, -1] / (len(x) + len(y))), np.array(path[::-1], dtype=np.int64)
+    x = np.ascontiguousarray(x, np.float64)
+    y = np.ascontiguousarray(y, np.float64)
+    D = _dtw_matrix(x, y)
+    return float(D[-1, -1] / (len(x) + len(y))), _backtrack(D, x, y)
+
+
+def aligned_band(path: np.ndarray, n_rows: int, n_cols: int, tolerance: int) -> np.ndarray:
+    """Boolean mask [shape=(n_rows, n_cols)]: for each target row, the example columns the DTW
+    path aligns to it, widened by ``tolerance`` frames on either side."""
+    lo = np.full(n_rows, n_cols, np.int64)
+    hi = np.full(n_rows, -1, np.int64)
+    np.minimum.at(lo, path[:, 0], path[:, 1])
+    np.maximum.at(hi, path[:, 0], path[:, 1])
+    cols = np.arange(n_cols)[None, :]
+    return (cols >= (lo - tolerance)[:, None]) & (cols <= (hi + tolerance)[:, None])

@@ -53,9 +53,13 @@ class SynthesisConfig:
         Leading shape dimensions solved with their full joint covariance in MLPG.
     selection : {'dtw', 'duration'}
         Rank units by DTW on MFCCs (the method) or by duration similarity only (ablation).
-    relevance : {'units', 'all'}
-        Relevant examples: the selected units (the hybrid) or every corpus frame (the global
-        state-model baseline, no unit selection).
+    relevance : {'aligned', 'units', 'all'}
+        Relevant examples: ``aligned`` (default) - for each target frame, the frames of the
+        selected units that their DTW alignment maps to it, widened by ``align_tolerance``;
+        ``units`` - every frame of the selected units, whatever its position; ``all`` - every
+        corpus frame (the global state-model baseline, no unit selection).
+    align_tolerance : int
+        Frames either side of the DTW-aligned example frames that also count.
     """
 
     n_units: int = 3
@@ -65,7 +69,8 @@ class SynthesisConfig:
     max_repairs: int = 200
     coupled_dims: int = 30
     selection: str = "dtw"
-    relevance: str = "units"
+    relevance: str = "aligned"
+    align_tolerance: int = 2
 
     def __post_init__(self):
         if not 1 <= self.n_units <= 1000:
@@ -74,8 +79,10 @@ class SynthesisConfig:
             raise ParameterError(f"window={self.window} must be a positive odd number of frames")
         if self.selection not in ("dtw", "duration"):
             raise ParameterError(f"selection={self.selection!r} is not one of dtw, duration")
-        if self.relevance not in ("units", "all"):
-            raise ParameterError(f"relevance={self.relevance!r} is not one of units, all")
+        if self.relevance not in ("aligned", "units", "all"):
+            raise ParameterError(f"relevance={self.relevance!r} is not one of aligned, units, all")
+        if not 0 <= self.align_tolerance <= 50:
+            raise ParameterError(f"align_tolerance={self.align_tolerance} is outside the allowed range 0-50")
 
 
 def _cache(model, config: SynthesisConfig) -> dict:
@@ -169,20 +176,34 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments, *, conf
     N = model.states.n_states
     spans = [(s.start, s.stop) for s in selections]
 
-    def examples(sel: Selection) -> np.ndarray:
-        if config.relevance == "all":
-            return np.arange(model.n_frames)
+    from .select import aligned_band, dtw_path
+
+    band_cache: dict[tuple[int, int], np.ndarray] = {}
+
+    def block(i: int) -> np.ndarray:
+        """S^d rows of segment i from its relevant examples."""
+        sel = selections[i]
+        a, b = spans[i]
         used = sel.used
-        return np.concatenate([np.arange(units.start[u], units.stop[u]) for u in used])
+        ex = np.concatenate([np.arange(units.start[u], units.stop[u]) for u in used])
+        mask = None
+        if config.relevance == "aligned":
+            parts = []
+            for u in used:
+                key = (i, int(u))
+                if key not in band_cache:
+                    _, path = dtw_path(feats[a:b], model.mfcc[units.start[u]:units.stop[u]])
+                    band_cache[key] = aligned_band(path, b - a, int(units.stop[u] - units.start[u]),
+                                                   config.align_tolerance)
+                parts.append(band_cache[key])
+            mask = np.concatenate(parts, axis=1)
+        return segment_state_distances(U[a:b], V[ex], labels[ex], N, mask)
 
     if config.relevance == "all":
-        from .viterbi import segment_state_distances as ssd
-
-        Sd = ssd(U, V, labels, N)
+        Sd = segment_state_distances(U, V, labels, N)
         blocks = None
     else:
-        blocks = [segment_state_distances(U[a:b], V[ex], labels[ex], N)
-                  for (a, b), ex in zip(spans, (examples(s) for s in selections))]
+        blocks = [block(i) for i in range(len(selections))]
         Sd = combine(L, N, spans, blocks)
     timings["state_distances"] = time.perf_counter() - t
     t = time.perf_counter()
@@ -200,9 +221,7 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments, *, conf
                 if sel.forced is None and sel.n_used < len(sel.candidates):
                     sel.n_used += 1
                     added += 1
-                    a, z = spans[i]
-                    ex = examples(sel)
-                    blocks[i] = segment_state_distances(U[a:z], V[ex], labels[ex], N)
+                    blocks[i] = block(i)
         method = "units"
         if added == 0:
             free[b] = True

@@ -46,7 +46,8 @@ def windowed(features: np.ndarray, offsets: np.ndarray, *, width: int = 5, sigma
     return out
 
 
-def segment_state_distances(U: np.ndarray, V: np.ndarray, labels: np.ndarray, n_states: int) -> np.ndarray:
+def segment_state_distances(U: np.ndarray, V: np.ndarray, labels: np.ndarray, n_states: int,
+                            mask: np.ndarray | None = None) -> np.ndarray:
     """Per-state minimum distances between target windows and example windows.
 
     Parameters
@@ -58,6 +59,8 @@ def segment_state_distances(U: np.ndarray, V: np.ndarray, labels: np.ndarray, n_
     labels : np.ndarray [shape=(m,)], int
         State of each example.
     n_states : int
+    mask : np.ndarray [shape=(n, m)], bool, optional
+        Which examples are relevant to which target row (default: all to all).
 
     Returns
     -------
@@ -66,6 +69,8 @@ def segment_state_distances(U: np.ndarray, V: np.ndarray, labels: np.ndarray, n_
     from .manifold import pairwise_distances
 
     D = pairwise_distances(U, V)
+    if mask is not None:
+        D[~mask] = np.inf
     out = np.full((len(U), n_states), np.inf, np.float32)
     if len(V):
         order = np.argsort(labels, kind="stable")

@@ -30,8 +30,8 @@ def make_interactor(parent, *, shape=(1, 1)) -> QtInteractor:
 
 
 def add_lights(p) -> None:
-    p.add_light(pv.Light(light_type="headlight", intensity=0.75))
-    key = pv.Light(position=(0.6, 0.8, 1.0), light_type="camera light", intensity=0.45)
+    p.add_light(pv.Light(light_type="headlight", intensity=0.55))
+    key = pv.Light(position=(0.6, 0.8, 1.0), light_type="camera light", intensity=0.35)
     p.add_light(key)
 
 

@@ -27,8 +27,10 @@ class TransportBar(QWidget):
     def __init__(self, session, clock, parent=None):
         super().__init__(parent)
         self.session, self.clock = session, clock
-        lay = QHBoxLayout(self)
-        lay.setContentsMargins(4, 2, 4, 2)
+        outer = QVBoxLayout(self)
+        outer.setContentsMargins(4, 2, 4, 2)
+        outer.setSpacing(2)
+        lay = QHBoxLayout()
         self.play_button = QToolButton()
         self.play_button.setToolTip("Play / pause (Space)")
         self.play_button.clicked.connect(clock.toggle)
@@ -46,9 +48,15 @@ class TransportBar(QWidget):
         self.speed_box.setCurrentIndex(SPEEDS.index(1.0))
         self.speed_box.setToolTip("Playback speed")
         self.speed_box.currentIndexChanged.connect(lambda i: clock.set_speed(self.speed_box.itemData(i)))
-        for w in (self.play_button, self.slider, self.time_label, self.loop_box, self.speed_box):
+        top = QHBoxLayout()
+        top.addWidget(self.play_button)
+        top.addWidget(self.slider, 1)
+        outer.addLayout(top)
+        for w in (self.time_label, self.loop_box, self.speed_box):
             lay.addWidget(w)
-        lay.setStretch(1, 1)
+        lay.addStretch(1)
+        outer.addLayout(lay)
+        self.controls = lay
         session.events.time.connect(self._on_time)
         session.events.utterance.connect(self._on_utterance)
         session.events.playing.connect(self._on_playing)
@@ -117,7 +125,7 @@ class MeshPair(QWidget):
             kw = dict(style="points", point_size=6, render_points_as_spheres=True) if is_points(faces) else {}
             actor = p.add_mesh(mesh, scalars="error", clim=(0.0, 3.0), cmap="inferno", show_scalar_bar=False,
                                color=REAL_COLOUR if k == 0 else SYNTH_COLOUR, name=f"face{k}", render=False,
-                               specular=0.25, specular_power=20, **kw)
+                               specular=0.15, specular_power=15, **kw)
             actor.mapper.scalar_visibility = False
             self.meshes[k], self.actors[k] = mesh, actor
         p.subplot(0, 1)
@@ -186,7 +194,7 @@ class MeshView(QWidget):
         self.error_box = QCheckBox("error colours")
         self.error_box.setToolTip("Colour the synthetic face by its distance to the recording (mm)")
         self.error_box.toggled.connect(self._on_error_toggled)
-        self.transport.layout().addWidget(self.error_box)
+        self.transport.controls.addWidget(self.error_box)
         lay.addWidget(self.pair, 1)
         lay.addWidget(self.transport)
         self._frame = -1
@@ -194,6 +202,7 @@ class MeshView(QWidget):
         session.events.utterance.connect(self._on_utterance)
         session.events.time.connect(self._on_time)
         session.events.mean_shape.connect(self._on_mean_shape)
+        session.events.corpus.connect(self._on_mean_shape)
         self._on_utterance(session.utterance)
 
     @property

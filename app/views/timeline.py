@@ -75,8 +75,7 @@ class TimelineView(QWidget):
             ax = p.getAxis("left")
             ax.setWidth(58)
             p.setLabel("left", name)
-            if name != "wave":
-                ax.setTicks([[]])
+            ax.setTicks([[]])
             if name != "states":
                 p.getAxis("bottom").setStyle(showValues=False)
                 p.getAxis("bottom").setHeight(2)

@@ -11,7 +11,7 @@ from vsynth.audio import write_wav
 from vsynth.corpus import load_corpus
 from vsynth.corpus.importers import import_corpus
 from vsynth.corpus.importers.ema import parse_channel_map, read_track, write_est_track
-from vsynth.corpus.importers.synthetic import MOCHA_CHANNELS, buzz, write_mocha_capture
+from vsynth.corpus.importers.synthetic import buzz, write_mocha_capture
 from vsynth.errors import AudioError, CorpusError, LabelError, ParameterError
 from vsynth.jobs import run
 

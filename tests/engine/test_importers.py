@@ -13,8 +13,7 @@ from vsynth.audio import write_wav
 from vsynth.corpus import load_corpus
 from vsynth.corpus.importers import IMPORTERS, import_corpus
 from vsynth.corpus.importers.meshio import read_mesh, write_obj, write_ply
-from vsynth.corpus.importers.regions import (lip_landmarks, lip_region_from_landmarks, parse_landmarks,
-                                             read_lip_index)
+from vsynth.corpus.importers.regions import lip_landmarks, lip_region_from_landmarks, parse_landmarks, read_lip_index
 from vsynth.corpus.importers.synthetic import buzz, grid_mesh, phone_segments, write_meshes_capture
 from vsynth.errors import AudioError, Cancelled, CorpusError, LabelError, ParameterError, VSynthError
 from vsynth.jobs import run
@@ -40,7 +39,6 @@ def test_meshes_layouts_and_label_formats(tmp_path, layout, labels):
     assert c.n_sentences == 2 and c.n_vertices == 40 and c.fps == 30
     assert [s.n_frames for s in c.sentences] == [30, 24]
     assert c.faces.shape == grid_mesh(40)[1].shape  # from template.obj or the frames
-    rest, _ = grid_mesh(40)
     frames0 = np.load(src / "s1.npy") if layout == "npy" else None
     if frames0 is not None:
         np.testing.assert_allclose(c.sentence_frames(0), frames0, atol=1e-6)
@@ -212,9 +210,9 @@ def test_ply_round_trip(tmp_path, binary):
 
 def test_ply_big_endian_extra_properties_and_quads(tmp_path):
     pts = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], np.float64)
-    head = ("ply\nformat binary_big_endian 1.0\nelement vertex 4\nproperty double x\nproperty double y\n"
-            "property double z\nproperty uchar red\nelement face 1\nproperty list uchar uint vertex_indices\n"
-            "end_header\n").encode()
+    head = (b"ply\nformat binary_big_endian 1.0\nelement vertex 4\nproperty double x\nproperty double y\n"
+            b"property double z\nproperty uchar red\nelement face 1\nproperty list uchar uint vertex_indices\n"
+            b"end_header\n")
     vrec = np.zeros(4, dtype=[("x", ">f8"), ("y", ">f8"), ("z", ">f8"), ("r", "u1")])
     vrec["x"], vrec["y"], vrec["z"] = pts.T
     body = vrec.tobytes() + bytes([4]) + np.array([0, 1, 2, 3], ">u4").tobytes()
@@ -417,3 +415,12 @@ def test_imported_corpus_loads_and_builds(spoken_capture, tmp_path):
     assert {"lip", "landmark_upper_lip", "landmark_lower_lip"} <= set(corpus.regions)
     model = build(corpus, n_states=10, n_components=5)
     assert model.n_frames == corpus.n_frames
+
+
+def test_timit_phn_labels_and_files_inside_the_sentence_folder(tmp_path):
+    src = write_meshes_capture(tmp_path / "cap", n_sentences=1, layout="obj")
+    (src / "s1.TextGrid").unlink()
+    shutil.move(str(src / "s1.wav"), src / "s1" / "take.wav")
+    (src / "s1" / "s1.phn").write_text("0 4000 h#\n4000 8000 p\n8000 12000 aa\n12000 16000 h#\n")
+    c = load_corpus(_import(src, tmp_path / "out", fps=30))
+    assert c.segments[0].labels == ("sil", "p", "aa", "sil")

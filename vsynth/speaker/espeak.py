@@ -171,26 +171,32 @@ def synthesize(text: str, *, voice: str = DEFAULT_VOICE, rate: int = 175, pitch:
         return _get().say(text, voice, rate, pitch, pitch_range, seed)
 
 
-def _batch(requests):
-    return [synthesize(**r) for r in requests]
-
-
 def synthesize_fresh(requests: list[dict]) -> list[Utterance]:
     """Synthesise several utterances in a fresh process, so the samples do not depend on history.
 
     eSpeak NG keeps internal state between utterances (e.g. its pitch-flutter phase), so the
     same call gives slightly different samples depending on what was said before in the process.
-    Running each batch in a newly spawned interpreter makes every batch reproducible.
+    Running each batch in a new interpreter (``python -m vsynth.speaker._espeak_worker``, fed
+    JSON on stdin, answering with an ``.npz`` on stdout: no pickle) makes every batch reproducible.
 
     Parameters
     ----------
     requests : list of dict
         Keyword arguments of :func:`synthesize` (``text``, ``voice``, ``rate``, ...).
     """
-    import multiprocessing as mp
+    import io
+    import json
+    import subprocess
+    import sys
 
     if not requests:
         return []
-    ctx = mp.get_context("spawn")
-    with ctx.Pool(1) as pool:
-        return pool.apply(_batch, (list(requests),))
+    proc = subprocess.run([sys.executable, "-m", "vsynth.speaker._espeak_worker"], input=json.dumps(requests).encode(),
+                          capture_output=True, check=False)
+    if proc.returncode != 0:
+        msg = proc.stderr.decode(errors="replace").strip().splitlines()
+        raise VSynthError("eSpeak NG failed: " + (msg[-1] if msg else f"exit code {proc.returncode}"))
+    z = np.load(io.BytesIO(proc.stdout), allow_pickle=False)
+    meta = json.loads(str(z["meta"][()]))
+    return [Utterance(audio=z[f"audio{i}"], sr=int(m["sr"]), onsets=z[f"onsets{i}"], names=tuple(m["names"]),
+                      words=tuple(tuple(w) for w in m["words"])) for i, m in enumerate(meta)]

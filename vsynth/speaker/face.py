@@ -20,6 +20,7 @@ import numpy as np
 
 __all__ = ["FaceModel"]
 
+LIP_BODY = 0.45  # radial extent (in s) of the lip bodies' opening/closing movement
 N_RESIDUAL = 60  # idiosyncratic low-variance deformation modes (asymmetries, cheek bulges, lip curl)
 _HINGE = np.array([0.0, 18.0, -88.0])  # jaw hinge axis (parallel to x) through this point, mm
 
@@ -58,6 +59,7 @@ class FaceModel:
         self.rest = self._rest()
         sn = np.abs(np.sin(self.theta))
         self.w_lip = np.exp(-(self.s / 0.16) ** 2)           # lip tissue, falls off by s ~ 0.3
+        self.w_body = np.exp(-(self.s / LIP_BODY) ** 2)      # the lip bodies move as a whole when lips open/close
         self.w_width = np.exp(-(self.s / 0.25) ** 2)
         self.w_bulge = np.exp(-(self.s / 0.22) ** 2)
         self.profile = sn ** 0.8                               # vertical opening across the mouth
@@ -157,7 +159,7 @@ class FaceModel:
         # the mouth becomes rounder when rounded: lateral parts open more
         prof = self.profile ** (1.0 - 0.5 * np.clip(rnd, 0, 1))
         aperture = np.maximum(lip_open, 0.0)
-        y += (0.4 * aperture * prof * self.upper - 0.6 * aperture * prof * self.lower) * self.w_lip
+        y += (0.4 * aperture * prof * self.upper - 0.6 * aperture * prof * self.lower) * self.w_body
         # upper lip raise, labiodental tuck of the lower lip under the upper teeth
         y += 3.0 * rse * self.upper * np.exp(-(self.s / 0.3) ** 2)
         z += 1.0 * rse * self.upper * self.w_lip
@@ -178,7 +180,7 @@ class FaceModel:
         c_eff = np.clip(closure, 0.0, 1.0)
         shut = c_eff * np.maximum(gap, 0.0) + np.maximum(-gap, 0.0)   # how much to close, mm
         share = np.where(upper_col, -0.45, 0.55)                       # upper moves down, lower up
-        move = (shut * share)[:, self.column] * self.w_lip * (np.abs(np.sin(self.theta)) ** 0.3)
+        move = (shut * share)[:, self.column] * self.w_body * (np.abs(np.sin(self.theta)) ** 0.3)
         y += move
         return p.astype(np.float32)
 

@@ -23,7 +23,7 @@ from .ema import import_ema
 from .meshes import import_meshes
 from .vocaset import import_vocaset
 
-__all__ = ["import_corpus", "IMPORTERS"]
+__all__ = ["IMPORTERS", "import_corpus"]
 
 IMPORTERS = {"meshes": import_meshes, "vocaset": import_vocaset, "ema": import_ema}
 """Importer of each kind: ``f(source, output, **options) -> job``."""
@@ -94,6 +94,6 @@ def import_corpus(kind, source, output, *, force=False, fps=None, licence=None, 
             raise CorpusError("the output corpus must not be inside the capture folder", path=out)
     except OSError:
         pass
-    options = dict(force=bool(force), fps=fps, licence=licence, trust_pickle=bool(trust_pickle), labels=labels,
-                   channel_map=channel_map, lip_index=lip_index, subject=subject, landmarks=landmarks)
+    options = {"force": bool(force), "fps": fps, "licence": licence, "trust_pickle": bool(trust_pickle), "labels": labels,
+                   "channel_map": channel_map, "lip_index": lip_index, "subject": subject, "landmarks": landmarks}
     return IMPORTERS[kind](src, out, **options)

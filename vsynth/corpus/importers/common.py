@@ -8,7 +8,7 @@ import datetime as _dt
 import os
 import re
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -18,9 +18,22 @@ from ...jobs import Progress
 from ...labels import Segments, read_labels
 from ..format import CorpusWriter
 
-__all__ = ["SentenceData", "natural_key", "find_by_stem", "LABEL_SUFFIXES", "AUDIO_SUFFIXES", "provenance",
-           "sentence_segments", "check_duration", "read_texts", "stream_corpus", "FRAME_TOLERANCE",
-           "LABEL_TOLERANCE_S", "MAX_DURATION_GAP_S", "frame_tolerance_s"]
+__all__ = [
+    "AUDIO_SUFFIXES",
+    "FRAME_TOLERANCE",
+    "LABEL_SUFFIXES",
+    "LABEL_TOLERANCE_S",
+    "MAX_DURATION_GAP_S",
+    "SentenceData",
+    "check_duration",
+    "find_by_stem",
+    "frame_tolerance_s",
+    "natural_key",
+    "provenance",
+    "read_texts",
+    "sentence_segments",
+    "stream_corpus",
+]
 
 LABEL_SUFFIXES = (".TextGrid", ".textgrid", ".lab", ".csv", ".tsv", ".json", ".phn")
 """Label files matched by stem, in this order of preference."""

@@ -34,12 +34,30 @@ import numpy as np
 
 from ...audio import load_audio
 from ...errors import AudioError, CorpusError, ParameterError
-from .common import (AUDIO_SUFFIXES, LABEL_SUFFIXES, SentenceData, find_by_stem, frame_tolerance_s,
-                     natural_key, positive_fps, provenance, read_texts, sentence_segments, stream_corpus)
+from .common import (
+    AUDIO_SUFFIXES,
+    LABEL_SUFFIXES,
+    SentenceData,
+    find_by_stem,
+    frame_tolerance_s,
+    natural_key,
+    positive_fps,
+    provenance,
+    read_texts,
+    sentence_segments,
+    stream_corpus,
+)
 from .regions import lip_landmarks, read_lip_index
 
-__all__ = ["import_ema", "read_track", "write_est_track", "parse_channel_map", "Track", "DEFAULT_FPS",
-           "MOCHA_COILS"]
+__all__ = [
+    "DEFAULT_FPS",
+    "MOCHA_COILS",
+    "Track",
+    "import_ema",
+    "parse_channel_map",
+    "read_track",
+    "write_est_track",
+]
 
 DEFAULT_FPS = 60.0
 TRACK_SUFFIXES = (".ema.txt", ".ema.csv", ".ema.tsv", ".ema")
@@ -384,7 +402,7 @@ def import_ema(source, output, *, fps=None, labels=None, channel_map=None, lip_i
                 raise CorpusError(f"sentence {sid!r}: the track lasts {track_s:.3f} s but its audio "
                                   f"({audio_path.name}) lasts {audio_s:.3f} s: {abs(track_s - audio_s):.3f} s "
                                   f"{more} (tolerance {tol:.3f} s)", path=tpath)
-            n_out = max(2, int(round(audio_s * fps)))
+            n_out = max(2, round(audio_s * fps))
             frames = _resample(track, pts, n_out, fps)
             lab = (find_by_stem(sid, [labels_dir], LABEL_SUFFIXES) if labels_dir is not None else
                    find_by_stem(sid, [tpath.parent, src / "lab", src / "labels"], LABEL_SUFFIXES))

@@ -18,12 +18,24 @@ import numpy as np
 
 from ...audio import load_audio
 from ...errors import AudioError, CorpusError, ParameterError
-from .common import (AUDIO_SUFFIXES, LABEL_SUFFIXES, RESERVED_NAMES, SentenceData, check_duration, find_by_stem,
-                     natural_key, positive_fps, provenance, read_texts, sentence_segments, stream_corpus)
+from .common import (
+    AUDIO_SUFFIXES,
+    LABEL_SUFFIXES,
+    RESERVED_NAMES,
+    SentenceData,
+    check_duration,
+    find_by_stem,
+    natural_key,
+    positive_fps,
+    provenance,
+    read_texts,
+    sentence_segments,
+    stream_corpus,
+)
 from .meshio import MESH_SUFFIXES, read_mesh
 from .regions import mesh_regions, parse_landmarks, read_lip_index
 
-__all__ = ["import_meshes", "discover"]
+__all__ = ["discover", "import_meshes"]
 
 NPY_DIRS = ("", "vertices_npy", "vertices", "meshes", "frames")
 AUDIO_DIRS = ("", "wav", "wavs", "audio")

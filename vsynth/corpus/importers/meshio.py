@@ -29,7 +29,7 @@ import numpy as np
 
 from ...errors import CorpusError
 
-__all__ = ["read_mesh", "write_obj", "write_ply", "MESH_SUFFIXES"]
+__all__ = ["MESH_SUFFIXES", "read_mesh", "write_obj", "write_ply"]
 
 MESH_SUFFIXES = (".obj", ".ply")
 
@@ -113,7 +113,7 @@ def _read_obj(data: bytes, path: Path, want_faces: bool, cache):
         hit = cache.get(key)
         if hit is not None:
             return verts, hit
-    faces = _obj_faces(lines, blob, len(flines), len(verts), path)
+    faces = _obj_faces(lines, blob, flines, len(verts), path)
     if cache is not None:
         cache.clear()
         cache[key] = faces
@@ -136,11 +136,12 @@ def _obj_vertices_slow(lines, path: Path) -> np.ndarray:
     return np.asarray(out, dtype=np.float64)
 
 
-def _obj_faces(lines, blob: bytes, n_faces: int, n_vertices: int, path: Path) -> np.ndarray:
+def _obj_faces(lines, blob: bytes, flines: list, n_vertices: int, path: Path) -> np.ndarray:
+    n_faces = len(flines)
     if n_faces == 0:
         return np.zeros((0, 3), np.int32)
     if b"/" not in blob:  # plain "f i j k" lines: vectorised
-        arr = _numbers(blob, n_faces, path, "face")
+        arr = _numbers(b"\n".join(ln[2:] for ln in flines), n_faces, path, "face")
         if arr is not None and arr.shape[1] == 3 and np.all(arr == np.round(arr)):
             idx = arr.astype(np.int64)
             idx = np.where(idx < 0, idx + n_vertices, idx - 1)
@@ -225,8 +226,9 @@ def _read_ply(data: bytes, path: Path, want_faces: bool, cache):
                 verts = _ply_ascii_vertices(el, rows, path, header_lines + pos)
             elif el["name"] == "face" and want_faces:
                 blob = b"\n".join(rows)
-                faces = _cached(cache, blob, lambda: _ply_ascii_faces(el, rows, path, header_lines + pos,
-                                                                      0 if verts is None else len(verts)))
+                first_line = header_lines + pos
+                faces = _cached(cache, blob, lambda el=el, rows=rows, first=first_line: _ply_ascii_faces(
+                    el, rows, path, first))
             pos += el["count"]
     else:
         bo = "<" if fmt == "binary_little_endian" else ">"
@@ -234,7 +236,7 @@ def _read_ply(data: bytes, path: Path, want_faces: bool, cache):
         for el in elements:
             if el["name"] == "face" and want_faces:
                 f, end = _ply_binary_faces(el, data, pos, bo, path)
-                faces = _cached(cache, data[pos:end], lambda: f)
+                faces = _cached(cache, data[pos:end], lambda f=f: f)  # same array object for equal faces
                 pos = end
                 continue
             if any(p[2] is not None for p in el["props"]):
@@ -294,7 +296,7 @@ def _face_prop(el, path: Path):
     return (named or lists)[0]
 
 
-def _ply_ascii_faces(el, rows, path: Path, first_line: int, n_vertices: int) -> np.ndarray:
+def _ply_ascii_faces(el, rows, path: Path, first_line: int) -> np.ndarray:
     which = _face_prop(el, path)
     simple = len(el["props"]) == 1
     if simple and rows:
@@ -391,7 +393,7 @@ def write_obj(path, vertices: np.ndarray, faces: np.ndarray | None = None, *, pr
     buf.append(("\n".join(fmt % tuple(r) for r in v) + "\n").encode() if len(v) else b"")
     if faces is not None and len(faces):
         f = np.asarray(faces, dtype=np.int64).reshape(-1, 3) + 1
-        buf.append(("\n".join("f %d %d %d" % tuple(r) for r in f) + "\n").encode())
+        buf.append(("\n".join(f"f {a} {b} {c}" for a, b, c in f) + "\n").encode())
     _atomic_bytes(Path(path), b"".join(buf))
 
 

@@ -26,8 +26,15 @@ import numpy as np
 
 from ...errors import CorpusError, ParameterError
 
-__all__ = ["read_lip_index", "parse_landmarks", "lip_region_from_landmarks", "lip_landmarks", "mesh_regions",
-           "DEFAULT_RADIUS_FRACTION", "MID_BAND_FRACTION"]
+__all__ = [
+    "DEFAULT_RADIUS_FRACTION",
+    "MID_BAND_FRACTION",
+    "lip_landmarks",
+    "lip_region_from_landmarks",
+    "mesh_regions",
+    "parse_landmarks",
+    "read_lip_index",
+]
 
 DEFAULT_RADIUS_FRACTION = 0.15
 """Default landmark radius: this fraction of the largest distance between two landmarks."""
@@ -205,7 +212,7 @@ def lip_landmarks(shape: np.ndarray, lip) -> dict[str, np.ndarray]:
     lip = np.asarray(lip, dtype=np.int64)
     if lip.size < 2:
         return {}
-    x, y = shape[lip, 0], shape[lip, 1]
+    x = shape[lip, 0]
     mid = 0.5 * (x.min() + x.max())
     band = np.abs(x - mid) <= MID_BAND_FRACTION * (x.max() - x.min())
     if band.sum() < 3:

@@ -16,8 +16,16 @@ from ...audio import write_wav
 from ...labels import Segments, write_labels
 from .meshio import write_obj, write_ply
 
-__all__ = ["buzz", "phone_segments", "grid_mesh", "motion", "write_meshes_capture", "write_fake_vocaset",
-           "write_mocha_capture", "LABEL_WRITE"]
+__all__ = [
+    "LABEL_WRITE",
+    "buzz",
+    "grid_mesh",
+    "motion",
+    "phone_segments",
+    "write_fake_vocaset",
+    "write_meshes_capture",
+    "write_mocha_capture",
+]
 
 _PHONES = ("p", "aa", "t", "iy", "m", "ah", "s", "ow", "b", "eh", "l", "uw", "f", "ae", "n", "ih", "k", "er")
 LABEL_WRITE = {"textgrid": ".TextGrid", "htk": ".lab", "mocha": ".lab", "csv": ".csv", "json": ".json"}
@@ -25,7 +33,7 @@ LABEL_WRITE = {"textgrid": ".TextGrid", "htk": ".lab", "mocha": ".lab", "csv": "
 
 def buzz(duration: float, sr: int, rng: np.random.Generator) -> np.ndarray:
     """A buzzy, amplitude-modulated signal (float32) of ``duration`` seconds."""
-    n = int(round(duration * sr))
+    n = round(duration * sr)
     t = np.arange(n) / sr
     f0 = 110 + 20 * np.sin(2 * np.pi * 0.7 * t)
     phase = 2 * np.pi * np.cumsum(f0) / sr
@@ -88,7 +96,7 @@ def write_meshes_capture(root, *, n_sentences: int = 3, duration: float = 1.0, f
     for k in range(n_sentences):
         sid = f"s{k + 1}"
         dur = float(durations[k]) if durations is not None else duration
-        n_frames = int(round(dur * fps))
+        n_frames = round(dur * fps)
         frames = motion(rest, n_frames, fps, rng)
         if layout == "npy":
             np.save(root / f"{sid}.npy", frames)
@@ -121,7 +129,7 @@ def write_fake_vocaset(root, *, subjects=("FaceTalk_170725_00137_TA",), n_sequen
         templates[subj] = rest.copy()
         for k in range(n_sequences):
             seq = f"sentence{k + 1:02d}"
-            n = int(round(duration * 60))
+            n = round(duration * 60)
             fr = motion(rest, n, 60.0, rng)
             verts.append(fr)
             index[subj][seq] = {i: row + i for i in range(n)}
@@ -157,7 +165,7 @@ def write_mocha_capture(root, *, n_sentences: int = 2, duration: float = 1.0, ra
             "sil": "sil"}
     for k in range(n_sentences):
         sid = f"fsew0_{k + 1:03d}"
-        n = int(round(duration * rate))
+        n = round(duration * rate)
         t = np.arange(n) / rate
         data = np.zeros((n, len(MOCHA_CHANNELS)))
         base = rng.normal(0, 10, len(MOCHA_CHANNELS))

@@ -28,12 +28,22 @@ from pathlib import Path
 import numpy as np
 
 from ...errors import CorpusError, ParameterError
-from .common import (LABEL_SUFFIXES, SentenceData, check_duration, find_by_stem, natural_key, positive_fps,
-                     provenance, read_texts, sentence_segments, stream_corpus)
+from .common import (
+    LABEL_SUFFIXES,
+    SentenceData,
+    check_duration,
+    find_by_stem,
+    natural_key,
+    positive_fps,
+    provenance,
+    read_texts,
+    sentence_segments,
+    stream_corpus,
+)
 from .meshio import read_mesh
 from .regions import mesh_regions, parse_landmarks, read_lip_index
 
-__all__ = ["import_vocaset", "load_trusted_pickle", "VOCASET_FPS", "PICKLES"]
+__all__ = ["PICKLES", "VOCASET_FPS", "import_vocaset", "load_trusted_pickle"]
 
 VOCASET_FPS = 60.0
 PICKLES = ("raw_audio_fixed.pkl", "subj_seq_to_idx.pkl", "templates.pkl")

@@ -1,0 +1,240 @@
+"""State / Viterbi debugger: S^d and S^D heatmaps with the chosen path and repairs, and one state.
+
+Heatmaps (pyqtgraph ``ImageItem``, x = time in seconds, y = state): finite distances on a colour
+map, ``inf`` (no relevant example / unreachable) in a distinct grey; the Viterbi path drawn over
+both; repairs as red dashed lines.  A click selects the state under the cursor and seeks there.
+The state panel shows the selected state's mean shape on a mesh, member count, covariance summary
+and its in/out transitions (click one to go to that state).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pyqtgraph as pg
+from PySide6.QtCore import QRectF, Qt
+from PySide6.QtWidgets import (QGridLayout, QGroupBox, QHBoxLayout, QLabel, QListWidget, QListWidgetItem, QSpinBox,
+                               QSplitter, QVBoxLayout, QWidget)
+
+from vsynth.views_data import covariance_summary, heatmap_image
+
+from ._vtk import REAL_COLOUR, is_points, make_interactor, surface
+
+__all__ = ["StatesView", "heatmap_lut", "INF_COLOUR"]
+
+INF_COLOUR = (128, 128, 128, 255)
+_LEVELS = 254
+
+
+def heatmap_lut() -> np.ndarray:
+    """254 viridis colours for finite values + the ``inf`` colour at index 254."""
+    lut = pg.colormap.get("viridis").getLookupTable(0.0, 1.0, _LEVELS, alpha=True)
+    return np.vstack([lut, np.array([INF_COLOUR], np.uint8)]).astype(np.uint8)
+
+
+class StatesView(QWidget):
+    """The state / Viterbi debugger over ``session``."""
+
+    def __init__(self, session, parent=None):
+        super().__init__(parent)
+        self.session = session
+        lay = QVBoxLayout(self)
+        lay.setContentsMargins(2, 2, 2, 2)
+        split = QSplitter(Qt.Vertical)
+        lay.addWidget(split)
+        self.glw = pg.GraphicsLayoutWidget()
+        self.glw.setBackground("#1e2127")
+        split.addWidget(self.glw)
+        self.heat: dict[str, dict] = {}
+        lut = heatmap_lut()
+        for r, name in enumerate(("S^d  (state distances)", "S^D  (accumulated)")):
+            p = self.glw.addPlot(row=r, col=0)
+            p.setMenuEnabled(False)
+            p.hideButtons()
+            p.setLabel("left", "state")
+            p.setTitle(name, size="9pt")
+            img = pg.ImageItem()
+            img.setLookupTable(lut)
+            img.setLevels((0, 255))
+            p.addItem(img)
+            path = pg.PlotDataItem(pen=pg.mkPen("#ff44cc", width=2))
+            p.addItem(path)
+            playhead = pg.InfiniteLine(0.0, angle=90, pen=pg.mkPen("#ffcc33", width=2), movable=False)
+            p.addItem(playhead, ignoreBounds=True)
+            sel = pg.InfiniteLine(-10.0, angle=0, pen=pg.mkPen("w", width=1, style=Qt.DashLine), movable=False)
+            p.addItem(sel, ignoreBounds=True)
+            self.heat[("d", "D")[r]] = {"plot": p, "image": img, "path": path, "playhead": playhead, "sel": sel,
+                                        "repairs": []}
+            if r:
+                p.setXLink(self.heat["d"]["plot"])
+                p.setYLink(self.heat["d"]["plot"])
+                p.setLabel("bottom", "time (s)")
+        self.glw.scene().sigMouseClicked.connect(self._clicked)
+        self.legend = QLabel("grey = inf (no relevant example / unreachable);  magenta = Viterbi path;  "
+                             "red dashes = repairs")
+        self.legend.setWordWrap(True)
+        lay.addWidget(self.legend)
+        # --- the state panel
+        box = QGroupBox("State")
+        grid = QGridLayout(box)
+        self.state_spin = QSpinBox()
+        self.state_spin.setRange(-1, 0)
+        self.state_spin.setSpecialValueText("none")
+        self.state_spin.valueChanged.connect(lambda v: session.select_state(v))
+        grid.addWidget(QLabel("state"), 0, 0)
+        grid.addWidget(self.state_spin, 0, 1)
+        self.facts = QLabel("Pick a state: click the manifold, the timeline's state track or a heatmap.")
+        self.facts.setWordWrap(True)
+        self.facts.setTextInteractionFlags(Qt.TextSelectableByMouse)
+        self.facts.setAlignment(Qt.AlignTop | Qt.AlignLeft)
+        grid.addWidget(self.facts, 1, 0, 1, 2)
+        lists = QHBoxLayout()
+        self.incoming = QListWidget()
+        self.outgoing = QListWidget()
+        for title, lw in (("from (in)", self.incoming), ("to (out)", self.outgoing)):
+            col = QVBoxLayout()
+            col.addWidget(QLabel(title))
+            col.addWidget(lw)
+            lw.itemClicked.connect(lambda it: session.select_state(int(it.data(Qt.UserRole))))
+            lists.addLayout(col)
+        grid.addLayout(lists, 2, 0, 1, 2)
+        self.mean_plotter = make_interactor(box)
+        self.mean_plotter.setMinimumSize(220, 180)
+        grid.addWidget(self.mean_plotter, 0, 2, 3, 1)
+        grid.setColumnStretch(2, 1)
+        self._mean_mesh = None
+        split.addWidget(box)
+        split.setSizes([380, 300])
+        session.events.result.connect(lambda _r: self._fill_heatmaps())
+        session.events.utterance.connect(lambda _u: self._fill_heatmaps())
+        session.events.model.connect(lambda _m: self._on_model())
+        session.events.time.connect(self._on_time)
+        session.events.selected_state.connect(self._on_state)
+        self._on_model()
+
+    def close_plotters(self) -> None:
+        self.mean_plotter.close()
+
+    # ---- heatmaps ------------------------------------------------------------------
+    def _result(self):
+        u = self.session.utterance
+        return u.result if u is not None and u.kind == "result" else None
+
+    def _fill_heatmaps(self) -> None:
+        r = self._result()
+        for key, h in self.heat.items():
+            for line in h["repairs"]:
+                h["plot"].removeItem(line)
+            h["repairs"] = []
+            if r is None:
+                h["image"].clear()
+                h["path"].setData([], [])
+                h["plot"].setTitle(h["plot"].titleLabel.text.split(" —")[0] + " — no synthesis shown", size="9pt")
+                continue
+            S = r.trace.Sd if key == "d" else r.trace.SD
+            img, lo, hi = heatmap_image(S, levels=_LEVELS)
+            L, N = S.shape
+            h["image"].setImage(img, autoLevels=False, levels=(0, 255))
+            h["image"].setRect(QRectF(0.0, -0.5, L / r.fps, N))
+            t = (np.arange(L) + 0.5) / r.fps
+            h["path"].setData(t, np.asarray(r.trace.state_path, float))
+            n_inf = int((~np.isfinite(S)).sum())
+            base = "S^d  (state distances)" if key == "d" else "S^D  (accumulated)"
+            h["plot"].setTitle(f"{base} — finite {lo:.3g}…{hi:.3g}, {100 * n_inf / S.size:.0f}% inf", size="9pt")
+            for rep in r.trace.repairs:
+                line = pg.InfiniteLine((rep.frame + 0.5) / r.fps, angle=90, movable=False,
+                                       pen=pg.mkPen("#ff4040", width=1.5, style=Qt.DashLine),
+                                       label=f"repair ({rep.method}, +{rep.added})" if key == "d" else None,
+                                       labelOpts={"position": 0.92, "color": "#ff8080"})
+                h["plot"].addItem(line, ignoreBounds=True)
+                h["repairs"].append(line)
+            h["plot"].setLimits(xMin=0, xMax=L / r.fps, yMin=-0.5, yMax=N - 0.5)
+            h["plot"].setRange(xRange=(0, L / r.fps), yRange=(-0.5, N - 0.5), padding=0)
+        self._on_time(self.session.time)
+        self._on_state(self.session.selected_state)
+
+    def _on_time(self, t: float) -> None:
+        for h in self.heat.values():
+            h["playhead"].setValue(t)
+
+    def _clicked(self, ev) -> None:
+        if ev.button() != Qt.LeftButton:
+            return
+        for h in self.heat.values():
+            vb = h["plot"].vb
+            if vb.sceneBoundingRect().contains(ev.scenePos()):
+                pt = vb.mapSceneToView(ev.scenePos())
+                self.click(pt.x(), pt.y())
+                ev.accept()
+                return
+
+    def click(self, t: float, state: float) -> None:
+        """Select the state at heatmap row ``state`` and seek to ``t`` seconds."""
+        self.session.select_state(int(round(state)))
+        self.session.seek(t)
+
+    # ---- state panel -----------------------------------------------------------------
+    def _on_model(self) -> None:
+        m = self.session.model
+        self.state_spin.blockSignals(True)
+        self.state_spin.setRange(-1, (m.states.n_states - 1) if m is not None else -1)
+        self.state_spin.blockSignals(False)
+        self._mean_mesh = None
+        self.mean_plotter.clear_actors()
+        if m is not None:
+            mean = m.meshes(np.zeros((1, m.pca.components_.shape[0]), np.float32))[0]  # the PCA mean face
+            self._mean_mesh = surface(mean, m.faces)
+            kw = dict(style="points", point_size=5, render_points_as_spheres=True) if is_points(m.faces) else {}
+            self.mean_plotter.add_mesh(self._mean_mesh, color=REAL_COLOUR, name="mean", render=False,
+                                       specular=0.25, **kw)
+            self.mean_plotter.view_xy()
+            self.mean_plotter.reset_camera()
+            self.mean_plotter.camera.zoom(1.3)
+        self._fill_heatmaps()
+        self._on_state(self.session.selected_state)
+
+    def _on_state(self, s: int) -> None:
+        m = self.session.model
+        self.state_spin.blockSignals(True)
+        self.state_spin.setValue(s)
+        self.state_spin.blockSignals(False)
+        for h in self.heat.values():
+            h["sel"].setValue(s if s >= 0 else -10)
+        self.incoming.clear()
+        self.outgoing.clear()
+        if m is None or not 0 <= s < m.states.n_states:
+            self.facts.setText("Pick a state: click the manifold, the timeline's state track or a heatmap.")
+            self.mean_plotter.add_text("", name="title", render=False)
+            self.mean_plotter.render()
+            return
+        st = m.states
+        k = m.pca.components_.shape[0]
+        cs = covariance_summary(st.covariances_[s], k)
+        T = np.asarray(st.transitions_, bool)
+        ins = [int(j) for j in np.flatnonzero(T[:, s]) if j != s]
+        outs = [int(j) for j in np.flatnonzero(T[s]) if j != s]
+        phones = m.frame_phone[st.labels_ == s]
+        ph, n = np.unique(phones, return_counts=True)
+        top = ", ".join(f"{p} {c}" for p, c in sorted(zip(ph, n), key=lambda x: -x[1])[:6])
+        sparse = " (sparse)" if st.counts_[s] < 10 else ""
+        self.facts.setText(
+            f"<b>state {s}</b>: {int(st.counts_[s])} member frames{sparse}<br>"
+            f"phones: {top}<br>"
+            f"covariance: trace position {cs['trace_position']:.3g}, velocity {cs['trace_velocity']:.3g}; "
+            f"log det {cs['logdet']:.1f}<br>"
+            f"top position eigenvalues: {', '.join(f'{v:.3g}' for v in cs['top_position'])}<br>"
+            f"top velocity eigenvalues: {', '.join(f'{v:.3g}' for v in cs['top_velocity'])}<br>"
+            f"{len(ins)} incoming, {len(outs)} outgoing transitions")
+        for lw, items in ((self.incoming, ins), (self.outgoing, outs)):
+            for j in items:
+                it = QListWidgetItem(f"state {j}  ({int(st.counts_[j])} frames)")
+                it.setData(Qt.UserRole, j)
+                lw.addItem(it)
+        if self._mean_mesh is not None:
+            shape = m.meshes(np.asarray(st.means_[s, :k], np.float32)[None])[0]
+            self._mean_mesh.points[:] = shape
+            self.mean_plotter.add_text(f"mean shape of state {s}", position="upper_left", font_size=8,
+                                       color="#c8ccd4", name="title", render=False)
+            self.mean_plotter.render()
+
+    def mean_shape(self) -> np.ndarray | None:
+        return None if self._mean_mesh is None else np.asarray(self._mean_mesh.points)

@@ -1,0 +1,276 @@
+"""Unit-selection inspector: per target phone, the ranked candidate units and their DTW alignment.
+
+Top: the target phones of the result (phone, the phone class searched, frames, units used, best
+cost, forced).  Middle: the selected target's candidates, best first (DTW cost, source sentence,
+frames; the used ones marked).  Bottom: the DTW alignment path between the target's MFCCs and the
+chosen candidate's, over their local distance matrix (computed in a worker).  "Use this unit"
+re-synthesises in the background with that unit forced; the previous result is kept, and
+"Compare" toggles between the two.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pyqtgraph as pg
+from PySide6.QtCore import QRectF, Qt, Signal
+from PySide6.QtGui import QBrush, QColor, QFont
+from PySide6.QtWidgets import (QAbstractItemView, QHBoxLayout, QHeaderView, QLabel, QPushButton, QSplitter,
+                               QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget)
+from superqt.utils import create_worker
+
+__all__ = ["UnitsView", "alignment"]
+
+
+def alignment(target_mfcc: np.ndarray, unit_mfcc: np.ndarray):
+    """DTW cost, path and local distance matrix between two MFCC sequences (runs in a worker)."""
+    from vsynth.select import dtw_path
+
+    cost, path = dtw_path(target_mfcc, unit_mfcc)
+    d = np.linalg.norm(np.asarray(target_mfcc, np.float64)[:, None, :] - np.asarray(unit_mfcc, np.float64)[None],
+                       axis=2)
+    return cost, path, d
+
+
+def _item(text, *, align_right: bool = False, data=None) -> QTableWidgetItem:
+    it = QTableWidgetItem(str(text))
+    it.setFlags(it.flags() & ~Qt.ItemIsEditable)
+    if align_right:
+        it.setTextAlignment(Qt.AlignRight | Qt.AlignVCenter)
+    if data is not None:
+        it.setData(Qt.UserRole, data)
+    return it
+
+
+def _table(headers) -> QTableWidget:
+    t = QTableWidget(0, len(headers))
+    t.setHorizontalHeaderLabels(headers)
+    t.setSelectionBehavior(QAbstractItemView.SelectRows)
+    t.setSelectionMode(QAbstractItemView.SingleSelection)
+    t.verticalHeader().setVisible(False)
+    t.verticalHeader().setDefaultSectionSize(20)
+    t.horizontalHeader().setStretchLastSection(True)
+    t.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeToContents)
+    t.setAlternatingRowColors(True)
+    return t
+
+
+class UnitsView(QWidget):
+    """The unit-selection inspector over ``session``."""
+
+    resynthesise_requested = Signal(int, int)  # target segment, unit
+
+    def __init__(self, session, parent=None):
+        super().__init__(parent)
+        self.session = session
+        lay = QVBoxLayout(self)
+        lay.setContentsMargins(2, 2, 2, 2)
+        self.header = QLabel("No synthesis yet: Synthesis ▸ Synthesise this sentence (Ctrl+T).")
+        self.header.setWordWrap(True)
+        lay.addWidget(self.header)
+        split = QSplitter(Qt.Vertical)
+        lay.addWidget(split, 1)
+        self.targets = _table(["#", "phone", "searched", "frames", "used", "best cost", "forced"])
+        self.targets.itemSelectionChanged.connect(self._target_chosen)
+        self.candidates = _table(["rank", "unit", "DTW cost", "sentence", "frames", "text"])
+        self.candidates.itemSelectionChanged.connect(self._candidate_chosen)
+        self.candidates.itemDoubleClicked.connect(lambda _it: self.use_selected())
+        split.addWidget(self.targets)
+        split.addWidget(self.candidates)
+        low = QWidget()
+        ll = QVBoxLayout(low)
+        ll.setContentsMargins(0, 0, 0, 0)
+        self.dtw_plot = pg.PlotWidget()
+        self.dtw_plot.setBackground("#1e2127")
+        self.dtw_plot.setMenuEnabled(False)
+        self.dtw_plot.setLabel("bottom", "target frame")
+        self.dtw_plot.setLabel("left", "unit frame")
+        self.dtw_plot.setMinimumHeight(140)
+        self.dtw_image = pg.ImageItem()
+        self.dtw_image.setColorMap(pg.colormap.get("magma"))
+        self.dtw_plot.addItem(self.dtw_image)
+        self.dtw_path = pg.PlotDataItem(pen=pg.mkPen("#00e5ff", width=2), symbol="o", symbolSize=4,
+                                        symbolBrush="#00e5ff", symbolPen=None)
+        self.dtw_plot.addItem(self.dtw_path)
+        self.dtw_title = QLabel("DTW alignment")
+        ll.addWidget(self.dtw_title)
+        ll.addWidget(self.dtw_plot, 1)
+        buttons = QHBoxLayout()
+        self.use_button = QPushButton("Use this unit (re-synthesise)")
+        self.use_button.setToolTip("Force the selected candidate for this phone and re-synthesise in the background "
+                                   "(double-click a candidate does the same)")
+        self.use_button.clicked.connect(self.use_selected)
+        self.compare_button = QPushButton("Compare: show previous result")
+        self.compare_button.setToolTip("Toggle between this result and the one before the last re-synthesis (Ctrl+B)")
+        self.compare_button.clicked.connect(session.swap_results)
+        buttons.addWidget(self.use_button)
+        buttons.addWidget(self.compare_button)
+        ll.addLayout(buttons)
+        split.addWidget(low)
+        split.setSizes([220, 200, 220])
+        self._worker = None
+        self._align_key = None
+        self.alignments_done = 0
+        session.events.result.connect(lambda _r: self._fill_targets())
+        session.events.previous.connect(lambda _p: self._update_buttons())
+        session.events.model.connect(lambda _m: self._fill_targets())
+        session.events.selected_phone.connect(self._on_selected_phone)
+        self._fill_targets()
+
+    # ---- helpers -------------------------------------------------------------------
+    @property
+    def result(self):
+        return self.session.result
+
+    def current_target(self) -> int:
+        rows = self.targets.selectionModel().selectedRows()
+        return rows[0].row() if rows else -1
+
+    def current_candidate(self) -> int:
+        """Unit index of the selected candidate (-1: none)."""
+        rows = self.candidates.selectionModel().selectedRows()
+        if not rows:
+            return -1
+        return int(self.candidates.item(rows[0].row(), 1).data(Qt.UserRole))
+
+    def _update_buttons(self) -> None:
+        s = self.session
+        self.compare_button.setEnabled(s.previous is not None)
+        if s.previous is not None:
+            forced = s.result.meta.get("forced", {}) if s.result is not None else {}
+            self.compare_button.setText("Compare: show previous result" if forced else "Compare: show re-synthesised")
+        self.use_button.setEnabled(self.current_candidate() >= 0 and s.model is not None)
+
+    # ---- filling -------------------------------------------------------------------
+    def _fill_targets(self) -> None:
+        r, m = self.result, self.session.model
+        self.targets.blockSignals(True)
+        self.targets.setRowCount(0)
+        self.candidates.setRowCount(0)
+        self.dtw_image.clear()
+        self.dtw_path.setData([], [])
+        if r is None:
+            self.header.setText("No synthesis yet: Synthesis ▸ Synthesise this sentence (Ctrl+T).")
+            self.targets.blockSignals(False)
+            self._update_buttons()
+            return
+        sels = r.trace.selections
+        n_fb = sum(s.fallback for s in sels)
+        forced = r.meta.get("forced", {})
+        self.header.setText(f"{len(sels)} target phones, K = {r.meta.get('config', {}).get('n_units', '?')} units each; "
+                            f"{n_fb} used a fallback phone class; {len(forced)} forced; "
+                            f"{len(r.trace.repairs)} repairs of the state path.")
+        self.targets.setRowCount(len(sels))
+        bold = QFont()
+        bold.setBold(True)
+        for k, s in enumerate(sels):
+            vals = [k, s.phone, s.unit_phone + (" (fallback)" if s.fallback else ""), f"{s.start}-{s.stop}",
+                    len(s.used), f"{s.costs[0]:.3f}" if len(s.costs) else "–",
+                    "" if s.forced is None else f"unit {s.forced}"]
+            for c, v in enumerate(vals):
+                it = _item(v, align_right=c in (0, 4, 5))
+                if s.forced is not None:
+                    it.setForeground(QBrush(QColor("#ff7070")))
+                if s.fallback and c == 2:
+                    it.setForeground(QBrush(QColor("#e0b050")))
+                self.targets.setItem(k, c, it)
+        self.targets.blockSignals(False)
+        k = self.session.selected_phone
+        if 0 <= k < len(sels):
+            self.targets.selectRow(k)
+            self._fill_candidates(k)
+        self._update_buttons()
+
+    def _fill_candidates(self, k: int) -> None:
+        r, m = self.result, self.session.model
+        self.candidates.blockSignals(True)
+        self.candidates.setRowCount(0)
+        if r is None or not 0 <= k < len(r.trace.selections):
+            self.candidates.blockSignals(False)
+            return
+        sel = r.trace.selections[k]
+        used = set(int(u) for u in sel.used)
+        ids = m.meta.get("corpus", {}).get("sentence_ids", []) if m is not None else []
+        corpus = self.session.corpus
+        n = len(sel.candidates)
+        self.candidates.setRowCount(n)
+        for rank, (u, c) in enumerate(zip(sel.candidates, sel.costs)):
+            u = int(u)
+            si = int(m.units.sentence[u]) if m is not None and u < len(m.units) else -1
+            sid = ids[si] if 0 <= si < len(ids) else str(si)
+            text = corpus.sentences[si].text if corpus is not None and 0 <= si < corpus.n_sentences and \
+                corpus.n_frames == (m.n_frames if m is not None else -1) else ""
+            frames = f"{int(m.units.start[u])}-{int(m.units.stop[u])}" if m is not None and u < len(m.units) else ""
+            vals = [rank + 1, u, f"{c:.3f}", sid, frames, text]
+            for col, v in enumerate(vals):
+                it = _item(v, align_right=col in (0, 1, 2), data=u if col == 1 else None)
+                if u in used:
+                    it.setBackground(QBrush(QColor(70, 110, 70)))
+                if sel.forced == u:
+                    it.setForeground(QBrush(QColor("#ff7070")))
+                self.candidates.setItem(rank, col, it)
+        self.candidates.blockSignals(False)
+        if n:
+            first = sorted(used)[0] if used else int(sel.candidates[0])
+            row = int(np.flatnonzero(np.asarray(sel.candidates) == first)[0]) if first in set(
+                np.asarray(sel.candidates).tolist()) else 0
+            self.candidates.selectRow(row)
+            self._candidate_chosen()
+
+    # ---- reactions -----------------------------------------------------------------
+    def _target_chosen(self) -> None:
+        k = self.current_target()
+        if k < 0:
+            return
+        if self.session.selected_phone != k:
+            self.session.select_phone(k)
+        self._fill_candidates(k)
+
+    def _on_selected_phone(self, k: int) -> None:
+        r = self.result
+        u = self.session.utterance
+        if r is None or u is None or u.kind != "result":
+            return
+        if 0 <= k < len(r.trace.selections) and self.current_target() != k:
+            self.targets.blockSignals(True)
+            self.targets.selectRow(k)
+            self.targets.blockSignals(False)
+            self._fill_candidates(k)
+
+    def _candidate_chosen(self) -> None:
+        self._update_buttons()
+        k, unit = self.current_target(), self.current_candidate()
+        r, m = self.result, self.session.model
+        if r is None or m is None or k < 0 or unit < 0:
+            return
+        sel = r.trace.selections[k]
+        x = np.asarray(r.trace.mfcc[sel.start:sel.stop])
+        y = np.asarray(m.mfcc[int(m.units.start[unit]):int(m.units.stop[unit])])
+        key = (id(r), k, unit)
+        if key == self._align_key:
+            return
+        self._align_key = key
+        if self._worker is not None:
+            self._worker.quit()
+        w = create_worker(alignment, x, y, _start_thread=False)
+        w.returned.connect(lambda v, key=key: self._show_alignment(key, *v))
+        w.errored.connect(lambda e: self.dtw_title.setText(f"DTW alignment failed: {e}"))
+        self._worker = w
+        w.start()
+
+    def _show_alignment(self, key, cost, path, d) -> None:
+        if key != self._align_key:
+            return  # a newer request superseded this one
+        self.alignments_done += 1
+        _, k, unit = key
+        self.dtw_image.setImage(d, autoLevels=True)
+        self.dtw_image.setRect(QRectF(-0.5, -0.5, d.shape[0], d.shape[1]))
+        self.dtw_path.setData(path[:, 0].astype(float), path[:, 1].astype(float))
+        self.dtw_plot.autoRange(padding=0.02)
+        sel = self.result.trace.selections[k]
+        self.dtw_title.setText(f"DTW alignment: target phone {k} ({sel.phone}, {d.shape[0]} frames) vs unit {unit} "
+                               f"({d.shape[1]} frames): normalised cost {cost:.3f}")
+
+    def use_selected(self) -> None:
+        k, unit = self.current_target(), self.current_candidate()
+        if k >= 0 and unit >= 0:
+            self.resynthesise_requested.emit(k, unit)

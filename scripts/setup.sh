@@ -1,0 +1,64 @@
+#!/usr/bin/env bash
+# One-command set-up for a fresh Debian/Ubuntu machine with Python >= 3.10.
+#
+#   bash scripts/setup.sh app    install everything, then open vsynth-studio on the virtual speaker
+#   bash scripts/setup.sh test   install everything, then run the whole test suite under Xvfb
+#
+# System libraries pip cannot provide: Xvfb (headless tests), the xcb libraries Qt's X11 plugin
+# needs, PortAudio (sounddevice).  Installed with apt-get when run as root (or with sudo when
+# available); otherwise the missing ones are named and the script stops.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+MODE="${1:-app}"
+PY="${PYTHON:-python3}"
+APT_PACKAGES=(xvfb xauth libxcb-icccm4 libxcb-keysyms1 libxcb-image0 libxcb-render-util0 libxcb-xinerama0
+              libxcb-randr0 libxcb-shape0 libxcb-xkb1 libxkbcommon-x11-0 libxcb-cursor0 libegl1 libgl1
+              libportaudio2 libglib2.0-0 libdbus-1-3 libfontconfig1)
+
+missing=()
+if command -v dpkg-query >/dev/null 2>&1; then
+  for p in "${APT_PACKAGES[@]}"; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+  done
+fi
+if [ "${#missing[@]}" -gt 0 ]; then
+  if [ "$(id -u)" -eq 0 ]; then
+    echo "setup: installing system packages: ${missing[*]}"
+    apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+  elif command -v sudo >/dev/null 2>&1 && sudo -n true 2>/dev/null; then
+    sudo apt-get update -qq
+    sudo DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+  else
+    echo "setup: these system packages are missing; install them as root and run again:" >&2
+    echo "  apt-get install ${missing[*]}" >&2
+    exit 1
+  fi
+fi
+
+if [ ! -x .venv/bin/python ]; then
+  "$PY" -m venv .venv
+fi
+.venv/bin/python -m pip install -q --upgrade pip >/dev/null
+.venv/bin/python -m pip install -q -e ".[test]"
+
+case "$MODE" in
+  app)
+    exec .venv/bin/vsynth-studio
+    ;;
+  test)
+    set +e
+    .venv/bin/python -m pytest -q
+    code=$?
+    set -e
+    if [ "$code" -eq 5 ]; then
+      echo "setup: pytest collected no tests" >&2
+      exit 1
+    fi
+    exit "$code"
+    ;;
+  *)
+    echo "usage: bash scripts/setup.sh [app|test]" >&2
+    exit 2
+    ;;
+esac

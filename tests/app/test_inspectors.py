@@ -1,0 +1,84 @@
+"""Unit-selection inspector and state / Viterbi debugger."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from app.views.states import INF_COLOUR, heatmap_lut
+
+
+def test_unit_inspector_lists_targets_and_candidates(loaded, small_result, small_model, qtbot):
+    s = loaded.session
+    s.show_result(small_result)
+    uv = loaded.units
+    sels = small_result.trace.selections
+    assert uv.targets.rowCount() == len(sels)
+    s.select_phone(6)
+    assert uv.current_target() == 6
+    sel = sels[6]
+    assert uv.candidates.rowCount() == len(sel.candidates)
+    costs = [float(uv.candidates.item(r, 2).text()) for r in range(uv.candidates.rowCount())]
+    assert costs == sorted(costs)  # ranked
+    assert int(uv.candidates.item(0, 1).text()) == int(sel.candidates[0])
+    qtbot.waitUntil(lambda: uv.alignments_done >= 1, timeout=10_000)
+    path = uv.dtw_path.getData()
+    assert path[0][0] == 0 and path[1][0] == 0  # starts at (0, 0)
+    assert path[0][-1] == sel.stop - sel.start - 1
+    # choose the 4th candidate: the request carries (segment, unit)
+    uv.candidates.selectRow(3)
+    got = []
+    uv.resynthesise_requested.connect(lambda k, u: got.append((k, u)))
+    uv.use_button.click()
+    assert got == [(6, int(sel.candidates[3]))]
+
+
+def test_selecting_in_the_inspector_highlights_everywhere(loaded, small_result):
+    s = loaded.session
+    s.show_result(small_result)
+    loaded.units.targets.selectRow(9)
+    assert s.selected_phone == 9
+    assert loaded.timeline.regions["phones"].isVisible()
+    assert "phone_span" in loaded.manifold.meshes
+
+
+def test_heatmaps_mark_inf_path_and_repairs(loaded, small_result):
+    s = loaded.session
+    s.show_result(small_result)
+    sv = loaded.states
+    img = sv.heat["d"]["image"].image
+    L, N = small_result.trace.Sd.shape
+    assert img.shape == (L, N)
+    inf = ~np.isfinite(small_result.trace.Sd)
+    assert inf.any()
+    assert (img[inf] == 254).all() and (img[~inf] < 254).all()
+    lut = heatmap_lut()
+    assert tuple(lut[254]) == INF_COLOUR and not (lut[:254] == lut[254]).all(axis=1).any()
+    x, y = sv.heat["D"]["path"].getData()
+    np.testing.assert_array_equal(y, small_result.trace.state_path)
+    assert len(sv.heat["d"]["repairs"]) == len(small_result.trace.repairs)
+    sv.click(1.0, float(small_result.trace.state_path[60]))
+    assert s.selected_state == int(small_result.trace.state_path[60])
+    assert abs(s.time - 1.0) < 1e-9
+
+
+def test_state_panel(loaded, small_model):
+    s = loaded.session
+    sv = loaded.states
+    k = small_model.pca.components_.shape[0]
+    s.select_state(11)
+    assert sv.state_spin.value() == 11
+    assert f"{int(small_model.states.counts_[11])} member frames" in sv.facts.text()
+    assert "trace position" in sv.facts.text()
+    expect = small_model.meshes(small_model.states.means_[11, :k][None].astype(np.float32))[0]
+    np.testing.assert_allclose(sv.mean_shape(), expect, atol=1e-4)
+    T = small_model.states.transitions_
+    assert sv.outgoing.count() == int(T[11].sum() - T[11, 11])
+    assert sv.incoming.count() == int(T[:, 11].sum() - T[11, 11])
+    item = sv.outgoing.item(0)
+    target = int(item.text().split()[1])
+    sv.outgoing.itemClicked.emit(item)
+    assert s.selected_state == target
+    img = sv.mean_plotter.screenshot(return_img=True)
+    from _apphelpers import non_background_fraction
+
+    assert non_background_fraction(img) > 0.05

@@ -1,0 +1,79 @@
+"""Mesh playback: a 3D view that really renders the face, points updated in place, error colours."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from _apphelpers import non_background_fraction
+
+
+def test_renders_the_mean_face(window, small_corpus, qtbot):
+    s = window.session
+    s.mean_shape = small_corpus.mean_shape()
+    s.corpus = small_corpus  # no utterance yet: both panes show the mean face
+    view = window.mesh_view
+    qtbot.wait(50)
+    img = view.plotter.screenshot(return_img=True)
+    h, w = img.shape[:2]
+    left, right = img[:, : w // 2], img[:, w // 2:]
+    assert non_background_fraction(left) > 0.05
+    assert non_background_fraction(right) > 0.05
+    assert np.allclose(view.pair.meshes[0].points, s.mean_shape, atol=1e-4)
+
+
+def test_frames_update_points_in_place(loaded, small_corpus, qtbot):
+    s = loaded.session
+    view = loaded.mesh_view
+    mesh, actor = view.pair.meshes[0], view.pair.actors[0]
+    r0 = view.pair.renders
+    for f in (0, 10, 20, 30):
+        s.seek_frame(f)
+    assert view.pair.meshes[0] is mesh and view.pair.actors[0] is actor  # never rebuilt per frame
+    assert view.pair.renders - r0 == 3  # frame 0 was already shown
+    np.testing.assert_allclose(mesh.points, small_corpus.frames[30], atol=1e-5)
+    s.seek_frame(30)
+    assert view.pair.renders - r0 == 3  # same frame: no render
+
+
+def test_result_pair_and_error_colours(loaded, small_result, qtbot):
+    s = loaded.session
+    view = loaded.mesh_view
+    s.show_result(small_result)
+    s.seek_frame(40)
+    np.testing.assert_allclose(view.pair.meshes[0].points, small_result.truth[40], atol=1e-5)
+    np.testing.assert_allclose(view.pair.meshes[1].points, small_result.meshes[40], atol=1e-5)
+    assert view.error_box.isEnabled()
+    view.error_box.setChecked(True)
+    a = view.pair.actors[1]
+    assert a.mapper.scalar_visibility
+    err = np.asarray(view.pair.meshes[1].point_data["error"])
+    expect = np.linalg.norm(small_result.truth[40] - small_result.meshes[40], axis=1)
+    np.testing.assert_allclose(err, expect, rtol=1e-4, atol=1e-5)
+    view.error_box.setChecked(False)
+    assert not a.mapper.scalar_visibility
+
+
+def test_transport_scrub_and_play(loaded, qtbot):
+    s = loaded.session
+    t = loaded.mesh_view.transport
+    t.slider.setValue(25)
+    assert s.frame == 25
+    t.play_button.click()
+    assert s.playing
+    qtbot.waitUntil(lambda: s.frame > 30, timeout=3000)
+    t.play_button.click()
+    assert not s.playing
+    assert "frame" in t.time_label.text()
+
+
+def test_point_data_corpus_shows_points(window, qtbot):
+    """Imported EMA corpora have no triangles: the view draws points."""
+    from app.session import Utterance
+
+    pts = np.random.default_rng(0).normal(size=(5, 12, 3)).astype(np.float32)
+    u = Utterance(kind="sentence", title="ema", fps=60.0, n_frames=5, audio=np.zeros(400, np.float32), sr=16000,
+                  real=pts, faces=np.zeros((0, 3), np.int32))
+    window.session.utterance = u
+    m = window.mesh_view.pair.meshes[0]
+    assert m.n_points == 12 and m.n_cells in (0, 12)  # vertices only
+    assert window.mesh_view.pair.actors[0].prop.style == "Points"

@@ -1,0 +1,87 @@
+"""Timeline: drawn once per utterance, only the playhead moves per frame; click seeks and selects."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from app.session import UnitSpan, Utterance
+from vsynth.labels import Segments
+
+
+def test_rows_filled_from_a_sentence(loaded, small_corpus, small_model):
+    tl = loaded.timeline
+    u = loaded.session.utterance
+    assert tl.mfcc.image.shape == (u.n_frames, small_model.mfcc.shape[1])
+    r = tl.mfcc.mapRectToParent(tl.mfcc.boundingRect())
+    assert abs(r.width() - u.duration) < 1e-6  # the image is placed in seconds
+    assert len(tl.phone_bars.opts["x0"]) == len(small_corpus.segments[0])
+    assert [t.toPlainText() for t in tl.labels["phones"]] == list(small_corpus.segments[0].labels)
+    assert tl.state_image.image.shape[:2] == (u.n_frames, 1)
+
+
+def test_playhead_moves_and_nothing_is_rebuilt(loaded):
+    tl = loaded.timeline
+    s = loaded.session
+    img = tl.mfcc.image
+    items = list(tl.plots["phones"].items)
+    s.seek(0.7)
+    assert all(abs(line.value() - 0.7) < 1e-9 for line in tl.playheads.values())
+    assert tl.mfcc.image is img and list(tl.plots["phones"].items) == items
+
+
+def test_click_seeks_and_selects(loaded, small_corpus):
+    tl = loaded.timeline
+    s = loaded.session
+    seg = small_corpus.segments[0]
+    k = 4
+    t = float(seg.centres[k])
+    tl.click("phones", t)
+    assert s.selected_phone == k
+    assert abs(s.time - t) < 1e-9
+    assert tl.regions["phones"].isVisible()
+    tl.click("states", t)
+    assert s.selected_state == int(s.utterance.states[s.frame])
+    assert len(tl.state_sel.opts["x0"]) >= 1  # runs of the selected state outlined
+    tl.click("wave", 0.2)
+    assert abs(s.time - 0.2) < 1e-9
+
+
+def test_units_row_for_a_result(loaded, small_result):
+    s = loaded.session
+    s.show_result(small_result)
+    tl = loaded.timeline
+    assert len(tl.unit_bars.opts["x0"]) == len(s.utterance.units)
+    sp = s.utterance.units[5]
+    tl.click("units", (sp.start + sp.stop) / 2 / small_result.fps, 0.75 if sp.segment % 2 == 0 else 0.25)
+    assert s.selected_phone == sp.segment
+    assert tl.labels["units"][0].toPlainText() == s.utterance.units[0].sentence_id
+
+
+def test_smooth_for_a_30_second_utterance(window, qtbot):
+    """A 30 s utterance: build once, then playhead updates stay cheap."""
+    fps, sr, L = 60.0, 16000, 1800
+    rng = np.random.default_rng(0)
+    n_seg = 330
+    edges = np.linspace(0, L / fps, n_seg + 1)
+    seg = Segments(edges[:-1], edges[1:], tuple(["aa", "p", "s", "iy", "sil"][i % 5] for i in range(n_seg)))
+    states = np.repeat(rng.integers(0, 200, 400), 5)[:L]
+    units = [UnitSpan(segment=i, start=int(edges[i] * fps), stop=int(edges[i + 1] * fps) + 3, phone="aa", unit=i,
+                      sentence=i % 7, sentence_id=f"s{i % 7:03d}") for i in range(n_seg)]
+    u = Utterance(kind="result", title="30 s", fps=fps, n_frames=L, audio=rng.normal(size=30 * sr).astype(np.float32),
+                  sr=sr, segments=seg, states=states, mfcc=rng.normal(size=(L, 13)).astype(np.float32), units=units)
+    t0 = time.perf_counter()
+    window.session.utterance = u
+    build = time.perf_counter() - t0
+    tl = window.timeline
+    tl.plots["wave"].setXRange(0, 30, padding=0)
+    qtbot.wait(50)
+    n = 120
+    t0 = time.perf_counter()
+    for i in range(n):
+        window.session.time = 30.0 * i / n
+        tl.glw.viewport().repaint()
+    per_frame = (time.perf_counter() - t0) / n
+    assert build < 3.0, build
+    assert per_frame < 0.025, per_frame  # > 40 playhead updates per second with a full repaint each

@@ -1,0 +1,654 @@
+"""Photo mode: animate one face photograph with a layered piecewise-affine warp (paper §5).
+
+Given a photograph of the speaker (mouth closed) and a small file of 2-D correspondences
+(image points with the mesh vertex each one shows), every output frame is made in two layers:
+
+1. **Jaw layer.**  An affine camera ``P`` (2 x 4, least squares) and the photo's own jaw pose
+   ``alpha_ref`` are fitted together: a bounded line search over alpha, the camera solved for
+   each, minimising the reprojection error of the jaw model's vertices.  What the camera cannot
+   explain is kept as a fixed 2-D offset per point (the non-rigid alignment with the photo).
+   For frame t every point moves by the projected jaw-model displacement
+   ``P (pose(alpha_t) - pose(alpha_ref))``; ``fixed`` points and the image border stay put.
+2. **Mouth layer.**  The lip points then move from there to the projection of the synthetic
+   mesh itself, ``xy + P (mesh_t - pose(alpha_ref))``; the jaw points, the border and a ring of
+   anchors around the mouth stay put, so the lip warp is local.
+
+The two piecewise-affine maps (one triangulation of the photo's points, Delaunay, kept for
+every frame) are composed and the photo is sampled once (bilinear); pixels that neither layer
+moves are copied unchanged.  The mouth opening (inside the inner lip contour) is painted as the
+oral cavity with the lower teeth of the jaw model projected into it.
+
+The correspondence file (JSON, ``format: vsynth-photo-points``) is described in
+``docs/export.md``; :func:`demo_photo` makes one for the virtual speaker (a rendered photo).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+from .errors import ParameterError, VSynthError
+from .jobs import Job, Progress, run
+
+__all__ = ["PhotoPoints", "PhotoAnimator", "GROUPS", "MOUTH_GROUPS", "JAW_GROUPS", "POINTS_FORMAT", "demo_photo",
+           "load_photo", "photo_frames", "photo_video_job", "photo_video", "fit_affine_camera",
+           "piecewise_affine_warp"]
+
+POINTS_FORMAT = "vsynth-photo-points"
+POINTS_VERSION = 1
+MOUTH_GROUPS = ("mouth_corner", "upper_lip_outer", "upper_lip_inner", "lower_lip_inner", "lower_lip_outer")
+JAW_GROUPS = ("chin", "jaw")
+GROUPS = MOUTH_GROUPS + JAW_GROUPS + ("fixed",)
+DEMO_PHOTO_VERSION = 1
+MOUTH_RGB = np.array([58, 20, 24], np.float32)
+TEETH_RGB = np.array([238, 232, 214], np.float32)
+
+
+# ----------------------------------------------------------------------------- points
+@dataclass
+class PhotoPoints:
+    """2-D correspondences between a photo and the mesh.
+
+    Attributes
+    ----------
+    names : list of str
+    groups : list of str
+        One of :data:`GROUPS` per point.
+    xy : np.ndarray [shape=(n, 2)]
+        Pixel coordinates (x right, y down; the centre of the top-left pixel is (0, 0)).
+    vertex : np.ndarray [shape=(n,)], int
+        Mesh vertex shown at each point; -1 for none (only ``fixed`` points may have none).
+    image_size : (int, int) or None
+        Width and height of the image the points were marked on (points are rescaled when the
+        photo has another size).
+    """
+
+    names: list
+    groups: list
+    xy: np.ndarray
+    vertex: np.ndarray
+    image_size: tuple | None = None
+
+    @classmethod
+    def from_dict(cls, d: dict, *, path=None) -> "PhotoPoints":
+        if not isinstance(d, dict) or d.get("format") != POINTS_FORMAT:
+            raise VSynthError(f"not a photo correspondence file (format should be {POINTS_FORMAT!r})", path=path)
+        if d.get("version", POINTS_VERSION) != POINTS_VERSION:
+            raise VSynthError(f"correspondence file version {d.get('version')!r}; this vsynth reads {POINTS_VERSION}",
+                              path=path)
+        pts = d.get("points")
+        if not isinstance(pts, list) or not pts:
+            raise VSynthError("'points' must be a non-empty list", path=path)
+        names, groups, xy, vertex = [], [], [], []
+        for i, p in enumerate(pts):
+            row = i + 1
+            if not isinstance(p, dict):
+                raise VSynthError("a point must be an object with name, group, xy, vertex", path=path, row=row)
+            g = p.get("group")
+            if g not in GROUPS:
+                raise VSynthError(f"group {g!r} is not one of {', '.join(GROUPS)}", path=path, row=row)
+            try:
+                x, y = (float(v) for v in p["xy"])
+            except (KeyError, TypeError, ValueError):
+                raise VSynthError("'xy' must be two numbers", path=path, row=row) from None
+            if not (np.isfinite(x) and np.isfinite(y)):
+                raise VSynthError("'xy' is not finite", path=path, row=row)
+            v = p.get("vertex")
+            if v is None:
+                if g != "fixed":
+                    raise VSynthError(f"a {g} point needs a mesh vertex", path=path, row=row)
+                v = -1
+            elif isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise VSynthError(f"vertex {v!r} must be a non-negative integer", path=path, row=row)
+            names.append(str(p.get("name", f"p{i}")))
+            groups.append(g)
+            xy.append((x, y))
+            vertex.append(int(v))
+        size = d.get("image_size")
+        if size is not None:
+            try:
+                size = (int(size[0]), int(size[1]))
+                if size[0] <= 0 or size[1] <= 0:
+                    raise ValueError
+            except (TypeError, ValueError, IndexError):
+                raise VSynthError(f"image_size {d.get('image_size')!r} must be [width, height]", path=path) from None
+        out = cls(names, groups, np.array(xy, float), np.array(vertex, np.int64), size)
+        out._check_counts(path)
+        return out
+
+    def _check_counts(self, path=None) -> None:
+        g = np.array(self.groups)
+        has = self.vertex >= 0
+        if has.sum() < 6:
+            raise VSynthError(f"at least 6 points with mesh vertices are needed to fit the camera; got {has.sum()}",
+                              path=path)
+        if not np.isin(g, JAW_GROUPS).any():
+            raise VSynthError("no chin or jaw point", path=path)
+        if np.isin(g, MOUTH_GROUPS).sum() < 3:
+            raise VSynthError("at least 3 mouth points (corners, lip contours) are needed", path=path)
+
+    @classmethod
+    def load(cls, path) -> "PhotoPoints":
+        path = Path(path)
+        if not path.exists():
+            raise VSynthError("no such correspondence file", path=path)
+        try:
+            d = json.loads(path.read_text(encoding="utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise VSynthError(f"not valid JSON ({exc})", path=path) from None
+        return cls.from_dict(d, path=path)
+
+    @classmethod
+    def coerce(cls, points) -> "PhotoPoints":
+        if isinstance(points, PhotoPoints):
+            return points
+        if isinstance(points, dict):
+            return cls.from_dict(points)
+        return cls.load(points)
+
+    def to_dict(self) -> dict:
+        return {"format": POINTS_FORMAT, "version": POINTS_VERSION,
+                "image_size": None if self.image_size is None else list(self.image_size),
+                "points": [{"name": n, "group": g, "xy": [round(float(x), 3), round(float(y), 3)],
+                            "vertex": None if v < 0 else int(v)}
+                           for n, g, (x, y), v in zip(self.names, self.groups, self.xy, self.vertex)]}
+
+    def scaled_to(self, size) -> "PhotoPoints":
+        if self.image_size is None or tuple(self.image_size) == tuple(size):
+            return PhotoPoints(list(self.names), list(self.groups), self.xy.copy(), self.vertex.copy(), tuple(size))
+        sx = size[0] / self.image_size[0]
+        sy = size[1] / self.image_size[1]
+        xy = (self.xy + 0.5) * [sx, sy] - 0.5
+        return PhotoPoints(list(self.names), list(self.groups), xy, self.vertex.copy(), tuple(size))
+
+
+def load_photo(path) -> np.ndarray:
+    """An image file as RGB uint8 [shape=(h, w, 3)]."""
+    from PIL import Image, UnidentifiedImageError
+
+    path = Path(path)
+    if not path.exists():
+        raise VSynthError("no such photo", path=path)
+    try:
+        with Image.open(path) as im:
+            return np.array(im.convert("RGB"))
+    except (UnidentifiedImageError, OSError) as exc:
+        raise VSynthError(f"not a readable image ({exc})", path=path) from None
+
+
+def _as_image(image) -> np.ndarray:
+    if isinstance(image, (str, os.PathLike)):
+        return load_photo(image)
+    a = np.asarray(image)
+    if a.ndim == 2:
+        a = np.repeat(a[..., None], 3, axis=2)
+    if a.ndim != 3 or a.shape[2] not in (3, 4) or a.shape[0] < 16 or a.shape[1] < 16:
+        raise VSynthError(f"the photo must be an RGB image of at least 16 x 16 pixels; got {a.shape}")
+    if a.dtype != np.uint8:
+        a = np.clip(a * (255.0 if a.dtype.kind == "f" and a.max() <= 1.0 else 1.0), 0, 255).astype(np.uint8)
+    return np.ascontiguousarray(a[..., :3])
+
+
+# ----------------------------------------------------------------------------- geometry
+def fit_affine_camera(X: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray, float]:
+    """Least-squares affine camera ``xy ~ P [X; 1]``: P [shape=(2, 4)] and the RMS error (pixels)."""
+    A = np.c_[np.asarray(X, float), np.ones(len(X))]
+    P, *_ = np.linalg.lstsq(A, np.asarray(xy, float), rcond=None)
+    err = np.sqrt(((A @ P - xy) ** 2).sum(1).mean())
+    return P.T, float(err)
+
+
+def _affines(src: np.ndarray, dst: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    """Per triangle the 3 x 2 matrix A with ``src = [x, y, 1] @ A`` for points in the dst triangle."""
+    D = np.concatenate([dst[tris], np.ones(tris.shape + (1,))], axis=2)  # [T, 3, 3]
+    S = src[tris]  # [T, 3, 2]
+    det = np.linalg.det(D)
+    bad = np.abs(det) < 1e-9
+    Dg = D.copy()
+    Dg[bad] = np.eye(3)
+    A = np.linalg.solve(Dg, S)
+    if bad.any():  # degenerate target triangle: a pure translation of its first vertex
+        t = src[tris[bad, 0]] - dst[tris[bad, 0]]
+        A[bad] = 0.0
+        A[bad, 0, 0] = 1.0
+        A[bad, 1, 1] = 1.0
+        A[bad, 2] = t
+    return A
+
+
+def _raster(dst: np.ndarray, tris: np.ndarray, which: np.ndarray, shape) -> np.ndarray:
+    """Label image [h, w] int32: the index of the (moving) triangle covering each pixel, -1 elsewhere."""
+    from PIL import Image, ImageDraw
+
+    h, w = shape
+    im = Image.new("I", (w, h), 0)
+    draw = ImageDraw.Draw(im)
+    for t in which:
+        poly = [(float(x), float(y)) for x, y in dst[tris[t]]]
+        draw.polygon(poly, fill=int(t) + 1, outline=int(t) + 1)
+    return np.asarray(im, dtype=np.int32) - 1
+
+
+def _bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    h, w = img.shape[:2]
+    x = np.clip(x, 0.0, w - 1.0)
+    y = np.clip(y, 0.0, h - 1.0)
+    x0 = np.minimum(np.floor(x).astype(np.int64), w - 2 if w > 1 else 0)
+    y0 = np.minimum(np.floor(y).astype(np.int64), h - 2 if h > 1 else 0)
+    fx = (x - x0).astype(np.float32)[:, None]
+    fy = (y - y0).astype(np.float32)[:, None]
+    f = img.astype(np.float32) if img.dtype != np.float32 else img
+    a = f[y0, x0]
+    b = f[y0, x0 + 1]
+    c = f[y0 + 1, x0]
+    d = f[y0 + 1, x0 + 1]
+    top = a + (b - a) * fx
+    bot = c + (d - c) * fx
+    return top + (bot - top) * fy
+
+
+def piecewise_affine_warp(image: np.ndarray, src: np.ndarray, dst: np.ndarray, triangles=None) -> np.ndarray:
+    """Warp ``image`` so that the points ``src`` move to ``dst`` (piecewise affine over a Delaunay
+    triangulation of ``src`` unless ``triangles`` are given); pixels outside moving triangles are
+    copied unchanged."""
+    from scipy.spatial import Delaunay
+
+    img = _as_image(image)
+    src = np.asarray(src, float)
+    dst = np.asarray(dst, float)
+    tris = Delaunay(src, qhull_options="QJ").simplices if triangles is None else np.asarray(triangles, np.int64)
+    moving = np.flatnonzero(np.abs(src[tris] - dst[tris]).max(axis=(1, 2)) > 1e-9)
+    lab = _raster(dst, tris, moving, img.shape[:2])
+    A = _affines(src, dst, tris)
+    ys, xs = np.nonzero(lab >= 0)
+    out = img.copy()
+    if len(xs):
+        l = lab[ys, xs]
+        sx = xs * A[l, 0, 0] + ys * A[l, 1, 0] + A[l, 2, 0]
+        sy = xs * A[l, 0, 1] + ys * A[l, 1, 1] + A[l, 2, 1]
+        out[ys, xs] = np.clip(np.rint(_bilinear(img, sx, sy)), 0, 255).astype(np.uint8)
+    return out
+
+
+def _area(poly: np.ndarray) -> float:
+    x, y = poly[:, 0], poly[:, 1]
+    return 0.5 * abs(float(x @ np.roll(y, -1) - y @ np.roll(x, -1)))
+
+
+# ----------------------------------------------------------------------------- animator
+class PhotoAnimator:
+    """Warps one photo to each synthetic frame (see the module docstring).
+
+    Parameters
+    ----------
+    image : np.ndarray [shape=(h, w, 3)] uint8, or a path
+    points : PhotoPoints, dict, or a path to the JSON file
+    jaw : vsynth.jaw.JawModel
+        Its vertex count must match the meshes and the points' vertex indices.
+    interior : bool
+        Paint the mouth opening (oral cavity and lower teeth).
+    """
+
+    def __init__(self, image, points, jaw, *, interior: bool = True):
+        from scipy.optimize import minimize_scalar
+        from scipy.spatial import Delaunay
+
+        from .jaw import ALPHA_BOUNDS
+
+        self.image = _as_image(image)
+        h, w = self.image.shape[:2]
+        self.h, self.w = h, w
+        pts = PhotoPoints.coerce(points).scaled_to((w, h))
+        if pts.vertex.max() >= jaw.n_vertices:
+            bad = int(np.argmax(pts.vertex >= jaw.n_vertices))
+            raise VSynthError(f"point {pts.names[bad]!r} names vertex {int(pts.vertex[bad])} but the mesh has "
+                              f"{jaw.n_vertices}", row=bad + 1)
+        self.points = pts
+        self.jaw = jaw
+        self.interior = interior
+        g = np.array(pts.groups)
+        self.has = pts.vertex >= 0
+        self.mouth = np.isin(g, MOUTH_GROUPS)
+        self.fixed = (g == "fixed") | ~self.has
+        vi = np.where(self.has, pts.vertex, 0)
+        self._vi = vi
+        xy = pts.xy
+
+        # 1. the photo's jaw pose and the camera, fitted together
+        def err(a):
+            return fit_affine_camera(jaw.pose(a)[vi[self.has]], xy[self.has])[1]
+
+        res = minimize_scalar(err, bounds=ALPHA_BOUNDS, method="bounded", options={"xatol": 1e-4})
+        self.alpha_ref = float(res.x)
+        self.P, self.camera_rms = fit_affine_camera(jaw.pose(self.alpha_ref)[vi[self.has]], xy[self.has])
+        self.reference = jaw.pose(self.alpha_ref).astype(np.float64)
+        self.ref_proj = self._project(self.reference[vi])
+        self.offset = np.where(self.has[:, None], xy - self.ref_proj, 0.0)  # non-rigid alignment, fixed
+        self.jaw_dir = (jaw.delta[vi].astype(np.float64) @ self.P[:, :3].T)  # projected jaw displacement per alpha
+        self.jaw_dir[self.fixed] = 0.0
+
+        # 2. control points: the photo's points, the image border, a ring of anchors round the mouth
+        border = [(x, y) for x in (0.0, w / 2 - 0.5, w - 1.0) for y in (0.0, h / 2 - 0.5, h - 1.0) if
+                  not (x == w / 2 - 0.5 and y == h / 2 - 0.5)]
+        border += [(x, y) for x in (w / 4, 3 * w / 4) for y in (0.0, h - 1.0)]
+        border += [(x, y) for x in (0.0, w - 1.0) for y in (h / 4, 3 * h / 4)]
+        self.border = np.array(border, float)
+        n, nb = len(xy), len(self.border)
+        base = np.concatenate([xy, self.border])
+        self.tri0 = Delaunay(base, qhull_options="QJ").simplices
+        m = xy[self.mouth]
+        c = m.mean(0)
+        half_w = max(np.abs(m[:, 0] - c[0]).max(), 2.0)
+        half_h = max(np.abs(m[:, 1] - c[1]).max(), 0.35 * half_w)
+        ang = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+        ring = c + np.c_[1.7 * half_w * np.cos(ang), (1.7 * half_h + 0.5 * half_w) * np.sin(ang)]
+        keep = ((ring[:, 0] > 1) & (ring[:, 0] < w - 2) & (ring[:, 1] > 1) & (ring[:, 1] < h - 2)
+                & (np.linalg.norm(ring[:, None] - base[None], axis=2).min(1) > 0.2 * half_w))
+        self.ring = ring[keep]
+        # the ring anchors ride on the jaw layer: barycentric coordinates in its triangulation
+        d0 = Delaunay(base, qhull_options="QJ")
+        simp = d0.find_simplex(self.ring)
+        T = d0.transform[simp]
+        b2 = np.einsum("nij,nj->ni", T[:, :2], self.ring - T[:, 2])
+        self.ring_tri = d0.simplices[simp]
+        self.ring_bary = np.c_[b2, 1 - b2.sum(1)]
+        self.tri0 = d0.simplices
+        full = np.concatenate([base, self.ring])
+        self.tri1 = Delaunay(full, qhull_options="QJ").simplices
+        self._n, self._nb = n, nb
+        # inner contour polygon (for the mouth interior), in point order
+        corner = np.flatnonzero(g == "mouth_corner")
+        up_in = np.flatnonzero(g == "upper_lip_inner")
+        lo_in = np.flatnonzero(g == "lower_lip_inner")
+        self.inner_polygon = None
+        if len(corner) >= 2 and len(up_in) and len(lo_in):
+            ca, cb = corner[np.argsort(xy[corner, 0])][[0, -1]]
+            self.inner_polygon = np.r_[ca, up_in[np.argsort(xy[up_in, 0])], cb, lo_in[np.argsort(-xy[lo_in, 0])]]
+        self.teeth_offset = self.offset[lo_in].mean(0) if len(lo_in) else self.offset[self.mouth].mean(0)
+        if self.inner_polygon is not None:
+            self.ref_area = _area(xy[self.inner_polygon])
+            self.mouth_width = float(np.linalg.norm(xy[ca] - xy[cb]))
+
+    def _project(self, X: np.ndarray) -> np.ndarray:
+        return np.asarray(X, float) @ self.P[:, :3].T + self.P[:, 3]
+
+    def targets(self, mesh: np.ndarray, alpha: float) -> tuple[np.ndarray, np.ndarray]:
+        """Point positions after the jaw layer and after the mouth layer [shape=(n, 2)] each."""
+        xy = self.points.xy
+        q1 = xy + (float(alpha) - self.alpha_ref) * self.jaw_dir
+        q2 = q1.copy()
+        mv = self.mouth & self.has
+        q2[mv] = xy[mv] + self._project(np.asarray(mesh, float)[self._vi[mv]]) - self.ref_proj[mv]
+        return q1, q2
+
+    def frame(self, mesh: np.ndarray, alpha: float) -> np.ndarray:
+        """The photo warped to ``mesh`` [V, 3] with jaw parameter ``alpha``: RGB uint8 [h, w, 3]."""
+        img = self.image
+        h, w = self.h, self.w
+        q1, q2 = self.targets(mesh, alpha)
+        base_src = np.concatenate([self.points.xy, self.border])
+        base_q1 = np.concatenate([q1, self.border])
+        ring_q1 = (base_q1[self.ring_tri] * self.ring_bary[..., None]).sum(1)
+        # layer 1 (jaw): photo -> q1 ; layer 2 (mouth): q1 -> q2
+        src1, dst1 = base_src, base_q1
+        src2 = np.concatenate([base_q1, ring_q1])
+        dst2 = np.concatenate([q2, self.border, ring_q1])
+        mv1 = np.flatnonzero(np.abs(src1[self.tri0] - dst1[self.tri0]).max(axis=(1, 2)) > 1e-9)
+        mv2 = np.flatnonzero(np.abs(src2[self.tri1] - dst2[self.tri1]).max(axis=(1, 2)) > 1e-9)
+        # draw interior (inner-lip-only) triangles first so the lips cover them where they fold
+        lab1 = _raster(dst1, self.tri0, mv1, (h, w))
+        lab2 = _raster(dst2, self.tri1, self._order(mv2, self.tri1), (h, w))
+        A1 = _affines(src1, dst1, self.tri0)
+        A2 = _affines(src2, dst2, self.tri1)
+        ys, xs = np.nonzero((lab1 >= 0) | (lab2 >= 0))
+        out = img.copy()
+        if len(xs):
+            cx, cy = xs.astype(np.float64), ys.astype(np.float64)
+            l2 = lab2[ys, xs]
+            s = l2 >= 0
+            if s.any():
+                L = l2[s]
+                nx = cx[s] * A2[L, 0, 0] + cy[s] * A2[L, 1, 0] + A2[L, 2, 0]
+                ny = cx[s] * A2[L, 0, 1] + cy[s] * A2[L, 1, 1] + A2[L, 2, 1]
+                cx[s], cy[s] = nx, ny
+            rx = np.clip(np.rint(cx), 0, w - 1).astype(np.int64)
+            ry = np.clip(np.rint(cy), 0, h - 1).astype(np.int64)
+            l1 = lab1[ry, rx]
+            s = l1 >= 0
+            if s.any():
+                L = l1[s]
+                nx = cx[s] * A1[L, 0, 0] + cy[s] * A1[L, 1, 0] + A1[L, 2, 0]
+                ny = cx[s] * A1[L, 0, 1] + cy[s] * A1[L, 1, 1] + A1[L, 2, 1]
+                cx[s], cy[s] = nx, ny
+            out[ys, xs] = np.clip(np.rint(_bilinear(img, cx, cy)), 0, 255).astype(np.uint8)
+        if self.interior and self.inner_polygon is not None:
+            self._paint_mouth(out, q2, alpha)
+        return out
+
+    def _order(self, which: np.ndarray, tris: np.ndarray) -> np.ndarray:
+        g = np.array(self.points.groups + ["border"] * (len(self.border) + len(self.ring)))
+        inner = np.isin(g, ("upper_lip_inner", "lower_lip_inner", "mouth_corner"))
+        is_inner = inner[tris[which]].all(1)
+        return np.r_[which[is_inner], which[~is_inner]]
+
+    def _paint_mouth(self, out: np.ndarray, q2: np.ndarray, alpha: float) -> None:
+        from PIL import Image, ImageDraw
+        from scipy.ndimage import uniform_filter
+
+        poly = q2[self.inner_polygon]
+        # paint only as far as the mouth is more open than in the photo (whose own pixels are right):
+        # the mean opening height (area / width) in pixels beyond the photo's sets the opacity, and
+        # the teeth show once the opening is a few pixels high
+        width = max(self.mouth_width, 1.0)
+        extra = (_area(poly) - self.ref_area) / width
+        opacity = float(np.clip(extra / 1.5, 0.0, 1.0))
+        if opacity <= 0:
+            return
+        teeth_opacity = float(np.clip((extra - 2.0) / 3.0, 0.0, 1.0))
+        lo = np.floor(poly.min(0)).astype(int) - 3
+        hi = np.ceil(poly.max(0)).astype(int) + 4
+        lo = np.maximum(lo, 0)
+        hi = np.minimum(hi, [self.w, self.h])
+        if (hi - lo).min() <= 1:
+            return
+        size = (int(hi[0] - lo[0]), int(hi[1] - lo[1]))
+        mask_im = Image.new("L", size, 0)
+        ImageDraw.Draw(mask_im).polygon([(float(x - lo[0]), float(y - lo[1])) for x, y in poly], fill=255)
+        mask = uniform_filter(np.asarray(mask_im, np.float32) / 255.0, size=3)
+        if mask.max() < 0.05:
+            return
+        region = out[lo[1]:hi[1], lo[0]:hi[0]].astype(np.float32)
+        # the cavity is darker towards its middle
+        yy, xx = np.mgrid[0:size[1], 0:size[0]]
+        c = poly.mean(0) - lo
+        r = np.sqrt(((xx - c[0]) / max(np.ptp(poly[:, 0]), 1)) ** 2 + ((yy - c[1]) / max(np.ptp(poly[:, 1]), 1)) ** 2)
+        cavity = MOUTH_RGB[None, None] * (0.55 + 0.45 * np.clip(r * 1.6, 0, 1))[..., None]
+        fill = cavity
+        if self.jaw.teeth_geometry is not None and teeth_opacity > 0:
+            tv = self._project(self.jaw.teeth(float(alpha))) + self.teeth_offset - lo
+            teeth_im = Image.new("L", size, 0)
+            d = ImageDraw.Draw(teeth_im)
+            for tri in self.jaw.teeth_faces:
+                d.polygon([(float(x), float(y)) for x, y in tv[tri]], fill=255)
+            tm = teeth_opacity * uniform_filter(np.asarray(teeth_im, np.float32) / 255.0, size=2)
+            # shade: brighter at the incisal edge, darker towards the gum
+            top, bottom = tv[:, 1].min(), tv[:, 1].max()
+            shade = 1.0 - 0.35 * np.clip((yy - top) / max(bottom - top, 1.0), 0, 1)
+            teeth = TEETH_RGB[None, None] * shade[..., None]
+            fill = cavity * (1 - tm[..., None]) + teeth * tm[..., None]
+        m = opacity * mask[..., None]
+        out[lo[1]:hi[1], lo[0]:hi[0]] = np.clip(region * (1 - m) + fill * m, 0, 255).astype(np.uint8)
+
+
+# ----------------------------------------------------------------------------- demo photo
+def _demo_vertices(face) -> list[tuple[str, str, int]]:
+    a = face.n_angles
+    outer = int(round((face.n_rings - 1) * 0.16 ** (2 / 3)))  # ring at s ~ 0.16 (outer lip contour)
+    mid, chin_ring, edge = (face.n_rings - 1) // 2, (face.n_rings * 2) // 3, face.n_rings - 1
+    step = max(a // 24, 1)
+    pts = [("mouth_corner_left", "mouth_corner", 0), ("mouth_corner_right", "mouth_corner", a // 2)]
+    for c in range(step, a // 2, step):
+        pts.append((f"upper_lip_inner_{c}", "upper_lip_inner", c))
+        pts.append((f"upper_lip_outer_{c}", "upper_lip_outer", outer * a + c))
+    for c in range(a // 2 + step, a, step):
+        pts.append((f"lower_lip_inner_{c}", "lower_lip_inner", c))
+        pts.append((f"lower_lip_outer_{c}", "lower_lip_outer", outer * a + c))
+    pts.append(("lip_outer_left", "upper_lip_outer", outer * a))
+    pts.append(("lip_outer_right", "upper_lip_outer", outer * a + a // 2))
+    chin = int(face.regions()["landmark_chin"][0])
+    pts.append(("chin", "chin", chin))
+    for ring in (mid, chin_ring, edge):
+        for c in range(a // 2 + 2 * step, a, 2 * step):
+            v = ring * a + c
+            if v != chin:
+                pts.append((f"jaw_{ring}_{c}", "jaw", v))
+        for c in (0, a // 2):
+            pts.append((f"cheek_{ring}_{c}", "jaw", ring * a + c))
+    for ring in (chin_ring, edge):
+        for c in range(2 * step, a // 2, 2 * step):
+            pts.append((f"upper_{ring}_{c}", "fixed", ring * a + c))
+    return pts
+
+
+def demo_photo(size=(640, 480), *, refresh: bool = False) -> tuple[np.ndarray, dict]:
+    """A rendered "photo" of the virtual speaker (closed jaw, skin shading) and its correspondences.
+
+    Cached as PNG + JSON under the vsynth cache (``$VSYNTH_CACHE_DIR``), keyed by size.
+
+    Returns
+    -------
+    image : np.ndarray [shape=(h, w, 3)] uint8
+    points : dict
+        A ``vsynth-photo-points`` document (see :class:`PhotoPoints`).
+    """
+    from PIL import Image
+
+    from .jaw import JawModel
+    from .render import MeshRenderer, _check_size, _mouth_backdrop, vertex_colors
+    from .speaker.generate import GENERATOR_VERSION, cache_dir, face_model
+
+    w, h = _check_size(size)
+    folder = cache_dir() / "photo"
+    stem = f"demo-g{GENERATOR_VERSION}-v{DEMO_PHOTO_VERSION}-{w}x{h}"
+    png, js = folder / f"{stem}.png", folder / f"{stem}.json"
+    if png.exists() and js.exists() and not refresh:
+        try:
+            return load_photo(png), json.loads(js.read_text(encoding="utf-8"))
+        except (VSynthError, json.JSONDecodeError, OSError):
+            pass
+    face = face_model()
+    jaw = JawModel.virtual_speaker()
+    shape = jaw.closed
+    regions = face.regions()
+    extent = np.concatenate([jaw.closed, jaw.opened])
+    lo, hi = extent.min(0), extent.max(0)
+    pad = 0.12 * (hi - lo)
+    box = np.array([[lo[0] - pad[0], lo[1] - pad[1], 0], [hi[0] + pad[0], hi[1] + pad[1], 0]])
+    with MeshRenderer(face.faces(), face.n_vertices, size=(w, h), colors=vertex_colors(face.n_vertices, regions),
+                      extent=np.concatenate([extent, box]), background=(0.42, 0.36, 0.33),
+                      mouth_backdrop=_mouth_backdrop(regions, shape, (0, 0, 1))) as r:
+        img = r.render([shape], label="")
+        names = _demo_vertices(face)
+        xy = r.project(shape[[v for _, _, v in names]])
+    points = {"format": POINTS_FORMAT, "version": POINTS_VERSION, "image_size": [w, h],
+              "source": "vsynth virtual speaker, rendered closed-jaw face", "points": [
+                  {"name": n, "group": g, "xy": [round(float(x), 3), round(float(y), 3)], "vertex": int(v)}
+                  for (n, g, v), (x, y) in zip(names, xy)]}
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp_png = folder / f".{stem}.tmp-{os.getpid()}.png"
+    tmp_js = folder / f".{stem}.tmp-{os.getpid()}.json"
+    try:
+        Image.fromarray(img).save(tmp_png)
+        tmp_js.write_text(json.dumps(points, indent=1) + "\n", encoding="utf-8")
+        os.replace(tmp_png, png)
+        os.replace(tmp_js, js)
+    finally:
+        tmp_png.unlink(missing_ok=True)
+        tmp_js.unlink(missing_ok=True)
+    return img, points
+
+
+# ----------------------------------------------------------------------------- results
+def _label_burner(h: int):
+    from PIL import ImageFont
+
+    try:
+        return ImageFont.load_default(size=max(10, h // 24))
+    except TypeError:  # Pillow < 10.1
+        return ImageFont.load_default()
+
+
+def photo_frames(result, photo=None, points=None, *, jaw=None, model=None, labels: bool = False,
+                 size=None) -> Iterator[np.ndarray]:
+    """Yield the warped photo for every frame of ``result``.
+
+    ``photo`` and ``points`` default to :func:`demo_photo` (virtual-speaker results only; ``size``
+    picks its resolution, default 640 x 480).  ``jaw`` defaults to
+    :meth:`vsynth.jaw.JawModel.for_result` (``model`` supplies imported corpora's jaw).
+    """
+    from .jaw import JawModel
+
+    if (photo is None) != (points is None):
+        raise VSynthError("give both a photo and its correspondence file (--photo and --points), or neither")
+    if photo is None:
+        from .speaker.generate import face_model
+
+        if result.meshes.shape[1] != face_model().n_vertices:
+            raise VSynthError(f"the demo photo shows the virtual speaker; for meshes of {result.meshes.shape[1]} "
+                              "vertices give a photo and its correspondences (--photo, --points)")
+        photo, points = demo_photo(size or (640, 480))
+    jaw = jaw or JawModel.for_result(result, model)
+    anim = PhotoAnimator(photo, points, jaw)
+    alpha = jaw.fit(result.meshes)
+    names = None
+    if labels:
+        from PIL import Image, ImageDraw
+
+        from .render import frame_labels
+
+        names = frame_labels(result.segments, result.n_frames, result.fps)
+        font = _label_burner(anim.h)
+    for t in range(result.n_frames):
+        img = anim.frame(result.meshes[t], float(alpha[t]))
+        if names is not None:
+            im = Image.fromarray(img)
+            d = ImageDraw.Draw(im)
+            text = f"{names[t] or '-'}   {t / result.fps:5.2f} s"
+            d.text((8, 6), text, fill=(0, 0, 0), font=font)
+            d.text((7, 5), text, fill=(255, 255, 255), font=font)
+            img = np.asarray(im)
+        yield img
+
+
+def photo_video_job(result, path, *, photo=None, points=None, jaw=None, model=None, labels: bool = False,
+                    size=None, audio: bool = True, force: bool = False, crf: int = 20) -> Job[Path]:
+    """Photo-mode MP4 of ``result`` with its audio (a job yielding Progress; returns the path)."""
+    from .render import write_mp4_job
+
+    path = Path(path)
+    if path.exists() and not force:
+        raise VSynthError("already exists; pass force=True (--force) to overwrite it", path=path)
+    if size is not None and photo is not None:
+        raise ParameterError("size applies to the demo photo only; resize your photo instead")
+    yield Progress("photo", 0.0, "fitting the photo")
+    if isinstance(photo, (str, os.PathLike)):
+        photo = load_photo(photo)
+    if points is not None:
+        points = PhotoPoints.coerce(points)
+    frames = photo_frames(result, photo, points, jaw=jaw, model=model, labels=labels, size=size)
+    try:
+        return (yield from write_mp4_job(frames, result.n_frames, path, fps=result.fps,
+                                         audio=result.audio if audio else None, sr=result.sr, force=force, crf=crf,
+                                         step="photo", message="warped frame"))
+    finally:
+        frames.close()
+
+
+def photo_video(result, path, **kw) -> Path:
+    """:func:`photo_video_job` run to completion."""
+    return run(photo_video_job(result, path, **kw))
