@@ -9,9 +9,11 @@ slightly beyond the stored extremes.
 The fit (:meth:`JawModel.fit`) finds, for every frame, the ``a`` that minimises the mean
 Euclidean distance between the posed model and the frame over the *jaw region* by a bounded
 1-D line search (``scipy.optimize.minimize_scalar(method='bounded')``).  The jaw region is, by
-default, the ``lower`` face region minus the ``lip`` region (the lips move on their own, the
-chin and cheeks below them follow the jaw); with no regions it is the vertices that move by at
-least a quarter of the largest vertex displacement between the extremes.  The mean distance
+default, the ``lower`` face region minus the ``lip`` region and minus a perioral margin (vertices
+within ``LIP_MARGIN`` = 0.75 lip half-widths of a lip vertex): the lips move on their own and
+drag the skin next to them, the chin and cheeks further down follow the jaw.  With no regions
+it is the vertices that move by at least a quarter of the largest vertex displacement between
+the extremes.  The mean distance
 (not its square) is used so a few vertices moved by something else (lip tucking, noise) pull
 the fit less than under least squares.
 
@@ -36,11 +38,12 @@ import numpy as np
 
 from .errors import ParameterError, VSynthError
 
-__all__ = ["JawModel", "Teeth", "teeth_arch", "jaw_opening", "jaw_region", "ALPHA_BOUNDS",
+__all__ = ["JawModel", "Teeth", "teeth_arch", "jaw_opening", "jaw_region", "ALPHA_BOUNDS", "LIP_MARGIN",
            "VIRTUAL_SPEAKER_JAW_DEGREES"]
 
 ALPHA_BOUNDS = (-0.25, 1.5)
 VIRTUAL_SPEAKER_JAW_DEGREES = 12.0  # the open extreme of the virtual speaker
+LIP_MARGIN = 0.75  # perioral margin excluded from the jaw region, in lip-region half widths
 
 
 @dataclass
@@ -61,12 +64,28 @@ class Teeth:
 
 
 def jaw_region(regions: dict | None, closed: np.ndarray | None = None, opened: np.ndarray | None = None,
-               *, min_share: float = 0.25) -> np.ndarray:
-    """Default jaw-region vertex indices: ``lower`` minus ``lip``; else the vertices moving at least
-    ``min_share`` of the largest displacement between the extremes."""
+               *, margin: float = LIP_MARGIN, min_share: float = 0.25) -> np.ndarray:
+    """Default jaw-region vertex indices.
+
+    The ``lower`` region minus the ``lip`` region and minus the perioral tissue the lips drag
+    along: vertices closer to a lip vertex (in the ``closed`` shape) than ``margin`` times the
+    lip region's half width.  The margin is dropped when it would leave fewer than 50 vertices.
+    With no ``lower`` region: the vertices that move at least ``min_share`` of the largest
+    displacement between the extremes.
+    """
     regions = regions or {}
     if "lower" in regions and len(regions["lower"]):
-        idx = np.setdiff1d(np.asarray(regions["lower"], np.int64), np.asarray(regions.get("lip", []), np.int64))
+        lip = np.asarray(regions.get("lip", []), np.int64)
+        idx = np.setdiff1d(np.asarray(regions["lower"], np.int64), lip)
+        if len(idx) and len(lip) >= 3 and closed is not None and margin > 0:
+            from scipy.spatial import cKDTree
+
+            c = np.asarray(closed, np.float64)
+            P = c[lip] - c[lip].mean(0)
+            half_width = 0.5 * np.ptp(P @ np.linalg.svd(P, full_matrices=False)[2][0])
+            far = cKDTree(c[lip]).query(c[idx])[0] > margin * half_width
+            if far.sum() >= 50:
+                idx = idx[far]
         if len(idx):
             return idx
     if closed is None or opened is None:

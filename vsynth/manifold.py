@@ -133,9 +133,12 @@ class Manifold:
         L = np.asarray(M[idx], np.float32)
         D = pairwise_distances(L, L)
         col_mean = D.mean(0)
-        D -= col_mean[None, :]
-        total = float((D.astype(np.float64) ** 2).sum() / max(len(L) - 1, 1))
-        U, S, Vt = randomized_svd(D, n_components=self.n_dims, n_oversamples=20, n_iter=5,
+        total = 0.0
+        for a in range(0, len(D), 2048):  # centre in place, and sum squares in blocks (no float64 copy)
+            D[a:a + 2048] -= col_mean[None, :]
+            total += float(np.einsum("ij,ij->", D[a:a + 2048], D[a:a + 2048], dtype=np.float64))
+        total /= max(len(L) - 1, 1)
+        U, S, Vt = randomized_svd(D, n_components=self.n_dims, n_oversamples=10, n_iter=3,
                                   random_state=self.random_state)
         del D
         # deterministic signs

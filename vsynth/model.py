@@ -41,7 +41,8 @@ class BuildConfig:
         Shape PCA components (100).
     pca_solver : {'randomized', 'em', 'full'}
     pca_max_fit_frames : int
-        Fit the shape PCA on at most this many frames (evenly spread).
+        Fit the shape PCA on at most this many frames, evenly spread (consecutive frames at 60 fps
+        are nearly identical, so a sample of every other frame loses nothing); all are projected.
     n_dims : int
         Manifold dimensions (10).
     manifold_mode : {'auto', 'exact', 'landmark'}
@@ -56,7 +57,7 @@ class BuildConfig:
 
     n_components: int = 100
     pca_solver: str = "randomized"
-    pca_max_fit_frames: int = 40_000
+    pca_max_fit_frames: int = 16_000
     n_dims: int = 10
     manifold_mode: str = "auto"
     n_landmarks: int = 2000

@@ -143,7 +143,7 @@ class ShapePCA:
             from sklearn.decomposition import PCA
 
             pca = PCA(n_components=self.n_components, svd_solver="randomized" if self.solver == "randomized" else "full",
-                      random_state=self.random_state, iterated_power=4)
+                      random_state=self.random_state, iterated_power=3)
             pca.fit(np.asarray(X, dtype=np.float32))
             comps, var = pca.components_.astype(np.float64), pca.explained_variance_.astype(np.float64)
         # a deterministic sign: the largest-magnitude coordinate of each component is positive

@@ -44,7 +44,7 @@ POINTS_VERSION = 1
 MOUTH_GROUPS = ("mouth_corner", "upper_lip_outer", "upper_lip_inner", "lower_lip_inner", "lower_lip_outer")
 JAW_GROUPS = ("chin", "jaw")
 GROUPS = MOUTH_GROUPS + JAW_GROUPS + ("fixed",)
-DEMO_PHOTO_VERSION = 1
+DEMO_PHOTO_VERSION = 2
 MOUTH_RGB = np.array([58, 20, 24], np.float32)
 TEETH_RGB = np.array([238, 232, 214], np.float32)
 

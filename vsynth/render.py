@@ -179,11 +179,16 @@ class MeshRenderer:
         Camera up and the direction from the face towards the camera.
     label_size : int, optional
         Font size of the burnt-in label (default scales with the height).
+    mouth_backdrop : np.ndarray [shape=(4, 3)], optional
+        A dark quad drawn behind the mouth (the oral cavity).
+    antialias : {'fxaa', 'msaa', None}
+        Anti-aliasing: FXAA (default), 4x multisampling, or none (fastest).
     """
 
     def __init__(self, faces, n_vertices: int, *, size=(640, 480), n_views: int = 1, titles=None, extent=None,
                  colors=None, teeth_faces=None, view_up=(0.0, 1.0, 0.0), view_dir=(0.0, 0.0, 1.0),
-                 label_size: int | None = None, background=BACKGROUND, mouth_backdrop: np.ndarray | None = None):
+                 label_size: int | None = None, background=BACKGROUND, mouth_backdrop: np.ndarray | None = None,
+                 antialias: str | None = "fxaa"):
         _prepare_vtk()
         import pyvista as pv
 
@@ -197,20 +202,26 @@ class MeshRenderer:
         self.plotter = pv.Plotter(off_screen=True, window_size=(self.w * self.n_views, self.h),
                                   shape=(1, self.n_views), border=False)
         self.plotter.set_background(background)
+        if antialias not in (None, "fxaa", "msaa"):
+            raise ParameterError(f"antialias={antialias!r} is not one of fxaa, msaa, None")
+        # software GL: no anti-aliasing ~25 ms a 640x480 frame, FXAA ~33 ms, 4x MSAA ~40 ms
+        self.plotter.ren_win.SetMultiSamples(4 if antialias == "msaa" else 0)
         self.meshes, self.teeth_meshes, self.labels = [], [], []
         rest = np.zeros((self.n_vertices, 3), np.float32)
         fs = label_size or max(8, int(round(self.h / 26)))
         for i in range(self.n_views):
             self.plotter.subplot(0, i)
+            self.plotter.renderer.SetUseFXAA(antialias == "fxaa")
             m = _polydata(rest, self.faces)
             m.point_data["Normals"] = np.zeros((self.n_vertices, 3), np.float32)
             m.point_data.active_normals_name = "Normals"
             kw = dict(smooth_shading=False, specular=0.25, specular_power=20, diffuse=0.85, ambient=0.15)
             if colors is not None:
                 m.point_data["rgb"] = (np.clip(np.asarray(colors, float), 0, 1) * 255).astype(np.uint8)
-                self.plotter.add_mesh(m, scalars="rgb", rgb=True, show_scalar_bar=False, **kw)
+                actor = self.plotter.add_mesh(m, scalars="rgb", rgb=True, show_scalar_bar=False, **kw)
             else:
-                self.plotter.add_mesh(m, color=SKIN, **kw)
+                actor = self.plotter.add_mesh(m, color=SKIN, **kw)
+            actor.GetProperty().SetInterpolationToPhong()  # our own smooth normals, updated per frame
             self.meshes.append(m)
             if teeth_faces is not None:
                 tf = np.asarray(teeth_faces, np.int32)

@@ -13,9 +13,11 @@ TEXTS = ["The quick brown fox jumps over the lazy dog.",
          "Morphophonemic rules may be thought of as joining certain points in a system.",
          "She sells sea shells by the sea shore after a long walk."]
 
-# Measured on these three sentences (seed 0-2): correlation 0.987-0.991, RMSE 0.17-0.22 degrees,
-# largest error 0.68 degrees.  The linear blend itself costs < 0.01 degrees (see the jaw-only test);
-# the rest is the lips and the speaker's small idiosyncratic motions leaking into the jaw region.
+# Measured on these three sentences (seeds 0-2, jaw range 0.1-7.6 degrees): correlation 0.991-0.993,
+# RMSE 0.16-0.21 degrees, largest error 0.50 degrees, mean bias +0.05 degrees.  The linear blend
+# itself costs < 0.01 degrees (see the jaw-only test); the rest is the lips and the speaker's small
+# idiosyncratic motions leaking into the jaw region.  The bounds leave room for the speaker model
+# to change, not for a broken fit (a fit on the wrong region or scale fails them).
 MIN_CORR = 0.98
 MAX_RMSE_DEG = 0.35
 MAX_ERR_DEG = 1.0
@@ -43,9 +45,13 @@ def test_virtual_speaker_extremes_are_the_corpus_extremes(small_corpus, jaw):
     from_corpus = JawModel.from_corpus(small_corpus)
     assert np.allclose(from_corpus.closed, jaw.closed, atol=1e-5)
     assert np.allclose(from_corpus.opened, jaw.opened, atol=1e-5)
-    # jaw region = lower face minus the lips
+    # jaw region = lower face minus the lips and the skin right next to them
     reg = small_corpus.regions
-    assert set(from_corpus.region) == set(reg["lower"]) - set(reg["lip"])
+    region = set(from_corpus.region.tolist())
+    assert region < set(reg["lower"].tolist()) - set(reg["lip"].tolist())
+    assert len(region) > 300
+    near = np.linalg.norm(jaw.closed[from_corpus.region][:, None] - jaw.closed[reg["lip"]][None], axis=2).min(1)
+    assert near.min() > 15.0  # mm from the nearest lip vertex
 
 
 def test_fit_recovers_the_jaw_rotation(spoken, jaw):

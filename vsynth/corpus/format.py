@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from .._io import NpyStreamWriter, atomic_directory
-from ..errors import CorpusError, LabelError
+from ..errors import CorpusError
 from ..labels import Segments
 from ..phones import PHONES
 
@@ -162,6 +162,26 @@ class Corpus:
         for a in range(0, self.n_frames, 4096):
             acc += self.frames[a:a + 4096].sum(axis=0, dtype=np.float64)
         return (acc / max(self.n_frames, 1)).astype(np.float32)
+
+    def subset(self, indices) -> "Corpus":
+        """A corpus of some sentences only (frames copied into memory), e.g. for cross-validation."""
+        idx = [int(i) for i in indices]
+        if not idx:
+            raise CorpusError("an empty subset", path=self.path)
+        frames = np.concatenate([np.asarray(self.sentence_frames(i)) for i in idx])
+        sentences, start = [], 0
+        for i in idx:
+            s = self.sentences[i]
+            sentences.append(Sentence(s.id, s.text, start, s.n_frames, s.audio, s.split))
+            start += s.n_frames
+        h = hashlib.blake2b(digest_size=16)
+        h.update(self.fingerprint.encode())
+        h.update(json.dumps(idx).encode())
+        manifest = {**self.manifest, "n_frames": len(frames), "n_sentences": len(idx), "fingerprint": h.hexdigest(),
+                    "name": f"{self.name} [{len(idx)} of {self.n_sentences} sentences]"}
+        sub = Corpus(self.path, manifest, frames, self.faces, sentences, [self.segments[i] for i in idx], self.regions)
+        sub._parent_audio = {j: i for j, i in enumerate(idx)}
+        return sub
 
     def __repr__(self) -> str:
         return (f"Corpus({str(self.path)!r}, sentences={self.n_sentences}, frames={self.n_frames}, "

@@ -1,0 +1,88 @@
+"""Baselines for the evaluation, each with the same inputs and outputs as the hybrid.
+
+Every function takes ``(model, audio, sr, segments)`` and returns vertices ``[L, V, 3]`` at the
+model's frame rate (L = round(duration * fps)).
+
+* :func:`viseme_interpolation` - the original work's comparison: the mean shape of each phone's
+  centre frames, placed at the target phone centres and interpolated smoothly between them.
+* :func:`unit_concatenation` - the best DTW unit per phone, time-warped onto its target span and
+  cross-faded where neighbouring spans overlap; no state model.
+* :func:`global_state_model` - the same states, transitions and MLPG, but every corpus frame is a
+  relevant example (no unit selection).
+* :func:`hybrid` - the method itself.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .synthesis import SynthesisConfig, synthesise, target_segments
+from .units import unit_spans
+
+__all__ = ["viseme_interpolation", "unit_concatenation", "global_state_model", "hybrid", "BASELINES"]
+
+
+def _frames(model, audio, sr) -> int:
+    return max(int(round(len(audio) / sr * model.fps)), 2)
+
+
+def _phone_means(model) -> dict[str, np.ndarray]:
+    cache = model.__dict__.setdefault("_baseline_cache", {})
+    if "visemes" not in cache:
+        u = model.units
+        cache["visemes"] = {p: model.positions[u.centre[u.of_phone(p)]].mean(0) for p in u.counts()}
+    return cache["visemes"]
+
+
+def viseme_interpolation(model, audio, sr, segments) -> np.ndarray:
+    """Phone-centre mean shapes, interpolated with a shape-preserving cubic (PCHIP) through time."""
+    from scipy.interpolate import PchipInterpolator
+
+    from .phones import fallback_phone
+
+    L = _frames(model, audio, sr)
+    segments = target_segments(segments, len(audio) / sr)
+    means = _phone_means(model)
+    keys = [p if p in means else fallback_phone(p, means) for p in segments.labels]
+    t = segments.centres * model.fps
+    Z = np.stack([means[k] for k in keys])
+    if len(t) == 1:
+        pos = np.repeat(Z, L, axis=0)
+    else:
+        f = PchipInterpolator(t, Z, axis=0, extrapolate=False)
+        frames = np.clip(np.arange(L), t[0], t[-1])
+        pos = f(frames)
+    return model.meshes(pos.astype(np.float32))
+
+
+def unit_concatenation(model, audio, sr, segments) -> np.ndarray:
+    """Best DTW unit per phone, linearly time-warped onto the target span, cross-faded (triangular
+    weights peaking at each phone's centre) where the spans of neighbouring phones overlap."""
+    r = synthesise(model, audio, sr, segments, n_units=1, repair=False)
+    L = r.n_frames
+    u = model.units
+    acc = np.zeros((L, model.positions.shape[1]))
+    wsum = np.zeros(L)
+    for sel in r.trace.selections:
+        best = int(sel.candidates[0])
+        a, b = sel.start, sel.stop
+        src = model.positions[u.start[best]:u.stop[best]]
+        n = b - a
+        x = np.linspace(0, len(src) - 1, n)
+        warped = np.stack([np.interp(x, np.arange(len(src)), src[:, j]) for j in range(src.shape[1])], axis=1)
+        w = 1.0 - np.abs(np.linspace(-1, 1, n)) + 1e-3  # peak mid-span = the phone's centre
+        acc[a:b] += w[:, None] * warped
+        wsum[a:b] += w
+    return model.meshes((acc / np.maximum(wsum, 1e-9)[:, None]).astype(np.float32))
+
+
+def global_state_model(model, audio, sr, segments) -> np.ndarray:
+    return synthesise(model, audio, sr, segments, relevance="all").meshes
+
+
+def hybrid(model, audio, sr, segments, *, config: SynthesisConfig | None = None) -> np.ndarray:
+    return synthesise(model, audio, sr, segments, config=config).meshes
+
+
+BASELINES = {"interpolation": viseme_interpolation, "concatenation": unit_concatenation,
+             "global": global_state_model, "hybrid": hybrid}

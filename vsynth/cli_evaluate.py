@@ -1,0 +1,41 @@
+"""``vsynth evaluate``: held-out objective evaluation against baselines."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def cmd_evaluate(a) -> int:
+    from .cli import _run
+    from .evaluate import METHODS, evaluate_job, write_report
+    from .model import load_model
+    from .synthesis import SynthesisConfig
+
+    model = load_model(a.model)
+    cfg = SynthesisConfig(n_units=a.units) if a.units else SynthesisConfig()
+    ev = _run(evaluate_job(model, methods=a.methods or METHODS, n_sentences=a.sentences, seed=a.seed,
+                           folds=a.folds, config=cfg, ablations=a.ablations), a.quiet)
+    print(ev.table())
+    if ev.ablations:
+        print("\nablations (hybrid)")
+        for r in ev.ablations:
+            print(f"  {r['ablation']:>10} = {str(r['value']):<9} LVE {r['lve_mm']:.3f} mm  vel {r['vel_rmse_mm_s']:.1f} mm/s"
+                  f"  closure {r['closure_rate']:.2f}  repairs {r['repairs']:.1f}")
+    if a.out:
+        paths = write_report(ev, Path(a.out))
+        print("\nwrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def register(sub) -> None:
+    e = sub.add_parser("evaluate", help="held-out objective evaluation against baselines")
+    e.add_argument("model")
+    e.add_argument("--out", help="folder for per_sentence.csv, evaluation.json, evaluation.png")
+    e.add_argument("--sentences", type=int, help="only the first N held-out sentences")
+    e.add_argument("--folds", type=int, help="k-fold cross-validation by sentence (imported corpora)")
+    e.add_argument("--methods", nargs="+", choices=["interpolation", "concatenation", "global", "hybrid"])
+    e.add_argument("--units", type=int, help="K units per phone for the hybrid")
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--ablations", action="store_true", help="also run the ablations (rebuilds models)")
+    e.add_argument("-q", "--quiet", action="store_true")
+    e.set_defaults(func=cmd_evaluate)

@@ -1,0 +1,334 @@
+"""Held-out objective evaluation against baselines (method §6, made objective and repeatable).
+
+For the virtual speaker, the held-out sentences (``resources/sentences.tsv``, split ``heldout``,
+never in a training corpus) are spoken with fixed seeds; the first take is the ground truth and a
+second take (same audio and timing, fresh articulatory variation) is the ceiling: its error is
+the natural variability that no method can beat.  Every method is synthesised from the take's
+audio and phone labels and scored with :mod:`vsynth.metrics`; each method's position is reported
+between viseme interpolation (0 %) and the ceiling (100 %).
+
+For imported corpora, ``folds`` > 1 runs k-fold cross-validation by sentence (no ceiling).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ParameterError, VSynthError
+from .jobs import Progress
+from .metrics import METRICS, score
+
+__all__ = ["Evaluation", "evaluate_job", "heldout_takes", "write_report", "METHODS"]
+
+METHODS = ("interpolation", "concatenation", "global", "hybrid")
+HEADLINE = ("lve_mm", "mve_mm", "vel_rmse_mm_s", "lip_open_r", "jaw_open_r", "closure_rate")
+
+
+@dataclass
+class Evaluation:
+    """Per-sentence rows and per-method summaries.
+
+    Attributes
+    ----------
+    rows : list of dict
+        ``sentence``, ``method`` and every metric.
+    summary : dict
+        ``{method: {metric: {"mean", "sd"}}}`` plus ``position_lve`` / ``position_vel``.
+    curves : dict
+        One sentence's lip-opening curves per method (for the figure).
+    meta : dict
+    ablations : list of dict
+    """
+
+    rows: list
+    summary: dict
+    curves: dict = field(default_factory=dict)
+    meta: dict = field(default_factory=dict)
+    ablations: list = field(default_factory=list)
+
+    def table(self) -> str:
+        cols = ["method", *HEADLINE, "position"]
+        lines = ["  ".join(f"{c:>14}" for c in cols)]
+        for m, stats in self.summary.items():
+            vals = [f"{m:>14}"]
+            for k in HEADLINE:
+                s = stats.get(k, {})
+                vals.append(f"{s.get('mean', np.nan):8.3f}±{s.get('sd', np.nan):<5.2f}")
+            pos = stats.get("position_lve")
+            vals.append(f"{pos:13.0f}%" if pos is not None and np.isfinite(pos) else f"{'-':>14}")
+            lines.append("  ".join(vals))
+        return "\n".join(lines)
+
+
+def heldout_takes(*, seed: int = 0, n_sentences: int | None = None):
+    """The virtual speaker's held-out sentences, twice: (take1, take2) SpokenSentence pairs."""
+    from .speaker.generate import load_sentences, rearticulate, speak_many
+
+    texts = [s.text for s in load_sentences("heldout")]
+    if n_sentences is not None:
+        texts = texts[:n_sentences]
+    rngs = [np.random.default_rng(np.random.SeedSequence([seed, 7777, i])) for i in range(len(texts))]
+    first = speak_many(texts, rngs=rngs)
+    second = [rearticulate(sp, rng=np.random.default_rng(np.random.SeedSequence([seed, 8888, i])))
+              for i, sp in enumerate(first)]
+    return list(zip(first, second))
+
+
+def _summarise(rows, methods) -> dict:
+    summary = {}
+    for m in methods:
+        rs = [r for r in rows if r["method"] == m]
+        summary[m] = {k: {"mean": float(np.nanmean([r[k] for r in rs])) if rs else np.nan,
+                          "sd": float(np.nanstd([r[k] for r in rs])) if rs else np.nan} for k in METRICS}
+    lo = summary.get("interpolation")
+    hi = summary.get("ceiling")
+    for m, st in summary.items():
+        for key, metric in (("position_lve", "lve_mm2"), ("position_vel", "vel_rmse_mm_s"), ("position_mve", "mve_mm")):
+            if lo is not None and hi is not None:
+                a, b = lo[metric]["mean"], hi[metric]["mean"]
+                st[key] = float(100.0 * (a - st[metric]["mean"]) / (a - b)) if a != b else np.nan
+            else:
+                st[key] = np.nan
+    return summary
+
+
+def _is_virtual(model) -> bool:
+    from .corpus import load_corpus
+
+    path = model.meta.get("corpus", {}).get("path")
+    try:
+        c = load_corpus(path, check_values=False)
+    except VSynthError:
+        return False
+    return c.manifest.get("provenance", {}).get("generator") == "vsynth virtual speaker"
+
+
+def evaluate_job(model, *, methods=METHODS, n_sentences: int | None = None, seed: int = 0, folds: int | None = None,
+                 config=None, ablations: bool = False, corpus=None):
+    """Evaluate ``model`` (a job returning an :class:`Evaluation`).
+
+    Parameters
+    ----------
+    model : Model
+    methods : sequence of str
+        Any of ``interpolation``, ``concatenation``, ``global``, ``hybrid``.
+    n_sentences : int, optional
+        Only the first held-out sentences.
+    seed : int
+        Seeds the held-out takes; everything is deterministic given it.
+    folds : int, optional
+        k-fold cross-validation by sentence on ``corpus`` (imported corpora, no ceiling).
+    config : SynthesisConfig, optional
+        The hybrid's settings.
+    ablations : bool
+        Also run the ablations (state count, manifold dims, repair, K, DTW vs duration).
+    """
+    from .baselines import BASELINES
+    from .synthesis import SynthesisConfig
+
+    bad = [m for m in methods if m not in BASELINES]
+    if bad:
+        raise ParameterError(f"unknown method(s) {bad}; choose from {', '.join(BASELINES)}")
+    config = config or SynthesisConfig()
+    t0 = time.perf_counter()
+    if folds:
+        result = yield from _kfold(model, corpus, folds, methods, config)
+        return result
+    if not _is_virtual(model):
+        raise VSynthError("held-out evaluation needs a virtual-speaker model; for an imported corpus pass "
+                          "--folds K (k-fold cross-validation by sentence)")
+    yield Progress("takes", 0.02, "speaking the held-out sentences (two takes)")
+    takes = heldout_takes(seed=seed, n_sentences=n_sentences)
+    regions = model.regions
+    rows, curves = [], {}
+    total = len(takes) * (len(methods) + 1)
+    done = 0
+    for i, (t1, t2) in enumerate(takes):
+        truth = t1.frames
+        preds = {"ceiling": t2.frames}
+        for m in methods:
+            fn = BASELINES[m]
+            preds[m] = fn(model, t1.audio, t1.sr, t1.segments, config=config) if m == "hybrid" else \
+                fn(model, t1.audio, t1.sr, t1.segments)
+            done += 1
+            yield Progress("methods", 0.05 + 0.9 * done / total, f"sentence {i + 1}/{len(takes)}: {m}")
+        for m, p in preds.items():
+            n = min(len(p), len(truth))
+            row = {"sentence": i, "text": t1.text, "method": m,
+                   **score(p[:n], truth[:n], regions=regions, fps=model.fps, segments=t1.segments)}
+            rows.append(row)
+        if i == 0:
+            from .metrics import opening
+
+            up, lo = int(regions["landmark_upper_lip"][0]), int(regions["landmark_lower_lip"][0])
+            curves = {"truth": opening(truth, up, lo, vertical=True).tolist(),
+                      **{m: opening(p, up, lo, vertical=True).tolist() for m, p in preds.items()}, "text": t1.text}
+    summary = _summarise(rows, [*methods, "ceiling"])
+    ev = Evaluation(rows=rows, summary=summary, curves=curves,
+                    meta={"seed": seed, "sentences": len(takes), "model": model.meta.get("path"),
+                          "config": config.__dict__, "seconds": 0.0, "fps": model.fps})
+    if ablations:
+        ev.ablations = yield from _ablations(model, takes, config)
+    ev.meta["seconds"] = time.perf_counter() - t0
+    yield Progress("done", 1.0, "evaluation done")
+    return ev
+
+
+def _score_hybrid(model, takes, config) -> dict:
+    from .synthesis import synthesise
+
+    rows = []
+    for t1, _ in takes:
+        r = synthesise(model, t1.audio, t1.sr, t1.segments, config=config)
+        n = min(r.n_frames, len(t1.frames))
+        rows.append(score(r.meshes[:n], t1.frames[:n], regions=model.regions, fps=model.fps, segments=t1.segments))
+        rows[-1]["repairs"] = len(r.trace.repairs)
+    return {k: float(np.nanmean([r[k] for r in rows])) for k in (*HEADLINE, "lve_mm2", "repairs")}
+
+
+def _ablations(model, takes, config):
+    from dataclasses import replace
+
+    from .corpus import load_corpus
+    from .model import build
+
+    out = []
+    variants = [("K", k, replace(config, n_units=k)) for k in (1, 3, 5)]
+    variants += [("repair", flag, replace(config, repair=flag)) for flag in (True, False)]
+    variants += [("selection", s, replace(config, selection=s)) for s in ("dtw", "duration")]
+    variants += [("relevance", s, replace(config, relevance=s)) for s in ("aligned", "units")]
+    for i, (name, value, cfg) in enumerate(variants):
+        yield Progress("ablations", i / (len(variants) + 7), f"ablation {name}={value}")
+        out.append({"ablation": name, "value": value, **_score_hybrid(model, takes, cfg)})
+    corpus = load_corpus(model.meta["corpus"]["path"], check_values=False)
+    rebuilds = [("n_states", n) for n in (50, 100, 200, 400)] + [("n_dims", d) for d in (3, 10, 20)]
+    for j, (name, value) in enumerate(rebuilds):
+        yield Progress("ablations", (len(variants) + j) / (len(variants) + len(rebuilds)), f"rebuild {name}={value}")
+        if getattr(model.config, name) == value:
+            m = model
+        else:
+            m = build(corpus, replace(model.config, **{name: value}))
+        out.append({"ablation": name, "value": value, **_score_hybrid(m, takes, config)})
+    return out
+
+
+def _kfold(model, corpus, folds: int, methods, config):
+    from dataclasses import replace as _r  # noqa: F401
+
+    from .baselines import BASELINES
+    from .corpus import load_corpus
+    from .model import build_job
+
+    corpus = corpus or load_corpus(model.meta["corpus"]["path"])
+    if not 2 <= folds <= corpus.n_sentences:
+        raise ParameterError(f"folds={folds} is outside the allowed range 2-{corpus.n_sentences}")
+    order = np.arange(corpus.n_sentences)
+    rows = []
+    for f in range(folds):
+        test = order[f::folds]
+        train = np.setdiff1d(order, test)
+        sub = corpus.subset(train)
+        fm = yield from build_job(sub, model.config)
+        for i in test:
+            y, sr = corpus.audio(int(i))
+            truth = np.asarray(corpus.sentence_frames(int(i)))
+            for m in methods:
+                fn = BASELINES[m]
+                p = fn(fm, y, sr, corpus.segments[int(i)], config=config) if m == "hybrid" else \
+                    fn(fm, y, sr, corpus.segments[int(i)])
+                n = min(len(p), len(truth))
+                rows.append({"sentence": int(i), "text": corpus.sentences[int(i)].text, "method": m, "fold": f,
+                             **score(p[:n], truth[:n], regions=corpus.regions, fps=corpus.fps,
+                                     segments=corpus.segments[int(i)])})
+        yield Progress("folds", (f + 1) / folds, f"fold {f + 1}/{folds}")
+    return Evaluation(rows=rows, summary=_summarise(rows, methods), meta={"folds": folds, "fps": corpus.fps})
+
+
+def write_report(ev: Evaluation, out_dir) -> list[Path]:
+    """Write ``per_sentence.csv``, ``evaluation.json`` and ``evaluation.png`` into ``out_dir`` (atomically)."""
+    from ._io import atomic_write_json, atomic_write_text
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    keys = ["sentence", "method", *METRICS, "text"]
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=keys, extrasaction="ignore", lineterminator="\n")
+    w.writeheader()
+    for r in ev.rows:
+        w.writerow({k: (f"{r[k]:.6g}" if isinstance(r.get(k), float) else r.get(k)) for k in keys})
+    atomic_write_text(out / "per_sentence.csv", buf.getvalue())
+
+    def clean(x):
+        if isinstance(x, float) and not np.isfinite(x):
+            return None
+        if isinstance(x, dict):
+            return {k: clean(v) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return [clean(v) for v in x]
+        if isinstance(x, (np.floating, np.integer)):
+            return clean(x.item())
+        return x
+
+    atomic_write_json(out / "evaluation.json", clean({"summary": ev.summary, "rows": ev.rows, "meta": ev.meta,
+                                                      "ablations": ev.ablations, "metrics": METRICS}))
+    paths = [out / "per_sentence.csv", out / "evaluation.json"]
+    png = out / "evaluation.png"
+    _figure(ev, png)
+    paths.append(png)
+    return paths
+
+
+def _figure(ev: Evaluation, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ._io import _tmp_name
+
+    methods = list(ev.summary)
+    panels = [("lve_mm", "LVE (mm)"), ("vel_rmse_mm_s", "velocity RMSE (mm/s)"), ("closure_rate", "bilabial closure rate")]
+    fig = plt.figure(figsize=(13, 7.5), dpi=110)
+    gs = fig.add_gridspec(2, 3, height_ratios=[1, 1.1])
+    colours = {"interpolation": "#c0504d", "concatenation": "#f79646", "global": "#8064a2", "hybrid": "#1f77b4",
+               "ceiling": "#7f7f7f"}
+    for j, (k, title) in enumerate(panels):
+        ax = fig.add_subplot(gs[0, j])
+        vals = [[r[k] for r in ev.rows if r["method"] == m] for m in methods]
+        means = [np.nanmean(v) for v in vals]
+        sds = [np.nanstd(v) for v in vals]
+        ax.bar(range(len(methods)), means, yerr=sds, capsize=3, color=[colours.get(m, "#999") for m in methods])
+        for x, v in enumerate(vals):
+            ax.plot(np.full(len(v), x) + np.random.default_rng(x).uniform(-0.18, 0.18, len(v)), v, ".",
+                    color="k", ms=3, alpha=0.5)
+        ax.set_xticks(range(len(methods)), methods, rotation=25, fontsize=8)
+        ax.set_title(title, fontsize=10)
+        ax.grid(axis="y", alpha=0.3)
+    if ev.curves:
+        ax = fig.add_subplot(gs[1, :])
+        fps = ev.meta.get("fps", 60.0)
+        t = np.arange(len(ev.curves["truth"])) / fps
+        ax.plot(t, ev.curves["truth"], color="k", lw=2.2, label="truth (take 1)")
+        for m in methods:
+            if m in ev.curves:
+                ax.plot(t[:len(ev.curves[m])], ev.curves[m], lw=1.2, color=colours.get(m), label=m,
+                        ls="--" if m == "ceiling" else "-")
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel("lip opening (mm)")
+        ax.set_title(f"“{ev.curves.get('text', '')}”", fontsize=10)
+        ax.legend(ncol=6, fontsize=8, loc="upper right")
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    tmp = _tmp_name(path)
+    fig.savefig(tmp, format="png")
+    plt.close(fig)
+    import os
+
+    os.replace(tmp, path)
