@@ -132,7 +132,7 @@ def cmd_synth(a) -> int:
     if out.exists() and not a.force:
         raise VSynthError("already exists; pass --force to overwrite it", path=out)
     model = load_model(a.model)
-    cfg = SynthesisConfig(n_units=a.units, repair=not a.no_repair)
+    cfg = SynthesisConfig(**({"n_units": a.units} if a.units else {}), repair=not a.no_repair)
     result = synthesise_file(model, a.audio, phones=a.phones, text=a.text, config=cfg, alphabet=a.alphabet)
     result.save(out)
     if a.obj:

@@ -25,9 +25,23 @@ from ._io import atomic_directory, atomic_save_npy, atomic_write_json, atomic_wr
 from .errors import ParameterError, VSynthError
 from .jobs import Job, Progress, run
 
-__all__ = ["export_obj_sequence", "export_ply_sequence", "export_npy", "export_gltf", "gltf_document",
-           "keyframes", "export_keyframes_json", "export_keyframes_tsv", "export_job", "export", "FORMATS",
-           "read_obj", "read_ply", "read_glb", "KEYFRAMES_FORMAT"]
+__all__ = [
+    "FORMATS",
+    "KEYFRAMES_FORMAT",
+    "export",
+    "export_gltf",
+    "export_job",
+    "export_keyframes_json",
+    "export_keyframes_tsv",
+    "export_npy",
+    "export_obj_sequence",
+    "export_ply_sequence",
+    "gltf_document",
+    "keyframes",
+    "read_glb",
+    "read_obj",
+    "read_ply",
+]
 
 FORMATS = ("obj", "ply", "npy", "gltf", "json", "tsv", "mp4", "photo")
 KEYFRAMES_FORMAT = "vsynth-keyframes"

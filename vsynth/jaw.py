@@ -38,8 +38,16 @@ import numpy as np
 
 from .errors import ParameterError, VSynthError
 
-__all__ = ["JawModel", "Teeth", "teeth_arch", "jaw_opening", "jaw_region", "ALPHA_BOUNDS", "LIP_MARGIN",
-           "VIRTUAL_SPEAKER_JAW_DEGREES"]
+__all__ = [
+    "ALPHA_BOUNDS",
+    "LIP_MARGIN",
+    "VIRTUAL_SPEAKER_JAW_DEGREES",
+    "JawModel",
+    "Teeth",
+    "jaw_opening",
+    "jaw_region",
+    "teeth_arch",
+]
 
 ALPHA_BOUNDS = (-0.25, 1.5)
 VIRTUAL_SPEAKER_JAW_DEGREES = 12.0  # the open extreme of the virtual speaker
@@ -252,7 +260,7 @@ class JawModel:
         if teeth is None:
             ref = _frame_of_reference(closed, opened, self.regions)
             if ref is not None:
-                centre, left, up, fwd, hw, lower_lip = ref
+                _, left, up, fwd, hw, lower_lip = ref
                 tip = lower_lip + 0.06 * hw * up - 0.22 * hw * fwd
                 # the arch front at the tip; its width follows the mouth
                 v, f = teeth_arch(tip, left, up, fwd, 0.72 * hw)
@@ -270,7 +278,7 @@ class JawModel:
 
     # ------------------------------------------------------------------ constructors
     @classmethod
-    def virtual_speaker(cls) -> "JawModel":
+    def virtual_speaker(cls) -> JawModel:
         """The virtual speaker's jaw: its face at 0 and 12 degrees with neutral lips."""
         from .speaker.generate import face_model
 
@@ -280,7 +288,7 @@ class JawModel:
         return cls(ext[0], ext[1], regions=face.regions())
 
     @classmethod
-    def from_frames(cls, frames, regions: dict | None = None, *, n_average: int = 5, **kw) -> "JawModel":
+    def from_frames(cls, frames, regions: dict | None = None, *, n_average: int = 5, **kw) -> JawModel:
         """Extremes from the frames with the least and most jaw opening (see :func:`jaw_opening`)."""
         frames = _as_frames(frames)
         if len(frames) < 2:
@@ -296,7 +304,7 @@ class JawModel:
         return model
 
     @classmethod
-    def from_corpus(cls, corpus, **kw) -> "JawModel":
+    def from_corpus(cls, corpus, **kw) -> JawModel:
         """The corpus's stored extremes (``jaw_closed.npy``/``jaw_open.npy``), else derived from its frames."""
         ext = corpus.jaw_extremes()
         regions = dict(corpus.regions)
@@ -305,7 +313,7 @@ class JawModel:
         return cls.from_frames(corpus.frames, regions, **kw)
 
     @classmethod
-    def from_model(cls, model, **kw) -> "JawModel":
+    def from_model(cls, model, **kw) -> JawModel:
         """The model's copy of the extremes, else derived from its (PCA-reconstructed) frames."""
         regions = dict(getattr(model, "regions", {}) or {})
         if getattr(model, "jaw", None) is not None:
@@ -317,7 +325,7 @@ class JawModel:
         return cls.from_frames(frames, regions, **kw)
 
     @classmethod
-    def for_result(cls, result, model=None) -> "JawModel":
+    def for_result(cls, result, model=None) -> JawModel:
         """A jaw model for ``result``: ``model``'s if given, else the virtual speaker's when the
         vertex count matches, else derived from the result's own frames (regions unknown)."""
         if model is not None:

@@ -26,18 +26,30 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
 from .errors import ParameterError, VSynthError
 from .jobs import Job, Progress, run
 
-__all__ = ["PhotoPoints", "PhotoAnimator", "GROUPS", "MOUTH_GROUPS", "JAW_GROUPS", "POINTS_FORMAT", "demo_photo",
-           "load_photo", "photo_frames", "photo_video_job", "photo_video", "fit_affine_camera",
-           "piecewise_affine_warp"]
+__all__ = [
+    "GROUPS",
+    "JAW_GROUPS",
+    "MOUTH_GROUPS",
+    "POINTS_FORMAT",
+    "PhotoAnimator",
+    "PhotoPoints",
+    "demo_photo",
+    "fit_affine_camera",
+    "load_photo",
+    "photo_frames",
+    "photo_video",
+    "photo_video_job",
+    "piecewise_affine_warp",
+]
 
 POINTS_FORMAT = "vsynth-photo-points"
 POINTS_VERSION = 1
@@ -75,7 +87,7 @@ class PhotoPoints:
     image_size: tuple | None = None
 
     @classmethod
-    def from_dict(cls, d: dict, *, path=None) -> "PhotoPoints":
+    def from_dict(cls, d: dict, *, path=None) -> PhotoPoints:
         if not isinstance(d, dict) or d.get("format") != POINTS_FORMAT:
             raise VSynthError(f"not a photo correspondence file (format should be {POINTS_FORMAT!r})", path=path)
         if d.get("version", POINTS_VERSION) != POINTS_VERSION:
@@ -133,7 +145,7 @@ class PhotoPoints:
             raise VSynthError("at least 3 mouth points (corners, lip contours) are needed", path=path)
 
     @classmethod
-    def load(cls, path) -> "PhotoPoints":
+    def load(cls, path) -> PhotoPoints:
         path = Path(path)
         if not path.exists():
             raise VSynthError("no such correspondence file", path=path)
@@ -144,7 +156,7 @@ class PhotoPoints:
         return cls.from_dict(d, path=path)
 
     @classmethod
-    def coerce(cls, points) -> "PhotoPoints":
+    def coerce(cls, points) -> PhotoPoints:
         if isinstance(points, PhotoPoints):
             return points
         if isinstance(points, dict):
@@ -158,7 +170,7 @@ class PhotoPoints:
                             "vertex": None if v < 0 else int(v)}
                            for n, g, (x, y), v in zip(self.names, self.groups, self.xy, self.vertex)]}
 
-    def scaled_to(self, size) -> "PhotoPoints":
+    def scaled_to(self, size) -> PhotoPoints:
         if self.image_size is None or tuple(self.image_size) == tuple(size):
             return PhotoPoints(list(self.names), list(self.groups), self.xy.copy(), self.vertex.copy(), tuple(size))
         sx = size[0] / self.image_size[0]

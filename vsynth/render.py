@@ -22,16 +22,29 @@ import re
 import subprocess
 import sys
 import wave
+from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import Iterable, Iterator
 
 import numpy as np
 
 from .errors import ParameterError, VSynthError
 from .jobs import Job, Progress, run
 
-__all__ = ["playback_result", "MeshRenderer", "frame_labels", "render_frames", "render_video_job", "render_video", "write_mp4_job",
-           "probe_video", "vertex_colors", "regions_for", "SKIN", "LIP", "TEETH"]
+__all__ = [
+    "LIP",
+    "SKIN",
+    "TEETH",
+    "MeshRenderer",
+    "frame_labels",
+    "playback_result",
+    "probe_video",
+    "regions_for",
+    "render_frames",
+    "render_video",
+    "render_video_job",
+    "vertex_colors",
+    "write_mp4_job",
+]
 
 SKIN = (0.86, 0.66, 0.56)
 LIP = (0.72, 0.36, 0.38)
@@ -542,7 +555,7 @@ def probe_video(path, *, decode_audio: bool = True) -> dict:
     path = str(path)
     if not os.path.exists(path):
         raise VSynthError("no such video", path=path)
-    info = subprocess.run([exe, "-hide_banner", "-i", path], capture_output=True, text=True).stderr
+    info = subprocess.run([exe, "-hide_banner", "-i", path], capture_output=True, text=True, check=False).stderr
     out: dict = {"has_audio": False, "audio_codec": None, "audio_sr": None, "audio_seconds": None}
     m = _VID.search(info)
     if not m:
@@ -561,6 +574,6 @@ def probe_video(path, *, decode_audio: bool = True) -> dict:
         if decode_audio:
             pcm = subprocess.run([exe, "-hide_banner", "-loglevel", "error", "-i", path, "-map", "0:a:0", "-f", "s16le",
                                   "-acodec", "pcm_s16le", "-ac", "1", "-ar", str(out["audio_sr"]), "-"],
-                                 capture_output=True).stdout
+                                 capture_output=True, check=False).stdout
             out["audio_seconds"] = len(pcm) / 2 / out["audio_sr"]
     return out

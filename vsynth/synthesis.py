@@ -53,11 +53,12 @@ class SynthesisConfig:
         Leading shape dimensions solved with their full joint covariance in MLPG.
     selection : {'dtw', 'duration'}
         Rank units by DTW on MFCCs (the method) or by duration similarity only (ablation).
-    relevance : {'aligned', 'units', 'all'}
-        Relevant examples: ``aligned`` (default) - for each target frame, the frames of the
-        selected units that their DTW alignment maps to it, widened by ``align_tolerance``;
-        ``units`` - every frame of the selected units, whatever its position; ``all`` - every
-        corpus frame (the global state-model baseline, no unit selection).
+    relevance : {'units', 'aligned', 'all'}
+        Relevant examples: ``units`` (default, as in the paper) - every frame of the selected
+        units; ``aligned`` - for each target frame only the frames of the selected units that
+        their DTW alignment maps to it, widened by ``align_tolerance`` (measured slightly worse on
+        the virtual speaker, see docs/evaluation.md); ``all`` - every corpus frame (the global
+        state-model baseline, no unit selection).
     align_tolerance : int
         Frames either side of the DTW-aligned example frames that also count.
     """
@@ -69,7 +70,7 @@ class SynthesisConfig:
     max_repairs: int = 200
     coupled_dims: int = 30
     selection: str = "dtw"
-    relevance: str = "aligned"
+    relevance: str = "units"
     align_tolerance: int = 2
 
     def __post_init__(self):

@@ -25,17 +25,12 @@ for _name in [m for m in sys.modules if m == "app" or m.startswith("app.")]:
         del sys.modules[_name]
 
 
-@pytest.fixture(scope="session", autouse=True)
-def _app_settings(tmp_path_factory):
-    """QSettings go to a temporary ini file, never the user's."""
+@pytest.fixture(autouse=True)
+def _app_settings(tmp_path_factory, monkeypatch):
+    """QSettings go to a fresh temporary ini file for every test, never the user's."""
     d = tmp_path_factory.mktemp("settings")
-    old = os.environ.get("VSYNTH_STUDIO_SETTINGS")
-    os.environ["VSYNTH_STUDIO_SETTINGS"] = str(d)
-    yield d
-    if old is None:
-        os.environ.pop("VSYNTH_STUDIO_SETTINGS", None)
-    else:
-        os.environ["VSYNTH_STUDIO_SETTINGS"] = old
+    monkeypatch.setenv("VSYNTH_STUDIO_SETTINGS", str(d))
+    return d
 
 
 @pytest.fixture(autouse=True)

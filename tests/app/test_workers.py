@@ -74,10 +74,9 @@ def test_cancelled_generation_leaves_no_partial_corpus(qtbot, runner, tmp_path):
     from vsynth.speaker.generate import generate_corpus
 
     out = tmp_path / "corpus"
-    w = runner.run(generate_corpus(out, seed=3, n_sentences=3), name="gen", title="Generating", dialog=True)
-    qtbot.waitUntil(lambda: w.last_progress is not None and w.last_progress.step == "speak", timeout=30_000)
-    w.quit()
-    qtbot.waitUntil(lambda: w.done, timeout=30_000)
-    assert w.cancelled
+    w = runner.run(generate_corpus(out, seed=3, n_sentences=12), name="gen", title="Generating", dialog=True)
+    w.yielded.connect(lambda p: w.quit() if p.step == "speak" else None)
+    qtbot.waitUntil(lambda: w.done, timeout=60_000)
+    assert w.cancelled and w.last_progress.fraction < 0.9
     assert not out.exists()
     assert list(tmp_path.iterdir()) == []  # no temporary directory left beside it either

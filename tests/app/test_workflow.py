@@ -82,15 +82,15 @@ def test_cancel_generation_from_the_dialog_leaves_no_files(make_window, qtbot):
 
     w = make_window()
     before = set(p.name for p in cache_dir().iterdir())
-    w.open_demo(4, seed=11)
+    w.open_demo(12, seed=11)
     worker = w.jobs.worker("generate")
     dlg = worker.ui
     assert isinstance(dlg, QProgressDialog)
-    qtbot.waitUntil(lambda: worker.last_progress is not None, timeout=30_000)
-    dlg.cancel()  # the Cancel button
-    qtbot.waitUntil(lambda: worker.done, timeout=30_000)
-    assert worker.cancelled
-    assert not demo_corpus_path(seed=11, n_sentences=4).exists()
+    # press Cancel as soon as the first sentence is written (the job is then half-way through)
+    worker.yielded.connect(lambda p: dlg.cancel() if p.step == "speak" else None)
+    qtbot.waitUntil(lambda: worker.done, timeout=60_000)
+    assert worker.cancelled and worker.last_progress.step == "speak" and worker.last_progress.fraction < 0.9
+    assert not demo_corpus_path(seed=11, n_sentences=12).exists()
     assert set(p.name for p in cache_dir().iterdir()) == before  # no temporary folder either
     assert w.session.corpus is None and not w.errors
 

@@ -10,9 +10,21 @@ import numpy as np
 import pytest
 
 from vsynth.errors import VSynthError
-from vsynth.export import (FORMATS, export, export_gltf, export_job, export_keyframes_json, export_keyframes_tsv,
-                           export_npy, export_obj_sequence, export_ply_sequence, keyframes, read_glb, read_obj,
-                           read_ply)
+from vsynth.export import (
+    FORMATS,
+    export,
+    export_gltf,
+    export_job,
+    export_keyframes_json,
+    export_keyframes_tsv,
+    export_npy,
+    export_obj_sequence,
+    export_ply_sequence,
+    keyframes,
+    read_glb,
+    read_obj,
+    read_ply,
+)
 from vsynth.jaw import JawModel
 from vsynth.render import playback_result
 from vsynth.speaker.generate import face_model, speak

@@ -10,8 +10,15 @@ import pytest
 
 from vsynth.errors import VSynthError
 from vsynth.jaw import JawModel
-from vsynth.photo import (PhotoAnimator, PhotoPoints, demo_photo, load_photo, photo_frames, photo_video,
-                          piecewise_affine_warp)
+from vsynth.photo import (
+    PhotoAnimator,
+    PhotoPoints,
+    demo_photo,
+    load_photo,
+    photo_frames,
+    photo_video,
+    piecewise_affine_warp,
+)
 from vsynth.render import playback_result, probe_video
 from vsynth.speaker.generate import face_model, speak
 

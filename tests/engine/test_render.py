@@ -7,8 +7,15 @@ import pytest
 
 from vsynth.errors import Cancelled, VSynthError
 from vsynth.jobs import run
-from vsynth.render import (MeshRenderer, frame_labels, playback_result, probe_video, render_frames, render_video,
-                           render_video_job)
+from vsynth.render import (
+    MeshRenderer,
+    frame_labels,
+    playback_result,
+    probe_video,
+    render_frames,
+    render_video,
+    render_video_job,
+)
 from vsynth.speaker.generate import face_model, speak
 
 N_FRAMES = 36

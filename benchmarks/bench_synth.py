@@ -1,0 +1,83 @@
+"""Benchmark: synthesis speed (real-time factor) and the cost of forced alignment.
+
+    python benchmarks/bench_synth.py [MODEL]
+
+MODEL defaults to the model bench_build.py saved (bench-cache/bench-model.npz). A ~3 s held-out
+sentence is synthesised 10 times after a warm-up; the median time per stage and the real-time
+factor (audio seconds / synthesis seconds, alignment excluded) are printed, then the DTW kernel is
+compared with a plain Python double loop on one phone's candidates (ratio measured in this run).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def main() -> None:
+    from vsynth.align import align_text
+    from vsynth.model import load_model
+    from vsynth.select import dtw_costs
+    from vsynth.speaker.generate import speak
+    from vsynth.synthesis import SynthesisConfig, synthesise
+
+    default = Path(os.environ.get("VSYNTH_CACHE_DIR", Path(__file__).resolve().parent / "bench-cache")) / "bench-model.npz"
+    path = Path(sys.argv[1]) if len(sys.argv) > 1 else default
+    model = load_model(path)
+    text = "The hungry bear broke into the cabin at night."
+    sp = speak(text, rng=np.random.default_rng(0), voice={"voice": "en", "rate": 150, "pitch": 50, "range": 50})
+    dur = len(sp.audio) / sp.sr
+    print(f"model {path.name}: {model.n_frames} frames, {model.states.n_states} states; sentence {dur:.2f} s, "
+          f"{len(sp.segments)} phones")
+    for coupled in (30, 100):
+        cfg = SynthesisConfig(coupled_dims=coupled)
+        synthesise(model, sp.audio, sp.sr, sp.segments, config=cfg)  # warm-up: numba, caches
+        times, stages = [], []
+        for _ in range(10):
+            t = time.perf_counter()
+            r = synthesise(model, sp.audio, sp.sr, sp.segments, config=cfg)
+            times.append(time.perf_counter() - t)
+            stages.append(r.trace.timings)
+        med = float(np.median(times))
+        st = {k: 1000 * float(np.median([s[k] for s in stages])) for k in stages[0]}
+        print(f"synthesis (coupled_dims={coupled}): median {1000 * med:.0f} ms -> real-time factor {dur / med:.0f}x  ("
+              + ", ".join(f"{k} {v:.0f} ms" for k, v in st.items()) + ")")
+    t = time.perf_counter()
+    for _ in range(3):
+        align_text(sp.audio, sp.sr, text)
+    a = (time.perf_counter() - t) / 3
+    print(f"forced alignment (pocketsphinx): {1000 * a:.0f} ms = {dur / a:.1f}x real time")
+    # DTW kernel vs a plain Python double loop, on the candidates of one phone
+    u = model.units
+    cand = u.of_phone("ih")[:40]
+    x = model.mfcc[u.start[cand[0]]:u.stop[cand[0]]]
+    dtw_costs(x, model.mfcc, u.start[cand], u.stop[cand])
+    t = time.perf_counter()
+    for _ in range(20):
+        dtw_costs(x, model.mfcc, u.start[cand], u.stop[cand])
+    fast = (time.perf_counter() - t) / 20
+    t = time.perf_counter()
+    for c in cand:
+        y = model.mfcc[u.start[c]:u.stop[c]]
+        D = np.full((len(x), len(y)), np.inf)
+        for i in range(len(x)):
+            for j in range(len(y)):
+                d = float(np.sqrt(((x[i] - y[j]) ** 2).sum()))
+                if i == j == 0:
+                    D[i, j] = 2 * d
+                else:
+                    D[i, j] = min(D[i - 1, j] + d if i else np.inf, D[i, j - 1] + d if j else np.inf,
+                                  D[i - 1, j - 1] + 2 * d if i and j else np.inf)
+    slow = time.perf_counter() - t
+    print(f"DTW of {len(cand)} candidates: numba {1000 * fast:.2f} ms, Python double loop {1000 * slow:.0f} ms "
+          f"(ratio {slow / fast:.0f}x)")
+
+
+if __name__ == "__main__":
+    main()
