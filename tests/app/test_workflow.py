@@ -4,7 +4,7 @@ unit -> re-synthesise -> compare; later launches use the cache; cancel leaves no
 from __future__ import annotations
 
 import numpy as np
-from PySide6.QtWidgets import QProgressDialog
+from PySide6.QtWidgets import QProgressDialog, QPushButton
 
 from _apphelpers import wait_jobs
 
@@ -87,7 +87,9 @@ def test_cancel_generation_from_the_dialog_leaves_no_files(make_window, qtbot):
     dlg = worker.ui
     assert isinstance(dlg, QProgressDialog)
     # press Cancel as soon as the first sentence is written (the job is then half-way through)
-    worker.yielded.connect(lambda p: dlg.cancel() if p.step == "speak" else None)
+    button = dlg.findChild(QPushButton)
+    assert button.text() == "Cancel"
+    worker.yielded.connect(lambda p: button.click() if p.step == "speak" else None)
     qtbot.waitUntil(lambda: worker.done, timeout=60_000)
     assert worker.cancelled and worker.last_progress.step == "speak" and worker.last_progress.fraction < 0.9
     assert not demo_corpus_path(seed=11, n_sentences=12).exists()
