@@ -969,7 +969,9 @@ class MainWindow(QMainWindow):
         self.clock.pause()
         self.audio.stop()
         self.jobs.cancel()
-        self.jobs.wait_all(20000)
+        if not self.jobs.wait_all(20000):
+            log.warning("jobs still running at shutdown: %s", ", ".join(
+                f"{w.name} ({w.last_progress})" for w in self.jobs.active))
         self.close_error_boxes()
         for view in (self.mesh_view, self.manifold, self.states):
             try:

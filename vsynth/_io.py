@@ -17,7 +17,8 @@ import numpy as np
 
 from .errors import VSynthError
 
-__all__ = ["atomic_write_text", "atomic_write_json", "atomic_save_npy", "atomic_directory", "NpyStreamWriter"]
+__all__ = ["atomic_write_text", "atomic_write_json", "atomic_save_npy", "atomic_directory", "NpyStreamWriter",
+           "save_npz", "load_npz"]
 
 
 def _tmp_name(path: Path) -> Path:
@@ -131,3 +132,43 @@ class NpyStreamWriter:
     def abort(self) -> None:
         self._f.close()
         self.path.unlink(missing_ok=True)
+
+
+def save_npz(path, header: dict, arrays: dict) -> Path:
+    """Write ``arrays`` plus a JSON ``header`` (stored as a 0-d string array) to ``.npz`` atomically."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _tmp_name(path)
+    try:
+        with open(tmp, "wb") as f:
+            np.savez(f, header=np.array(json.dumps(header)), **arrays)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+def load_npz(path, *, fmt: str, version: int, what: str, error=VSynthError, hint: str = ""):
+    """Open an ``.npz`` written by :func:`save_npz`; check its format name and version.
+
+    Returns ``(arrays, header)``; never unpickles (``allow_pickle=False``).
+    """
+    from . import __version__
+
+    path = Path(path)
+    if not path.exists():
+        raise error(f"no such {what} file", path=path)
+    try:
+        z = np.load(path, allow_pickle=False)
+        header = json.loads(str(z["header"][()]))
+    except Exception as exc:
+        raise error(f"not a vsynth {what} ({type(exc).__name__}: {exc})", path=path) from None
+    if not isinstance(header, dict) or header.get("format") != fmt:
+        raise error(f"not a vsynth {what} (format={header.get('format') if isinstance(header, dict) else None!r})",
+                    path=path)
+    if header.get("format_version") != version:
+        raise error(f"{what} format version {header.get('format_version')!r} (written by vsynth "
+                    f"{header.get('vsynth_version')}); this vsynth {__version__} reads version {version}{hint}",
+                    path=path)
+    return z, header

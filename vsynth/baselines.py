@@ -17,7 +17,6 @@ from __future__ import annotations
 import numpy as np
 
 from .synthesis import SynthesisConfig, synthesise, target_segments
-from .units import unit_spans
 
 __all__ = ["viseme_interpolation", "unit_concatenation", "global_state_model", "hybrid", "BASELINES"]
 

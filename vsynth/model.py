@@ -8,7 +8,6 @@ header (no pickle), versioned, recording every parameter and the corpus fingerpr
 from __future__ import annotations
 
 import json
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
+from ._io import load_npz, save_npz
 from .errors import ModelError, ParameterError
 from .features import FeatureConfig, Normaliser, mfcc
 from .jobs import Progress, run
@@ -148,7 +148,6 @@ class Model:
         header = {"format": MODEL_FORMAT, "format_version": MODEL_FORMAT_VERSION, "vsynth_version": __version__,
                   "config": self.config.to_dict(), "meta": self.meta}
         arrays = {
-            "header": np.array(json.dumps(header)),
             "pca_mean": self.pca.mean_, "pca_components": self.pca.components_,
             "pca_explained_variance": self.pca.explained_variance_,
             "pca_explained_variance_ratio": self.pca.explained_variance_ratio_,
@@ -171,16 +170,7 @@ class Model:
         }
         if self.jaw is not None:
             arrays["jaw_closed"], arrays["jaw_open"] = self.jaw
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-        try:
-            with open(tmp, "wb") as f:
-                np.savez(f, **arrays)
-            os.replace(tmp, path)
-        finally:
-            if tmp.exists():
-                tmp.unlink()
-        return path
+        return save_npz(path, header, arrays)
 
 
 def load_model(path, *, corpus=None) -> Model:
@@ -198,19 +188,8 @@ def load_model(path, *, corpus=None) -> Model:
         Missing or unreadable file, another format or version, or another corpus.
     """
     path = Path(path)
-    if not path.exists():
-        raise ModelError("no such model file", path=path)
-    try:
-        z = np.load(path, allow_pickle=False)
-        header = json.loads(str(z["header"][()]))
-    except Exception as exc:
-        raise ModelError(f"not a vsynth model ({type(exc).__name__}: {exc})", path=path) from None
-    if header.get("format") != MODEL_FORMAT:
-        raise ModelError(f"not a vsynth model (format={header.get('format')!r})", path=path)
-    if header.get("format_version") != MODEL_FORMAT_VERSION:
-        raise ModelError(f"model format version {header.get('format_version')!r} (written by vsynth "
-                         f"{header.get('vsynth_version')}); this vsynth {__version__} reads version "
-                         f"{MODEL_FORMAT_VERSION}: rebuild it with 'vsynth build'", path=path)
+    z, header = load_npz(path, fmt=MODEL_FORMAT, version=MODEL_FORMAT_VERSION, what="model", error=ModelError,
+                         hint=": rebuild it with 'vsynth build'")
     try:
         config = BuildConfig.from_dict(header["config"])
         meta = header["meta"]

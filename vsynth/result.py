@@ -5,14 +5,13 @@ Saved as one ``.npz`` of plain arrays plus a JSON header (no pickle).
 
 from __future__ import annotations
 
-import json
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from . import __version__
+from ._io import load_npz, save_npz
 from .errors import VSynthError
 from .labels import Segments
 
@@ -201,7 +200,7 @@ class Result:
                          "method": r.method} for r in tr.repairs],
             "timings": tr.timings,
         }
-        arrays = {"header": np.array(json.dumps(header)), "meshes": self.meshes, "faces": self.faces,
+        arrays = {"meshes": self.meshes, "faces": self.faces,
                   "audio": self.audio, "seg_starts": self.segments.starts, "seg_ends": self.segments.ends,
                   "Sd": tr.Sd, "SD": tr.SD, "state_path": tr.state_path, "positions": tr.positions,
                   "velocities": tr.velocities, "manifold": tr.manifold, "mfcc": tr.mfcc,
@@ -211,32 +210,11 @@ class Result:
             arrays[f"sel{i}_costs"] = s.costs
         if self.truth is not None:
             arrays["truth"] = self.truth
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-        try:
-            with open(tmp, "wb") as f:
-                np.savez(f, **arrays)
-            os.replace(tmp, path)
-        finally:
-            if tmp.exists():
-                tmp.unlink()
-        return path
+        return save_npz(path, header, arrays)
 
     @classmethod
     def load(cls, path) -> "Result":
-        path = Path(path)
-        if not path.exists():
-            raise VSynthError("no such result file", path=path)
-        try:
-            z = np.load(path, allow_pickle=False)
-            h = json.loads(str(z["header"][()]))
-        except Exception as exc:
-            raise VSynthError(f"not a vsynth result ({type(exc).__name__}: {exc})", path=path) from None
-        if h.get("format") != RESULT_FORMAT:
-            raise VSynthError(f"not a vsynth result (format={h.get('format')!r})", path=path)
-        if h.get("format_version") != RESULT_FORMAT_VERSION:
-            raise VSynthError(f"result format version {h.get('format_version')!r}; this vsynth reads "
-                              f"{RESULT_FORMAT_VERSION}", path=path)
+        z, h = load_npz(path, fmt=RESULT_FORMAT, version=RESULT_FORMAT_VERSION, what="result")
         try:
             sels = [Selection(candidates=z[f"sel{i}_candidates"], costs=z[f"sel{i}_costs"], **s)
                     for i, s in enumerate(h["selections"])]

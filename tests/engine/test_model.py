@@ -7,8 +7,8 @@ import pytest
 
 from vsynth.errors import Cancelled, ModelError, ParameterError
 from vsynth.features import FeatureConfig, feature_rate, mfcc
-from vsynth.manifold import Manifold, StateScaling, velocities
-from vsynth.model import BuildConfig, build, build_job, load_model
+from vsynth.manifold import Manifold, velocities
+from vsynth.model import build, load_model
 from vsynth.pca import ShapePCA
 from vsynth.units import unit_spans
 

@@ -11,7 +11,7 @@ from vsynth.mlpg import StatePrecisions, mlpg
 from vsynth.result import Result
 from vsynth.select import dtw_cost, dtw_costs, dtw_path
 from vsynth.speaker.generate import face_model, load_sentences, speak
-from vsynth.synthesis import SynthesisConfig, resynthesise, synthesise, synthesise_file
+from vsynth.synthesis import SynthesisConfig, resynthesise, synthesise
 from vsynth.viterbi import accumulate, backtrack, first_break, segment_state_distances
 
 

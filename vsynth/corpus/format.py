@@ -22,8 +22,7 @@ import csv
 import hashlib
 import io
 import json
-import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
