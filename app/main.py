@@ -12,7 +12,7 @@ import logging
 import os
 import sys
 
-__all__ = ["main", "make_parser", "create_app"]
+__all__ = ["create_app", "main", "make_parser"]
 
 
 def make_parser() -> argparse.ArgumentParser:

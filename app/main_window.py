@@ -16,17 +16,24 @@ from pathlib import Path
 import numpy as np
 from PySide6.QtCore import QSettings, Qt, QTimer, Signal
 from PySide6.QtGui import QAction, QKeySequence
-from PySide6.QtWidgets import (QComboBox, QDockWidget, QFileDialog, QLabel, QMainWindow, QMessageBox,
-                               QPlainTextEdit, QToolBar, QWidget)
-
-from vsynth.errors import ModelError, VSynthError
+from PySide6.QtWidgets import (
+    QComboBox,
+    QDockWidget,
+    QFileDialog,
+    QLabel,
+    QMainWindow,
+    QMessageBox,
+    QPlainTextEdit,
+    QToolBar,
+    QWidget,
+)
 
 from . import APPLICATION, ORGANISATION
 from .playback import AudioOutput, Clock
 from .session import Session
-from .workers import JobRunner, as_job, error_message
+from .workers import JobRunner, as_job
 
-__all__ = ["MainWindow", "make_settings", "classify_path", "build_config_for"]
+__all__ = ["MainWindow", "build_config_for", "classify_path", "make_settings"]
 
 log = logging.getLogger("vsynth.app")
 
@@ -641,7 +648,6 @@ class MainWindow(QMainWindow):
                 seg = target_segments(read_labels(labels_path), len(audio) / sr, path=labels_path)
             elif seg is None and text:
                 from vsynth.align import align_text
-
                 from vsynth.jobs import Progress
 
                 yield Progress("align", 0.02, "forced alignment of the transcript")
@@ -775,7 +781,7 @@ class MainWindow(QMainWindow):
         else:
             p, _ = QFileDialog.getOpenFileName(self, title, start, filt)
         if p:
-            self.settings.setValue(f"dialogs/{key}", str(Path(p).parent if not directory else Path(p).parent))
+            self.settings.setValue(f"dialogs/{key}", str(Path(p).parent))
         return p or None
 
     def ask_open_corpus(self) -> None:
@@ -908,7 +914,7 @@ class MainWindow(QMainWindow):
 
     def ask_evaluate(self) -> None:
         try:
-            from vsynth import evaluate as ev  # noqa: F401
+            from vsynth import evaluate as ev
         except ImportError:
             self.show_error("Evaluate", "evaluation is not available in this vsynth")
             return
@@ -968,8 +974,7 @@ class MainWindow(QMainWindow):
         self._shut = True
         self.clock.pause()
         self.audio.stop()
-        self.jobs.cancel()
-        if not self.jobs.wait_all(20000):
+        if not self.jobs.close(20000):
             log.warning("jobs still running at shutdown: %s", ", ".join(
                 f"{w.name} ({w.last_progress})" for w in self.jobs.active))
         self.close_error_boxes()
@@ -988,8 +993,3 @@ class MainWindow(QMainWindow):
         super().closeEvent(ev)
 
 
-def error_text(exc: BaseException) -> str:
-    return error_message(exc)
-
-
-__all__ += ["error_text", "ModelError", "VSynthError"]

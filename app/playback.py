@@ -13,12 +13,12 @@ any PortAudio failure it says so once ("no audio device: playing silently") and 
 from __future__ import annotations
 
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 from PySide6.QtCore import QObject, Qt, QTimer, Signal
 
-__all__ = ["Clock", "AudioOutput", "NO_AUDIO_MESSAGE"]
+__all__ = ["NO_AUDIO_MESSAGE", "AudioOutput", "Clock"]
 
 NO_AUDIO_MESSAGE = "no audio device: playing silently"
 

@@ -19,7 +19,7 @@ from typing import Any, ClassVar
 import numpy as np
 from psygnal import evented
 
-__all__ = ["Session", "Utterance", "UnitSpan"]
+__all__ = ["Session", "UnitSpan", "Utterance"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -98,7 +98,7 @@ class Utterance:
 
     # ---- construction from engine objects -------------------------------------------
     @classmethod
-    def from_sentence(cls, corpus, i: int, model=None) -> "Utterance":
+    def from_sentence(cls, corpus, i: int, model=None) -> Utterance:
         s = corpus.sentences[i]
         y, sr = corpus.audio(i)
         a, b = s.frame_start, s.frame_stop
@@ -112,7 +112,7 @@ class Utterance:
                    faces=np.asarray(corpus.faces), frame0=a, sentence=i, states=states, mfcc=mfcc, manifold=man)
 
     @classmethod
-    def from_result(cls, result, model=None, corpus=None) -> "Utterance":
+    def from_result(cls, result, model=None, corpus=None) -> Utterance:
         tr = result.trace
         units = []
         if model is not None:

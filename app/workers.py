@@ -14,8 +14,11 @@ status bar for background jobs) with a Cancel button, and a one-line error dialo
 from __future__ import annotations
 
 import logging
+import os
+import threading
 import traceback
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from PySide6.QtCore import QObject, Qt, QThreadPool, Signal
 from PySide6.QtWidgets import QHBoxLayout, QLabel, QProgressBar, QProgressDialog, QToolButton, QWidget
@@ -24,7 +27,7 @@ from superqt.utils import GeneratorWorker
 from vsynth.errors import VSynthError
 from vsynth.jobs import Progress
 
-__all__ = ["JobWorker", "JobError", "JobRunner", "as_job", "error_message"]
+__all__ = ["JobError", "JobRunner", "JobWorker", "as_job", "error_message"]
 
 log = logging.getLogger("vsynth.app")
 
@@ -63,6 +66,48 @@ def as_job(fn: Callable, *args, message: str = "", **kwargs):
     return fn(*args, **kwargs)
 
 
+class _NativeThreads:
+    """While any job runs, BLAS/OpenMP pools use one core less than the machine has.
+
+    numpy/scikit-learn release the GIL, so the GUI thread is never blocked by them, but with every
+    core busy in OpenBLAS/OpenMP threads the GUI thread waits for the CPU (on 2 cores: gaps of
+    100-300 ms in the event loop during a build).  Leaving one core free keeps it responsive.
+    Reference-counted across concurrent jobs; a no-op without threadpoolctl or on one core.
+    """
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._users = 0
+        self._limiter = None
+
+    def __enter__(self):
+        with self._lock:
+            self._users += 1
+            if self._users == 1:
+                n = max(1, (os.cpu_count() or 1) - 1)
+                try:
+                    from threadpoolctl import threadpool_limits
+
+                    self._limiter = threadpool_limits(limits=n)
+                except Exception:  # threadpoolctl missing or a pool it cannot drive
+                    self._limiter = None
+        return self
+
+    def __exit__(self, *exc):
+        with self._lock:
+            self._users -= 1
+            if self._users == 0 and self._limiter is not None:
+                try:
+                    self._limiter.restore_original_limits()
+                except Exception:
+                    pass
+                self._limiter = None
+        return False
+
+
+native_threads = _NativeThreads()
+
+
 class JobWorker(GeneratorWorker):
     """A GeneratorWorker that closes its job when it is asked to quit (cleanup runs in the worker)."""
 
@@ -77,7 +122,8 @@ class JobWorker(GeneratorWorker):
 
     def work(self):
         try:
-            return super().work()
+            with native_threads:
+                return super().work()
         finally:
             if self.abort_requested:
                 self.cancelled = True
@@ -129,6 +175,7 @@ class JobRunner(QObject):
         self._status = status_bar
         self.active: list[JobWorker] = []
         self.history: list[JobWorker] = []
+        self.closed = False  # after close(): late results/progress of stragglers are dropped
         pool = QThreadPool.globalInstance()
         pool.setMaxThreadCount(max(pool.maxThreadCount(), 6))
 
@@ -145,7 +192,7 @@ class JobRunner(QObject):
         ui = self._make_ui(worker, title, dialog)
 
         def progress(p):
-            if not isinstance(p, Progress):
+            if self.closed or not isinstance(p, Progress):
                 return
             worker.last_progress = p
             if ui is not None:
@@ -155,7 +202,7 @@ class JobRunner(QObject):
 
         def returned(value):
             worker.result = value
-            if on_result is not None:
+            if on_result is not None and not self.closed:
                 try:
                     on_result(value)
                 except VSynthError as exc:
@@ -168,6 +215,8 @@ class JobRunner(QObject):
             worker.error = exc
             if not isinstance(exc, VSynthError):
                 log.error("job %s failed:\n%s", name, "".join(traceback.format_exception(exc)))
+            if self.closed:
+                return
             if on_error is not None:
                 on_error(exc)
             else:
@@ -175,9 +224,11 @@ class JobRunner(QObject):
 
         def finished():
             worker.done = True
-            _close_ui(ui, self._status)
             if worker in self.active:
                 self.active.remove(worker)
+            if self.closed:
+                return
+            _close_ui(ui, self._status)
             if worker.cancelled and on_cancel is not None:
                 on_cancel()
             self.job_finished.emit(name)
@@ -211,6 +262,13 @@ class JobRunner(QObject):
         self._status.addPermanentWidget(w)
         worker.ui = w
         return w
+
+    def close(self, timeout_ms: int = 20000) -> bool:
+        """Cancel every job, wait for them (up to ``timeout_ms``), then ignore any straggler's signals."""
+        self.cancel()
+        ok = self.wait_all(timeout_ms)
+        self.closed = True
+        return ok
 
     def cancel(self, name: str | None = None) -> None:
         for w in list(self.active):

@@ -10,16 +10,16 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
+    "categorical_index",
+    "covariance_summary",
+    "heatmap_image",
+    "opening_signal",
+    "opening_velocity",
+    "path_runs_to_centroids",
     "point_density",
     "runs",
     "transition_edges",
     "vertex_error",
-    "opening_signal",
-    "opening_velocity",
-    "covariance_summary",
-    "heatmap_image",
-    "path_runs_to_centroids",
-    "categorical_index",
 ]
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pyvista as pv
 from pyvistaqt import QtInteractor
 
-__all__ = ["make_interactor", "surface", "add_lights", "BACKGROUND", "REAL_COLOUR", "SYNTH_COLOUR", "GHOST_COLOUR"]
+__all__ = ["BACKGROUND", "GHOST_COLOUR", "REAL_COLOUR", "SYNTH_COLOUR", "add_lights", "make_interactor", "surface"]
 
 BACKGROUND = "#1e2127"
 REAL_COLOUR = "#d9a38c"

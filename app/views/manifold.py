@@ -17,13 +17,18 @@ from PySide6.QtCore import QTimer
 from PySide6.QtWidgets import QCheckBox, QComboBox, QHBoxLayout, QLabel, QSpinBox, QVBoxLayout, QWidget
 
 from vsynth.phones import PHONES
-from vsynth.views_data import (categorical_index, opening_velocity, path_runs_to_centroids, point_density,
-                               transition_edges)
+from vsynth.views_data import (
+    categorical_index,
+    opening_velocity,
+    path_runs_to_centroids,
+    point_density,
+    transition_edges,
+)
 
 from ._vtk import make_interactor
 from .timeline import state_colours
 
-__all__ = ["ManifoldView", "COLOUR_MODES"]
+__all__ = ["COLOUR_MODES", "ManifoldView"]
 
 COLOUR_MODES = {"density": "density", "velocity": "opening / closing velocity", "phone": "phone", "state": "state"}
 _MARKER_PERIOD_PLAYING = 1 / 20  # s: the marker re-renders at most 20 times a second during playback

@@ -9,14 +9,23 @@ from __future__ import annotations
 
 import numpy as np
 from PySide6.QtCore import Qt, Signal
-from PySide6.QtWidgets import (QCheckBox, QComboBox, QHBoxLayout, QLabel, QSlider, QStyle, QToolButton, QVBoxLayout,
-                               QWidget)
+from PySide6.QtWidgets import (
+    QCheckBox,
+    QComboBox,
+    QHBoxLayout,
+    QLabel,
+    QSlider,
+    QStyle,
+    QToolButton,
+    QVBoxLayout,
+    QWidget,
+)
 
 from vsynth.views_data import vertex_error
 
 from ._vtk import GHOST_COLOUR, REAL_COLOUR, SYNTH_COLOUR, is_points, make_interactor, surface
 
-__all__ = ["MeshView", "TransportBar", "MeshPair"]
+__all__ = ["MeshPair", "MeshView", "TransportBar"]
 
 SPEEDS = (0.25, 0.5, 1.0, 1.5, 2.0)
 

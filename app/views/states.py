@@ -12,14 +12,24 @@ from __future__ import annotations
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import QRectF, Qt
-from PySide6.QtWidgets import (QGridLayout, QGroupBox, QHBoxLayout, QLabel, QListWidget, QListWidgetItem, QSpinBox,
-                               QSplitter, QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (
+    QGridLayout,
+    QGroupBox,
+    QHBoxLayout,
+    QLabel,
+    QListWidget,
+    QListWidgetItem,
+    QSpinBox,
+    QSplitter,
+    QVBoxLayout,
+    QWidget,
+)
 
 from vsynth.views_data import covariance_summary, heatmap_image
 
 from ._vtk import REAL_COLOUR, is_points, make_interactor, surface
 
-__all__ = ["StatesView", "heatmap_lut", "INF_COLOUR"]
+__all__ = ["INF_COLOUR", "StatesView", "heatmap_lut"]
 
 INF_COLOUR = (128, 128, 128, 255)
 _LEVELS = 254

@@ -13,10 +13,10 @@ import pyqtgraph as pg
 from PySide6.QtCore import QRectF, Qt
 from PySide6.QtWidgets import QVBoxLayout, QWidget
 
-from vsynth.phones import PHONES, phone_class
+from vsynth.phones import phone_class
 from vsynth.views_data import runs
 
-__all__ = ["TimelineView", "state_colours", "phone_brush"]
+__all__ = ["TimelineView", "phone_brush", "state_colours"]
 
 ROWS = ("wave", "MFCC", "phones", "units", "states")
 _STRETCH = {"wave": 3, "MFCC": 3, "phones": 2, "units": 2, "states": 2}
@@ -138,7 +138,7 @@ class TimelineView(QWidget):
         items = []
         for (a, b), txt in zip(spans, texts):
             ti = pg.TextItem(txt, color=colour, anchor=(0.5, 0.5))
-            ti.setPos((a + b) / 2, y if np.isscalar(y) else y)
+            ti.setPos((a + b) / 2, y)
             self.plots[name].addItem(ti, ignoreBounds=True)
             items.append(ti)
         self.labels[name] = items

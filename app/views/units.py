@@ -14,8 +14,18 @@ import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import QRectF, Qt, Signal
 from PySide6.QtGui import QBrush, QColor, QFont
-from PySide6.QtWidgets import (QAbstractItemView, QHBoxLayout, QHeaderView, QLabel, QPushButton, QSplitter,
-                               QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (
+    QAbstractItemView,
+    QHBoxLayout,
+    QHeaderView,
+    QLabel,
+    QPushButton,
+    QSplitter,
+    QTableWidget,
+    QTableWidgetItem,
+    QVBoxLayout,
+    QWidget,
+)
 from superqt.utils import create_worker
 
 __all__ = ["UnitsView", "alignment"]
@@ -142,7 +152,7 @@ class UnitsView(QWidget):
 
     # ---- filling -------------------------------------------------------------------
     def _fill_targets(self) -> None:
-        r, m = self.result, self.session.model
+        r = self.result
         self.targets.blockSignals(True)
         self.targets.setRowCount(0)
         self.candidates.setRowCount(0)

@@ -7,7 +7,6 @@ states).  Everything runs under Xvfb (pytest-xvfb, configured in pyproject.toml)
 
 from __future__ import annotations
 
-import os
 import sys
 from pathlib import Path
 

@@ -30,6 +30,10 @@ def test_unit_inspector_lists_targets_and_candidates(loaded, small_result, small
     uv.resynthesise_requested.connect(lambda k, u: got.append((k, u)))
     uv.use_button.click()
     assert got == [(6, int(sel.candidates[3]))]
+    from _apphelpers import wait_jobs
+
+    wait_jobs(qtbot, loaded)  # the window re-synthesises with it
+    assert s.result.trace.selections[6].forced == int(sel.candidates[3]) and s.previous is small_result
 
 
 def test_selecting_in_the_inspector_highlights_everywhere(loaded, small_result):
@@ -53,7 +57,7 @@ def test_heatmaps_mark_inf_path_and_repairs(loaded, small_result):
     assert (img[inf] == 254).all() and (img[~inf] < 254).all()
     lut = heatmap_lut()
     assert tuple(lut[254]) == INF_COLOUR and not (lut[:254] == lut[254]).all(axis=1).any()
-    x, y = sv.heat["D"]["path"].getData()
+    _, y = sv.heat["D"]["path"].getData()
     np.testing.assert_array_equal(y, small_result.trace.state_path)
     assert len(sv.heat["d"]["repairs"]) == len(small_result.trace.repairs)
     sv.click(1.0, float(small_result.trace.state_path[60]))

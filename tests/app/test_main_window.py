@@ -8,10 +8,9 @@ import subprocess
 import sys
 from pathlib import Path
 
+from _apphelpers import wait_jobs
 from PySide6.QtCore import QMimeData, QPointF, Qt, QUrl
 from PySide6.QtGui import QDropEvent
-
-from _apphelpers import wait_jobs
 
 
 def test_docks_menus_and_status(loaded, small_model):
@@ -138,7 +137,7 @@ def test_audio_and_labels_synthesise(loaded, qtbot, tmp_path, small_corpus):
 def test_no_display_is_a_message_not_a_crash():
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY", "QT_QPA_PLATFORM")}
     p = subprocess.run([sys.executable, "-c", "import sys; from app.main import main; sys.exit(main([]))"],
-                       env=env, capture_output=True, text=True, timeout=60, cwd=str(Path(__file__).parents[2]))
+                       env=env, capture_output=True, check=False, text=True, timeout=60, cwd=str(Path(__file__).parents[2]))
     assert p.returncode == 2
     assert "no display" in p.stderr and "Traceback" not in p.stderr
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-
 from _apphelpers import non_background_fraction
 
 
@@ -14,7 +13,7 @@ def test_renders_the_mean_face(window, small_corpus, qtbot):
     view = window.mesh_view
     qtbot.wait(50)
     img = view.plotter.screenshot(return_img=True)
-    h, w = img.shape[:2]
+    w = img.shape[1]
     left, right = img[:, : w // 2], img[:, w // 2:]
     assert non_background_fraction(left) > 0.05
     assert non_background_fraction(right) > 0.05

@@ -4,9 +4,8 @@ unit -> re-synthesise -> compare; later launches use the cache; cancel leaves no
 from __future__ import annotations
 
 import numpy as np
-from PySide6.QtWidgets import QProgressDialog, QPushButton
-
 from _apphelpers import wait_jobs
+from PySide6.QtWidgets import QProgressDialog, QPushButton
 
 
 def test_generate_build_synthesise_inspect_swap(make_window, qtbot):
