@@ -64,6 +64,7 @@ def main(argv=None) -> int:
 
     win = MainWindow(audio=not args.no_audio, auto_build=not args.no_build)
     win.show()
+    win.warm_up()
     if args.paths:
         QTimer.singleShot(0, lambda: win.open_paths(args.paths))
     else:

@@ -129,6 +129,13 @@ class MainWindow(QMainWindow):
         self._make_toolbar()
         self._status_label = QLabel()
         self.statusBar().addWidget(self._status_label, 1)
+        # tall enough for a job's progress bar from the start: adding one must not resize the window's
+        # contents (which would re-render every 3D view at once)
+        from .workers import _StatusProgress
+
+        probe = _StatusProgress("probe")
+        self.statusBar().setFixedHeight(max(probe.sizeHint().height(), self._status_label.sizeHint().height()) + 6)
+        probe.deleteLater()
         s = self.session
         for ev in (s.events.corpus, s.events.model, s.events.result, s.events.utterance):
             ev.connect(self._update_status)
@@ -467,6 +474,13 @@ class MainWindow(QMainWindow):
         m.addSeparator()
         clear = m.addAction("Clear list")
         clear.triggered.connect(lambda: (self.settings.setValue("recent/files", "[]"), self._rebuild_recent_menu()))
+
+    def warm_up(self) -> None:
+        """Load the audio front end and numba kernels in the background (see :func:`app.workers.warm_up`)."""
+        from .workers import warm_up
+
+        self.jobs.run(warm_up(), name="warm-up", title="Warming up", ui=False,
+                      on_error=lambda e: log.warning("warm-up failed: %s", e))
 
     # ------------------------------------------------------------------ opening things
     def open_paths(self, paths) -> None:

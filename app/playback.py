@@ -128,7 +128,7 @@ class Clock(QObject):
 
     tick = Signal(float)  # emitted after session.time changed while playing
 
-    def __init__(self, session, audio: AudioOutput | None = None, parent=None, *, interval_ms: int = 8):
+    def __init__(self, session, audio: AudioOutput | None = None, parent=None, *, interval_ms: int = 15):
         super().__init__(parent)
         self.session = session
         self.audio = audio if audio is not None else AudioOutput(enabled=False)

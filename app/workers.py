@@ -27,7 +27,7 @@ from superqt.utils import GeneratorWorker
 from vsynth.errors import VSynthError
 from vsynth.jobs import Progress
 
-__all__ = ["JobError", "JobRunner", "JobWorker", "as_job", "error_message"]
+__all__ = ["JobError", "JobRunner", "JobWorker", "as_job", "error_message", "warm_up"]
 
 log = logging.getLogger("vsynth.app")
 
@@ -58,6 +58,31 @@ def _drive(job):
         raise
     except RuntimeError as exc:
         raise JobError(str(exc)) from exc
+
+
+def warm_up():
+    """A job that loads, once per process, what the first build or synthesis needs (librosa and the
+    numba-compiled kernels' caches).  Loading holds the GIL in bursts of ~0.1 s; doing it at startup,
+    behind the first progress dialog, keeps those bursts out of later interactive work."""
+    import numpy as np
+
+    yield Progress("warm-up", 0.0, "loading the audio front end")
+    from vsynth.features import mfcc
+
+    y = np.random.default_rng(0).normal(scale=0.1, size=4410).astype(np.float32)
+    mfcc(y, sr=22050, fps=60.0)  # includes the resampler
+    yield Progress("warm-up", 0.5, "loading the model-building libraries")
+    import scipy.ndimage  # noqa: F401
+    import sklearn.cluster  # noqa: F401
+    import sklearn.decomposition  # noqa: F401
+
+    yield Progress("warm-up", 0.7, "loading the DTW kernels")
+    from vsynth.select import dtw_cost, dtw_path
+
+    a = np.zeros((3, 13))
+    dtw_cost(a, a)
+    dtw_path(a, a)
+    yield Progress("warm-up", 1.0, "ready")
 
 
 def as_job(fn: Callable, *args, message: str = "", **kwargs):
@@ -181,15 +206,17 @@ class JobRunner(QObject):
 
     def run(self, job, *, name: str, title: str, on_result: Callable[[Any], None] | None = None,
             on_error: Callable[[BaseException], None] | None = None, on_cancel: Callable[[], None] | None = None,
-            dialog: bool = True, on_progress: Callable[[Progress], None] | None = None) -> JobWorker:
+            dialog: bool = True, on_progress: Callable[[Progress], None] | None = None,
+            ui: bool = True) -> JobWorker:
         """Run ``job`` (a generator) in a worker thread.
 
         ``on_result`` gets the job's return value in the GUI thread.  With ``dialog`` a modeless
         progress dialog with Cancel appears (after 300 ms); otherwise a bar in the status bar.
-        Errors go to ``on_error`` or the error dialog; a cancel calls ``on_cancel``.
+        Errors go to ``on_error`` or the error dialog; a cancel calls ``on_cancel``.  ``ui=False``:
+        no progress display at all (housekeeping such as :func:`warm_up`).
         """
         worker = JobWorker(job, name)
-        ui = self._make_ui(worker, title, dialog)
+        ui = self._make_ui(worker, title, dialog) if ui else None
 
         def progress(p):
             if self.closed or not isinstance(p, Progress):

@@ -48,6 +48,10 @@ def stall_during_build(app, corpus, config, *, interval_ms: int = 5) -> dict:
 
     w = MainWindow(audio=False, auto_build=False)
     w.show()
+    w.warm_up()  # as vsynth-studio does at startup (loads librosa and the numba caches once)
+    while w.jobs.active:
+        app.processEvents()
+        time.sleep(0.001)
     s = w.session
     s.mean_shape = corpus.mean_shape()
     s.corpus = corpus
@@ -139,6 +143,9 @@ def main(argv=None) -> int:
         print("needs an X server: xvfb-run -a -s '-screen 0 1600x1000x24' python benchmarks/bench_ui.py",
               file=sys.stderr)
         return 2
+    import tempfile
+
+    os.environ["VSYNTH_STUDIO_SETTINGS"] = tempfile.mkdtemp(prefix="bench-ui-settings-")  # default layout
     app = _app()
     from vsynth.corpus import load_corpus
     from vsynth.jobs import run

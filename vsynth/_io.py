@@ -17,8 +17,32 @@ import numpy as np
 
 from .errors import VSynthError
 
-__all__ = ["atomic_write_text", "atomic_write_json", "atomic_save_npy", "atomic_directory", "NpyStreamWriter",
+__all__ = ["read_rows", "atomic_write_text", "atomic_write_json", "atomic_save_npy", "atomic_directory", "NpyStreamWriter",
            "save_npz", "load_npz"]
+
+
+def read_rows(X: np.ndarray, start: int, stop: int) -> np.ndarray:
+    """Rows ``X[start:stop]`` as a new array.
+
+    For a whole-file ``np.memmap`` (or a reshape of one) the rows are read with ordinary file
+    reads instead of through the mapping, so scanning a corpus of hours does not leave gigabytes
+    of mapped pages resident in the process (they stay in the OS page cache instead).
+    """
+    mm = X
+    while isinstance(mm, np.memmap) and isinstance(mm.base, np.memmap):
+        mm = mm.base
+    plain = (isinstance(X, np.memmap) and isinstance(mm, np.memmap) and getattr(mm, "filename", None)
+             and X.flags.c_contiguous and mm.flags.c_contiguous and X.size == mm.size
+             and X.__array_interface__["data"][0] == mm.__array_interface__["data"][0])
+    if not plain:
+        return np.array(X[start:stop])
+    stop = min(stop, X.shape[0])
+    row = X.dtype.itemsize * int(np.prod(X.shape[1:], dtype=np.int64))
+    out = np.empty((max(stop - start, 0),) + X.shape[1:], X.dtype)
+    with open(mm.filename, "rb") as f:
+        f.seek(int(mm.offset) + start * row)
+        f.readinto(memoryview(out).cast("B"))
+    return out
 
 
 def _tmp_name(path: Path) -> Path:

@@ -215,12 +215,10 @@ def make_parser() -> argparse.ArgumentParser:
     _add_common(s)
     s.set_defaults(func=cmd_synth)
 
-    for name in ("evaluate", "export"):
-        try:
-            mod = __import__(f"vsynth.cli_{name}", fromlist=["register"])
-        except ImportError:
-            continue
-        mod.register(sub)
+    from . import cli_evaluate, cli_export
+
+    cli_evaluate.register(sub)
+    cli_export.register(sub)
     return p
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._io import read_rows
 from .errors import ParameterError
 
 __all__ = ["ShapePCA", "em_pca"]
@@ -64,14 +65,14 @@ def em_pca(X: np.ndarray, n_components: int, *, mean: np.ndarray, max_iter: int 
 def _chunked_matmul(X, B, chunk: int = 8192) -> np.ndarray:
     out = np.empty((len(X), B.shape[1]), dtype=np.float64)
     for a in range(0, len(X), chunk):
-        out[a:a + chunk] = np.asarray(X[a:a + chunk], dtype=np.float32) @ B
+        out[a:a + chunk] = read_rows(X, a, a + chunk).astype(np.float32, copy=False) @ B
     return out
 
 
 def _chunked_tmatmul(X, Z, chunk: int = 8192) -> np.ndarray:
     out = np.zeros((X.shape[1], Z.shape[1]), dtype=np.float64)
     for a in range(0, len(X), chunk):
-        out += np.asarray(X[a:a + chunk], dtype=np.float32).T @ Z[a:a + chunk]
+        out += read_rows(X, a, a + chunk).astype(np.float32, copy=False).T @ Z[a:a + chunk]
     return out
 
 
@@ -118,15 +119,20 @@ class ShapePCA:
                                  f"({n} frames x {d} coordinates)")
         if n > self.max_fit_frames:
             idx = np.linspace(0, n - 1, self.max_fit_frames).round().astype(np.int64)
-            X = np.asarray(X[idx], dtype=np.float32)
+            parts = []
+            for a in range(0, n, 8192):  # read in chunks, keep the sampled rows
+                sel = idx[(idx >= a) & (idx < a + 8192)] - a
+                if len(sel):
+                    parts.append(read_rows(X, a, a + 8192)[sel])
+            X = np.concatenate(parts).astype(np.float32, copy=False)
             n = len(X)
         mean = np.zeros(d)
         for a in range(0, n, 8192):
-            mean += np.asarray(X[a:a + 8192], dtype=np.float64).sum(0)
+            mean += read_rows(X, a, a + 8192).sum(0, dtype=np.float64)
         mean /= n
         total = 0.0
         for a in range(0, n, 8192):
-            total += float(((np.asarray(X[a:a + 8192], dtype=np.float64) - mean) ** 2).sum())
+            total += float(((read_rows(X, a, a + 8192).astype(np.float64) - mean) ** 2).sum())
         total /= max(n - 1, 1)
         self.n_iter_ = 0
         if self.solver == "em":
@@ -163,7 +169,7 @@ class ShapePCA:
         C = self.components_.T
         offset = self.mean_ @ C
         for a in range(0, len(X), chunk):
-            out[a:a + chunk] = np.asarray(X[a:a + chunk], dtype=np.float32) @ C - offset
+            out[a:a + chunk] = read_rows(X, a, a + chunk).astype(np.float32, copy=False) @ C - offset
         return out
 
     def inverse_transform(self, coefficients: np.ndarray) -> np.ndarray:

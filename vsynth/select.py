@@ -39,11 +39,11 @@ def _dtw_matrix(x, y):  # pragma: no cover - compiled
     return D
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, parallel=True)
 def _dtw_costs(x, feats, starts, stops):  # pragma: no cover - compiled
     out = np.empty(starts.shape[0])
     n = x.shape[0]
-    for c in range(starts.shape[0]):
+    for c in numba.prange(starts.shape[0]):
         a, b = starts[c], stops[c]
         m = b - a
         prev = np.empty(m)

@@ -94,10 +94,12 @@ def _cache(model, config: SynthesisConfig) -> dict:
         c[key] = windowed(model.mfcc, model.offsets, width=config.window, sigma=config.window_sigma)
     if "preds" not in c:
         c["preds"] = predecessors(model.states.transitions_)
+    if "mfcc64" not in c:
+        c["mfcc64"] = np.ascontiguousarray(model.mfcc, np.float64)  # DTW kernels work in float64
     pkey = ("prec", config.coupled_dims)
     if pkey not in c:
         c[pkey] = StatePrecisions(model.states.means_, model.states.covariances_, config.coupled_dims)
-    return {"V": c[key], "preds": c["preds"], "prec": c[pkey]}
+    return {"V": c[key], "preds": c["preds"], "prec": c[pkey], "mfcc64": c["mfcc64"]}
 
 
 def target_segments(segments: Segments, duration: float, *, path=None) -> Segments:
@@ -156,7 +158,7 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments, *, conf
             unit_phone, fb = fallback_phone(ph, available), True
         cand = units.of_phone(unit_phone)
         if config.selection == "dtw":
-            costs = dtw_costs(feats[a:b], model.mfcc, units.start[cand], units.stop[cand])
+            costs = dtw_costs(feats[a:b], cache["mfcc64"], units.start[cand], units.stop[cand])
         else:  # duration only: how far the unit's length is from the target's, in frames
             costs = np.abs((units.stop[cand] - units.start[cand]) - (b - a)).astype(np.float64)
         order = np.argsort(costs, kind="stable")

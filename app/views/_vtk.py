@@ -14,22 +14,26 @@ SYNTH_COLOUR = "#8fb8de"
 GHOST_COLOUR = "#555a63"
 
 
-def make_interactor(parent, *, shape=(1, 1)) -> QtInteractor:
+def make_interactor(parent, *, shape=(1, 1), lights: int = 2) -> QtInteractor:
     """A QtInteractor that renders only when asked (``auto_update=False``), without multisampling
-    (8x MSAA costs ~3x the frame time in software GL) and with a simple two-light rig."""
+    (8x MSAA costs ~3x the frame time in software GL) and with a simple rig of one or two lights
+    (in software GL every light is a noticeable share of the frame time)."""
     p = QtInteractor(parent, auto_update=False, multi_samples=0, border=False, shape=shape, lighting="none")
     p.set_background(BACKGROUND)
     rows, cols = shape
     for r in range(rows):
         for c in range(cols):
             p.subplot(r, c)
-            add_lights(p)
+            add_lights(p, lights)
     if shape != (1, 1):
         p.subplot(0, 0)
     return p
 
 
-def add_lights(p) -> None:
+def add_lights(p, n: int = 2) -> None:
+    if n == 1:
+        p.add_light(pv.Light(light_type="headlight", intensity=0.85))
+        return
     p.add_light(pv.Light(light_type="headlight", intensity=0.55))
     key = pv.Light(position=(0.6, 0.8, 1.0), light_type="camera light", intensity=0.35)
     p.add_light(key)

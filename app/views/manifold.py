@@ -31,7 +31,7 @@ from .timeline import state_colours
 __all__ = ["COLOUR_MODES", "ManifoldView"]
 
 COLOUR_MODES = {"density": "density", "velocity": "opening / closing velocity", "phone": "phone", "state": "state"}
-_MARKER_PERIOD_PLAYING = 1 / 20  # s: the marker re-renders at most 20 times a second during playback
+_MARKER_PERIOD_PLAYING = 1 / 6  # s: during playback the marker re-renders at most 6 times a second
 
 
 def _hex(rgba) -> str:
@@ -319,7 +319,7 @@ class ManifoldView(QWidget):
         if not self.isVisible() or "marker" not in self.actors:
             return
         if self.session.playing:
-            # during playback the mesh pair has priority: the marker follows at most 20 times a second
+            # during playback the mesh pair has priority: the marker follows a few times a second
             wait = _MARKER_PERIOD_PLAYING - (time.perf_counter() - self._last_marker)
             if wait > 0:
                 if not self._pending_marker.isActive():

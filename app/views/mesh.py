@@ -66,6 +66,7 @@ class TransportBar(QWidget):
         lay.addStretch(1)
         outer.addLayout(lay)
         self.controls = lay
+        self._last_frame = -1
         session.events.time.connect(self._on_time)
         session.events.utterance.connect(self._on_utterance)
         session.events.playing.connect(self._on_playing)
@@ -89,6 +90,9 @@ class TransportBar(QWidget):
             self.time_label.setText("–")
             return
         f = u.frame_at(t)
+        if self.session.playing and f == self._last_frame:
+            return  # the label and slider change with the frame, not with every clock tick
+        self._last_frame = f
         if self.slider.value() != f:
             self.slider.blockSignals(True)
             self.slider.setValue(f)
@@ -107,7 +111,7 @@ class MeshPair(QWidget):
         super().__init__(parent)
         lay = QVBoxLayout(self)
         lay.setContentsMargins(0, 0, 0, 0)
-        self.plotter = make_interactor(self, shape=(1, 2))
+        self.plotter = make_interactor(self, shape=(1, 2), lights=1)  # one light: the pair redraws every frame
         lay.addWidget(self.plotter)
         self.meshes: list = [None, None]
         self.actors: list = [None, None]

@@ -118,6 +118,7 @@ class TimelineView(QWidget):
         self.labels: dict[str, list] = {"phones": [], "units": [], "states": []}
         self._label_spans: dict[str, np.ndarray] = {k: np.zeros((0, 2)) for k in self.labels}
         self._duration = 0.0
+        self._playhead_frame = -1
         self.plots["wave"].vb.sigXRangeChanged.connect(self._update_label_visibility)
         self.glw.scene().sigMouseClicked.connect(self._clicked)
         session.events.utterance.connect(self._on_utterance)
@@ -219,6 +220,15 @@ class TimelineView(QWidget):
 
     # ---- per frame ---------------------------------------------------------------------
     def _on_time(self, t: float) -> None:
+        u = self.session.utterance
+        if self.session.playing and u is not None:
+            # during playback move only when the frame changes (the picture's rate, not the timer's)
+            f = u.frame_at(t)
+            if f == self._playhead_frame:
+                return
+            self._playhead_frame = f
+        else:
+            self._playhead_frame = -1
         for line in self.playheads.values():
             line.setValue(t)
         if self.session.playing:

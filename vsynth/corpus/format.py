@@ -157,9 +157,11 @@ class Corpus:
 
     def mean_shape(self) -> np.ndarray:
         """Mean of all frames [shape=(n_vertices, 3)], computed in chunks."""
+        from .._io import read_rows
+
         acc = np.zeros((self.n_vertices, 3))
         for a in range(0, self.n_frames, 4096):
-            acc += self.frames[a:a + 4096].sum(axis=0, dtype=np.float64)
+            acc += read_rows(self.frames, a, a + 4096).sum(axis=0, dtype=np.float64)
         return (acc / max(self.n_frames, 1)).astype(np.float32)
 
     def subset(self, indices) -> "Corpus":
@@ -505,9 +507,11 @@ def _load_segments(path: Path, sentences: list[Sentence], manifest: dict) -> lis
 
 
 def _check_finite(corpus: Corpus) -> None:
+    from .._io import read_rows
+
     f = corpus.frames
     for a in range(0, corpus.n_frames, 2048):
-        block = np.asarray(f[a:a + 2048])
+        block = read_rows(f, a, a + 2048)
         ok = np.isfinite(block).all(axis=(1, 2))
         if not ok.all():
             frame = a + int(np.flatnonzero(~ok)[0])
