@@ -927,28 +927,45 @@ class MainWindow(QMainWindow):
                       on_cancel=lambda: self.status_message("export cancelled; nothing was written"))
 
     def ask_evaluate(self) -> None:
+        from PySide6.QtWidgets import QInputDialog
+
+        if not self._need_model():
+            return
+        n, ok = QInputDialog.getInt(self, "Evaluate", "Held-out sentences (virtual speaker) or folds (imported "
+                                    "corpus):", 5, 1, 200)
+        if ok:
+            self.evaluate(n)
+
+    def evaluate(self, n: int = 5, methods=None) -> None:
+        """Objective evaluation against the baselines (vsynth.evaluate) in the background; the table goes
+        to the Summary panel.  Virtual speaker: ``n`` held-out sentences; imported corpus: ``n``-fold CV."""
+        if not self._need_model():
+            return
         try:
-            from vsynth import evaluate as ev
+            from vsynth.evaluate import evaluate_job
         except ImportError:
             self.show_error("Evaluate", "evaluation is not available in this vsynth")
             return
-        job_fn = getattr(ev, "evaluate_job", None)
-        if job_fn is None or self.session.model is None:
-            self.show_error("Evaluate", "evaluation is not available in this vsynth")
-            return
         s = self.session
+        model, corpus = s.model, s.corpus
+        virtual = corpus is None or (corpus.manifest.get("provenance") or {}).get("generator") == \
+            "vsynth virtual speaker"
+        kw = {"n_sentences": n} if virtual else {"folds": max(2, n), "corpus": corpus}
+        if methods is not None:
+            kw["methods"] = tuple(methods)
 
         def job():
             yield from ()
-            try:
-                return (yield from job_fn(s.model, corpus=s.corpus))
-            except TypeError:
-                return (yield from job_fn(s.model))
+            return (yield from evaluate_job(model, **kw))
 
-        def done(report):
-            text = report if isinstance(report, str) else getattr(report, "summary", lambda: str(report))()
-            self.info.setPlainText(str(text))
+        def done(ev):
+            self.evaluation = ev
+            head = (f"evaluation on {ev.meta.get('sentences', n)} held-out sentences" if virtual
+                    else f"{max(2, n)}-fold cross-validation")
+            self.info.setPlainText(f"{head} (mean ± sd; position: 0 % = viseme interpolation, 100 % = the "
+                                   f"second-take ceiling)\n\n{ev.table()}")
             self.docks["info"].raise_()
+            self.status_message("evaluation done")
 
         self.jobs.run(job(), name="evaluate", title="Evaluating", dialog=True, on_result=done)
 

@@ -38,15 +38,21 @@ class JobError(Exception):
 
 def error_message(exc: BaseException) -> str:
     """The one line shown to the user for ``exc``."""
+    # unwrap wrappers (ours, psygnal's EmitLoopError around a view callback) to the real failure
+    for _ in range(4):
+        inner = exc.__cause__ or exc.__context__
+        if inner is None or isinstance(exc, VSynthError) or not (
+                isinstance(exc, JobError) or type(exc).__name__ == "EmitLoopError"):
+            break
+        exc = inner
     if isinstance(exc, VSynthError):
-        return str(exc)
-    if isinstance(exc, JobError) and exc.__cause__ is not None:
-        exc = exc.__cause__
+        return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
     if isinstance(exc, MemoryError):
         return "out of memory"
     if isinstance(exc, OSError):
         return f"{exc.strerror or exc}" + (f": {exc.filename}" if getattr(exc, "filename", None) else "")
-    return f"unexpected error ({type(exc).__name__}: {exc})"
+    first = (str(exc).strip().splitlines() or [""])[0]
+    return f"unexpected error ({type(exc).__name__}: {first})"
 
 
 def _drive(job):
@@ -201,6 +207,14 @@ class JobRunner(QObject):
         self.active: list[JobWorker] = []
         self.history: list[JobWorker] = []
         self.closed = False  # after close(): late results/progress of stragglers are dropped
+        # status-bar progress widgets are made once and reused: showing a new one relayouts and
+        # repaints the status bar (~40 ms the first time), a visible stall while a build starts
+        self._idle_bars: list[_StatusProgress] = []
+        if status_bar is not None:
+            bar = _StatusProgress("")
+            status_bar.addPermanentWidget(bar)
+            bar.hide()
+            self._idle_bars.append(bar)
         pool = QThreadPool.globalInstance()
         pool.setMaxThreadCount(max(pool.maxThreadCount(), 6))
 
@@ -255,7 +269,15 @@ class JobRunner(QObject):
                 self.active.remove(worker)
             if self.closed:
                 return
-            _close_ui(ui, self._status)
+            if isinstance(ui, _StatusProgress):
+                ui.hide()
+                try:
+                    ui.cancel.clicked.disconnect()
+                except (RuntimeError, TypeError):
+                    pass
+                self._idle_bars.append(ui)
+            else:
+                _close_ui(ui, self._status)
             if worker.cancelled and on_cancel is not None:
                 on_cancel()
             self.job_finished.emit(name)
@@ -284,9 +306,15 @@ class JobRunner(QObject):
             return dlg
         if self._status is None:
             return None
-        w = _StatusProgress(title)
+        if self._idle_bars:
+            w = self._idle_bars.pop()
+            w.label.setText(title)
+            w.bar.setValue(0)
+        else:
+            w = _StatusProgress(title)
+            self._status.addPermanentWidget(w)
         w.cancel.clicked.connect(worker.quit)
-        self._status.addPermanentWidget(w)
+        w.show()
         worker.ui = w
         return w
 

@@ -159,11 +159,13 @@ def main(argv=None) -> int:
     report = {"corpus": f"{corpus.n_sentences} sentences, {corpus.n_frames} frames, {corpus.n_vertices} vertices",
               "config": f"{config.n_states} states, {config.n_components} components",
               "load_average": os.getloadavg()[0], "cpus": os.cpu_count()}
+    model = None
     if not args.skip_build:
         st = stall_during_build(app, corpus, config)
-        st.pop("model")
+        model = st.pop("model")
         report["stall_during_build"] = st
-    model = run(cached_build_job(corpus, config))
+    if model is None:
+        model = run(cached_build_job(corpus, config))
     report["playback_all_docks"] = playback_fps(app, corpus, model, seconds=args.seconds, docks=True)
     report["playback_pair_timeline"] = playback_fps(app, corpus, model, seconds=args.seconds, docks=False)
     report["load_average_end"] = os.getloadavg()[0]

@@ -153,9 +153,32 @@ class Manifold:
         self.explained_variance_ratio_ = (S ** 2 / max(len(L) - 1, 1)) / total
         if mode == "exact":
             self.Y_ = (U * (S * signs)[None, :]).astype(np.float32)
+            self._fit_fast(M)
         else:
             self.Y_ = self.transform(M)
+            self.fast_states_, self.fast_mean_, self.fast_W_ = None, None, None
         return self
+
+    def _fit_fast(self, M: np.ndarray, m: int = 1000) -> None:
+        """A cheap out-of-sample map for exact mode: Y ~ (d(x, landmarks) - mean) @ W, W by least
+        squares over all fitted states, with ``m`` random landmark states (Nystrom-style)."""
+        rng = np.random.default_rng(self.random_state)
+        m = min(m, len(M))
+        idx = np.sort(rng.choice(len(M), size=m, replace=False))
+        self.fast_states_ = np.asarray(M[idx], np.float32)
+        D = pairwise_distances(M, self.fast_states_)
+        self.fast_mean_ = D.mean(0)
+        D -= self.fast_mean_
+        W, *_ = np.linalg.lstsq(D.astype(np.float64), self.Y_.astype(np.float64), rcond=None)
+        self.fast_W_ = W.astype(np.float32)
+
+    def transform_fast(self, M: np.ndarray) -> np.ndarray:
+        """Approximate :meth:`transform` at a fraction of the cost (exact mode: distances to 1,000
+        landmark states instead of every state; landmark mode: identical to :meth:`transform`)."""
+        if getattr(self, "fast_W_", None) is None:
+            return self.transform(M)
+        d = pairwise_distances(np.asarray(M, np.float32), self.fast_states_)
+        return ((d - self.fast_mean_) @ self.fast_W_).astype(np.float32)
 
     def transform(self, M: np.ndarray, *, block: int = 8192) -> np.ndarray:
         """Manifold coordinates of states [shape=(n, 2k)] -> [shape=(n, n_dims)] from their distances to the

@@ -73,6 +73,24 @@ def _band_upper(diag_blocks: np.ndarray, off_blocks: np.ndarray) -> np.ndarray:
     return ab
 
 
+_LIMITER = None
+
+
+def _one_blas_thread():
+    """A context in which BLAS/LAPACK runs single-threaded.
+
+    OpenBLAS's threaded banded Cholesky (``pbtrf``) is pathologically slow for narrow bands on
+    small machines (measured 357 ms threaded vs 2.3 ms single-threaded for a 4,710 x 4,710
+    system of band 59), so the solve is always run on one thread.
+    """
+    global _LIMITER
+    from threadpoolctl import ThreadpoolController
+
+    if _LIMITER is None:
+        _LIMITER = ThreadpoolController()
+    return _LIMITER.limit(limits=1, user_api="blas")
+
+
 def mlpg(states: np.ndarray, precisions: StatePrecisions) -> np.ndarray:
     """Smooth position trajectory for a state sequence.
 
@@ -105,7 +123,8 @@ def mlpg(states: np.ndarray, precisions: StatePrecisions) -> np.ndarray:
         b[0] = precisions.P0[s[0]] @ precisions.mu_p[s[0], :m]
         b[:-1] -= av[1:]
         ab = _band_upper(diag, off)
-        out[:, :m] = solveh_banded(ab, b.ravel(), check_finite=False).reshape(L, m)
+        with _one_blas_thread():
+            out[:, :m] = solveh_banded(ab, b.ravel(), check_finite=False).reshape(L, m)
     rest = precisions.rest
     if len(rest):
         rpp, rpv, rvv = precisions.r_pp[s], precisions.r_pv[s], precisions.r_vv[s]   # (L, r)
@@ -127,5 +146,6 @@ def mlpg(states: np.ndarray, precisions: StatePrecisions) -> np.ndarray:
         up = np.zeros((r, L))
         up[:, 1:] = off.T
         ab[0] = up.ravel()
-        out[:, rest] = solveh_banded(ab, b.T.ravel(), check_finite=False).reshape(r, L).T
+        with _one_blas_thread():
+            out[:, rest] = solveh_banded(ab, b.T.ravel(), check_finite=False).reshape(r, L).T
     return out.astype(np.float32)

@@ -126,9 +126,11 @@ class Model:
     def state_matrix(self, positions: np.ndarray, velocities: np.ndarray) -> np.ndarray:
         return self.scaling.transform(positions, velocities)
 
-    def to_manifold(self, positions: np.ndarray, velocities: np.ndarray) -> np.ndarray:
-        """Manifold coordinates [shape=(n, n_dims)] of arbitrary position/velocity pairs."""
-        return self.manifold.transform(self.state_matrix(positions, velocities))
+    def to_manifold(self, positions: np.ndarray, velocities: np.ndarray, *, fast: bool = False) -> np.ndarray:
+        """Manifold coordinates [shape=(n, n_dims)] of arbitrary position/velocity pairs
+        (``fast``: the landmark approximation, see :meth:`Manifold.transform_fast`)."""
+        M = self.state_matrix(positions, velocities)
+        return self.manifold.transform_fast(M) if fast else self.manifold.transform(M)
 
     def meshes(self, positions: np.ndarray) -> np.ndarray:
         """Shape PCA coefficients [shape=(n, k)] -> vertices [shape=(n, V, 3)], float32."""
@@ -161,6 +163,8 @@ class Model:
             "manifold_landmark_states": self.manifold.landmark_states_,
             "manifold_evr": self.manifold.explained_variance_ratio_,
             "manifold_singular_values": self.manifold.singular_values_,
+            **({"manifold_fast_states": self.manifold.fast_states_, "manifold_fast_mean": self.manifold.fast_mean_,
+                "manifold_fast_W": self.manifold.fast_W_} if getattr(self.manifold, "fast_W_", None) is not None else {}),
             "state_labels": self.states.labels_, "state_centroids": self.states.centroids_,
             "state_counts": self.states.counts_, "state_transitions": self.states.transitions_,
             "state_means": self.states.means_, "state_covariances": self.states.covariances_,
@@ -205,6 +209,11 @@ def load_model(path, *, corpus=None) -> Model:
         man.landmarks_, man.landmark_states_ = z["manifold_landmarks"], z["manifold_landmark_states"]
         man.explained_variance_ratio_, man.singular_values_ = z["manifold_evr"], z["manifold_singular_values"]
         man.mode_ = meta.get("manifold_mode", config.manifold_mode)
+        if "manifold_fast_W" in z.files:
+            man.fast_states_, man.fast_mean_, man.fast_W_ = (z["manifold_fast_states"], z["manifold_fast_mean"],
+                                                             z["manifold_fast_W"])
+        else:
+            man.fast_states_ = man.fast_mean_ = man.fast_W_ = None
         st = StateModel(config.n_states, shrinkage=config.shrinkage)
         st.labels_, st.centroids_, st.counts_ = z["state_labels"], z["state_centroids"], z["state_counts"]
         st.transitions_, st.means_, st.covariances_ = z["state_transitions"], z["state_means"], z["state_covariances"]

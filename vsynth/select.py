@@ -39,11 +39,13 @@ def _dtw_matrix(x, y):  # pragma: no cover - compiled
     return D
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def _dtw_costs(x, feats, starts, stops):  # pragma: no cover - compiled
+    # serial on purpose: a numba parallel region leaves OpenMP threads spinning, which then slows
+    # the BLAS/LAPACK calls of the later stages several-fold (measured in benchmarks/bench_synth.py)
     out = np.empty(starts.shape[0])
     n = x.shape[0]
-    for c in numba.prange(starts.shape[0]):
+    for c in range(starts.shape[0]):
         a, b = starts[c], stops[c]
         m = b - a
         prev = np.empty(m)

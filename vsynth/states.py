@@ -56,7 +56,9 @@ class StateModel:
         n = len(Y)
         if not 2 <= self.n_states <= n:
             raise ParameterError(f"n_states={self.n_states} is outside the allowed range 2-{n} (frames)")
-        km = KMeans(n_clusters=self.n_states, n_init=3, random_state=self.random_state, max_iter=300)
+        # three restarts for paper-scale corpora; one for hours of speech (the result barely changes)
+        km = KMeans(n_clusters=self.n_states, n_init=3 if n <= 60_000 else 1, random_state=self.random_state,
+                    max_iter=300)
         labels = km.fit_predict(np.asarray(Y, np.float64))
         # order states by their first manifold coordinate, so state numbers mean something
         order = np.argsort(km.cluster_centers_[:, 0])

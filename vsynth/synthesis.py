@@ -252,7 +252,7 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments, *, conf
     timings["meshes"] = time.perf_counter() - t
     yield Progress("trajectory", 0.85, "trajectory and meshes")
     t = time.perf_counter()
-    manifold = model.to_manifold(positions, velocities)
+    manifold = model.to_manifold(positions, velocities, fast=True)
     timings["trace_manifold"] = time.perf_counter() - t
 
     meta = dict(meta or {})

@@ -32,7 +32,7 @@ def make_interactor(parent, *, shape=(1, 1), lights: int = 2) -> QtInteractor:
 
 def add_lights(p, n: int = 2) -> None:
     if n == 1:
-        p.add_light(pv.Light(light_type="headlight", intensity=0.85))
+        p.add_light(pv.Light(light_type="headlight", intensity=0.62))
         return
     p.add_light(pv.Light(light_type="headlight", intensity=0.55))
     key = pv.Light(position=(0.6, 0.8, 1.0), light_type="camera light", intensity=0.35)

@@ -192,6 +192,7 @@ class ManifoldView(QWidget):
             self.plotter.camera.azimuth = 30
             self.plotter.camera.elevation = 20
             self.plotter.reset_camera()
+            self.plotter.camera.zoom(1.35)
         self._move_marker(render=False)
         self.render()
 
@@ -226,7 +227,7 @@ class ManifoldView(QWidget):
         pts.point_data["c"] = scal
         kw.setdefault("show_scalar_bar", True)
         if kw["show_scalar_bar"]:
-            kw["scalar_bar_args"].update(vertical=True, position_x=0.88, position_y=0.15, height=0.6, width=0.05,
+            kw["scalar_bar_args"].update(vertical=True, position_x=0.93, position_y=0.15, height=0.6, width=0.035,
                                          title_font_size=10, label_font_size=9, n_labels=3, fmt="%.2g")
         self.meshes["points"] = pts
         self.actors["points"] = self.plotter.add_mesh(pts, scalars="c", point_size=3, name="points", render=False,
@@ -243,7 +244,7 @@ class ManifoldView(QWidget):
         if m is not None and u is not None and u.manifold is not None and len(u.manifold) > 1:
             traj = _polyline(self._Y3(u.manifold))
             self.meshes["trajectory"] = traj
-            self.actors["trajectory"] = self.plotter.add_mesh(traj, color="#ffee88", line_width=3, name="trajectory",
+            self.actors["trajectory"] = self.plotter.add_mesh(traj, color="#ffee88", line_width=2, name="trajectory",
                                                               render=False, pickable=False)
             if u.states is not None and len(u.states):
                 pts = path_runs_to_centroids(u.states, self._Y3(m.states.centroids_))
@@ -304,6 +305,7 @@ class ManifoldView(QWidget):
         return self._Y3(u.manifold[u.frame_at(self.session.time)][None])[0]
 
     def _move_marker(self, render: bool = True) -> None:
+        self._pending_marker.stop()
         a = self.actors.get("marker")
         if a is None:
             return
@@ -320,10 +322,11 @@ class ManifoldView(QWidget):
             return
         if self.session.playing:
             # during playback the mesh pair has priority: the marker follows a few times a second
+            if self._pending_marker.isActive():
+                return
             wait = _MARKER_PERIOD_PLAYING - (time.perf_counter() - self._last_marker)
             if wait > 0:
-                if not self._pending_marker.isActive():
-                    self._pending_marker.start(int(wait * 1000) + 1)
+                self._pending_marker.start(int(wait * 1000) + 1)
                 return
         self._move_marker()
 

@@ -48,7 +48,7 @@ class TransportBar(QWidget):
         self.slider.setToolTip("Scrub (Left/Right: one frame)")
         self.slider.valueChanged.connect(self._scrubbed)
         self.time_label = QLabel("–")
-        self.time_label.setMinimumWidth(170)
+        self.time_label.setMinimumWidth(215)
         self.loop_box = QCheckBox("loop")
         self.loop_box.toggled.connect(clock.set_loop)
         self.speed_box = QComboBox()
@@ -97,7 +97,7 @@ class TransportBar(QWidget):
             self.slider.blockSignals(True)
             self.slider.setValue(f)
             self.slider.blockSignals(False)
-        self.time_label.setText(f"{t:6.2f} / {u.duration:.2f} s   frame {f + 1}/{u.n_frames}")
+        self.time_label.setText(f"{t:.2f} / {u.duration:.2f} s  frame {f + 1}/{u.n_frames}")
 
     def _scrubbed(self, f: int) -> None:
         self.clock.pause()
@@ -138,13 +138,15 @@ class MeshPair(QWidget):
             kw = dict(style="points", point_size=6, render_points_as_spheres=True) if is_points(faces) else {}
             actor = p.add_mesh(mesh, scalars="error", clim=(0.0, 3.0), cmap="inferno", show_scalar_bar=False,
                                color=REAL_COLOUR if k == 0 else SYNTH_COLOUR, name=f"face{k}", render=False,
-                               specular=0.15, specular_power=15, **kw)
+                               ambient=0.22, diffuse=0.78, specular=0.08, specular_power=12, **kw)
             actor.mapper.scalar_visibility = False
             self.meshes[k], self.actors[k] = mesh, actor
         p.subplot(0, 1)
-        bar = p.add_scalar_bar("error (mm)", mapper=self.actors[1].mapper, vertical=True, n_labels=4, fmt="%.1f",
-                               position_x=0.86, position_y=0.2, height=0.6, width=0.06, title_font_size=11,
-                               label_font_size=10)
+        if self._bars[1] is not None:
+            p.remove_scalar_bar("mm", render=False)
+        bar = p.add_scalar_bar("mm", mapper=self.actors[1].mapper, vertical=True, n_labels=3, fmt="%.1f",
+                               position_x=0.9, position_y=0.25, height=0.5, width=0.045, title_font_size=10,
+                               label_font_size=9)
         bar.SetVisibility(self.error_visible)
         self._bars[1] = bar
         p.subplot(0, 0)

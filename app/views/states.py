@@ -19,6 +19,8 @@ from PySide6.QtWidgets import (
     QLabel,
     QListWidget,
     QListWidgetItem,
+    QScrollArea,
+    QSizePolicy,
     QSpinBox,
     QSplitter,
     QVBoxLayout,
@@ -96,7 +98,13 @@ class StatesView(QWidget):
         self.facts.setWordWrap(True)
         self.facts.setTextInteractionFlags(Qt.TextSelectableByMouse)
         self.facts.setAlignment(Qt.AlignTop | Qt.AlignLeft)
-        grid.addWidget(self.facts, 1, 0, 1, 2)
+        self.facts.setSizePolicy(QSizePolicy.Preferred, QSizePolicy.MinimumExpanding)
+        scroll = QScrollArea()
+        scroll.setWidgetResizable(True)
+        scroll.setFrameShape(QScrollArea.NoFrame)
+        scroll.setWidget(self.facts)
+        scroll.setMinimumHeight(110)
+        grid.addWidget(scroll, 1, 0, 1, 2)
         lists = QHBoxLayout()
         self.incoming = QListWidget()
         self.outgoing = QListWidget()
@@ -105,6 +113,7 @@ class StatesView(QWidget):
             col.addWidget(QLabel(title))
             col.addWidget(lw)
             lw.itemClicked.connect(lambda it: session.select_state(int(it.data(Qt.UserRole))))
+            lw.setMaximumHeight(120)
             lists.addLayout(col)
         grid.addLayout(lists, 2, 0, 1, 2)
         self.mean_plotter = make_interactor(box)
@@ -231,8 +240,8 @@ class StatesView(QWidget):
             f"phones: {top}<br>"
             f"covariance: trace position {cs['trace_position']:.3g}, velocity {cs['trace_velocity']:.3g}; "
             f"log det {cs['logdet']:.1f}<br>"
-            f"top position eigenvalues: {', '.join(f'{v:.3g}' for v in cs['top_position'])}<br>"
-            f"top velocity eigenvalues: {', '.join(f'{v:.3g}' for v in cs['top_velocity'])}<br>"
+            f"largest eigenvalues: position {', '.join(f'{v:.3g}' for v in cs['top_position'][:3])}; "
+            f"velocity {', '.join(f'{v:.3g}' for v in cs['top_velocity'][:3])}<br>"
             f"{len(ins)} incoming, {len(outs)} outgoing transitions")
         for lw, items in ((self.incoming, ins), (self.outgoing, outs)):
             for j in items:

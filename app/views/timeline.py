@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import QRectF, Qt
-from PySide6.QtWidgets import QVBoxLayout, QWidget
+from PySide6.QtWidgets import QGraphicsItem, QVBoxLayout, QWidget
 
 from vsynth.phones import phone_class
 from vsynth.views_data import runs
@@ -74,6 +74,7 @@ class TimelineView(QWidget):
             p.setMouseEnabled(x=True, y=False)
             ax = p.getAxis("left")
             ax.setWidth(58)
+            ax.enableAutoSIPrefix(False)
             p.setLabel("left", name)
             ax.setTicks([[]])
             if name != "states":
@@ -94,6 +95,9 @@ class TimelineView(QWidget):
         self.wave = pg.PlotDataItem(pen=pg.mkPen("#7fb7e0", width=1))
         self.wave.setDownsampling(auto=True, method="peak")
         self.wave.setClipToView(True)
+        # the playhead repaints a thin strip per frame; without a cache Qt would redraw the whole
+        # waveform path for it (~20 ms for 30 s of audio in software), with it a pixmap is blitted
+        self.wave.curve.setCacheMode(QGraphicsItem.DeviceCoordinateCache)
         self.plots["wave"].addItem(self.wave)
         self.mfcc = pg.ImageItem()
         self.mfcc.setColorMap(pg.colormap.get("viridis"))

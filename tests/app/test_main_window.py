@@ -148,3 +148,53 @@ def test_command_line():
     a = make_parser().parse_args(["corpus", "model.npz", "--demo-sentences", "5"])
     assert a.paths == ["corpus", "model.npz"] and a.demo_sentences == 5
     assert json.loads("[]") == []
+
+
+def test_screenshot_script_writes_every_panel(loaded, small_result, qtbot, tmp_path):
+    import importlib.util
+
+    from PySide6.QtWidgets import QApplication
+
+    spec = importlib.util.spec_from_file_location("screenshots", Path(__file__).parents[2] / "scripts" / "screenshots.py")
+    shots = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(shots)
+    loaded.session.show_result(small_result)
+    app = QApplication.instance()
+    shots.stage(loaded, app)
+    files = shots.take_screenshots(loaded, app, tmp_path)
+    assert sorted(p.stem for p in files) == sorted(shots.PANELS)
+    from PySide6.QtGui import QImage
+
+    from _apphelpers import non_background_fraction, qimage_array
+
+    for p in files:
+        img = QImage(str(p))
+        assert img.width() > 200 and img.height() > 150, p
+    mesh = qimage_array(QImage(str(tmp_path / "mesh.png")))
+    assert non_background_fraction(mesh) > 0.1
+
+
+def test_import_export_and_evaluate_run_in_workers(loaded, qtbot, tmp_path, small_result):
+    from vsynth.corpus.importers.synthetic import write_meshes_capture
+
+    w = loaded
+    # export the result
+    w.session.show_result(small_result)
+    out = tmp_path / "frames.npy"
+    w.export_result("npy", out)
+    wait_jobs(qtbot, w)
+    import numpy as np
+
+    assert np.load(out).shape == small_result.meshes.shape
+    # evaluation (one held-out sentence) fills the summary panel
+    w.evaluate(1, methods=("interpolation", "hybrid"))
+    wait_jobs(qtbot, w, timeout=120_000)
+    assert not w.errors, w.errors
+    assert "hybrid" in w.info.toPlainText() and "ceiling" in w.info.toPlainText()
+    # import a small capture: it becomes the open corpus
+    src = write_meshes_capture(tmp_path / "capture", n_sentences=2, duration=1.0, fps=30.0)
+    dest = tmp_path / "imported"
+    w.import_corpus("meshes", src, dest, fps=30.0, licence="test data")
+    qtbot.waitUntil(lambda: w.session.corpus is not None and w.session.corpus.path == dest, timeout=60_000)
+    wait_jobs(qtbot, w)
+    assert w.session.corpus.n_sentences == 2 and w.session.corpus.manifest["licence"] == "test data"

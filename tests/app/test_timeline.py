@@ -59,8 +59,13 @@ def test_units_row_for_a_result(loaded, small_result):
     assert tl.labels["units"][0].toPlainText() == s.utterance.units[0].sentence_id
 
 
-def test_smooth_for_a_30_second_utterance(window, qtbot):
-    """A 30 s utterance: build once, then playhead updates stay cheap."""
+def test_smooth_for_a_30_second_utterance(qtbot):
+    """A 30 s utterance: build once, then playhead updates (with their repaints) stay cheap."""
+    from PySide6.QtWidgets import QApplication
+
+    from app.session import Session
+    from app.views.timeline import TimelineView
+
     fps, sr, L = 60.0, 16000, 1800
     rng = np.random.default_rng(0)
     n_seg = 330
@@ -71,17 +76,23 @@ def test_smooth_for_a_30_second_utterance(window, qtbot):
                       sentence=i % 7, sentence_id=f"s{i % 7:03d}") for i in range(n_seg)]
     u = Utterance(kind="result", title="30 s", fps=fps, n_frames=L, audio=rng.normal(size=30 * sr).astype(np.float32),
                   sr=sr, segments=seg, states=states, mfcc=rng.normal(size=(L, 13)).astype(np.float32), units=units)
+    session = Session()
+    tl = TimelineView(session)
+    qtbot.addWidget(tl)
+    tl.resize(1400, 320)
+    tl.show()
+    qtbot.waitExposed(tl)
     t0 = time.perf_counter()
-    window.session.utterance = u
+    session.utterance = u
     build = time.perf_counter() - t0
-    tl = window.timeline
     tl.plots["wave"].setXRange(0, 30, padding=0)
-    qtbot.wait(50)
+    qtbot.wait(100)
+    app = QApplication.instance()
     n = 120
     t0 = time.perf_counter()
     for i in range(n):
-        window.session.time = 30.0 * i / n
-        tl.glw.viewport().repaint()
+        session.time = 30.0 * i / n
+        app.processEvents()  # the repaint of the moved playheads
     per_frame = (time.perf_counter() - t0) / n
     assert build < 3.0, build
-    assert per_frame < 0.025, per_frame  # > 40 playhead updates per second with a full repaint each
+    assert per_frame < 0.012, per_frame  # > 80 playhead updates per second, repaints included

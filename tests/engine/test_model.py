@@ -179,3 +179,14 @@ def test_cli_build_writes_a_model_and_refuses_to_overwrite(small_corpus_path, tm
     assert load_model(out).states.n_states == 20
     assert main(["build", str(small_corpus_path), "-o", str(out), "-q"]) == 2
     assert "already exists" in capsys.readouterr().err
+
+
+def test_fast_manifold_transform_matches_the_exact_one(small_model):
+    from scipy.stats import pearsonr
+
+    M = small_model.scaling.transform(small_model.positions[::7], small_model.velocities[::7])
+    exact = small_model.manifold.transform(M)
+    fast = small_model.manifold.transform_fast(M)
+    assert np.allclose(exact, small_model.manifold.Y_[::7], atol=1e-2 * np.abs(exact).max())
+    for i in range(3):
+        assert pearsonr(exact[:, i], fast[:, i])[0] > 0.99
