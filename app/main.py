@@ -65,6 +65,13 @@ def main(argv=None) -> int:
     win = MainWindow(audio=not args.no_audio, auto_build=not args.no_build)
     win.show()
     win.warm_up()
+    import signal
+
+    signal.signal(signal.SIGINT, lambda *_: win.close())  # Ctrl+C in the terminal closes cleanly
+    heartbeat = QTimer()
+    heartbeat.timeout.connect(lambda: None)  # lets the interpreter run signal handlers
+    heartbeat.start(300)
+    win.loaded.connect(lambda what: logging.getLogger("vsynth.app").info("loaded %s", what))
     if args.paths:
         QTimer.singleShot(0, lambda: win.open_paths(args.paths))
     else:

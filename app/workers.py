@@ -79,7 +79,7 @@ def warm_up():
     mfcc(y, sr=22050, fps=60.0)  # includes the resampler
     yield Progress("warm-up", 0.5, "loading the model-building libraries")
     import scipy.ndimage  # noqa: F401
-    import sklearn.cluster  # noqa: F401
+    import sklearn.cluster
     import sklearn.decomposition  # noqa: F401
 
     yield Progress("warm-up", 0.7, "loading the DTW kernels")

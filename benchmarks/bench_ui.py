@@ -147,12 +147,11 @@ def main(argv=None) -> int:
 
     os.environ["VSYNTH_STUDIO_SETTINGS"] = tempfile.mkdtemp(prefix="bench-ui-settings-")  # default layout
     app = _app()
+    from app.main_window import build_config_for
     from vsynth.corpus import load_corpus
     from vsynth.jobs import run
     from vsynth.model import cached_build_job
     from vsynth.speaker.generate import demo_corpus
-
-    from app.main_window import build_config_for
 
     corpus = load_corpus(run(demo_corpus(seed=0, n_sentences=args.sentences)))
     config = build_config_for(corpus)

@@ -1,7 +1,8 @@
 """Shape PCA of all frames (method §3): position parameters and the scree.
 
 Three solvers: ``em`` (the EM algorithm for PCA of Roweis 1998, as in the original work),
-``randomized`` (Halko et al., via scikit-learn) and ``full`` (exact SVD, small data only).  Large
+``randomized`` (the Halko et al. range finder over chunked products) and ``full`` (exact SVD via
+scikit-learn, small data only).  Large
 corpora are fitted on an evenly spread sample of frames and projected in chunks, so the frames
 can stay memory-mapped.
 """
@@ -76,6 +77,39 @@ def _chunked_tmatmul(X, Z, chunk: int = 8192) -> np.ndarray:
     return out
 
 
+def randomized_pca(X, mean: np.ndarray, k: int, *, n_oversamples: int = 10, n_iter: int = 3,
+                   random_state: int | None = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Top-``k`` principal axes of ``X - mean`` by the randomized range finder (Halko et al. 2011).
+
+    The same algorithm as scikit-learn's randomized PCA, written over chunked products with the
+    un-centred (possibly memory-mapped) ``X``, so the data is never copied or centred in memory, and
+    with LAPACK calls that release the GIL (an app running a build in a worker thread stays
+    responsive).
+
+    Returns
+    -------
+    components : np.ndarray [shape=(k, D)]
+    variances : np.ndarray [shape=(k,)]
+    """
+    import scipy.linalg as sl
+
+    rng = np.random.default_rng(random_state)
+    n, d = X.shape
+    width = min(k + n_oversamples, n, d)
+    mu = mean.astype(np.float64)
+    omega = rng.standard_normal((d, width)).astype(np.float32)
+    Y = _chunked_matmul(X, omega) - (mu @ omega)[None]
+    Q, _ = sl.qr(Y, mode="economic", check_finite=False)
+    for _ in range(n_iter):  # power iterations sharpen the spectrum
+        Z = _chunked_tmatmul(X, Q.astype(np.float32)) - np.outer(mu, Q.sum(0))
+        Z, _ = sl.qr(Z, mode="economic", check_finite=False)
+        Y = _chunked_matmul(X, Z.astype(np.float32)) - (mu @ Z)[None]
+        Q, _ = sl.qr(Y, mode="economic", check_finite=False)
+    B = (_chunked_tmatmul(X, Q.astype(np.float32)) - np.outer(mu, Q.sum(0))).T
+    _, sv, Vt = np.linalg.svd(B, full_matrices=False)
+    return Vt[:k], sv[:k] ** 2 / max(n - 1, 1)
+
+
 class ShapePCA:
     """PCA of mesh frames.
 
@@ -145,11 +179,12 @@ class ShapePCA:
             order = np.argsort(w)[::-1]
             comps = (V[:, order].T @ basis)
             var = w[order]
+        elif self.solver == "randomized":
+            comps, var = randomized_pca(X, mean, self.n_components, random_state=self.random_state)
         else:
             from sklearn.decomposition import PCA
 
-            pca = PCA(n_components=self.n_components, svd_solver="randomized" if self.solver == "randomized" else "full",
-                      random_state=self.random_state, iterated_power=3)
+            pca = PCA(n_components=self.n_components, svd_solver="full")
             pca.fit(np.asarray(X, dtype=np.float32))
             comps, var = pca.components_.astype(np.float64), pca.explained_variance_.astype(np.float64)
         # a deterministic sign: the largest-magnitude coordinate of each component is positive

@@ -14,7 +14,7 @@ import numpy as np
 __all__ = ["dtw_cost", "dtw_path", "dtw_costs", "aligned_band"]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _dtw_matrix(x, y):  # pragma: no cover - compiled
     n, m = x.shape[0], y.shape[0]
     D = np.empty((n, m))
@@ -39,7 +39,7 @@ def _dtw_matrix(x, y):  # pragma: no cover - compiled
     return D
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _dtw_costs(x, feats, starts, stops):  # pragma: no cover - compiled
     # serial on purpose: a numba parallel region leaves OpenMP threads spinning, which then slows
     # the BLAS/LAPACK calls of the later stages several-fold (measured in benchmarks/bench_synth.py)
@@ -100,7 +100,7 @@ def dtw_cost(x: np.ndarray, y: np.ndarray) -> float:
                  / (len(x) + len(y)))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _backtrack(D, x, y):  # pragma: no cover - compiled
     i, j = D.shape[0] - 1, D.shape[1] - 1
     out = np.empty((D.shape[0] + D.shape[1], 2), np.int64)

@@ -61,6 +61,9 @@ class SynthesisConfig:
         state-model baseline, no unit selection).
     align_tolerance : int
         Frames either side of the DTW-aligned example frames that also count.
+    exclude_sentences : tuple of int
+        Corpus sentences whose units may not be used (e.g. to re-synthesise a training sentence
+        without its own recording: leave-one-out).
     """
 
     n_units: int = 3
@@ -72,6 +75,7 @@ class SynthesisConfig:
     selection: str = "dtw"
     relevance: str = "units"
     align_tolerance: int = 2
+    exclude_sentences: tuple = ()
 
     def __post_init__(self):
         if not 1 <= self.n_units <= 1000:
@@ -150,13 +154,17 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments, *, conf
     cache = _cache(model, config)
     first, stop = unit_spans(segments.starts, segments.ends, fps=fps, n_frames=L)
     units = model.units
-    available = set(units.counts())
+    allowed = np.ones(len(units), bool)
+    if config.exclude_sentences:
+        allowed &= ~np.isin(units.sentence, np.asarray(config.exclude_sentences, np.int64))
+    available = set(np.unique(units.phone[allowed]).tolist())
     selections: list[Selection] = []
     for i, (ph, a, b) in enumerate(zip(segments.labels, first, stop)):
         unit_phone, fb = ph, False
         if ph not in available:
             unit_phone, fb = fallback_phone(ph, available), True
         cand = units.of_phone(unit_phone)
+        cand = cand[allowed[cand]]
         if config.selection == "dtw":
             costs = dtw_costs(feats[a:b], cache["mfcc64"], units.start[cand], units.stop[cand])
         else:  # duration only: how far the unit's length is from the target's, in frames

@@ -120,7 +120,7 @@ def combine(L: int, n_states: int, spans, blocks) -> np.ndarray:
     return Sd
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _accumulate(Sd, pred_ptr, pred_idx, free_rows):  # pragma: no cover - compiled
     L, N = Sd.shape
     SD = np.full((L, N), np.inf)

@@ -86,6 +86,17 @@ class ManifoldView(QWidget):
         lay.addLayout(bar)
         self.plotter = make_interactor(self)
         lay.addWidget(self.plotter, 1)
+        # an overlay layer with the same camera: trajectory, state path, marker, highlights and
+        # centroids are drawn over the (dense) cloud instead of disappearing inside it
+        import vtk
+
+        rw = self.plotter.ren_win
+        rw.SetNumberOfLayers(2)
+        self.overlay = vtk.vtkRenderer()
+        self.overlay.SetLayer(1)
+        self.overlay.InteractiveOff()
+        self.overlay.SetActiveCamera(self.plotter.renderer.GetActiveCamera())
+        rw.AddRenderer(self.overlay)
         self.actors: dict[str, object] = {}
         self.meshes: dict[str, pv.PolyData] = {}
         self._density_cache: dict = {}
@@ -145,6 +156,18 @@ class ManifoldView(QWidget):
         self.meshes.pop(name, None)
         if a is not None:
             self.plotter.remove_actor(a, render=False)
+            self.overlay.RemoveActor(a)
+
+    def _add(self, name: str, mesh, *, overlay: bool = False, **kw):
+        """Add ``mesh`` as actor ``name`` (to the overlay layer when asked)."""
+        self._remove(name)
+        actor = self.plotter.add_mesh(mesh, name=name, render=False, **kw)
+        if overlay:
+            self.plotter.renderer.RemoveActor(actor)
+            self.overlay.AddActor(actor)
+        self.meshes[name] = mesh
+        self.actors[name] = actor
+        return actor
 
     def rebuild(self, reset_camera: bool = False) -> None:
         m = self.session.model
@@ -163,11 +186,8 @@ class ManifoldView(QWidget):
             self._velocity = (m, opening_velocity(m))
         self._rebuild_points(render=False)
         Y3c = self._Y3(m.states.centroids_)
-        self._remove("centroids")
-        cen = pv.PolyData(Y3c)
-        self.meshes["centroids"] = cen
-        self.actors["centroids"] = self.plotter.add_mesh(cen, color="white", point_size=9, render_points_as_spheres=True,
-                                                         name="centroids", render=False, pickable=True)
+        self._add("centroids", pv.PolyData(Y3c), overlay=True, color="#c8c8c8", point_size=6,
+                  render_points_as_spheres=True, pickable=True)
         self._remove("edges")
         e = transition_edges(m.states.transitions_)
         if len(e):
@@ -176,12 +196,10 @@ class ManifoldView(QWidget):
             self.meshes["edges"] = em
             self.actors["edges"] = self.plotter.add_mesh(em, color="#b0b0b0", opacity=1.0, line_width=1,
                                                          name="edges", render=False, pickable=False)
-        self._remove("marker")
         span = float(np.ptp(self._Y3(m.manifold.Y_), axis=0).max()) or 1.0
         self._marker_radius = 0.018 * span
-        self.actors["marker"] = self.plotter.add_mesh(pv.Sphere(radius=self._marker_radius, theta_resolution=16,
-                                                                phi_resolution=12), color="#ffcc33", name="marker",
-                                                      render=False, pickable=False)
+        self._add("marker", pv.Sphere(radius=self._marker_radius, theta_resolution=16, phi_resolution=12),
+                  overlay=True, color="#ffcc33", pickable=False)
         self._rebuild_overlays(render=False)
         self._rebuild_highlight(render=False)
         self._update_visibility(render=False)
@@ -227,11 +245,11 @@ class ManifoldView(QWidget):
         pts.point_data["c"] = scal
         kw.setdefault("show_scalar_bar", True)
         if kw["show_scalar_bar"]:
-            kw["scalar_bar_args"].update(vertical=True, position_x=0.93, position_y=0.15, height=0.6, width=0.035,
+            kw["scalar_bar_args"].update(vertical=False, position_x=0.55, position_y=0.02, height=0.07, width=0.42,
                                          title_font_size=10, label_font_size=9, n_labels=3, fmt="%.2g")
         self.meshes["points"] = pts
-        self.actors["points"] = self.plotter.add_mesh(pts, scalars="c", point_size=3, name="points", render=False,
-                                                      pickable=True, **kw)
+        self.actors["points"] = self.plotter.add_mesh(pts, scalars="c", point_size=3 if pts.n_points < 12_000 else 2,
+                                                      name="points", render=False, pickable=True, **kw)
         if render:
             self.render()
 
@@ -242,17 +260,13 @@ class ManifoldView(QWidget):
         for name in ("trajectory", "state_path"):
             self._remove(name)
         if m is not None and u is not None and u.manifold is not None and len(u.manifold) > 1:
-            traj = _polyline(self._Y3(u.manifold))
-            self.meshes["trajectory"] = traj
-            self.actors["trajectory"] = self.plotter.add_mesh(traj, color="#ffee88", line_width=2, name="trajectory",
-                                                              render=False, pickable=False)
+            self._add("trajectory", _polyline(self._Y3(u.manifold)), overlay=True, color="#ffee88", line_width=2,
+                      pickable=False)
             if u.states is not None and len(u.states):
                 pts = path_runs_to_centroids(u.states, self._Y3(m.states.centroids_))
                 if len(pts) > 1:
-                    sp = _polyline(pts)
-                    self.meshes["state_path"] = sp
-                    self.actors["state_path"] = self.plotter.add_mesh(sp, color="#ff44cc", line_width=2,
-                                                                      name="state_path", render=False, pickable=False)
+                    self._add("state_path", _polyline(pts), overlay=True, color="#ff44cc", line_width=2,
+                              pickable=False)
         self._update_visibility(render=False)
         self._rebuild_highlight(render=False)
         self._move_marker(render=False)
@@ -267,11 +281,8 @@ class ManifoldView(QWidget):
         if m is not None and 0 <= s.selected_state < m.states.n_states:
             idx = np.flatnonzero(m.states.labels_ == s.selected_state)
             if len(idx):
-                hm = pv.PolyData(self._Y3(m.manifold.Y_[idx]))
-                self.meshes["state_members"] = hm
-                self.actors["state_members"] = self.plotter.add_mesh(hm, color="white", point_size=6, name="state_members",
-                                                                     render=False, pickable=False,
-                                                                     render_points_as_spheres=True)
+                self._add("state_members", pv.PolyData(self._Y3(m.manifold.Y_[idx])), overlay=True, color="white",
+                          point_size=5, pickable=False, render_points_as_spheres=True)
         u = s.utterance
         if m is not None and u is not None and u.manifold is not None and u.segments is not None \
                 and 0 <= s.selected_phone < len(u.segments):
@@ -279,10 +290,8 @@ class ManifoldView(QWidget):
             b = int(np.ceil(u.segments.ends[s.selected_phone] * u.fps)) + 1
             seg = u.manifold[max(a, 0):min(b, len(u.manifold))]
             if len(seg) > 1:
-                pm = _polyline(self._Y3(seg))
-                self.meshes["phone_span"] = pm
-                self.actors["phone_span"] = self.plotter.add_mesh(pm, color="#00e5ff", line_width=6, name="phone_span",
-                                                                  render=False, pickable=False)
+                self._add("phone_span", _polyline(self._Y3(seg)), overlay=True, color="#00e5ff", line_width=6,
+                          pickable=False)
         if render:
             self.render()
 
@@ -349,23 +358,22 @@ class ManifoldView(QWidget):
 
         if self.session.model is None:
             return False
-        picker = vtk.vtkPointPicker()
-        picker.SetTolerance(0.008)
-        picker.PickFromListOn()
-        for name in ("centroids", "points"):
+        for name, renderer in (("centroids", self.overlay), ("points", self.plotter.renderer)):
             a = self.actors.get(name)
-            if a is not None and a.GetVisibility():
-                picker.AddPickList(a)
-        if not picker.Pick(x, y, 0, self.plotter.renderer):
-            return False
-        pid = picker.GetPointId()
-        if pid < 0:
-            return False
-        if picker.GetActor() is self.actors.get("centroids"):
-            self.session.select_state(int(pid))
-        else:
-            self.pick_frame(int(pid))
-        return True
+            if a is None or not a.GetVisibility():
+                continue
+            picker = vtk.vtkPointPicker()
+            picker.SetTolerance(0.006 if name == "centroids" else 0.008)
+            picker.PickFromListOn()
+            picker.AddPickList(a)
+            if picker.Pick(x, y, 0, renderer) and picker.GetPointId() >= 0:
+                pid = int(picker.GetPointId())
+                if name == "centroids":
+                    self.session.select_state(pid)
+                else:
+                    self.pick_frame(pid)
+                return True
+        return False
 
     def pick_frame(self, frame: int) -> None:
         """What picking corpus frame ``frame`` does: seek there and select its state."""
@@ -378,10 +386,11 @@ class ManifoldView(QWidget):
         else:
             s.selected_frame = int(frame)
 
-    def display_position(self, frame: int) -> tuple[int, int]:
-        """Display pixel of corpus frame ``frame``'s point (for tests and scripted clicks)."""
+    def display_position(self, index: int, name: str = "points") -> tuple[int, int]:
+        """Display pixel of point ``index`` of ``points`` (corpus frames) or ``centroids`` (states), for
+        tests and scripted clicks."""
         r = self.plotter.renderer
-        p = self.meshes["points"].points[frame]
+        p = self.meshes[name].points[index]
         r.SetWorldPoint(float(p[0]), float(p[1]), float(p[2]), 1.0)
         r.WorldToDisplay()
         x, y, _ = r.GetDisplayPoint()

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
@@ -147,7 +146,6 @@ def test_command_line():
 
     a = make_parser().parse_args(["corpus", "model.npz", "--demo-sentences", "5"])
     assert a.paths == ["corpus", "model.npz"] and a.demo_sentences == 5
-    assert json.loads("[]") == []
 
 
 def test_screenshot_script_writes_every_panel(loaded, small_result, qtbot, tmp_path):
@@ -163,9 +161,8 @@ def test_screenshot_script_writes_every_panel(loaded, small_result, qtbot, tmp_p
     shots.stage(loaded, app)
     files = shots.take_screenshots(loaded, app, tmp_path)
     assert sorted(p.stem for p in files) == sorted(shots.PANELS)
-    from PySide6.QtGui import QImage
-
     from _apphelpers import non_background_fraction, qimage_array
+    from PySide6.QtGui import QImage
 
     for p in files:
         img = QImage(str(p))

@@ -74,6 +74,20 @@ def test_click_on_a_point_seeks_to_that_frame(loaded, small_model, small_corpus,
     assert s.selected_state == int(small_model.states.labels_[picked])
 
 
+def test_click_on_a_centroid_selects_the_state(loaded, small_model, qtbot):
+    mv = loaded.manifold
+    mv.render()
+    qtbot.wait(20)
+    C = small_model.states.centroids_[:, :3]
+    d = np.linalg.norm(C[:, None] - C[None], axis=2)
+    d[d == 0] = np.inf
+    k = int(np.argmax(d.min(axis=1)))  # the most isolated centroid
+    x, y = mv.display_position(k, "centroids")
+    assert mv.pick_display(x, y)
+    assert loaded.session.selected_state == k
+    assert mv.meshes["state_members"].n_points == int(small_model.states.counts_[k])
+
+
 def test_pick_frame_switches_sentence(loaded, small_corpus):
     f = small_corpus.sentences[7].frame_start + 11
     loaded.manifold.pick_frame(f)

@@ -334,3 +334,11 @@ def test_cli_synth_bad_input(case, message, small_model_path, unheard, tmp_path,
     assert code == 2 and len(err) == 1 and err[0].startswith("vsynth: error:")
     assert message in err[0], err[0]
     assert not out.exists() and not list(tmp_path.glob(".*tmp*"))
+
+
+def test_leave_one_out_excludes_a_sentences_own_units(small_model, small_corpus):
+    y, sr, seg, truth = _sentence(small_corpus, 4)
+    r = synthesise(small_model, y, sr, seg, exclude_sentences=(4,))
+    used = np.concatenate([s.candidates for s in r.trace.selections])
+    assert not np.any(small_model.units.sentence[used] == 4)
+    assert np.sqrt(((r.meshes - truth) ** 2).sum(-1)).mean() < 3.0

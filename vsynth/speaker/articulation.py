@@ -116,7 +116,7 @@ class Articulation:
     command: np.ndarray
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _integrate(command, dt, w_up, w_down, zeta, x0):  # pragma: no cover - compiled
     n, p = command.shape
     x = x0.copy()

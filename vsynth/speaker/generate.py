@@ -297,6 +297,9 @@ def generate_corpus(path, *, seed: int = 0, n_sentences: int | None = None, minu
             chunk = list(itertools.islice(plan, batch))
             if not chunk:
                 break
+            yield Progress("speak", 0.97 * (min(done_s / target_s, 1.0) if target_s and np.isfinite(target_s)
+                                            else count / max(n_planned or 1, 1)),
+                           f"speaking sentences {count + 1}-{count + len(chunk)}")
             rngs = [_sentence_rng(seed, idx, rep) for idx, rep in chunk]
             voices = [_draw_voice(r, espeak.DEFAULT_VOICE) for r in rngs]
             spoken_all = speak_many([texts[idx].text for idx, _ in chunk], rngs=rngs, voices=voices, fps=fps)
