@@ -246,6 +246,15 @@ def _raster(dst: np.ndarray, tris: np.ndarray, which: np.ndarray, shape) -> np.n
     return np.asarray(im, dtype=np.int32) - 1
 
 
+def _apply_affine(A: np.ndarray, labels: np.ndarray, sel: np.ndarray, cx: np.ndarray, cy: np.ndarray) -> None:
+    """Map the selected points through their triangles' affine maps ``A[label]`` (3 x 2), in place."""
+    if sel.any():
+        L = labels[sel]
+        nx = cx[sel] * A[L, 0, 0] + cy[sel] * A[L, 1, 0] + A[L, 2, 0]
+        ny = cx[sel] * A[L, 0, 1] + cy[sel] * A[L, 1, 1] + A[L, 2, 1]
+        cx[sel], cy[sel] = nx, ny
+
+
 def _bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     h, w = img.shape[:2]
     x = np.clip(x, 0.0, w - 1.0)
@@ -423,20 +432,12 @@ class PhotoAnimator:
             cx, cy = xs.astype(np.float64), ys.astype(np.float64)
             l2 = lab2[ys, xs]
             s = l2 >= 0
-            if s.any():
-                L = l2[s]
-                nx = cx[s] * A2[L, 0, 0] + cy[s] * A2[L, 1, 0] + A2[L, 2, 0]
-                ny = cx[s] * A2[L, 0, 1] + cy[s] * A2[L, 1, 1] + A2[L, 2, 1]
-                cx[s], cy[s] = nx, ny
+            _apply_affine(A2, l2, s, cx, cy)
             rx = np.clip(np.rint(cx), 0, w - 1).astype(np.int64)
             ry = np.clip(np.rint(cy), 0, h - 1).astype(np.int64)
             l1 = lab1[ry, rx]
             s = l1 >= 0
-            if s.any():
-                L = l1[s]
-                nx = cx[s] * A1[L, 0, 0] + cy[s] * A1[L, 1, 0] + A1[L, 2, 0]
-                ny = cx[s] * A1[L, 0, 1] + cy[s] * A1[L, 1, 1] + A1[L, 2, 1]
-                cx[s], cy[s] = nx, ny
+            _apply_affine(A1, l1, s, cx, cy)
             out[ys, xs] = np.clip(np.rint(_bilinear(img, cx, cy)), 0, 255).astype(np.uint8)
         if self.interior and self.inner_polygon is not None:
             self._paint_mouth(out, q2, alpha)
