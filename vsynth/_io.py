@@ -22,7 +22,7 @@ __all__ = ["read_rows", "atomic_write_text", "atomic_write_json", "atomic_save_n
 
 
 def read_rows(X: np.ndarray, start: int, stop: int) -> np.ndarray:
-    """Rows ``X[start:stop]`` as a new array.
+    """Rows ``X[start:stop]`` (a new array for memory-mapped files, a view otherwise).
 
     For a whole-file ``np.memmap`` (or a reshape of one) the rows are read with ordinary file
     reads instead of through the mapping, so scanning a corpus of hours does not leave gigabytes
@@ -35,7 +35,7 @@ def read_rows(X: np.ndarray, start: int, stop: int) -> np.ndarray:
              and X.flags.c_contiguous and mm.flags.c_contiguous and X.size == mm.size
              and X.__array_interface__["data"][0] == mm.__array_interface__["data"][0])
     if not plain:
-        return np.array(X[start:stop])
+        return np.asarray(X[start:stop])  # in memory already: a view, callers only read
     stop = min(stop, X.shape[0])
     row = X.dtype.itemsize * int(np.prod(X.shape[1:], dtype=np.int64))
     out = np.empty((max(stop - start, 0),) + X.shape[1:], X.dtype)

@@ -114,7 +114,7 @@ class Manifold:
         self.random_state = random_state
 
     def fit(self, M: np.ndarray, *, progress=None) -> "Manifold":
-        from sklearn.utils.extmath import randomized_svd
+        from .pca import _chunked_matmul, randomized_pca
 
         if self.mode not in ("exact", "landmark", "auto"):
             raise ParameterError(f"mode={self.mode!r} is not one of exact, landmark, auto")
@@ -138,8 +138,10 @@ class Manifold:
             D[a:a + 2048] -= col_mean[None, :]
             total += float(np.einsum("ij,ij->", D[a:a + 2048], D[a:a + 2048], dtype=np.float64))
         total /= max(len(L) - 1, 1)
-        U, S, Vt = randomized_svd(D, n_components=self.n_dims, n_oversamples=10, n_iter=3,
-                                  random_state=self.random_state)
+        # randomized SVD of the centred D (vsynth's range finder: its LAPACK calls release the GIL)
+        Vt, var = randomized_pca(D, np.zeros(D.shape[1]), self.n_dims, n_iter=3, random_state=self.random_state)
+        S = np.sqrt(var * max(len(L) - 1, 1))
+        US = _chunked_matmul(D, Vt.T.astype(np.float32))   # = U S
         del D
         # deterministic signs
         signs = np.sign(Vt[np.arange(len(Vt)), np.abs(Vt).argmax(1)])
@@ -152,7 +154,7 @@ class Manifold:
         self.singular_values_ = S
         self.explained_variance_ratio_ = (S ** 2 / max(len(L) - 1, 1)) / total
         if mode == "exact":
-            self.Y_ = (U * (S * signs)[None, :]).astype(np.float32)
+            self.Y_ = (US * signs[None, :]).astype(np.float32)
             self._fit_fast(M)
         else:
             self.Y_ = self.transform(M)
