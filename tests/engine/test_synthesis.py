@@ -342,3 +342,16 @@ def test_leave_one_out_excludes_a_sentences_own_units(small_model, small_corpus)
     used = np.concatenate([s.candidates for s in r.trace.selections])
     assert not np.any(small_model.units.sentence[used] == 4)
     assert np.sqrt(((r.meshes - truth) ** 2).sum(-1)).mean() < 3.0
+
+
+def test_audio_only_recognises_phones(small_model_path, unheard, tmp_path, capsys):
+    from vsynth.align import recognise_phones
+    from vsynth.cli import main
+
+    d, text, sp = unheard
+    seg = recognise_phones(sp.audio, sp.sr)
+    assert len(seg) >= 8 and seg.starts[0] == 0.0 and abs(seg.ends[-1] - len(sp.audio) / sp.sr) < 1e-6
+    assert set(seg.labels) - {"sil"}
+    out = tmp_path / "r.npz"
+    assert main(["synth", str(small_model_path), str(d / "speech.wav"), "-o", str(out), "-q"]) == 0
+    assert Result.load(out).meta.get("recognised") is True
