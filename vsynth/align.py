@@ -19,7 +19,7 @@ from .errors import AudioError, LabelError
 from .labels import Segments
 from .phones import map_phones
 
-__all__ = ["text_phones", "align_text", "recognise_phones", "TO_ARPABET"]
+__all__ = ["text_phones", "text_phones_many", "align_text", "recognise_phones", "TO_ARPABET"]
 
 _SR = 16000
 _PAD_S = 0.3
@@ -43,25 +43,33 @@ def text_phones(text: str, *, voice: str | None = None) -> list[tuple[str, list[
     -------
     list of (word, phones)
     """
+    return text_phones_many([text], voice=voice)[0]
+
+
+def text_phones_many(texts: list[str], *, voice: str | None = None) -> list[list[tuple[str, list[str]]]]:
+    """:func:`text_phones` for several texts, with one eSpeak NG run in a fresh process (see
+    :func:`vsynth.speaker.espeak.synthesize_fresh`: history-independent and isolated)."""
     from .speaker import espeak
     from .speaker.generate import _map_one
 
-    if not text or not text.strip():
-        raise LabelError("the transcript is empty")
-    utt = espeak.synthesize(text, voice=voice or espeak.DEFAULT_VOICE)
-    starts = [w[0] for w in utt.words]
-    words: list[tuple[str, list[str]]] = []
-    for w_sample, pos, length in utt.words:
-        words.append((text[pos - 1:pos - 1 + length], []))
-    if not words:
-        raise LabelError(f"eSpeak NG found no words in {text!r}")
-    for onset, name in zip(utt.onsets, utt.names):
-        base = name.lstrip("ˈˌ").strip()
-        if not base:
-            continue
-        k = max(0, int(np.searchsorted(starts, onset, side="right")) - 1)
-        words[k][1].extend(_map_one(base))
-    return [(w, ph) for w, ph in words if ph]
+    for text in texts:
+        if not text or not text.strip():
+            raise LabelError("the transcript is empty")
+    utts = espeak.synthesize_fresh([{"text": t, "voice": voice or espeak.DEFAULT_VOICE} for t in texts])
+    out = []
+    for text, utt in zip(texts, utts):
+        starts = [w[0] for w in utt.words]
+        words: list[tuple[str, list[str]]] = [(text[pos - 1:pos - 1 + length], []) for _, pos, length in utt.words]
+        if not words:
+            raise LabelError(f"eSpeak NG found no words in {text!r}")
+        for onset, name in zip(utt.onsets, utt.names):
+            base = name.lstrip("ˈˌ").strip()
+            if not base:
+                continue
+            k = max(0, int(np.searchsorted(starts, onset, side="right")) - 1)
+            words[k][1].extend(_map_one(base))
+        out.append([(w, ph) for w, ph in words if ph])
+    return out
 
 
 def _pcm(y: np.ndarray, sr: int) -> bytes:

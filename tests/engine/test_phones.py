@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import ctypes
 
 import pytest
 
@@ -275,41 +274,51 @@ SENTENCES = [
 ]
 
 
-def _espeak():
-    loader = pytest.importorskip("espeakng_loader")
-    lib = ctypes.CDLL(loader.get_library_path())
-    lib.espeak_Initialize.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_char_p, ctypes.c_int]
-    lib.espeak_Initialize.restype = ctypes.c_int
-    lib.espeak_SetVoiceByName.argtypes = [ctypes.c_char_p]
-    lib.espeak_SetVoiceByName.restype = ctypes.c_int
-    lib.espeak_TextToPhonemes.argtypes = [ctypes.POINTER(ctypes.c_char_p), ctypes.c_int, ctypes.c_int]
-    lib.espeak_TextToPhonemes.restype = ctypes.c_char_p
-    rate = lib.espeak_Initialize(2, 0, loader.get_data_path().encode(), 0)  # AUDIO_OUTPUT_SYNCHRONOUS
-    assert rate > 0, "eSpeak NG did not initialise"
-    return lib
-
-
-def _espeak_phonemes(lib, voice: str, text: str, *, ipa: bool) -> list[str]:
-    assert lib.espeak_SetVoiceByName(voice.encode()) == 0, voice
-    sep = "|"
-    mode = (0x02 if ipa else 0x00) | (ord(sep) << 8)  # espeakPHONEMES_IPA, separator in bits 8-23
+_ESPEAK_SCRIPT = r"""
+import ctypes, json, sys
+import espeakng_loader as loader
+voice, ipa, sentences = json.loads(sys.stdin.read())
+lib = ctypes.CDLL(loader.get_library_path())
+lib.espeak_Initialize.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_char_p, ctypes.c_int]
+lib.espeak_Initialize.restype = ctypes.c_int
+lib.espeak_SetVoiceByName.argtypes = [ctypes.c_char_p]
+lib.espeak_SetVoiceByName.restype = ctypes.c_int
+lib.espeak_TextToPhonemes.argtypes = [ctypes.POINTER(ctypes.c_char_p), ctypes.c_int, ctypes.c_int]
+lib.espeak_TextToPhonemes.restype = ctypes.c_char_p
+assert lib.espeak_Initialize(2, 0, loader.get_data_path().encode(), 0) > 0, "eSpeak NG did not initialise"
+assert lib.espeak_SetVoiceByName(voice.encode()) == 0, voice
+sep = "|"
+mode = (0x02 if ipa else 0x00) | (ord(sep) << 8)  # espeakPHONEMES_IPA, separator in bits 8-23
+out = []
+for text in sentences:
     buf = ctypes.c_char_p(text.encode("utf-8"))
     ptr = ctypes.cast(ctypes.pointer(buf), ctypes.POINTER(ctypes.c_char_p))
-    out: list[str] = []
     while buf.value:
         clause = lib.espeak_TextToPhonemes(ptr, 1, mode)  # espeakCHARS_UTF8
         if clause:
             out += [p for word in clause.decode("utf-8").split() for p in word.split(sep) if p]
-    return out
+print(json.dumps(out))
+"""
+
+
+def _espeak_phonemes_all(voice: str, sentences, *, ipa: bool) -> list[str]:
+    """eSpeak NG's phonemes for ``sentences``, asked in a separate interpreter: initialising the
+    library again in this process would disturb the engine vsynth itself keeps loaded."""
+    import json
+    import subprocess
+    import sys
+
+    pytest.importorskip("espeakng_loader")
+    out = subprocess.run([sys.executable, "-c", _ESPEAK_SCRIPT], input=json.dumps([voice, ipa, list(sentences)]),
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout)
 
 
 @pytest.mark.parametrize("voice", ["en-gb-x-rp", "en"])
 def test_espeak_ng_ipa_output_maps(voice):
-    lib = _espeak()
     table = load_phone_table()
-    emitted: list[str] = []
-    for sentence in SENTENCES:
-        emitted += _espeak_phonemes(lib, voice, sentence, ipa=True)
+    emitted = _espeak_phonemes_all(voice, SENTENCES, ipa=True)
     assert len(emitted) > 300
     unknown = sorted({p for p in emitted if not table.lookup(p, "espeak")})
     assert unknown == []
@@ -327,11 +336,8 @@ def test_espeak_ng_ipa_output_maps(voice):
 
 @pytest.mark.parametrize("voice", ["en-gb-x-rp", "en"])
 def test_espeak_ng_ascii_output_maps(voice):
-    lib = _espeak()
     table = load_phone_table()
-    emitted = []
-    for sentence in SENTENCES:
-        emitted += _espeak_phonemes(lib, voice, sentence.replace(";", ","), ipa=False)
+    emitted = _espeak_phonemes_all(voice, [s.replace(";", ",") for s in SENTENCES], ipa=False)
     # ';' is eSpeak's syllable-boundary mark (no sound): not a phoneme
     emitted = [p for p in emitted if p != ";"]
     assert len(emitted) > 300

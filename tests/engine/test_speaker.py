@@ -114,11 +114,11 @@ def test_zero_length_events_are_split_and_pauses_become_silence():
 
 
 def test_training_sentences_cover_every_phone():
-    from vsynth.align import text_phones
+    from vsynth.align import text_phones_many
 
     seen = {"sil"}
-    for s in load_sentences("train"):
-        for _, phones in text_phones(s.text):
+    for words in text_phones_many([s.text for s in load_sentences("train")]):
+        for _, phones in words:
             seen.update(phones)
     assert set(PHONES) <= seen, sorted(set(PHONES) - seen)
 

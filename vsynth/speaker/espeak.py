@@ -191,8 +191,12 @@ def synthesize_fresh(requests: list[dict]) -> list[Utterance]:
 
     if not requests:
         return []
-    proc = subprocess.run([sys.executable, "-m", "vsynth.speaker._espeak_worker"], input=json.dumps(requests).encode(),
-                          capture_output=True, check=False)
+    timeout = 60.0 + 2.0 * len(requests)
+    try:
+        proc = subprocess.run([sys.executable, "-m", "vsynth.speaker._espeak_worker"],
+                              input=json.dumps(requests).encode(), capture_output=True, check=False, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        raise VSynthError(f"eSpeak NG did not finish {len(requests)} utterance(s) within {timeout:.0f} s") from None
     if proc.returncode != 0:
         msg = proc.stderr.decode(errors="replace").strip().splitlines()
         raise VSynthError("eSpeak NG failed: " + (msg[-1] if msg else f"exit code {proc.returncode}"))
