@@ -17,7 +17,7 @@ import numpy as np
 
 from .errors import VSynthError
 
-__all__ = ["read_rows", "atomic_write_text", "atomic_write_json", "atomic_save_npy", "atomic_directory", "NpyStreamWriter",
+__all__ = ["read_rows", "atomic_file", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_save_npy", "atomic_directory", "NpyStreamWriter",
            "save_npz", "load_npz"]
 
 
@@ -49,15 +49,29 @@ def _tmp_name(path: Path) -> Path:
     return path.with_name(f".{path.name}.tmp-{os.getpid()}")
 
 
-def atomic_write_text(path, text: str) -> None:
+@contextlib.contextmanager
+def atomic_file(path, *, suffix: str = ""):
+    """Yield a temporary path beside ``path``; rename it over ``path`` when the block succeeds,
+    remove it whatever happens.  ``suffix`` keeps writers that go by the extension happy."""
     path = Path(path)
     tmp = _tmp_name(path)
+    tmp = tmp.with_name(tmp.name + suffix)
     try:
-        tmp.write_text(text, encoding="utf-8")
+        yield tmp
         os.replace(tmp, path)
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def atomic_write_bytes(path, data: bytes) -> None:
+    with atomic_file(path) as tmp:
+        tmp.write_bytes(data)
+
+
+def atomic_write_text(path, text: str) -> None:
+    with atomic_file(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
 
 
 def atomic_write_json(path, obj) -> None:
@@ -65,15 +79,8 @@ def atomic_write_json(path, obj) -> None:
 
 
 def atomic_save_npy(path, array: np.ndarray) -> None:
-    path = Path(path)
-    tmp = _tmp_name(path)
-    try:
-        with open(tmp, "wb") as f:
-            np.save(f, array, allow_pickle=False)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_file(path) as tmp, open(tmp, "wb") as f:
+        np.save(f, array, allow_pickle=False)
 
 
 @contextlib.contextmanager
@@ -162,14 +169,8 @@ def save_npz(path, header: dict, arrays: dict) -> Path:
     """Write ``arrays`` plus a JSON ``header`` (stored as a 0-d string array) to ``.npz`` atomically."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _tmp_name(path)
-    try:
-        with open(tmp, "wb") as f:
-            np.savez(f, header=np.array(json.dumps(header)), **arrays)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_file(path) as tmp, open(tmp, "wb") as f:
+        np.savez(f, header=np.array(json.dumps(header)), **arrays)
     return path
 
 

@@ -98,11 +98,7 @@ def write_wav(path: str | os.PathLike, y: np.ndarray, sr: int) -> None:
     """Write 16-bit PCM wav atomically (temp file in the same directory, then rename)."""
     import soundfile as sf
 
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
+    from ._io import atomic_file
+
+    with atomic_file(path) as tmp:
         sf.write(str(tmp), np.asarray(y, dtype=np.float32), int(sr), subtype="PCM_16", format="WAV")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()

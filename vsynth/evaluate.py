@@ -290,7 +290,7 @@ def _figure(ev: Evaluation, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ._io import _tmp_name
+    from ._io import atomic_file
 
     methods = list(ev.summary)
     panels = [("lve_mm", "LVE (mm)"), ("vel_rmse_mm_s", "velocity RMSE (mm/s)"), ("closure_rate", "bilabial closure rate")]
@@ -325,9 +325,6 @@ def _figure(ev: Evaluation, path: Path) -> None:
         ax.legend(ncol=6, fontsize=8, loc="upper right")
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    tmp = _tmp_name(path)
-    fig.savefig(tmp, format="png")
+    with atomic_file(path) as tmp:
+        fig.savefig(tmp, format="png")
     plt.close(fig)
-    import os
-
-    os.replace(tmp, path)

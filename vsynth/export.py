@@ -15,13 +15,12 @@ Every writer is atomic and refuses to replace an existing target unless ``force`
 from __future__ import annotations
 
 import json
-import os
 import struct
 from pathlib import Path
 
 import numpy as np
 
-from ._io import atomic_directory, atomic_save_npy, atomic_write_json, atomic_write_text
+from ._io import atomic_directory, atomic_save_npy, atomic_write_bytes, atomic_write_json, atomic_write_text
 from .errors import ParameterError, VSynthError
 from .jobs import Job, Progress, run
 
@@ -336,12 +335,7 @@ def export_gltf(result, path, *, n_modes: int = 20, jaw=None, scale: float | Non
     else:
         data = _glb_bytes(doc, blob)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    atomic_write_bytes(path, data)
     return path
 
 

@@ -45,7 +45,6 @@ import json
 import math
 import os
 import re
-import tempfile
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -748,20 +747,13 @@ def _write_textgrid(tmp: str, segments: Segments) -> None:
 
 
 def _atomic_write(path: str | os.PathLike, write) -> None:
+    from vsynth._io import atomic_file
+
     target = Path(path)
-    spath = os.fspath(path)
     try:
         mode = target.stat().st_mode & 0o777 if target.exists() else 0o644
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+        with atomic_file(target) as tmp:
+            write(os.fspath(tmp))
+            os.chmod(tmp, mode)
     except OSError as exc:
-        raise LabelError(f"cannot write the file ({exc.strerror or exc})", path=spath) from None
-    os.close(fd)
-    try:
-        write(tmp)
-        os.chmod(tmp, mode)
-        os.replace(tmp, target)
-    except OSError as exc:
-        raise LabelError(f"cannot write the file ({exc.strerror or exc})", path=spath) from None
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        raise LabelError(f"cannot write the file ({exc.strerror or exc})", path=os.fspath(path)) from None

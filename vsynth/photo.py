@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._io import atomic_file, atomic_write_text
 from .errors import ParameterError, VSynthError
 from .jobs import Job, Progress, run
 
@@ -573,16 +574,9 @@ def demo_photo(size=(640, 480), *, refresh: bool = False) -> tuple[np.ndarray, d
                   {"name": n, "group": g, "xy": [round(float(x), 3), round(float(y), 3)], "vertex": int(v)}
                   for (n, g, v), (x, y) in zip(names, xy)]}
     folder.mkdir(parents=True, exist_ok=True)
-    tmp_png = folder / f".{stem}.tmp-{os.getpid()}.png"
-    tmp_js = folder / f".{stem}.tmp-{os.getpid()}.json"
-    try:
+    with atomic_file(png, suffix=".png") as tmp_png:
         Image.fromarray(img).save(tmp_png)
-        tmp_js.write_text(json.dumps(points, indent=1) + "\n", encoding="utf-8")
-        os.replace(tmp_png, png)
-        os.replace(tmp_js, js)
-    finally:
-        tmp_png.unlink(missing_ok=True)
-        tmp_js.unlink(missing_ok=True)
+    atomic_write_text(js, json.dumps(points, indent=1) + "\n")
     return img, points
 
 

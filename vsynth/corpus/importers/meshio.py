@@ -22,7 +22,6 @@ Errors are :class:`~vsynth.errors.CorpusError` naming the file and, for text for
 from __future__ import annotations
 
 import hashlib
-import os
 from pathlib import Path
 
 import numpy as np
@@ -376,13 +375,9 @@ def _ply_binary_faces(el, data: bytes, pos: int, bo: str, path: Path):
 
 # ----------------------------------------------------------------------------- writing
 def _atomic_bytes(path: Path, blob: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        tmp.write_bytes(blob)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    from ..._io import atomic_write_bytes
+
+    atomic_write_bytes(path, blob)
 
 
 def write_obj(path, vertices: np.ndarray, faces: np.ndarray | None = None, *, precision: int = 6) -> None:
