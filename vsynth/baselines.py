@@ -18,7 +18,7 @@ import numpy as np
 
 from .synthesis import SynthesisConfig, synthesise, target_segments
 
-__all__ = ["viseme_interpolation", "unit_concatenation", "global_state_model", "hybrid", "BASELINES"]
+__all__ = ["viseme_interpolation", "unit_concatenation", "global_state_model", "hybrid", "predict", "BASELINES"]
 
 
 def _frames(model, audio, sr) -> int:
@@ -85,3 +85,10 @@ def hybrid(model, audio, sr, segments, *, config: SynthesisConfig | None = None)
 
 BASELINES = {"interpolation": viseme_interpolation, "concatenation": unit_concatenation,
              "global": global_state_model, "hybrid": hybrid}
+
+
+def predict(method: str, model, audio, sr, segments, *, config: SynthesisConfig | None = None) -> np.ndarray:
+    """Vertices [shape=(L, V, 3)] from one of :data:`BASELINES`; ``config`` is the hybrid's."""
+    if method == "hybrid":
+        return hybrid(model, audio, sr, segments, config=config)
+    return BASELINES[method](model, audio, sr, segments)

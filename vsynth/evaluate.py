@@ -129,7 +129,7 @@ def evaluate_job(model, *, methods=METHODS, n_sentences: int | None = None, seed
     ablations : bool
         Also run the ablations (state count, manifold dims, repair, K, DTW vs duration).
     """
-    from .baselines import BASELINES
+    from .baselines import BASELINES, predict
     from .synthesis import SynthesisConfig
 
     bad = [m for m in methods if m not in BASELINES]
@@ -153,9 +153,7 @@ def evaluate_job(model, *, methods=METHODS, n_sentences: int | None = None, seed
         truth = t1.frames
         preds = {"ceiling": t2.frames}
         for m in methods:
-            fn = BASELINES[m]
-            preds[m] = fn(model, t1.audio, t1.sr, t1.segments, config=config) if m == "hybrid" else \
-                fn(model, t1.audio, t1.sr, t1.segments)
+            preds[m] = predict(m, model, t1.audio, t1.sr, t1.segments, config=config)
             done += 1
             yield Progress("methods", 0.05 + 0.9 * done / total, f"sentence {i + 1}/{len(takes)}: {m}")
         for m, p in preds.items():
@@ -219,9 +217,7 @@ def _ablations(model, takes, config):
 
 
 def _kfold(model, corpus, folds: int, methods, config):
-    from dataclasses import replace as _r  # noqa: F401
-
-    from .baselines import BASELINES
+    from .baselines import predict
     from .corpus import load_corpus
     from .model import build_job
 
@@ -239,9 +235,7 @@ def _kfold(model, corpus, folds: int, methods, config):
             y, sr = corpus.audio(int(i))
             truth = np.asarray(corpus.sentence_frames(int(i)))
             for m in methods:
-                fn = BASELINES[m]
-                p = fn(fm, y, sr, corpus.segments[int(i)], config=config) if m == "hybrid" else \
-                    fn(fm, y, sr, corpus.segments[int(i)])
+                p = predict(m, fm, y, sr, corpus.segments[int(i)], config=config)
                 n = min(len(p), len(truth))
                 rows.append({"sentence": int(i), "text": corpus.sentences[int(i)].text, "method": m, "fold": f,
                              **score(p[:n], truth[:n], regions=corpus.regions, fps=corpus.fps,

@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from .errors import AudioError, LabelError, ParameterError
+from .errors import LabelError, ParameterError
 from .features import mfcc
 from .jobs import Progress, run
 from .labels import Segments
@@ -317,11 +317,8 @@ def synthesise_file(model, audio_path, *, phones=None, text=None, config: Synthe
     if phones is not None:
         from .labels import read_labels
 
-        segments = read_labels(phones, alphabet=alphabet)
-        try:
-            segments = target_segments(segments, len(y) / sr, path=phones)
-        except LabelError:
-            raise
+        # checked here too, so a label error names the label file
+        segments = target_segments(read_labels(phones, alphabet=alphabet), len(y) / sr, path=phones)
         meta["phones"] = str(phones)
     elif text is not None:
         from .align import align_text
@@ -333,6 +330,4 @@ def synthesise_file(model, audio_path, *, phones=None, text=None, config: Synthe
 
         segments = recognise_phones(y, sr)
         meta["recognised"] = True
-    if len(y) / sr < 0.1:
-        raise AudioError("the audio is too short to synthesise", path=audio_path)
     return synthesise(model, y, sr, segments, config=config, meta=meta)

@@ -1,7 +1,7 @@
 """State-distance Viterbi (method §4, eq. 2-3) with break repair.
 
 * :func:`windowed` builds the 5-frame Gaussian-weighted feature windows ``u`` / ``v`` of eq. 2.
-* :func:`state_distances` fills ``S^d`` (L x N): for each target frame and state, the minimum
+* :func:`segment_state_distances` and :func:`combine` fill ``S^d`` (L x N): for each target frame and state, the minimum
   window distance to the state's *contextually relevant* examples - the frames of the units
   selected for the target phones whose centre-to-centre span covers that frame (two overlapping
   units per frame, its own phone's and a neighbour's); ``inf`` where a state has none.
@@ -16,7 +16,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["gaussian_window", "windowed", "state_distances", "segment_state_distances", "accumulate",
+__all__ = ["gaussian_window", "windowed", "segment_state_distances", "combine", "accumulate",
            "backtrack", "first_break"]
 
 
@@ -78,38 +78,6 @@ def segment_state_distances(U: np.ndarray, V: np.ndarray, labels: np.ndarray, n_
         starts = np.flatnonzero(np.r_[True, lab[1:] != lab[:-1]])
         out[:, lab[starts]] = np.minimum.reduceat(D[:, order], starts, axis=1)
     return out
-
-
-def state_distances(U: np.ndarray, V_all: np.ndarray, state_labels: np.ndarray, spans, examples,
-                    n_states: int) -> tuple[np.ndarray, list]:
-    """``S^d`` [shape=(L, N)] from per-segment example sets.
-
-    Parameters
-    ----------
-    U : np.ndarray [shape=(L, w)]
-        Target windows.
-    V_all : np.ndarray [shape=(F, w)]
-        Windows of every corpus frame.
-    state_labels : np.ndarray [shape=(F,)]
-    spans : list of (start, stop)
-        Target frames covered by each target segment's centre-to-centre unit.
-    examples : list of np.ndarray
-        Relevant corpus frames for each segment.
-
-    Returns
-    -------
-    Sd : np.ndarray [shape=(L, N)]
-    per_segment : list of np.ndarray
-        Each segment's own block (to update one segment cheaply during repair).
-    """
-    L = len(U)
-    Sd = np.full((L, n_states), np.inf, np.float32)
-    blocks = []
-    for (a, b), ex in zip(spans, examples):
-        blk = segment_state_distances(U[a:b], V_all[ex], state_labels[ex], n_states)
-        blocks.append(blk)
-        np.minimum(Sd[a:b], blk, out=Sd[a:b])
-    return Sd, blocks
 
 
 def combine(L: int, n_states: int, spans, blocks) -> np.ndarray:

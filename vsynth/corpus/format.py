@@ -180,9 +180,8 @@ class Corpus:
         h.update(json.dumps(idx).encode())
         manifest = {**self.manifest, "n_frames": len(frames), "n_sentences": len(idx), "fingerprint": h.hexdigest(),
                     "name": f"{self.name} [{len(idx)} of {self.n_sentences} sentences]"}
-        sub = Corpus(self.path, manifest, frames, self.faces, sentences, [self.segments[i] for i in idx], self.regions)
-        sub._parent_audio = {j: i for j, i in enumerate(idx)}
-        return sub
+        # audio paths stay relative to self.path, so the subset reads the parent's audio files
+        return Corpus(self.path, manifest, frames, self.faces, sentences, [self.segments[i] for i in idx], self.regions)
 
     def __repr__(self) -> str:
         return (f"Corpus({str(self.path)!r}, sentences={self.n_sentences}, frames={self.n_frames}, "

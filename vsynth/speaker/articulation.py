@@ -89,8 +89,7 @@ def phone_targets(phone: str) -> list[np.ndarray]:
 
 
 def _dominance(phone: str) -> np.ndarray:
-    base = phone_targets(phone) and (_DOM_VOWEL if (phone in _V or phone in _DIPHTHONGS) else _DOM_CONS)
-    dom = base.copy()
+    dom = (_DOM_VOWEL if (phone in _V or phone in _DIPHTHONGS) else _DOM_CONS).copy()
     for (p, i), v in _DOM_OVERRIDE.items():
         if p == phone:
             dom[i] = v

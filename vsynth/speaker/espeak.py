@@ -15,7 +15,7 @@ import numpy as np
 
 from ..errors import VSynthError
 
-__all__ = ["Utterance", "synthesize", "synthesize_fresh", "DEFAULT_VOICE", "sample_rate"]
+__all__ = ["Utterance", "synthesize", "synthesize_fresh", "DEFAULT_VOICE"]
 
 DEFAULT_VOICE = "en"  # eSpeak NG's British English (keeps the RP centring diphthongs, e.g. tour /tʊə/)
 
@@ -130,12 +130,6 @@ class _Engine:
 
 _engine: _Engine | None = None
 _lock = threading.Lock()
-
-
-def sample_rate() -> int:
-    """The rate eSpeak NG synthesises at (22050 Hz)."""
-    with _lock:
-        return _get().sr
 
 
 def _get() -> _Engine:

@@ -48,7 +48,6 @@ class FaceModel:
     def __post_init__(self):
         th = np.linspace(0.0, 2 * np.pi, self.n_angles, endpoint=False)
         s = np.linspace(0.0, 1.0, self.n_rings) ** 1.5
-        self.theta, self.s = [a.ravel() for a in np.meshgrid(th, s, indexing="xy")]
         # vertex order: ring-major (all angles of ring 0, then ring 1, ...)
         self.theta = np.tile(th, self.n_rings)
         self.s = np.repeat(s, self.n_angles)

@@ -291,32 +291,33 @@ def generate_corpus(path, *, seed: int = 0, n_sentences: int | None = None, minu
     try:
         done_s, count = 0.0, 0
         plan = _plan(len(texts), limit)
-        n_planned = limit if limit is not None else None
-        batch = 32
-        while True:
-            chunk = list(itertools.islice(plan, batch))
+
+        def enough() -> bool:
+            return target_s is not None and done_s >= target_s and (limit is None or count >= limit)
+
+        def fraction() -> float:
+            if target_s and np.isfinite(target_s):
+                return 0.97 * min(done_s / target_s, 1.0)
+            return 0.97 * count / max(limit or 1, 1)
+
+        while not enough():
+            chunk = list(itertools.islice(plan, 32))
             if not chunk:
                 break
-            yield Progress("speak", 0.97 * (min(done_s / target_s, 1.0) if target_s and np.isfinite(target_s)
-                                            else count / max(n_planned or 1, 1)),
-                           f"speaking sentences {count + 1}-{count + len(chunk)}")
+            yield Progress("speak", fraction(), f"speaking sentences {count + 1}-{count + len(chunk)}")
             rngs = [_sentence_rng(seed, idx, rep) for idx, rep in chunk]
-            voices = [_draw_voice(r, espeak.DEFAULT_VOICE) for r in rngs]
-            spoken_all = speak_many([texts[idx].text for idx, _ in chunk], rngs=rngs, voices=voices, fps=fps)
+            spoken_all = speak_many([texts[idx].text for idx, _ in chunk], rngs=rngs, fps=fps)
             for (idx, rep), spoken in zip(chunk, spoken_all):
-                st = texts[idx]
-                if target_s is not None and done_s >= target_s and (limit is None or count >= limit):
+                if enough():
                     break
+                st = texts[idx]
                 sid = st.id if rep == 0 else f"{st.id}-r{rep + 1}"
                 writer.add_sentence(sid, st.text, spoken.frames, spoken.audio, spoken.sr, spoken.segments,
                                     split=split, extras={"articulation": spoken.articulation})
                 speaker["sentences"][sid] = spoken.voice
                 done_s += len(spoken.frames) / fps
                 count += 1
-                frac = min(done_s / target_s, 1.0) if target_s and np.isfinite(target_s) else count / max(n_planned or 1, 1)
-                yield Progress("speak", 0.97 * frac, f"sentence {count}: {st.text}")
-            if target_s is not None and done_s >= target_s and (limit is None or count >= limit):
-                break
+                yield Progress("speak", fraction(), f"sentence {count}: {st.text}")
         rest = face.deform(np.array([[0.0, 0.0, 0.0, 0.1, 0.1, 0.0, 0.0], [12.0, 0.0, 0.0, 0.1, 0.1, 0.0, 0.0]]))
         writer.set_jaw_extremes(rest[0], rest[1])
         writer.set_regions(face.regions())
