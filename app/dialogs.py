@@ -286,7 +286,7 @@ class ExportDialog(QDialog):
         lay = QFormLayout(self)
         self.fmt = QComboBox()
         try:
-            from vsynth.export import FORMATS
+            from vsynth.animation.export import FORMATS
         except Exception:
             FORMATS = ("obj", "ply", "npy", "gltf", "json", "tsv", "mp4")
         self.fmt.addItems(list(FORMATS))

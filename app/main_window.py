@@ -243,9 +243,9 @@ class MainWindow(QMainWindow):
             "about": A("&About vsynth-studio", self.about),
             "shortcuts": A("&Keyboard shortcuts", self.show_shortcuts, "F1"),
         }
-        self.act["evaluate"].setVisible(importlib.util.find_spec("vsynth.evaluate") is not None)
+        self.act["evaluate"].setVisible(importlib.util.find_spec("vsynth.evaluation.evaluate") is not None)
         self.act["import"].setVisible(importlib.util.find_spec("vsynth.corpus.importers") is not None)
-        self.act["export"].setVisible(importlib.util.find_spec("vsynth.export") is not None)
+        self.act["export"].setVisible(importlib.util.find_spec("vsynth.animation.export") is not None)
 
     def _make_menus(self) -> None:
         mb = self.menuBar()
@@ -914,7 +914,7 @@ class MainWindow(QMainWindow):
         result, model = s.result, s.model
 
         def job():
-            from vsynth.export import export_job
+            from vsynth.animation.export import export_job
 
             yield from ()
             kw = dict(options)
@@ -937,12 +937,12 @@ class MainWindow(QMainWindow):
             self.evaluate(n)
 
     def evaluate(self, n: int = 5, methods=None) -> None:
-        """Objective evaluation against the baselines (vsynth.evaluate) in the background; the table goes
+        """Objective evaluation against the baselines (vsynth.evaluation.evaluate) in the background; the table goes
         to the Summary panel.  Virtual speaker: ``n`` held-out sentences; imported corpus: ``n``-fold CV."""
         if not self._need_model():
             return
         try:
-            from vsynth.evaluate import evaluate_job
+            from vsynth.evaluation.evaluate import evaluate_job
         except ImportError:
             self.show_error("Evaluate", "evaluation is not available in this vsynth")
             return

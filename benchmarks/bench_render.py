@@ -2,13 +2,13 @@
 
 Speaks one sentence with the virtual speaker, then times (after one warm-up frame each):
 
-* ``render``: one :class:`vsynth.render.MeshRenderer` view (4,320-vertex mesh, points updated in
+* ``render``: one :class:`vsynth.animation.render.MeshRenderer` view (4,320-vertex mesh, points updated in
   place, phone label burnt in) and the same side by side (two views);
-* ``photo``: :meth:`vsynth.photo.PhotoAnimator.frame` (two-layer piecewise-affine warp, mouth
+* ``photo``: :meth:`vsynth.animation.photo.PhotoAnimator.frame` (two-layer piecewise-affine warp, mouth
   interior and teeth) on the demo photo;
-* ``jaw fit``: :meth:`vsynth.jaw.JawModel.fit` per frame;
-* ``mp4``: :func:`vsynth.render.render_video` end to end (render + H.264 + AAC) and
-  :func:`vsynth.photo.photo_video` end to end.
+* ``jaw fit``: :meth:`vsynth.animation.jaw.JawModel.fit` per frame;
+* ``mp4``: :func:`vsynth.animation.render.render_video` end to end (render + H.264 + AAC) and
+  :func:`vsynth.animation.photo.photo_video` end to end.
 
 Usage::
 
@@ -52,9 +52,9 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     w, h = (int(v) for v in a.size.lower().split("x"))
 
-    from vsynth.jaw import JawModel
-    from vsynth.photo import PhotoAnimator, demo_photo, photo_video
-    from vsynth.render import MeshRenderer, playback_result, render_video, vertex_colors
+    from vsynth.animation.jaw import JawModel
+    from vsynth.animation.photo import PhotoAnimator, demo_photo, photo_video
+    from vsynth.animation.render import MeshRenderer, playback_result, render_video, vertex_colors
     from vsynth.speaker.generate import face_model, speak
 
     sp = speak(TEXT, rng=np.random.default_rng(0))

@@ -5,7 +5,7 @@
 #   bash scripts/setup.sh test   install everything, then run the whole test suite under Xvfb
 #
 # System libraries pip cannot provide: Xvfb (headless tests), the xcb libraries Qt's X11 plugin
-# needs, PortAudio (sounddevice).  Installed with apt-get when run as root (or with sudo when
+# needs, PortAudio (sounddevice), flite (the virtual speaker's second family of voices).  Installed with apt-get when run as root (or with sudo when
 # available); otherwise the missing ones are named and the script stops.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -13,7 +13,7 @@ MODE="${1:-app}"
 PY="${PYTHON:-python3}"
 APT_PACKAGES=(xvfb xauth libxcb-icccm4 libxcb-keysyms1 libxcb-image0 libxcb-render-util0 libxcb-xinerama0
               libxcb-randr0 libxcb-shape0 libxcb-xkb1 libxkbcommon-x11-0 libxcb-cursor0 libegl1 libgl1
-              libportaudio2 libglib2.0-0 libdbus-1-3 libfontconfig1)
+              libportaudio2 libglib2.0-0 libdbus-1-3 libfontconfig1 flite)
 
 missing=()
 if command -v dpkg-query >/dev/null 2>&1; then

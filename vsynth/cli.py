@@ -136,7 +136,7 @@ def cmd_synth(a) -> int:
     result = synthesise_file(model, a.audio, phones=a.phones, text=a.text, config=cfg, alphabet=a.alphabet)
     result.save(out)
     if a.obj:
-        from .export import export_obj_sequence
+        from .animation.export import export_obj_sequence
 
         export_obj_sequence(result.meshes, model.faces, a.obj, force=a.force)
     print(result.summary())
@@ -215,7 +215,8 @@ def make_parser() -> argparse.ArgumentParser:
     _add_common(s)
     s.set_defaults(func=cmd_synth)
 
-    from . import cli_evaluate, cli_export
+    from vsynth.evaluation import cli as cli_evaluate
+    from vsynth.animation import cli as cli_export
 
     cli_evaluate.register(sub)
     cli_export.register(sub)

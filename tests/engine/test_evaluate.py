@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from vsynth.errors import VSynthError
-from vsynth.evaluate import evaluate_job, write_report
+from vsynth.evaluation.evaluate import evaluate_job, write_report
 from vsynth.jobs import run
-from vsynth.metrics import closure_rate, lve, mean_vertex_error, score, score_files, velocity_rmse
+from vsynth.evaluation.metrics import closure_rate, lve, mean_vertex_error, score, score_files, velocity_rmse
 from vsynth.labels import Segments
 
 

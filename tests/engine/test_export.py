@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from vsynth.errors import VSynthError
-from vsynth.export import (
+from vsynth.animation.export import (
     FORMATS,
     export,
     export_gltf,
@@ -25,8 +25,8 @@ from vsynth.export import (
     read_obj,
     read_ply,
 )
-from vsynth.jaw import JawModel
-from vsynth.render import playback_result
+from vsynth.animation.jaw import JawModel
+from vsynth.animation.render import playback_result
 from vsynth.speaker.generate import face_model, speak
 
 N_FRAMES = 40

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from vsynth.errors import VSynthError
-from vsynth.jaw import JawModel
-from vsynth.photo import (
+from vsynth.animation.jaw import JawModel
+from vsynth.animation.photo import (
     PhotoAnimator,
     PhotoPoints,
     demo_photo,
@@ -19,7 +19,7 @@ from vsynth.photo import (
     photo_video,
     piecewise_affine_warp,
 )
-from vsynth.render import playback_result, probe_video
+from vsynth.animation.render import playback_result, probe_video
 from vsynth.speaker.generate import face_model, speak
 
 W, H = 320, 240

@@ -7,7 +7,7 @@ import pytest
 
 from vsynth.errors import Cancelled, VSynthError
 from vsynth.jobs import run
-from vsynth.render import (
+from vsynth.animation.render import (
     MeshRenderer,
     frame_labels,
     playback_result,

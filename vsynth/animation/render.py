@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ParameterError, VSynthError
-from .jobs import Job, Progress, run
+from ..errors import ParameterError, VSynthError
+from ..jobs import Job, Progress, run
 
 __all__ = [
     "LIP",
@@ -82,9 +82,9 @@ def playback_result(frames, faces, *, fps: float, audio, sr: int, segments, n_co
     modes fitted to these frames), so the glTF export has morph targets; the state path is all
     zeros and there are no unit selections.
     """
-    from .labels import Segments
-    from .pca import ShapePCA
-    from .result import Result, Trace
+    from ..labels import Segments
+    from ..pca import ShapePCA
+    from ..result import Result, Trace
 
     frames = np.asarray(frames, np.float32)
     if frames.ndim != 3 or frames.shape[2] != 3 or len(frames) < 2:
@@ -121,7 +121,7 @@ def regions_for(n_vertices: int, model=None) -> dict | None:
     has that many vertices, else None."""
     if model is not None and getattr(model, "regions", None):
         return dict(model.regions)
-    from .speaker.generate import face_model
+    from ..speaker.generate import face_model
 
     face = face_model()
     return face.regions() if n_vertices == face.n_vertices else None
@@ -131,7 +131,7 @@ def vertex_colors(n_vertices: int, regions: dict | None = None) -> np.ndarray:
     """RGB per vertex [shape=(V, 3)], float: skin, with the ``lip`` region in lip colour (a smooth
     fall-off on the virtual speaker's mesh)."""
     col = np.tile(np.asarray(SKIN, np.float32), (n_vertices, 1))
-    from .speaker.generate import face_model
+    from ..speaker.generate import face_model
 
     face = face_model()
     if n_vertices == face.n_vertices and regions is not None and "inner_contour" in regions:
@@ -386,7 +386,7 @@ def render_frames(result, *, size=(640, 480), side_by_side: bool = False, real=N
         Burn in the phone label (and time) at each frame.
     teeth : bool
         Draw the lower teeth posed by the jaw fitted to every frame (``jaw``, default
-        :meth:`vsynth.jaw.JawModel.for_result`).
+        :meth:`vsynth.animation.jaw.JawModel.for_result`).
     model : vsynth.model.Model, optional
         Gives the regions (lip colour) and the jaw model for imported corpora.
     """

@@ -6,10 +6,10 @@ from pathlib import Path
 
 
 def cmd_evaluate(a) -> int:
-    from .cli import _run
+    from ..cli import _run
     from .evaluate import METHODS, evaluate_job, write_report
-    from .model import load_model
-    from .synthesis import SynthesisConfig
+    from ..model import load_model
+    from ..synthesis import SynthesisConfig
 
     model = load_model(a.model)
     cfg = SynthesisConfig(n_units=a.units) if a.units else SynthesisConfig()

@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ._io import atomic_directory, atomic_save_npy, atomic_write_bytes, atomic_write_json, atomic_write_text
-from .errors import ParameterError, VSynthError
-from .jobs import Job, Progress, run
+from .._io import atomic_directory, atomic_save_npy, atomic_write_bytes, atomic_write_json, atomic_write_text
+from ..errors import ParameterError, VSynthError
+from ..jobs import Job, Progress, run
 
 __all__ = [
     "FORMATS",
@@ -204,7 +204,7 @@ def gltf_weights(result, n_modes: int = 20, *, jaw=None) -> tuple[list[str], np.
     """Morph target names, displacement fields [T, V, 3] and weights [L, T] for a result.
 
     Without ``jaw``: the top ``n_modes`` PCA modes, weights = the result's positions reduced to
-    those modes.  With a :class:`~vsynth.jaw.JawModel`: target 0 is the jaw opening
+    those modes.  With a :class:`~vsynth.animation.jaw.JawModel`: target 0 is the jaw opening
     (``opened - closed``) weighted by the fitted alpha minus the mean shape's alpha, then the
     modes, weighted by the least-squares projection of what the jaw leaves.
     """
@@ -318,7 +318,7 @@ def export_gltf(result, path, *, n_modes: int = 20, jaw=None, scale: float | Non
     result : vsynth.result.Result
     n_modes : int
         PCA modes exported as morph targets (at most the result's basis size).
-    jaw : vsynth.jaw.JawModel, optional
+    jaw : vsynth.animation.jaw.JawModel, optional
         Add the jaw opening as the first morph target (and the lower teeth as a second mesh
         with one "jaw" target driven by the same weight).
     scale : float, optional
@@ -421,8 +421,8 @@ def export_job(result, fmt: str, out, *, force: bool = False, n_modes: int = 20,
                size=(640, 480), photo=None, points=None) -> Job[Path]:
     """Write ``result`` in format ``fmt`` (one of :data:`FORMATS`) to ``out`` (a job).
 
-    ``jaw`` for ``gltf``: a :class:`~vsynth.jaw.JawModel`, or True for
-    :meth:`~vsynth.jaw.JawModel.for_result` (with ``model``).  ``mp4`` takes ``size``,
+    ``jaw`` for ``gltf``: a :class:`~vsynth.animation.jaw.JawModel`, or True for
+    :meth:`~vsynth.animation.jaw.JawModel.for_result` (with ``model``).  ``mp4`` takes ``size``,
     ``side_by_side``, ``real``, ``labels``, ``teeth``; ``photo`` takes ``photo`` (image path or
     array) and ``points`` (correspondence file or dict), default the virtual speaker's demo photo.
     """

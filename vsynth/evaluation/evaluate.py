@@ -4,7 +4,7 @@ For the virtual speaker, the held-out sentences (``resources/sentences.tsv``, sp
 never in a training corpus) are spoken with fixed seeds; the first take is the ground truth and a
 second take (same audio and timing, fresh articulatory variation) is the ceiling: its error is
 the natural variability that no method can beat.  Every method is synthesised from the take's
-audio and phone labels and scored with :mod:`vsynth.metrics`; each method's position is reported
+audio and phone labels and scored with :mod:`vsynth.evaluation.metrics`; each method's position is reported
 between viseme interpolation (0 %) and the ceiling (100 %).
 
 For imported corpora, ``folds`` > 1 runs k-fold cross-validation by sentence (no ceiling).
@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ParameterError, VSynthError
-from .jobs import Progress
+from ..errors import ParameterError, VSynthError
+from ..jobs import Progress
 from .metrics import METRICS, score
 
 __all__ = ["Evaluation", "evaluate_job", "heldout_takes", "write_report", "METHODS"]
@@ -68,7 +68,7 @@ class Evaluation:
 
 def heldout_takes(*, seed: int = 0, n_sentences: int | None = None):
     """The virtual speaker's held-out sentences, twice: (take1, take2) SpokenSentence pairs."""
-    from .speaker.generate import load_sentences, rearticulate, speak_many
+    from ..speaker.generate import load_sentences, rearticulate, speak_many
 
     texts = [s.text for s in load_sentences("heldout")]
     if n_sentences is not None:
@@ -99,7 +99,7 @@ def _summarise(rows, methods) -> dict:
 
 
 def _is_virtual(model) -> bool:
-    from .corpus import load_corpus
+    from ..corpus import load_corpus
 
     path = model.meta.get("corpus", {}).get("path")
     try:
@@ -130,7 +130,7 @@ def evaluate_job(model, *, methods=METHODS, n_sentences: int | None = None, seed
         Also run the ablations (state count, manifold dims, repair, K, DTW vs duration).
     """
     from .baselines import BASELINES, predict
-    from .synthesis import SynthesisConfig
+    from ..synthesis import SynthesisConfig
 
     bad = [m for m in methods if m not in BASELINES]
     if bad:
@@ -179,7 +179,7 @@ def evaluate_job(model, *, methods=METHODS, n_sentences: int | None = None, seed
 
 
 def _score_hybrid(model, takes, config) -> dict:
-    from .synthesis import synthesise
+    from ..synthesis import synthesise
 
     rows = []
     for t1, _ in takes:
@@ -193,8 +193,8 @@ def _score_hybrid(model, takes, config) -> dict:
 def _ablations(model, takes, config):
     from dataclasses import replace
 
-    from .corpus import load_corpus
-    from .model import build
+    from ..corpus import load_corpus
+    from ..model import build
 
     out = []
     variants = [("K", k, replace(config, n_units=k)) for k in (1, 3, 5)]
@@ -218,8 +218,8 @@ def _ablations(model, takes, config):
 
 def _kfold(model, corpus, folds: int, methods, config):
     from .baselines import predict
-    from .corpus import load_corpus
-    from .model import build_job
+    from ..corpus import load_corpus
+    from ..model import build_job
 
     corpus = corpus or load_corpus(model.meta["corpus"]["path"])
     if not 2 <= folds <= corpus.n_sentences:
@@ -246,7 +246,7 @@ def _kfold(model, corpus, folds: int, methods, config):
 
 def write_report(ev: Evaluation, out_dir) -> list[Path]:
     """Write ``per_sentence.csv``, ``evaluation.json`` and ``evaluation.png`` into ``out_dir`` (atomically)."""
-    from ._io import atomic_write_json, atomic_write_text
+    from .._io import atomic_write_json, atomic_write_text
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -284,7 +284,7 @@ def _figure(ev: Evaluation, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ._io import atomic_file
+    from .._io import atomic_file
 
     methods = list(ev.summary)
     panels = [("lve_mm", "LVE (mm)"), ("vel_rmse_mm_s", "velocity RMSE (mm/s)"), ("closure_rate", "bilabial closure rate")]

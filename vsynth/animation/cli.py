@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .errors import ParameterError, VSynthError
+from ..errors import ParameterError, VSynthError
 
 __all__ = ["register"]
 
@@ -48,9 +48,9 @@ def _real(path):
 
 
 def _do_export(a, fmt: str) -> int:
-    from .cli import _run
+    from ..cli import _run
     from .export import export_job
-    from .result import Result
+    from ..result import Result
 
     out = Path(a.output)
     if out.exists() and not a.force:
@@ -76,7 +76,7 @@ def _do_export(a, fmt: str) -> int:
     result = Result.load(a.result)
     model = None
     if a.model:
-        from .model import load_model
+        from ..model import load_model
 
         model = load_model(a.model)
     real = _real(a.real) if a.real else None

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import VSynthError
+from ..errors import VSynthError
 
 __all__ = ["lve", "mean_vertex_error", "velocity_rmse", "opening", "curve_stats", "closure_rate", "score",
            "score_files", "CLOSURE_MM", "METRICS"]
@@ -152,7 +152,7 @@ def score_files(pred_path, truth_path, *, regions_path=None, fps: float = 60.0, 
             raise VSynthError(f"not a JSON object of index lists ({exc})", path=regions_path) from None
     segments = None
     if segments_path is not None:
-        from .labels import read_labels
+        from ..labels import read_labels
 
         segments = read_labels(segments_path)
     return score(pred, truth, regions=regions, fps=fps, segments=segments)

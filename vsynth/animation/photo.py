@@ -32,9 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ._io import atomic_file, atomic_write_text
-from .errors import ParameterError, VSynthError
-from .jobs import Job, Progress, run
+from .._io import atomic_file, atomic_write_text
+from ..errors import ParameterError, VSynthError
+from ..jobs import Job, Progress, run
 
 __all__ = [
     "GROUPS",
@@ -310,7 +310,7 @@ class PhotoAnimator:
     ----------
     image : np.ndarray [shape=(h, w, 3)] uint8, or a path
     points : PhotoPoints, dict, or a path to the JSON file
-    jaw : vsynth.jaw.JawModel
+    jaw : vsynth.animation.jaw.JawModel
         Its vertex count must match the meshes and the points' vertex indices.
     interior : bool
         Paint the mouth opening (oral cavity and lower teeth).
@@ -544,7 +544,7 @@ def demo_photo(size=(640, 480), *, refresh: bool = False) -> tuple[np.ndarray, d
 
     from .jaw import JawModel
     from .render import MeshRenderer, _check_size, _mouth_backdrop, vertex_colors
-    from .speaker.generate import GENERATOR_VERSION, cache_dir, face_model
+    from ..speaker.generate import GENERATOR_VERSION, cache_dir, face_model
 
     w, h = _check_size(size)
     folder = cache_dir() / "photo"
@@ -596,14 +596,14 @@ def photo_frames(result, photo=None, points=None, *, jaw=None, model=None, label
 
     ``photo`` and ``points`` default to :func:`demo_photo` (virtual-speaker results only; ``size``
     picks its resolution, default 640 x 480).  ``jaw`` defaults to
-    :meth:`vsynth.jaw.JawModel.for_result` (``model`` supplies imported corpora's jaw).
+    :meth:`vsynth.animation.jaw.JawModel.for_result` (``model`` supplies imported corpora's jaw).
     """
     from .jaw import JawModel
 
     if (photo is None) != (points is None):
         raise VSynthError("give both a photo and its correspondence file (--photo and --points), or neither")
     if photo is None:
-        from .speaker.generate import face_model
+        from ..speaker.generate import face_model
 
         if result.meshes.shape[1] != face_model().n_vertices:
             raise VSynthError(f"the demo photo shows the virtual speaker; for meshes of {result.meshes.shape[1]} "

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .synthesis import SynthesisConfig, synthesise, target_segments
+from ..synthesis import SynthesisConfig, synthesise, target_segments
 
 __all__ = ["viseme_interpolation", "unit_concatenation", "global_state_model", "hybrid", "predict", "BASELINES"]
 
@@ -37,7 +37,7 @@ def viseme_interpolation(model, audio, sr, segments) -> np.ndarray:
     """Phone-centre mean shapes, interpolated with a shape-preserving cubic (PCHIP) through time."""
     from scipy.interpolate import PchipInterpolator
 
-    from .phones import fallback_phone
+    from ..phones import fallback_phone
 
     L = _frames(model, audio, sr)
     segments = target_segments(segments, len(audio) / sr)

@@ -1,0 +1,1 @@
+"""Animation and export: jaw fit, rendering, photo warp, file formats."""
