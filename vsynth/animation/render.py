@@ -34,6 +34,7 @@ __all__ = [
     "LIP",
     "SKIN",
     "TEETH",
+    "VIEWS",
     "MeshRenderer",
     "frame_labels",
     "playback_result",
@@ -43,13 +44,17 @@ __all__ = [
     "render_video",
     "render_video_job",
     "vertex_colors",
+    "view_direction",
     "write_mp4_job",
 ]
 
-SKIN = (0.86, 0.66, 0.56)
-LIP = (0.72, 0.36, 0.38)
-TEETH = (0.95, 0.93, 0.86)
-MOUTH = (0.16, 0.05, 0.06)
+SKIN = (0.87, 0.68, 0.58)
+CHEEK = (0.89, 0.62, 0.55)
+LIP = (0.74, 0.40, 0.42)
+MUCOSA = (0.52, 0.18, 0.20)
+TEETH = (0.93, 0.91, 0.84)
+TONGUE = (0.74, 0.35, 0.37)
+MOUTH = (0.12, 0.03, 0.04)
 BACKGROUND = (0.16, 0.17, 0.20)
 
 
@@ -128,18 +133,61 @@ def regions_for(n_vertices: int, model=None) -> dict | None:
 
 
 def vertex_colors(n_vertices: int, regions: dict | None = None) -> np.ndarray:
-    """RGB per vertex [shape=(V, 3)], float: skin, with the ``lip`` region in lip colour (a smooth
-    fall-off on the virtual speaker's mesh)."""
+    """RGB per vertex [shape=(V, 3)], float: skin, with the ``lip`` (vermilion) region in lip colour.
+
+    On the virtual speaker's mesh the skin is shaded (warmer cheeks, a darker nostril base and
+    under-chin), the vermilion blends into the skin over its border, and the inside of the mouth
+    is coloured: dark cavity, red mucosa behind the lips, the teeth and the tongue.
+    """
     col = np.tile(np.asarray(SKIN, np.float32), (n_vertices, 1))
     from ..speaker.generate import face_model
 
     face = face_model()
     if n_vertices == face.n_vertices and regions is not None and "inner_contour" in regions:
-        w = np.clip(1.25 * np.exp(-(face.s / 0.13) ** 4), 0, 1).astype(np.float32)[:, None]
-        return col * (1 - w) + np.asarray(LIP, np.float32) * w
+        return _speaker_colors(face)
     if regions and len(regions.get("lip", [])):
         col[np.asarray(regions["lip"], np.int64)] = LIP
     return col
+
+
+def _speaker_colors(face) -> np.ndarray:
+    from ..speaker.face import LIP_RING
+
+    n = face.n_skin
+    x, y, z = (face.rest[:n, i] for i in range(3))
+    skin = np.tile(np.asarray(SKIN, np.float64), (n, 1))
+    cheek = np.exp(-(((np.abs(x) - 42.0) / 14.0) ** 2 + ((y - 8.0) / 16.0) ** 2))
+    skin += cheek[:, None] * (np.array(CHEEK) - SKIN)
+    shadow = (np.clip((-y - 40.0) / 10.0, 0, 1) * 0.25                                   # under the chin
+              + 0.6 * np.exp(-((np.abs(x) - 7.0) / 3.2) ** 2 - ((y - 22.6) / 1.6) ** 2))  # the nostrils
+    skin *= (1.0 - shadow)[:, None]
+    # the vermilion: full lip colour inside the border, a sharp but anti-aliased edge at it
+    ring = face.ring[:n].astype(float)
+    w = np.clip((LIP_RING + 0.6 - ring) / 1.2, 0.0, 1.0)[:, None]
+    lipcol = np.asarray(LIP, np.float64) * (1.0 - 0.18 * np.exp(-ring / 2.0))[:, None]   # darker, wetter inside
+    out = [skin * (1 - w) + lipcol * w]
+    ring_c = -face.ring[n:]
+    mouth = np.tile(np.asarray(MOUTH, np.float64), (len(ring_c), 1))
+    mouth[ring_c == 1] = MUCOSA
+    teeth = (ring_c >= 2) & (ring_c <= 4)
+    side = np.abs(np.cos(face.theta[n:]))                     # the back teeth are in shadow
+    mouth[teeth] = np.asarray(TEETH) * (1.0 - 0.75 * np.clip((side[teeth] - 0.6) / 0.35, 0, 1))[:, None]
+    reg = face.regions()
+    mouth[np.asarray(reg["tongue"]) - n] = TONGUE
+    out.append(mouth)
+    return np.clip(np.concatenate(out), 0, 1).astype(np.float32)
+
+
+VIEWS = {"frontal": (0.0, 0.0, 1.0), "three_quarter": (np.sin(np.deg2rad(38.0)), 0.12, np.cos(np.deg2rad(38.0)))}
+
+
+def view_direction(view: str = "frontal") -> np.ndarray:
+    """Unit vector from the face towards the camera for a named view (``VIEWS``): ``frontal``
+    (the default) or ``three_quarter`` (38 degrees to the speaker's left, slightly from above)."""
+    if view not in VIEWS:
+        raise ParameterError(f"view={view!r} is not one of {', '.join(VIEWS)}")
+    d = np.asarray(VIEWS[view], float)
+    return d / np.linalg.norm(d)
 
 
 class _Normals:
@@ -228,7 +276,7 @@ class MeshRenderer:
             m = _polydata(rest, self.faces)
             m.point_data["Normals"] = np.zeros((self.n_vertices, 3), np.float32)
             m.point_data.active_normals_name = "Normals"
-            kw = dict(smooth_shading=False, specular=0.25, specular_power=20, diffuse=0.85, ambient=0.15)
+            kw = dict(smooth_shading=False, specular=0.18, specular_power=14, diffuse=0.85, ambient=0.17)
             if colors is not None:
                 m.point_data["rgb"] = (np.clip(np.asarray(colors, float), 0, 1) * 255).astype(np.uint8)
                 actor = self.plotter.add_mesh(m, scalars="rgb", rgb=True, show_scalar_bar=False, **kw)
@@ -370,7 +418,7 @@ def _views_for(result, side_by_side: bool, real):
 
 
 def render_frames(result, *, size=(640, 480), side_by_side: bool = False, real=None, labels: bool = True,
-                  jaw=None, teeth: bool = False, model=None, colors=None) -> Iterator[np.ndarray]:
+                  jaw=None, teeth: bool = False, model=None, colors=None, view: str = "frontal") -> Iterator[np.ndarray]:
     """Yield one RGB image [shape=(h, w * n_views, 3)], uint8, per frame of ``result``.
 
     Parameters
@@ -389,7 +437,12 @@ def render_frames(result, *, size=(640, 480), side_by_side: bool = False, real=N
         :meth:`vsynth.animation.jaw.JawModel.for_result`).
     model : vsynth.model.Model, optional
         Gives the regions (lip colour) and the jaw model for imported corpora.
+    colors : np.ndarray [shape=(V, 3)], optional
+        RGB per vertex in [0, 1], e.g. an error heatmap (default :func:`vertex_colors`).
+    view : {'frontal', 'three_quarter'}
+        Camera direction (see :func:`view_direction`).
     """
+    view_dir = view_direction(view)
     views, titles = _views_for(result, side_by_side, real)
     L = result.n_frames
     V = result.meshes.shape[1]
@@ -405,10 +458,10 @@ def render_frames(result, *, size=(640, 480), side_by_side: bool = False, real=N
             teeth_seq = [jaw.teeth(jaw.fit(np.asarray(v[:L]))) for v in views]
     sample = np.concatenate([np.asarray(v[:: max(1, len(v) // 50)], np.float32).reshape(-1, 3) for v in views])
     ref = np.asarray(views[-1][0], np.float32)
-    backdrop = _mouth_backdrop(regions, ref, (0, 0, 1)) if teeth_seq is not None else None
+    backdrop = _mouth_backdrop(regions, ref, view_dir) if teeth_seq is not None else None
     renderer = MeshRenderer(result.faces, V, size=size, n_views=len(views), titles=titles, extent=sample,
                             colors=cols, teeth_faces=None if teeth_seq is None else jaw.teeth_faces,
-                            mouth_backdrop=backdrop)
+                            mouth_backdrop=backdrop, view_dir=view_dir)
     try:
         for t in range(L):
             vs = [v[min(t, len(v) - 1)] for v in views]
@@ -508,7 +561,7 @@ def write_mp4_job(frames: Iterable[np.ndarray], n_frames: int, path, *, fps: flo
 
 def render_video_job(result, path, *, size=(640, 480), side_by_side: bool = False, real=None, labels: bool = True,
                      teeth: bool = False, jaw=None, model=None, audio: bool = True, force: bool = False,
-                     crf: int = 20) -> Job[Path]:
+                     crf: int = 20, view: str = "frontal") -> Job[Path]:
     """Render ``result`` to an MP4 at its fps with its audio (a job yielding Progress; returns the path).
 
     See :func:`render_frames` for the options; ``audio=False`` writes a silent video.
@@ -517,9 +570,10 @@ def render_video_job(result, path, *, size=(640, 480), side_by_side: bool = Fals
     if path.exists() and not force:
         raise VSynthError("already exists; pass force=True (--force) to overwrite it", path=path)
     _check_size(size)
+    view_direction(view)
     yield Progress("render", 0.0, "setting up the renderer")
     frames = render_frames(result, size=size, side_by_side=side_by_side, real=real, labels=labels, teeth=teeth,
-                           jaw=jaw, model=model)
+                           jaw=jaw, model=model, view=view)
     try:
         return (yield from write_mp4_job(frames, result.n_frames, path, fps=result.fps,
                                          audio=result.audio if audio else None, sr=result.sr, force=force,

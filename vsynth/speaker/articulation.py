@@ -33,18 +33,18 @@ NEUTRAL = np.array([2.0, 1.0, 0.0, 0.1, 0.1, 0.0, 0.0])
 _RANGE = np.array([10.0, 7.0, 1.5, 1.0, 1.0, 1.0, 1.0])
 
 # natural frequency (Hz) for opening (increasing) and closing (decreasing) movements
-_F_UP = np.array([3.8, 5.0, 9.0, 4.0, 4.5, 7.0, 5.0])
-_F_DOWN = np.array([6.2, 7.5, 7.0, 3.6, 4.0, 6.0, 4.5])
+_F_UP = np.array([2.4, 2.4, 12.0, 5.5, 4.5, 7.0, 5.0])
+_F_DOWN = np.array([5.0, 6.0, 3.5, 4.5, 4.0, 6.0, 4.5])
 _ZETA = 0.8
 
 # target (jaw deg, lip_open mm, closure, round, spread, tuck, raise); None = neutral value
 _V = {
-    "aa": (9.1, 4.5, 0, 0.10, 0.20, 0, 0.30), "ae": (8.4, 4.0, 0, 0.00, 0.50, 0, 0.40),
-    "ah": (7.0, 3.5, 0, 0.05, 0.20, 0, 0.20), "ao": (7.0, 4.0, 0, 0.75, 0.00, 0, 0.10),
-    "ax": (3.5, 2.5, 0, 0.10, 0.10, 0, 0.00), "eh": (6.3, 4.0, 0, 0.00, 0.45, 0, 0.20),
-    "er": (4.2, 3.0, 0, 0.25, 0.10, 0, 0.10), "ih": (4.2, 3.0, 0, 0.00, 0.55, 0, 0.10),
-    "iy": (2.8, 2.0, 0, 0.00, 0.95, 0, 0.10), "oh": (7.0, 4.5, 0, 0.60, 0.00, 0, 0.10),
-    "uh": (3.5, 2.5, 0, 0.70, 0.00, 0, 0.00), "uw": (2.8, 1.5, 0, 1.00, 0.00, 0, 0.00),
+    "aa": (10.5, 2.5, 0, 0.10, 0.20, 0, 0.30), "ae": (9.5, 2.2, 0, 0.00, 0.50, 0, 0.40),
+    "ah": (8.5, 2.0, 0, 0.05, 0.20, 0, 0.20), "ao": (8.5, 2.5, 0, 0.75, 0.00, 0, 0.10),
+    "ax": (4.0, 1.5, 0, 0.10, 0.10, 0, 0.00), "eh": (7.0, 2.0, 0, 0.00, 0.45, 0, 0.20),
+    "er": (4.8, 1.8, 0, 0.25, 0.10, 0, 0.10), "ih": (4.8, 1.8, 0, 0.00, 0.55, 0, 0.10),
+    "iy": (3.2, 1.2, 0, 0.00, 0.95, 0, 0.10), "oh": (8.0, 2.5, 0, 0.60, 0.00, 0, 0.10),
+    "uh": (4.0, 1.5, 0, 0.70, 0.00, 0, 0.00), "uw": (3.2, 1.0, 0, 1.00, 0.00, 0, 0.00),
 }
 _DIPHTHONGS = {"aw": ("aa", "uh"), "ay": ("aa", "ih"), "ey": ("eh", "ih"), "oy": ("ao", "ih"),
                "ow": ("ax", "uh"), "ia": ("ih", "ax"), "ea": ("eh", "ax"), "ua": ("uh", "ax")}
@@ -75,6 +75,10 @@ _DOM_OVERRIDE = {
 # dominance decay width (s) = _WIDTH_A * duration + _WIDTH_B; rounding is anticipated further ahead
 _WIDTH_A = np.array([0.45, 0.45, 0.20, 0.60, 0.55, 0.30, 0.45])
 _WIDTH_B = np.array([0.030, 0.030, 0.010, 0.070, 0.050, 0.015, 0.030])
+# the aperture articulators (jaw, lip opening) are asymmetric in time: a consonant's hold is
+# anticipated late and released slowly, a vowel's opening is anticipated early and left quickly,
+# so closing movements are faster than opening ones, as in articulograph recordings
+_ASYM = np.array([0.6, 0.6, 0.0, 0.0, 0.0, 0.0, 0.0])
 _STRESS_GAIN = {0: 0.8, 1: 1.2, 2: 1.05}
 
 
@@ -173,11 +177,14 @@ def articulate(phones, starts, ends, stress, *, n_frames: int, fps: float, rng: 
             tau += rng.normal(0.0, 0.06 * variation, 7) * _RANGE * (tau != 0)
             tau[2:] = np.clip(tau[2:], 0.0, 1.6)
             events_t.append(s + c * dur + rng.normal(0.0, 0.004 * variation))
-            events_w.append(_WIDTH_A * dur / len(targets) + _WIDTH_B)
+            width = _WIDTH_A * dur / len(targets) + _WIDTH_B
+            lead = 1.0 + (_ASYM if is_vowel else -_ASYM)      # before the centre
+            events_w.append(np.stack([width * lead, width * (2.0 - lead)]))
             events_tau.append(tau)
             events_dom.append(dom)
     ev_t = np.array(events_t)[:, None, None]
-    ev_w = np.array(events_w)[:, None, :]
+    ev_wb = np.array(events_w)[:, None, 0, :]
+    ev_wa = np.array(events_w)[:, None, 1, :]
     ev_tau = np.array(events_tau)[:, None, :]
     ev_dom = np.array(events_dom)[:, None, :]
 
@@ -189,7 +196,8 @@ def articulate(phones, starts, ends, stress, *, n_frames: int, fps: float, rng: 
     command = np.empty((n_hi, 7))
     for a in range(0, n_hi, 2048):
         tt = t_hi[a:a + 2048][None, :, None]
-        d = ev_dom * np.exp(-np.abs(tt - ev_t) / ev_w)
+        dt_ev = tt - ev_t
+        d = ev_dom * np.exp(-np.abs(dt_ev) / np.where(dt_ev < 0, ev_wb, ev_wa))
         command[a:a + 2048] = (d * ev_tau).sum(0) / (d.sum(0) + 1e-12)
     x0 = command[0].copy()
     xs, vs = _integrate(command, dt, 2 * np.pi * _F_UP, 2 * np.pi * _F_DOWN, _ZETA, x0)
