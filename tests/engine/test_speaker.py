@@ -137,7 +137,7 @@ def test_small_corpus_is_a_valid_corpus(small_corpus):
     assert all(s.split == "train" for s in c.sentences)
     assert "lip" in c.regions and c.jaw_extremes() is not None
     art = c.extra("articulation")
-    assert art.shape == (c.n_frames, 7)
+    assert art.shape == (c.n_frames, 8)
 
 
 def test_corpus_generation_is_deterministic(tmp_path, small_corpus):

@@ -24,27 +24,27 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-__all__ = ["PARAMETERS", "UNITS", "NEUTRAL", "articulate", "Articulation", "phone_targets"]
+__all__ = ["PARAMETERS", "UNITS", "NEUTRAL", "articulate", "Articulation", "phone_targets", "is_vowel"]
 
-PARAMETERS = ("jaw", "lip_open", "closure", "round", "spread", "tuck", "raise")
-UNITS = ("deg", "mm", "1", "1", "1", "1", "1")
-#                  jaw  lip  clo  rnd  spr  tuck rse
-NEUTRAL = np.array([2.0, 1.0, 0.0, 0.1, 0.1, 0.0, 0.0])
-_RANGE = np.array([10.0, 7.0, 1.5, 1.0, 1.0, 1.0, 1.0])
+PARAMETERS = ("jaw", "lip_open", "closure", "round", "spread", "tuck", "raise", "tongue")
+UNITS = ("deg", "mm", "1", "1", "1", "1", "1", "1")
+#                  jaw  lip  clo  rnd  spr  tuck rse  tongue
+NEUTRAL = np.array([2.0, 1.0, 0.0, 0.1, 0.1, 0.0, 0.0, 0.0])
+_RANGE = np.array([10.0, 7.0, 1.5, 1.0, 1.0, 1.0, 1.0, 1.0])
 
 # natural frequency (Hz) for opening (increasing) and closing (decreasing) movements
-_F_UP = np.array([2.4, 2.4, 12.0, 5.5, 4.5, 7.0, 5.0])
-_F_DOWN = np.array([5.0, 6.0, 3.5, 4.5, 4.0, 6.0, 4.5])
+_F_UP = np.array([3.8, 2.4, 12.0, 5.5, 4.5, 7.0, 5.0, 7.0])
+_F_DOWN = np.array([7.0, 6.0, 3.5, 4.5, 4.0, 6.0, 4.5, 6.0])
 _ZETA = 0.8
 
 # target (jaw deg, lip_open mm, closure, round, spread, tuck, raise); None = neutral value
 _V = {
-    "aa": (10.5, 2.5, 0, 0.10, 0.20, 0, 0.30), "ae": (9.5, 2.2, 0, 0.00, 0.50, 0, 0.40),
-    "ah": (8.5, 2.0, 0, 0.05, 0.20, 0, 0.20), "ao": (8.5, 2.5, 0, 0.75, 0.00, 0, 0.10),
-    "ax": (4.0, 1.5, 0, 0.10, 0.10, 0, 0.00), "eh": (7.0, 2.0, 0, 0.00, 0.45, 0, 0.20),
-    "er": (4.8, 1.8, 0, 0.25, 0.10, 0, 0.10), "ih": (4.8, 1.8, 0, 0.00, 0.55, 0, 0.10),
-    "iy": (3.2, 1.2, 0, 0.00, 0.95, 0, 0.10), "oh": (8.0, 2.5, 0, 0.60, 0.00, 0, 0.10),
-    "uh": (4.0, 1.5, 0, 0.70, 0.00, 0, 0.00), "uw": (3.2, 1.0, 0, 1.00, 0.00, 0, 0.00),
+    "aa": (10.5, 1.22, 0, 0.10, 0.20, 0, 0.30), "ae": (9.5, 1.08, 0, 0.00, 0.50, 0, 0.40),
+    "ah": (8.5, 0.98, 0, 0.05, 0.20, 0, 0.20), "ao": (8.5, 1.22, 0, 0.75, 0.00, 0, 0.10),
+    "ax": (4.0, 0.73, 0, 0.10, 0.10, 0, 0.00), "eh": (7.0, 0.98, 0, 0.00, 0.45, 0, 0.20),
+    "er": (4.8, 0.88, 0, 0.25, 0.10, 0, 0.10), "ih": (4.8, 0.88, 0, 0.00, 0.55, 0, 0.10),
+    "iy": (3.2, 0.59, 0, 0.00, 0.95, 0, 0.10), "oh": (8.0, 1.22, 0, 0.60, 0.00, 0, 0.10),
+    "uh": (4.0, 0.73, 0, 0.70, 0.00, 0, 0.00), "uw": (3.2, 0.49, 0, 1.00, 0.00, 0, 0.00),
 }
 _DIPHTHONGS = {"aw": ("aa", "uh"), "ay": ("aa", "ih"), "ey": ("eh", "ih"), "oy": ("ao", "ih"),
                "ow": ("ax", "uh"), "ia": ("ih", "ax"), "ea": ("eh", "ax"), "ua": ("uh", "ax")}
@@ -63,22 +63,25 @@ _C = {
     "r": (2.8, 2.0, 0, 0.50, 0.00, 0, 0.20), "w": (2.1, 0.8, 0, 1.00, 0.00, 0, None),
     "y": (2.1, 1.5, 0, None, 0.70, 0, None), "sil": (1.4, 0.5, 0.8, 0.10, 0.10, 0, 0.00),
 }
+# tongue tip: up against (th, dh: between) the upper teeth
+_TONGUE = {"th": 1.1, "dh": 1.1, "l": 0.9, "t": 0.8, "d": 0.8, "n": 0.8, "s": 0.3, "z": 0.3}
 # dominance: how strongly a phone holds each articulator to its own target
-_DOM_VOWEL = np.array([1.0, 1.0, 1.0, 0.6, 0.6, 1.0, 0.5])
-_DOM_CONS = np.array([0.3, 0.3, 0.5, 0.1, 0.12, 1.0, 0.3])
+_DOM_VOWEL = np.array([1.0, 1.0, 1.0, 0.6, 0.6, 1.0, 0.5, 0.6])
+_DOM_CONS = np.array([0.3, 0.3, 0.5, 0.1, 0.12, 1.0, 0.3, 0.6])
 _DOM_OVERRIDE = {
     ("p", 2): 10.0, ("b", 2): 10.0, ("m", 2): 10.0, ("p", 1): 2.0, ("b", 1): 2.0, ("m", 1): 2.0,
     ("f", 5): 12.0, ("v", 5): 12.0, ("s", 0): 1.5, ("z", 0): 1.5,
     ("sh", 3): 3.0, ("zh", 3): 3.0, ("ch", 3): 3.0, ("jh", 3): 3.0, ("w", 3): 6.0, ("r", 3): 1.5,
+    ("th", 7): 4.0, ("dh", 7): 4.0, ("l", 7): 4.0, ("t", 7): 3.0, ("d", 7): 3.0, ("n", 7): 3.0,
     ("y", 4): 1.0, ("sil", 0): 0.4, ("sil", 1): 0.4, ("sil", 2): 0.6, ("hh", 0): 0.02, ("hh", 1): 0.02,
 }
 # dominance decay width (s) = _WIDTH_A * duration + _WIDTH_B; rounding is anticipated further ahead
-_WIDTH_A = np.array([0.45, 0.45, 0.20, 0.60, 0.55, 0.30, 0.45])
-_WIDTH_B = np.array([0.030, 0.030, 0.010, 0.070, 0.050, 0.015, 0.030])
+_WIDTH_A = np.array([0.45, 0.45, 0.20, 0.60, 0.55, 0.30, 0.45, 0.25])
+_WIDTH_B = np.array([0.030, 0.030, 0.010, 0.070, 0.050, 0.015, 0.030, 0.015])
 # the aperture articulators (jaw, lip opening) are asymmetric in time: a consonant's hold is
 # anticipated late and released slowly, a vowel's opening is anticipated early and left quickly,
 # so closing movements are faster than opening ones, as in articulograph recordings
-_ASYM = np.array([0.6, 0.6, 0.0, 0.0, 0.0, 0.0, 0.0])
+_ASYM = np.array([0.6, 0.6, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
 _STRESS_GAIN = {0: 0.8, 1: 1.2, 2: 1.05}
 
 
@@ -89,7 +92,8 @@ def phone_targets(phone: str) -> list[np.ndarray]:
     row = _V.get(phone) or _C.get(phone)
     if row is None:
         raise KeyError(phone)
-    return [np.array([NEUTRAL[i] if v is None else float(v) for i, v in enumerate(row)])]
+    vec = [NEUTRAL[i] if v is None else float(v) for i, v in enumerate(row)]
+    return [np.array(vec + [_TONGUE.get(phone, 0.0)])]
 
 
 def _dominance(phone: str) -> np.ndarray:
@@ -106,11 +110,11 @@ class Articulation:
 
     Attributes
     ----------
-    values : np.ndarray [shape=(n_frames, 7)]
+    values : np.ndarray [shape=(n_frames, 8)]
         ``PARAMETERS`` at each mesh frame (frame i at time i / fps).
-    velocity : np.ndarray [shape=(n_frames, 7)]
+    velocity : np.ndarray [shape=(n_frames, 8)]
         Their time derivatives, per second.
-    command : np.ndarray [shape=(n_frames, 7)]
+    command : np.ndarray [shape=(n_frames, 8)]
         The coarticulated command the dynamics follow.
     """
 
@@ -137,8 +141,13 @@ def _integrate(command, dt, w_up, w_down, zeta, x0):  # pragma: no cover - compi
     return xs, vs
 
 
+def is_vowel(phone: str) -> bool:
+    """Whether ``phone`` is a vowel (a syllable nucleus) for the articulatory model."""
+    return phone in _V or phone in _DIPHTHONGS
+
+
 def articulate(phones, starts, ends, stress, *, n_frames: int, fps: float, rng: np.random.Generator,
-               variation: float = 1.0, rate_hz: float = 1000.0) -> Articulation:
+               variation: float = 1.0, rate_hz: float = 1000.0, gain: np.ndarray | None = None) -> Articulation:
     """Articulator trajectories for a timed phone sequence.
 
     Parameters
@@ -158,23 +167,27 @@ def articulate(phones, starts, ends, stress, *, n_frames: int, fps: float, rng: 
         Scale of the random variation (0 = the canonical speaker).
     rate_hz : float
         Integration rate of the dynamics.
+    gain : np.ndarray [shape=(p,)], optional
+        Multiplies each vowel's jaw and lip opening (from the audio; see
+        :func:`vsynth.speaker.prosody.articulation_gain`).  Default 1.
     """
     starts = np.asarray(starts, float)
     ends = np.asarray(ends, float)
     events_t, events_w, events_tau, events_dom = [], [], [], []
     effort = np.exp(rng.normal(0.0, 0.06 * variation))
-    for ph, s, e, st in zip(phones, starts, ends, stress):
+    gains = np.ones(len(phones)) if gain is None else np.asarray(gain, float)
+    for ph, s, e, st, g_audio in zip(phones, starts, ends, stress, gains):
         dur = max(e - s, 1e-3)
         targets = phone_targets(ph)
-        dom = _dominance(ph) * np.exp(rng.normal(0.0, 0.15 * variation, 7))
+        dom = _dominance(ph) * np.exp(rng.normal(0.0, 0.15 * variation, len(PARAMETERS)))
         centres = [0.5] if len(targets) == 1 else [0.3, 0.8]
         is_vowel = ph in _V or ph in _DIPHTHONGS
-        gain = _STRESS_GAIN.get(int(st), 1.0) if is_vowel else 1.0
+        gain = _STRESS_GAIN.get(int(st), 1.0) * g_audio if is_vowel else 1.0
         for tau, c in zip(targets, centres):
             tau = tau.copy()
             if is_vowel:
                 tau[:2] = NEUTRAL[:2] + (tau[:2] - NEUTRAL[:2]) * gain * effort
-            tau += rng.normal(0.0, 0.06 * variation, 7) * _RANGE * (tau != 0)
+            tau += rng.normal(0.0, 0.06 * variation, len(PARAMETERS)) * _RANGE * (tau != 0)
             tau[2:] = np.clip(tau[2:], 0.0, 1.6)
             events_t.append(s + c * dur + rng.normal(0.0, 0.004 * variation))
             width = _WIDTH_A * dur / len(targets) + _WIDTH_B
@@ -193,7 +206,7 @@ def articulate(phones, starts, ends, stress, *, n_frames: int, fps: float, rng: 
     n_hi = int(np.ceil(t_end * rate_hz)) + 2
     t_hi = np.arange(n_hi) * dt
     # command: dominance-weighted mean of targets, in time chunks to bound memory
-    command = np.empty((n_hi, 7))
+    command = np.empty((n_hi, len(PARAMETERS)))
     for a in range(0, n_hi, 2048):
         tt = t_hi[a:a + 2048][None, :, None]
         dt_ev = tt - ev_t

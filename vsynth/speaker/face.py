@@ -32,7 +32,7 @@ LIP_BODY = 0.45  # radial extent (in s) of the lip bodies' opening/closing movem
 N_RESIDUAL = 60  # idiosyncratic low-variance deformation modes (asymmetries, cheek bulges, lip curl)
 N_CAVITY = 6     # rings inside the mouth: lip mucosa, incisal edge, tooth face, gum, tongue/palate, back
 LIP_RING = 12    # the ring of the vermilion border
-COMPRESS_MM = 3.2  # how far closed lips are pressed into each other at full closure
+COMPRESS_MM = 2.8  # how far closed lips are pressed into each other at full closure
 _HINGE = np.array([0.0, 22.0, -85.0])  # jaw hinge axis (parallel to x) through this point, mm
 _CORNER_MM = 25.0  # half the mouth width at rest (inner contour)
 _LIP_CORNER_MM = 28.0  # ... of the vermilion
@@ -77,13 +77,14 @@ class FaceModel:
         sn = np.abs(np.sin(self.theta[sk]))
         self.w_lip = np.exp(-(ss / 0.16) ** 2)           # lip tissue, falls off by s ~ 0.3
         self.w_body = np.exp(-(ss / LIP_BODY) ** 2)      # the lip bodies move as a whole when lips open/close
-        self.w_width = np.exp(-(ss / 0.25) ** 2)
-        self.w_bulge = np.exp(-(ss / 0.22) ** 2)
+        self.w_width = np.exp(-(ss / 0.20) ** 2)
+        self.w_bulge = np.exp(-(ss / 0.15) ** 2)
         self.profile = sn ** 1.0                          # vertical opening across the mouth
         x = self.rest[sk, 0]
         lateral = 1.0 / (1.0 + np.exp((np.abs(x) - 46.0) / 6.0))  # cheeks follow the jaw less
         up, lo = self.upper[sk], self.lower[sk]
-        self.w_jaw = np.clip(lo * (0.5 + 0.5 * lateral) + 0.15 * up * self.w_lip * (1 - sn), 0, 1)
+        self.w_jaw = np.clip(lo * (0.7 + 0.3 * lateral) + 0.15 * up * self.w_lip * (1 - sn), 0, 1)
+        self.w_jaw *= 1.0 - 0.15 * lo * self.w_lip * sn          # the lower lip lags the jaw a little
         self.in_lip = self.ring[sk] <= LIP_RING
         self.residual_basis = self._residual_basis(N_RESIDUAL)
         # the column on the other side of the mouth: upper theta <-> lower 2 pi - theta
@@ -258,8 +259,8 @@ class FaceModel:
             p += (r @ w["residual"][: r.shape[1]]).reshape(T, n, 3)
         x, y, z = p[..., 0], p[..., 1], p[..., 2]
         # rounding narrows and protrudes, spreading widens and retracts
-        x *= 1.0 + (0.14 * spread - 0.25 * rnd) * w["width"]
-        z += (13.0 * rnd - 2.0 * spread) * w["bulge"]
+        x *= 1.0 + (0.12 * spread - 0.15 * rnd) * w["width"]
+        z += (12.0 * rnd - 2.0 * spread) * w["bulge"]
         # the mouth becomes rounder when rounded: lateral parts open more
         prof = w["profile"] ** (1.0 - 0.5 * np.clip(rnd, 0, 1))
         aperture = np.maximum(lip_open, 0.0)

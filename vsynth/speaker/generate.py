@@ -23,13 +23,14 @@ from ..jobs import Progress
 from ..labels import Segments
 from ..phones import map_phones
 from . import espeak
-from .articulation import PARAMETERS, articulate
+from .articulation import PARAMETERS, articulate, is_vowel
 from .face import FaceModel
+from .prosody import articulation_gain, syllable_prosody
 
 __all__ = ["GENERATOR_VERSION", "SpokenSentence", "load_sentences", "speak", "rearticulate",
            "generate_corpus", "demo_corpus", "cache_dir", "DEFAULT_MINUTES"]
 
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2  # 2: real-face mesh with inner mouth, measured kinematics, audio coupling
 FPS = 60.0
 DEFAULT_MINUTES = 8.0
 NOISE_MM = 0.03  # measurement noise, standard deviation per coordinate
@@ -53,7 +54,7 @@ class SpokenSentence:
     segments : Segments
         Project phones, covering the audio.
     stress : np.ndarray [shape=(p,)], int
-    articulation : np.ndarray [shape=(T, 7)]
+    articulation : np.ndarray [shape=(T, 8)]
         Articulator values (``PARAMETERS``) at each frame.
     frames : np.ndarray [shape=(T, V, 3)], float32
         Meshes, with measurement noise.
@@ -204,9 +205,10 @@ def speak_many(texts, *, rngs, voices=None, fps: float = FPS, variation: float =
     return out
 
 
-def _articulate(text, audio, sr, segments, stress, n_frames, fps, rng, variation, noise_mm, voice):
+def _articulate(text, audio, sr, segments, stress, n_frames, fps, rng, variation, noise_mm, voice, coupling=1.0):
+    gain = articulation_gain(syllable_prosody(audio, sr, segments, is_vowel), coupling=coupling)
     art = articulate(segments.labels, segments.starts, segments.ends, stress, n_frames=n_frames, fps=fps,
-                     rng=rng, variation=variation)
+                     rng=rng, variation=variation, gain=gain)
     frames = face_model().deform(art.values, residual_motion(len(art.values), fps, rng, variation))
     if noise_mm > 0:
         frames += rng.normal(0.0, noise_mm, frames.shape).astype(np.float32)
