@@ -151,3 +151,119 @@ def test_corpus_generation_is_deterministic(tmp_path, small_corpus):
     # the first sentences of the session's 24-sentence corpus (same seed) are byte-identical
     assert np.array_equal(np.asarray(a.frames), np.asarray(small_corpus.frames[: a.n_frames]))
     assert a.segments == small_corpus.segments[:4]
+
+
+# ----------------------------------------------------------------- kinematics (issue 14)
+# reference: a MOCHA-TIMIT utterance (lip aperture range 12.6 mm, closing 152 mm/s, opening
+# 87 mm/s) and published lip/jaw kinematics; metric: the mid-lip landmarks of the corpus
+
+@pytest.fixture(scope="module")
+def kinematics(spoken):
+    from vsynth.speaker.kinematics import sentence_kinematics
+
+    face = face_model()
+    rest = face.deform(np.zeros((1, 8)))[0]
+    return [sentence_kinematics(sp.frames, sp.segments, sp.stress, face.regions(), rest, fps=60.0) for sp in spoken]
+
+
+def test_lips_close_faster_than_they_open_at_real_speeds(kinematics):
+    closing = np.array([k["closing_mm_s"] for k in kinematics])
+    opening = np.array([k["opening_mm_s"] for k in kinematics])
+    assert 80.0 <= np.median(opening) <= 250.0 and 80.0 <= np.median(closing) <= 250.0
+    assert 1.2 <= np.median(closing) / np.median(opening) <= 2.0
+    assert np.mean(closing > opening) >= 0.7                 # in most sentences, not just on average
+    assert closing.max() < 400.0                             # no physiologically impossible peaks
+
+
+def test_lip_aperture_range_is_that_of_real_speech(kinematics):
+    from vsynth.speaker.kinematics import REAL_APERTURE_RANGE_MM
+
+    ratio = np.array([k["aperture_range_mm"] for k in kinematics]) / REAL_APERTURE_RANGE_MM
+    assert 0.7 <= np.median(ratio) <= 1.5
+    assert np.mean((ratio >= 0.7) & (ratio <= 1.5)) >= 0.8
+
+
+def test_jaw_opens_8_to_15_mm_on_stressed_open_vowels(kinematics):
+    drop = np.concatenate([k["jaw_open_mm"] for k in kinematics])
+    assert len(drop) >= 30
+    assert 8.0 <= np.median(drop) <= 15.0
+    assert np.mean((drop >= 6.0) & (drop <= 17.0)) >= 0.85
+
+
+def test_rounded_vowels_protrude_3_to_8_mm(kinematics):
+    prot = np.concatenate([k["protrusion_mm"] for k in kinematics])
+    assert len(prot) >= 30
+    assert 3.0 <= np.median(prot) <= 8.0
+    assert np.percentile(prot, 90) < 10.0
+
+
+def test_closed_lips_touch_over_a_band_of_the_midline(spoken):
+    from vsynth.speaker.kinematics import contact_length_mm
+
+    face = face_model()
+    lengths = []
+    for sp in spoken:
+        for a, b, lab in sp.segments:
+            if lab in ("p", "b", "m"):
+                lengths.append(contact_length_mm(sp.frames[min(int(round((a + b) / 2 * 60)), len(sp.frames) - 1)], face))
+    lengths = np.array(lengths)
+    assert 2.0 <= np.median(lengths) <= 5.0
+    assert np.mean(lengths >= 1.5) >= 0.85
+    # an open mouth has no contact
+    assert contact_length_mm(face.deform(np.array([[8.0, 2.0, 0, 0.1, 0.1, 0, 0, 0]]))[0], face) == 0.0
+
+
+def _energy_vs_jaw(takes):
+    from vsynth.speaker.articulation import is_vowel
+    from vsynth.speaker.prosody import syllable_prosody
+
+    face = face_model()
+    jv = int(face.regions()["landmark_jaw"][0])
+    rest = face.deform(np.zeros((1, 8)))[0]
+    energy, jaw, label = [], [], []
+    for sp in takes:
+        pr = syllable_prosody(sp.audio, sp.sr, sp.segments, is_vowel)
+        drop = np.linalg.norm(sp.frames[:, jv] - rest[jv], axis=1)
+        for i, (a, b, lab) in enumerate(sp.segments):
+            i0, i1 = int(round(a * 60)), min(int(round(b * 60)) + 1, len(drop))
+            if is_vowel(lab) and i1 > i0:
+                energy.append(pr.energy_db[i]); jaw.append(drop[i0:i1].max()); label.append(lab)
+    energy, jaw, label = np.array(energy), np.array(jaw), np.array(label)
+    raw = np.corrcoef(energy, jaw)[0, 1]
+    for lab in set(label):                                   # within each vowel: the per-instance part
+        m = label == lab
+        energy[m] -= energy[m].mean()
+        jaw[m] -= jaw[m].mean()
+    return raw, np.corrcoef(energy, jaw)[0, 1]
+
+
+def test_syllable_energy_drives_jaw_opening(spoken):
+    raw, within = _energy_vs_jaw(spoken)
+    assert 0.3 <= raw <= 0.6                                 # moderate, as documented
+    # the per-instance variation follows the audio only through the coupling
+    takes = [rearticulate(sp, rng=np.random.default_rng(1000 + i), coupling=0.0) for i, sp in enumerate(spoken[:24])]
+    _, within_uncoupled = _energy_vs_jaw(takes)
+    _, within_coupled = _energy_vs_jaw(spoken[:24])
+    assert within_coupled > 0.15 and within_uncoupled < 0.1
+    # and a second coupled take of the same audio still differs
+    again = rearticulate(spoken[0], rng=np.random.default_rng(77))
+    assert not np.allclose(again.articulation[:, 0], spoken[0].articulation[:, 0], atol=0.05)
+
+
+def test_tongue_tip_shows_on_dental_and_alveolar_consonants(spoken):
+    face = face_model()
+    reg = face.regions()
+    tip = reg["tongue"]
+    upper_edge = face.rest[face.n_skin + face.n_angles + face.n_angles // 4]   # upper incisal edge, midline
+    lower_edge = int(reg["landmark_jaw"][0])
+    at = _at_centres(spoken, lambda sp: np.stack([sp.frames[:, tip, 1].mean(1), sp.frames[:, tip, 2].mean(1),
+                                                  sp.frames[:, lower_edge, 1], sp.frames[:, lower_edge, 2]], 1))
+    dental = np.concatenate([at[p] for p in ("th", "dh")])
+    alveolar = np.concatenate([at[p] for p in ("t", "d", "l")])
+    open_v = np.concatenate([at[p] for p in ("aa", "ae")])
+    # on th/dh the tip is between the incisal edges, as far forward as the lower incisors
+    assert np.median(dental[:, 0]) > np.median(dental[:, 2]) and np.median(dental[:, 0]) < upper_edge[1] + 1.0
+    assert np.median(dental[:, 1]) > np.median(dental[:, 3]) - 1.5
+    # on t/d/l it is up at the teeth; on open vowels it lies low, behind the lower teeth
+    assert np.median(alveolar[:, 0]) > np.median(open_v[:, 0]) + 4.0
+    assert np.median(open_v[:, 0]) < np.median(open_v[:, 2]) - 2.0

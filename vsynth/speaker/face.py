@@ -153,14 +153,15 @@ class FaceModel:
         ring1 = inner + np.where(self._cav_upper, 1.5, -1.5)[None, :, None] * np.array([0, 1, 0]) \
             + np.array([0.0, 0.0, -3.5])
         fixed = np.broadcast_to(self._cav_fixed, (T,) + self._cav_fixed.shape).copy()
-        tg = np.clip(tongue, 0.0, 1.2)[:, :, None] * self._tongue_mid[None, :, None]   # (T, a, 1)
-        fixed[:, 3] = fixed[:, 3] * (1 - tg) + self._tongue_up[None] * tg
         # the lower half rotates with the jaw (rigidly: teeth, tongue, floor of the mouth)
         ang = np.deg2rad(jaw_deg)[:, :, None] * (~self._cav_upper)[None, None, :]      # (T, 1, a)
         cs, sn = np.cos(ang), np.sin(ang)
         y, z = fixed[..., 1] - _HINGE[1], fixed[..., 2] - _HINGE[2]
         fixed[..., 1] = _HINGE[1] + cs * y - sn * z
         fixed[..., 2] = _HINGE[2] + sn * y + cs * z
+        # the tongue tip leaves the floor of the mouth for the upper teeth (held by the tongue, not the jaw)
+        tg = np.clip(tongue, 0.0, 1.2)[:, :, None] * self._tongue_mid[None, :, None]   # (T, a, 1)
+        fixed[:, 3] = fixed[:, 3] * (1 - tg) + self._tongue_up[None] * tg
         return np.concatenate([ring1[:, None], fixed], axis=1).reshape(T, N_CAVITY * a, 3)
 
     def faces(self) -> np.ndarray:
@@ -198,7 +199,7 @@ class FaceModel:
         lo = np.flatnonzero((skin & (ring > LIP_RING) & (self.upper < 0.5)))
         mouth = np.flatnonzero(~skin)
         teeth = np.flatnonzero((ring <= -2) & (ring >= -4))
-        tongue = np.flatnonzero((ring == -5) & (self.lower >= 0.5) & (np.abs(np.cos(self.theta)) < 0.5))
+        tongue = np.flatnonzero((ring == -5) & np.tile(self._tongue_mid > 0.5, self.n_rings + N_CAVITY))
         chin = self._nearest_skin(0.0, -34.0)
         nose = (self.n_rings - 1) * a + a // 4
         return {"lip": lip, "vermilion": lip, "upper": up, "lower": lo, "inner_contour": np.flatnonzero(ring == 0),

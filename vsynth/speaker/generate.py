@@ -243,11 +243,15 @@ def residual_motion(n_frames: int, fps: float, rng: np.random.Generator, variati
 
 
 def rearticulate(spoken: SpokenSentence, *, rng: np.random.Generator, fps: float = FPS,
-                 variation: float = 1.0, noise_mm: float = NOISE_MM) -> SpokenSentence:
-    """A second take: the same audio and phone timing, articulated again with fresh variation."""
+                 variation: float = 1.0, noise_mm: float = NOISE_MM, coupling: float = 1.0) -> SpokenSentence:
+    """A second take: the same audio and phone timing, articulated again with fresh variation.
+
+    ``coupling`` scales how strongly the audio's syllable energy, F0 and rate drive the
+    articulation (:mod:`vsynth.speaker.prosody`); 0 draws the variation independently of the audio.
+    """
     n_frames = len(spoken.frames)
     return _articulate(spoken.text, spoken.audio, spoken.sr, spoken.segments, spoken.stress, n_frames, fps, rng,
-                       variation, noise_mm, spoken.voice)
+                       variation, noise_mm, spoken.voice, coupling)
 
 
 def _sentence_rng(seed: int, index: int, repetition: int) -> np.random.Generator:

@@ -26,7 +26,7 @@ import numpy as np
 
 __all__ = ["ENERGY_GAIN", "F0_GAIN", "RATE_GAIN", "SyllableProsody", "syllable_prosody", "articulation_gain"]
 
-ENERGY_GAIN = 0.16  # log gain per 6 dB of syllable energy
+ENERGY_GAIN = 0.45  # log gain per 6 dB of syllable energy (+1 dB: about +8 % opening)
 F0_GAIN = 0.04      # log gain per 2 semitones of F0
 RATE_GAIN = 0.12    # log gain per e-fold of vowel duration (short = fast = undershoot)
 _HOP = 256
