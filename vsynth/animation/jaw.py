@@ -285,7 +285,7 @@ class JawModel:
         face = face_model()
         ext = face.deform(np.array([[0.0, 0.0, 0.0, 0.1, 0.1, 0.0, 0.0],
                                     [VIRTUAL_SPEAKER_JAW_DEGREES, 0.0, 0.0, 0.1, 0.1, 0.0, 0.0]]))
-        return cls(ext[0], ext[1], regions=face.regions())
+        return cls(ext[0], ext[1], regions=face.regions(), teeth=face.lower_teeth(ext[0]))  # its own teeth
 
     @classmethod
     def from_frames(cls, frames, regions: dict | None = None, *, n_average: int = 5, **kw) -> JawModel:

@@ -310,7 +310,7 @@ class MeshRenderer:
         depth = np.abs(rel @ self.view_dir).max()
         tan = np.tan(np.deg2rad(30.0) / 2)
         aspect = self.w / self.h
-        dist = 1.12 * max(half_h / tan, half_w / (tan * aspect)) + depth
+        dist = 1.22 * max(half_h / tan, half_w / (tan * aspect)) + depth
         for i in range(self.n_views):
             self.plotter.subplot(0, i)
             cam = self.plotter.camera

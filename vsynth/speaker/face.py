@@ -186,6 +186,25 @@ class FaceModel:
         tris.append(np.array([[last + a // 2, last + a // 2 - 1, last + a // 2 + 1]]))
         return np.concatenate(tris).astype(np.int32)
 
+    def lower_teeth(self, vertices: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The lower incisors and canines of the mesh as their own small surface.
+
+        Returns
+        -------
+        vertices [shape=(n, 3)] float32 (of ``vertices``, default the rest shape), faces [shape=(m, 3)] int32
+        """
+        v = self.rest if vertices is None else np.asarray(vertices)
+        a = self.n_angles
+        cols = np.arange(a // 2 + a // 10, a - a // 10 + 1)           # lower columns, the front of the arch
+        rings = [self.n_rings + 1, self.n_rings + 2, self.n_rings + 3]  # incisal edge, tooth face, gum line
+        idx = np.array([[k * a + c for c in cols] for k in rings])     # (3, m)
+        local = np.arange(idx.size).reshape(idx.shape)
+        tris = []
+        for k in range(len(rings) - 1):
+            a0, a1, b0, b1 = local[k, :-1], local[k, 1:], local[k + 1, :-1], local[k + 1, 1:]
+            tris += [np.stack([a0, b0, a1], 1), np.stack([a1, b0, b1], 1)]
+        return v[idx.ravel()].astype(np.float32), np.concatenate(tris).astype(np.int32)
+
     def regions(self) -> dict[str, np.ndarray]:
         """Vertex index sets: ``lip`` (inner contour to vermilion border), ``vermilion`` (the same),
         ``upper``, ``lower`` face, ``inner_contour``, ``mouth`` (the inside), ``teeth``, ``tongue``,
