@@ -34,6 +34,7 @@ N_CAVITY = 6     # rings inside the mouth: lip mucosa, incisal edge, tooth face,
 LIP_RING = 12    # the ring of the vermilion border
 COMPRESS_MM = 2.8  # how far closed lips are pressed into each other at full closure
 _HINGE = np.array([0.0, 22.0, -85.0])  # jaw hinge axis (parallel to x) through this point, mm
+_CAVITY_JAW = np.array([1.0, 1.0, 1.0, 1.0, 0.35])  # how rigidly each inner ring follows the jaw (the back less)
 _CORNER_MM = 25.0  # half the mouth width at rest (inner contour)
 _LIP_CORNER_MM = 28.0  # ... of the vermilion
 _OUT_MM = 60.0  # half the face width at mouth height
@@ -154,7 +155,7 @@ class FaceModel:
             + np.array([0.0, 0.0, -3.5])
         fixed = np.broadcast_to(self._cav_fixed, (T,) + self._cav_fixed.shape).copy()
         # the lower half rotates with the jaw (rigidly: teeth, tongue, floor of the mouth)
-        ang = np.deg2rad(jaw_deg)[:, :, None] * (~self._cav_upper)[None, None, :]      # (T, 1, a)
+        ang = np.deg2rad(jaw_deg)[:, :, None] * (~self._cav_upper)[None, None, :] * _CAVITY_JAW[None, :, None]
         cs, sn = np.cos(ang), np.sin(ang)
         y, z = fixed[..., 1] - _HINGE[1], fixed[..., 2] - _HINGE[2]
         fixed[..., 1] = _HINGE[1] + cs * y - sn * z
