@@ -172,8 +172,10 @@ def _speaker_colors(face) -> np.ndarray:
     teeth = (ring_c >= 2) & (ring_c <= 4)
     side = np.abs(np.cos(face.theta[n:]))                     # the back teeth are in shadow
     mouth[teeth] = np.asarray(TEETH) * (1.0 - 0.75 * np.clip((side[teeth] - 0.6) / 0.35, 0, 1))[:, None]
-    reg = face.regions()
-    mouth[np.asarray(reg["tongue"]) - n] = TONGUE
+    # the tongue: the floor of the mouth behind the lower teeth, brightest at its tip
+    floor = (ring_c == 5) & (face.lower[n:] >= 0.5)
+    tip = np.clip(1.2 - 1.4 * side[floor], 0, 1)[:, None]
+    mouth[floor] = np.asarray(TONGUE) * (0.55 + 0.45 * tip) * tip + mouth[floor] * (1 - tip)
     out.append(mouth)
     return np.clip(np.concatenate(out), 0, 1).astype(np.float32)
 

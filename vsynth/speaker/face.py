@@ -84,8 +84,14 @@ class FaceModel:
         x = self.rest[sk, 0]
         lateral = 1.0 / (1.0 + np.exp((np.abs(x) - 46.0) / 6.0))  # cheeks follow the jaw less
         up, lo = self.upper[sk], self.lower[sk]
-        self.w_jaw = np.clip(lo * (0.7 + 0.3 * lateral) + 0.15 * up * self.w_lip * (1 - sn), 0, 1)
+        # below the mouth line follows the jaw; beside the mouth corners the boundary between the
+        # jaw and the skull softens with the distance from the corner, so no crease forms there
+        yy = self.rest[sk, 1]
+        soft = 0.08 + 0.45 * np.maximum(np.abs(x) - _CORNER_MM - 1.0, 0.0)
+        lo_y = 0.5 * (1.0 - np.tanh(yy / soft))
+        self.w_jaw = np.clip(lo_y * (0.7 + 0.3 * lateral) + 0.15 * up * self.w_lip * (1 - sn), 0, 1)
         self.w_jaw *= 1.0 - 0.15 * lo * self.w_lip * sn          # the lower lip lags the jaw a little
+        self.w_jaw *= 1.0 - self.w_lip * (1.0 - sn ** 0.5)         # ... and its corners stay together (lens-shaped opening)
         self.in_lip = self.ring[sk] <= LIP_RING
         self.residual_basis = self._residual_basis(N_RESIDUAL)
         # the column on the other side of the mouth: upper theta <-> lower 2 pi - theta
@@ -280,7 +286,7 @@ class FaceModel:
             p += (r @ w["residual"][: r.shape[1]]).reshape(T, n, 3)
         x, y, z = p[..., 0], p[..., 1], p[..., 2]
         # rounding narrows and protrudes, spreading widens and retracts
-        x *= 1.0 + (0.12 * spread - 0.15 * rnd) * w["width"]
+        x *= 1.0 + (0.12 * spread - 0.2 * rnd) * w["width"]
         z += (12.0 * rnd - 2.0 * spread) * w["bulge"]
         # the mouth becomes rounder when rounded: lateral parts open more
         prof = w["profile"] ** (1.0 - 0.5 * np.clip(rnd, 0, 1))
@@ -317,7 +323,8 @@ class FaceModel:
         z[:, lip] += zmove
         contact = y[:, :a][:, colidx[lip]]   # each column's inner-contour height
         pressed = y[:, lip] - press * w["press"]
-        y[:, lip] = np.where(w["lip_up"], np.maximum(pressed, contact), np.minimum(pressed, contact))
+        clamped = np.where(w["lip_up"], np.maximum(pressed, contact), np.minimum(pressed, contact))
+        y[:, lip] = np.where(w["lip_ring"], clamped, pressed)   # only the lips themselves meet at the line
         cav = self._cavity(p, jaw, tongue)
         return np.concatenate([p, cav.astype(np.float32)], axis=1)
 
@@ -336,7 +343,7 @@ class FaceModel:
                 "open": f32((0.4 * up - 0.6 * lo) * self.w_body),
                 "raise_y": f32(up * np.exp(-(s / 0.3) ** 2)), "raise_z": f32(up * self.w_lip),
                 "tuck": f32(lo * self.w_lip), "jaw": f32(self.w_jaw), "shut": f32(self.w_body * edge),
-                "lip_idx": lip_idx, "lip_up": self.upper[lip_idx] >= 0.5,
+                "lip_idx": lip_idx, "lip_up": self.upper[lip_idx] >= 0.5, "lip_ring": self.in_lip[lip_idx],
                 "press": f32(np.where(self.upper[lip_idx] >= 0.5, 1.0, -1.0) * self.w_lip[lip_idx] * edge[lip_idx]),
                 "meet": f32(np.where(self.upper[lip_idx] >= 0.5, -0.2, 0.8) * self.w_body[lip_idx] * edge[lip_idx]),
             }
