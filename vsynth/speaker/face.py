@@ -308,7 +308,7 @@ class FaceModel:
         upper_col = self.upper[:a] >= 0.5
         gap = np.where(upper_col, gap, -gap)  # same value stored at both partners
         c_eff = np.clip(closure, 0.0, 1.0)
-        shut = c_eff * np.maximum(gap, 0.0) + np.maximum(-gap, 0.0)   # how much to close, mm
+        shut = c_eff * np.maximum(gap, 0.0) - np.maximum(-gap, 0.0)   # how much to close (< 0: un-cross), mm
         share = np.where(upper_col, -0.45, 0.55).astype(np.float32)    # upper moves down, lower up
         colidx = self.column[:n]
         y += (shut * share)[:, colidx] * w["shut"]
