@@ -8,6 +8,7 @@ when complete.  An existing target is replaced only when the caller says ``force
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
 import shutil
@@ -17,7 +18,7 @@ import numpy as np
 
 from .errors import VSynthError
 
-__all__ = ["read_rows", "atomic_file", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_save_npy", "atomic_directory", "NpyStreamWriter",
+__all__ = ["read_rows", "os_error", "rename_noreplace", "file_lock", "atomic_file", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_save_npy", "atomic_directory", "NpyStreamWriter",
            "save_npz", "load_npz"]
 
 
@@ -45,42 +46,172 @@ def read_rows(X: np.ndarray, start: int, stop: int) -> np.ndarray:
     return out
 
 
+_HINTS = {
+    errno.ENOSPC: "the disk is full", errno.EROFS: "the file system is read-only",
+    errno.EACCES: "permission denied", errno.EPERM: "operation not permitted",
+    errno.EEXIST: "already exists", errno.EISDIR: "is a directory", errno.ENOTDIR: "a parent is not a directory",
+    errno.EDQUOT: "the disk quota is exceeded", errno.ENAMETOOLONG: "the name is too long",
+    errno.ENOENT: "no such file or directory",
+}
+
+
+def os_error(exc: OSError, path=None, *, action: str = "cannot write", error=VSynthError) -> VSynthError:
+    """The one-line :class:`VSynthError` for an OS failure (``ENOSPC``, ``EROFS``, ``EACCES`` ...).
+
+    Parameters
+    ----------
+    exc : OSError
+    path : path-like, optional
+        The path the user named (default: the one in ``exc``).
+    action : str
+        What was being done (``"cannot write"``, ``"cannot read"``).
+    error : type
+        The :class:`VSynthError` subclass to return.
+    """
+    where = path if path is not None else (exc.filename or None)
+    reason = _HINTS.get(exc.errno) or exc.strerror or type(exc).__name__
+    return error(f"{action}: {reason}", path=where)
+
+
+def _renameat2():
+    import ctypes
+    import ctypes.util
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return None
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    fn.restype = ctypes.c_int
+    return fn
+
+
+_RENAMEAT2 = _renameat2()
+
+
+def rename_noreplace(src, dst) -> None:
+    """Rename ``src`` to ``dst``, failing with ``FileExistsError`` if ``dst`` exists (atomically).
+
+    Uses Linux ``renameat2(RENAME_NOREPLACE)``; elsewhere (or on file systems without it) a
+    hard link then unlink for files, and a checked rename for directories.
+    """
+    import ctypes
+
+    src, dst = os.fsencode(src), os.fsencode(dst)
+    if _RENAMEAT2 is not None:
+        if _RENAMEAT2(-100, src, -100, dst, 1) == 0:  # AT_FDCWD, RENAME_NOREPLACE
+            return
+        err = ctypes.get_errno()
+        if err not in (errno.ENOSYS, errno.EINVAL, errno.ENOTSUP):
+            raise OSError(err, os.strerror(err), os.fsdecode(dst))
+    if os.path.isdir(src):
+        if os.path.lexists(dst):
+            raise FileExistsError(errno.EEXIST, os.strerror(errno.EEXIST), os.fsdecode(dst))
+        os.rename(src, dst)
+    else:
+        os.link(src, dst)
+        os.unlink(src)
+
+
+@contextlib.contextmanager
+def file_lock(path, *, error=VSynthError):
+    """Hold an exclusive ``flock`` on ``path`` (created if needed) for the block.
+
+    Used per cache key, so two processes filling the same cache entry take turns instead of
+    both generating it (the second then finds the first's result).
+    """
+    import fcntl
+
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as exc:
+        raise os_error(exc, path, action="cannot create the lock file", error=error) from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield path
+    finally:
+        os.close(fd)  # closing releases the lock
+
+
 def _tmp_name(path: Path) -> Path:
     return path.with_name(f".{path.name}.tmp-{os.getpid()}")
 
 
+def _exists_error(error, path):
+    return error("already exists (it appeared while this command ran); pass --force to overwrite it", path=path)
+
+
+def _check_target(path: Path, error) -> None:
+    if path.is_dir():
+        raise error("is a directory; give a file name (a directory is never replaced by a file)", path=path)
+
+
 @contextlib.contextmanager
-def atomic_file(path, *, suffix: str = ""):
+def atomic_file(path, *, suffix: str = "", force: bool = True, error=VSynthError):
     """Yield a temporary path beside ``path``; rename it over ``path`` when the block succeeds,
-    remove it whatever happens.  ``suffix`` keeps writers that go by the extension happy."""
+    remove it whatever happens (also on ``KeyboardInterrupt`` / SIGTERM).
+
+    ``suffix`` keeps writers that go by the extension happy.  With ``force=False`` a ``path``
+    that exists when the rename happens (another writer got there first) is left untouched and
+    the call raises.  OS failures (disk full, read-only, permissions) become one ``error`` line
+    naming ``path``.
+    """
     path = Path(path)
     tmp = _tmp_name(path)
     tmp = tmp.with_name(tmp.name + suffix)
     try:
+        _check_target(path, error)
         yield tmp
-        os.replace(tmp, path)
+        if force:
+            os.replace(tmp, path)
+        else:
+            try:
+                rename_noreplace(tmp, path)
+            except FileExistsError:
+                raise _exists_error(error, path) from None
+    except OSError as exc:
+        raise os_error(exc, path, error=error) from None
     finally:
-        if tmp.exists():
-            tmp.unlink()
+        with contextlib.suppress(OSError):
+            if tmp.is_dir():
+                shutil.rmtree(tmp, ignore_errors=True)
+            elif os.path.lexists(tmp):
+                tmp.unlink()
 
 
-def atomic_write_bytes(path, data: bytes) -> None:
-    with atomic_file(path) as tmp:
+def atomic_write_bytes(path, data: bytes, *, force: bool = True) -> None:
+    with atomic_file(path, force=force) as tmp:
         tmp.write_bytes(data)
 
 
-def atomic_write_text(path, text: str) -> None:
-    with atomic_file(path) as tmp:
+def atomic_write_text(path, text: str, *, force: bool = True) -> None:
+    with atomic_file(path, force=force) as tmp:
         tmp.write_text(text, encoding="utf-8")
 
 
-def atomic_write_json(path, obj) -> None:
-    atomic_write_text(path, json.dumps(obj, indent=2, ensure_ascii=False) + "\n")
+def atomic_write_json(path, obj, *, force: bool = True) -> None:
+    atomic_write_text(path, json.dumps(obj, indent=2, ensure_ascii=False) + "\n", force=force)
 
 
-def atomic_save_npy(path, array: np.ndarray) -> None:
-    with atomic_file(path) as tmp, open(tmp, "wb") as f:
+def atomic_save_npy(path, array: np.ndarray, *, force: bool = True) -> None:
+    with atomic_file(path, force=force) as tmp, open(tmp, "wb") as f:
         np.save(f, array, allow_pickle=False)
+
+
+def make_parent(path, *, error=VSynthError) -> None:
+    """Create ``path``'s parent folders; a file in the way or a read-only disk is one clear line."""
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise error("cannot create the output: a parent is a file, not a directory", path=path) from None
+    except OSError as exc:
+        raise os_error(exc, path, action="cannot create the output folder", error=error) from None
+    if not path.parent.is_dir():
+        raise error("cannot create the output: a parent is a file, not a directory", path=path)
 
 
 @contextlib.contextmanager
@@ -88,31 +219,49 @@ def atomic_directory(target, *, force: bool = False, error=VSynthError):
     """Build a directory beside ``target`` and move it into place only if the block succeeds.
 
     Yields the temporary directory to write into.  On any exception (including
-    ``KeyboardInterrupt`` and cancellation) it is removed and ``target`` is untouched.
+    ``KeyboardInterrupt``, SIGTERM/SIGHUP in the CLI, and cancellation) it is removed and
+    ``target`` is untouched.  Without ``force``, a ``target`` that appeared while the block ran
+    (a second writer) is not replaced: the call raises and the first writer's output stays.
     """
     target = Path(target)
-    if target.exists() and not force:
+    if os.path.lexists(target) and not force:
         raise error("already exists; pass force=True (--force) to overwrite it", path=target)
-    target.parent.mkdir(parents=True, exist_ok=True)
+    make_parent(target, error=error)
     tmp = target.with_name(f".{target.name}.partial-{os.getpid()}")
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir()
+    try:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+        tmp.mkdir()
+    except OSError as exc:
+        raise os_error(exc, target, error=error) from None
     try:
         yield tmp
-    except BaseException:
+    except BaseException as exc:
         shutil.rmtree(tmp, ignore_errors=True)
+        if isinstance(exc, OSError):
+            raise os_error(exc, target, error=error) from None
         raise
-    old = None
-    if target.exists():
-        old = target.with_name(f".{target.name}.old-{os.getpid()}")
-        os.replace(target, old)
-    os.replace(tmp, target)
-    if old is not None:
-        if old.is_dir():
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            old.unlink()
+    try:
+        if not force:
+            try:
+                rename_noreplace(tmp, target)
+            except FileExistsError:
+                raise _exists_error(error, target) from None
+            return
+        old = None
+        if os.path.lexists(target):
+            old = target.with_name(f".{target.name}.old-{os.getpid()}")
+            os.replace(target, old)
+        os.replace(tmp, target)
+        if old is not None:
+            if old.is_dir() and not old.is_symlink():
+                shutil.rmtree(old, ignore_errors=True)
+            else:
+                old.unlink()
+    except OSError as exc:
+        raise os_error(exc, target, error=error) from None
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 class NpyStreamWriter:
@@ -165,35 +314,52 @@ class NpyStreamWriter:
         self.path.unlink(missing_ok=True)
 
 
-def save_npz(path, header: dict, arrays: dict) -> Path:
-    """Write ``arrays`` plus a JSON ``header`` (stored as a 0-d string array) to ``.npz`` atomically."""
+def save_npz(path, header: dict, arrays: dict, *, force: bool = True) -> Path:
+    """Write ``arrays`` plus a JSON ``header`` (stored as a 0-d string array) to ``.npz`` atomically.
+
+    With ``force=False`` a file that appeared at ``path`` meanwhile is never replaced.
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_file(path) as tmp, open(tmp, "wb") as f:
+    make_parent(path)
+    with atomic_file(path, force=force) as tmp, open(tmp, "wb") as f:
         np.savez(f, header=np.array(json.dumps(header)), **arrays)
     return path
 
 
-def load_npz(path, *, fmt: str, version: int, what: str, error=VSynthError, hint: str = ""):
+def load_npz(path, *, fmt: str, version: int, what: str, error=VSynthError, hint: str = "", check=None):
     """Open an ``.npz`` written by :func:`save_npz`; check its format name and version.
 
-    Returns ``(arrays, header)``; never unpickles (``allow_pickle=False``).
+    Parameters
+    ----------
+    check : callable, optional
+        ``check(headers, header)`` is called with every member's declared ``(shape, dtype)``
+        and the JSON header *before* any array data is read (so shapes that disagree with the
+        header are refused without allocating them).
+
+    Returns ``(arrays, header)``: the arrays read into memory after their headers were checked
+    (:mod:`vsynth.validate`: sizes capped, no object dtypes, CRC errors one line); never
+    unpickles (``allow_pickle=False``).
     """
     from . import __version__
+    from .validate import loads_json, npz_headers, read_npz
 
     path = Path(path)
     if not path.exists():
         raise error(f"no such {what} file", path=path)
-    try:
-        z = np.load(path, allow_pickle=False)
-        header = json.loads(str(z["header"][()]))
-    except Exception as exc:
-        raise error(f"not a vsynth {what} ({type(exc).__name__}: {exc})", path=path) from None
-    if not isinstance(header, dict) or header.get("format") != fmt:
-        raise error(f"not a vsynth {what} (format={header.get('format') if isinstance(header, dict) else None!r})",
-                    path=path)
+    if path.is_dir():
+        raise error(f"expected a {what} file, got a directory", path=path)
+    headers = npz_headers(path, error=error)
+    h = headers.get("header")
+    if h is None or h[0] != () or h[1].kind != "U":
+        raise error(f"not a vsynth {what} (no JSON header)", path=path)
+    header = loads_json(str(read_npz(path, error=error, names=("header",))["header"][()]), path=path,
+                        what=f"the {what} header", error=error)
+    if header.get("format") != fmt:
+        raise error(f"not a vsynth {what} (format={header.get('format')!r})", path=path)
     if header.get("format_version") != version:
         raise error(f"{what} format version {header.get('format_version')!r} (written by vsynth "
                     f"{header.get('vsynth_version')}); this vsynth {__version__} reads version {version}{hint}",
                     path=path)
-    return z, header
+    if check is not None:
+        check(headers, header)
+    return read_npz(path, error=error, headers=headers), header

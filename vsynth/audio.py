@@ -13,9 +13,11 @@ import numpy as np
 
 from .errors import AudioError
 
-__all__ = ["load_audio", "check_audio", "resample", "write_wav", "SILENCE_PEAK"]
+__all__ = ["load_audio", "check_audio", "resample", "write_wav", "SILENCE_PEAK", "MAX_PEAK"]
 
 SILENCE_PEAK = 1e-4  # peak amplitude below which a signal counts as silent
+MAX_PEAK = 1e4  # peak amplitude above which a signal is refused (full scale is 1; 80 dB headroom)
+MAX_SAMPLE_RATE = 1_000_000
 
 
 def check_audio(y: np.ndarray, sr: int, *, path=None, min_duration: float = 0.05) -> np.ndarray:
@@ -24,9 +26,15 @@ def check_audio(y: np.ndarray, sr: int, *, path=None, min_duration: float = 0.05
     Raises
     ------
     AudioError
-        If it is empty, shorter than ``min_duration`` seconds, non-finite or silent.
+        If the sample rate is not a positive whole number, or the signal is empty, shorter than
+        ``min_duration`` seconds, non-finite, silent, or so loud its energy overflows float32.
     """
     y = np.asarray(y)
+    ok = isinstance(sr, (int, float, np.integer, np.floating)) and not isinstance(sr, bool)
+    if not (ok and np.isfinite(sr) and float(sr).is_integer() and 1 <= sr <= MAX_SAMPLE_RATE):
+        raise AudioError(f"sample rate {sr!r} is not a whole number of Hz in 1-{MAX_SAMPLE_RATE}", path=path)
+    if y.dtype.kind not in "fiub":
+        raise AudioError(f"expected real-valued samples, got dtype {y.dtype}", path=path)
     if y.ndim != 1:
         raise AudioError(f"expected mono audio of shape (n,), got shape {y.shape}", path=path)
     if y.size == 0:
@@ -37,9 +45,16 @@ def check_audio(y: np.ndarray, sr: int, *, path=None, min_duration: float = 0.05
     if y.size / sr < min_duration:
         raise AudioError(f"the audio is too short ({y.size / sr * 1000:.0f} ms; at least "
                          f"{min_duration * 1000:.0f} ms needed)", path=path)
-    if float(np.max(np.abs(y))) < SILENCE_PEAK:
-        raise AudioError(f"the audio is silent (peak {float(np.max(np.abs(y))):.1e})", path=path)
-    return y.astype(np.float32, copy=False)
+    peak = float(np.max(np.abs(y)))
+    if peak < SILENCE_PEAK:
+        raise AudioError(f"the audio is silent (peak {peak:.1e})", path=path)
+    y = y.astype(np.float32, copy=False)
+    # finite energy after scaling: a float file scaled by 1e19 has finite samples whose squares
+    # overflow float32 in the features
+    if peak > MAX_PEAK or not np.isfinite(np.sum(np.square(y, dtype=np.float32), dtype=np.float32)):
+        raise AudioError(f"the audio's amplitude (peak {peak:.3g}) is far outside -1..1; its energy is not "
+                         "finite in 32-bit floats", path=path)
+    return y
 
 
 def resample(y: np.ndarray, *, orig_sr: int, target_sr: int) -> np.ndarray:

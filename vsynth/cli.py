@@ -116,7 +116,7 @@ def cmd_build(a) -> int:
                          n_landmarks=a.landmarks, n_states=a.states, random_state=a.seed,
                          features=FeatureConfig(n_mfcc=a.mfcc, deltas=a.deltas))
     model = _run(build_job(corpus, config), a.quiet)
-    model.save(out)
+    model.save(out, force=a.force)
     print(model.summary())
     print(f"\nwrote {out}")
     return 0
@@ -134,11 +134,24 @@ def cmd_synth(a) -> int:
     model = load_model(a.model)
     cfg = SynthesisConfig(**({"n_units": a.units} if a.units else {}), repair=not a.no_repair)
     result = synthesise_file(model, a.audio, phones=a.phones, text=a.text, config=cfg, alphabet=a.alphabet)
-    result.save(out)
-    if a.obj:
-        from .animation.export import export_obj_sequence
+    from ._io import atomic_file
 
-        export_obj_sequence(result.meshes, model.faces, a.obj, force=a.force)
+    obj_existed = bool(a.obj) and Path(a.obj).exists()
+    if obj_existed and not a.force:
+        raise VSynthError("already exists; pass --force to overwrite it", path=a.obj)
+    try:  # both outputs or neither: the .npz is renamed into place only after the OBJ frames are written
+        with atomic_file(out, force=a.force) as tmp:
+            result.save(tmp)
+            if a.obj:
+                from .animation.export import export_obj_sequence
+
+                export_obj_sequence(result.meshes, model.faces, a.obj, force=a.force)
+    except BaseException:
+        if a.obj and not obj_existed and Path(a.obj).is_dir():
+            import shutil
+
+            shutil.rmtree(a.obj, ignore_errors=True)
+        raise
     print(result.summary())
     print(f"\nwrote {out}" + (f" and OBJ frames in {a.obj}" if a.obj else ""))
     return 0
@@ -223,11 +236,40 @@ def make_parser() -> argparse.ArgumentParser:
     return p
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP arrived: unwinds like Ctrl-C, so every temp file and folder is removed."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _on_signal(signum, frame):
+    raise Terminated(signum)
+
+
+def _install_signal_handlers() -> None:
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return
+    for name in ("SIGTERM", "SIGHUP"):
+        if hasattr(signal, name):
+            signal.signal(getattr(signal, name), _on_signal)
+
+
 def main(argv=None) -> int:
     parser = make_parser()
     a = parser.parse_args(argv)
+    _install_signal_handlers()
     try:
         return int(a.func(a) or 0)
+    except Terminated as exc:
+        import signal
+
+        print(f"\nvsynth: terminated ({signal.Signals(exc.signum).name})", file=sys.stderr)
+        return 128 + exc.signum
     except Cancelled:
         print("vsynth: cancelled", file=sys.stderr)
         return 130
@@ -239,6 +281,11 @@ def main(argv=None) -> int:
         return 2
     except MemoryError:
         print("vsynth: error: out of memory (try --mode landmark or a smaller corpus)", file=sys.stderr)
+        return 2
+    except OSError as exc:  # an OS failure no engine function mapped: still one line naming the path
+        from ._io import os_error
+
+        print(f"vsynth: error: {os_error(exc, action='cannot access')}", file=sys.stderr)
         return 2
 
 

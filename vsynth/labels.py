@@ -57,6 +57,10 @@ from vsynth.phones import SILENCE, PhoneTable, _map_labels, load_phone_table
 
 __all__ = ["Segments", "read_labels", "write_labels", "READ_FORMATS", "WRITE_FORMATS", "TIER_NAMES"]
 
+#: Largest label file read (bytes) and most segments in one (about 3 hours of speech at 10 phones/s).
+MAX_LABEL_BYTES = 64 * 1024 ** 2
+MAX_SEGMENTS = 100_000
+
 READ_FORMATS = ("auto", "textgrid", "lab", "htk", "mocha", "timit", "csv", "json")
 """Values accepted for ``read_labels(format=...)``."""
 WRITE_FORMATS = ("auto", "textgrid", "lab", "htk", "mocha", "csv", "json")
@@ -425,7 +429,12 @@ def read_labels(
     spath = os.fspath(path)
     if not p.is_file():
         raise LabelError("label file not found" if not p.exists() else "not a file", path=spath)
+    if p.stat().st_size > MAX_LABEL_BYTES:
+        raise LabelError(f"the label file is larger than {MAX_LABEL_BYTES // 1024 ** 2} MiB", path=spath)
     text = _read_text(p, spath)
+    if text.count("\n") > 8 * MAX_SEGMENTS:  # no format needs more than 8 lines per segment
+        raise LabelError(f"the label file has more than {8 * MAX_SEGMENTS} lines: over {MAX_SEGMENTS} "
+                         "segments", path=spath)
     fmt = _detect_format(p, text) if format == "auto" else format
     if fmt == "textgrid":
         rows = _parse_textgrid(p, spath, tier)
@@ -439,6 +448,9 @@ def read_labels(
         rows = _parse_json(text, spath)
     if not rows:
         raise LabelError("no segments", path=spath)
+    if len(rows) > MAX_SEGMENTS:
+        raise LabelError(f"{len(rows)} segments; at most {MAX_SEGMENTS} are read (about 3 hours of speech)",
+                         path=spath)
     rownos = [r[0] for r in rows]
     raw = Segments(np.array([r[1] for r in rows]), np.array([r[2] for r in rows]), tuple(r[3] for r in rows))
     _check_times(raw, path=spath, audio_duration=None, tolerance=0.05, allow_zero_length=True, rows=rownos)
@@ -594,6 +606,8 @@ def _parse_json(text: str, spath: str) -> list[tuple[int, float, float, str]]:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise LabelError(f"not valid JSON ({exc.msg}, column {exc.colno})", path=spath, row=exc.lineno) from None
+    except RecursionError:
+        raise LabelError("the JSON is nested too deeply", path=spath) from None
     if isinstance(data, dict):
         items = next((data[k] for k in ("segments", "phones") if k in data), None)
         if items is None:

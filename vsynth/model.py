@@ -142,8 +142,9 @@ class Model:
         return model_summary(self)
 
     # ---- persistence
-    def save(self, path) -> Path:
-        """Write the model to ``path`` (``.npz``) atomically."""
+    def save(self, path, *, force: bool = True) -> Path:
+        """Write the model to ``path`` (``.npz``) atomically (``force=False``: never replace a file
+        that appeared there meanwhile)."""
         path = Path(path)
         if path.suffix != ".npz":
             path = path.with_suffix(path.suffix + ".npz") if path.suffix else path.with_suffix(".npz")
@@ -174,7 +175,7 @@ class Model:
         }
         if self.jaw is not None:
             arrays["jaw_closed"], arrays["jaw_open"] = self.jaw
-        return save_npz(path, header, arrays)
+        return save_npz(path, header, arrays, force=force)
 
 
 def load_model(path, *, corpus=None) -> Model:
@@ -191,9 +192,14 @@ def load_model(path, *, corpus=None) -> Model:
     ModelError
         Missing or unreadable file, another format or version, or another corpus.
     """
+    from .model_check import check_model_arrays, check_model_headers
+
     path = Path(path)
+    dims = {}
     z, header = load_npz(path, fmt=MODEL_FORMAT, version=MODEL_FORMAT_VERSION, what="model", error=ModelError,
-                         hint=": rebuild it with 'vsynth build'")
+                         hint=": rebuild it with 'vsynth build'",
+                         check=lambda headers, h: dims.update(check_model_headers(headers, h, path)))
+    check_model_arrays(z, dims, path)
     try:
         config = BuildConfig.from_dict(header["config"])
         meta = header["meta"]

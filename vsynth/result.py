@@ -186,8 +186,9 @@ class Result:
         return "\n".join(lines)
 
     # ------------------------------------------------------------------ persistence
-    def save(self, path) -> Path:
-        """Write ``.npz`` + JSON header atomically."""
+    def save(self, path, *, force: bool = True) -> Path:
+        """Write ``.npz`` + JSON header atomically (``force=False``: never replace a file that
+        appeared there meanwhile)."""
         path = Path(path)
         tr = self.trace
         header = {
@@ -210,7 +211,7 @@ class Result:
             arrays[f"sel{i}_costs"] = s.costs
         if self.truth is not None:
             arrays["truth"] = self.truth
-        return save_npz(path, header, arrays)
+        return save_npz(path, header, arrays, force=force)
 
     @classmethod
     def load(cls, path) -> "Result":
@@ -222,8 +223,30 @@ class Result:
                           repairs=[Repair(**r) for r in h["repairs"]], positions=z["positions"],
                           velocities=z["velocities"], manifold=z["manifold"], mfcc=z["mfcc"], timings=h["timings"])
             segs = Segments(starts=z["seg_starts"], ends=z["seg_ends"], labels=tuple(h["labels"]))
-            return cls(meshes=z["meshes"], faces=z["faces"], fps=float(h["fps"]), audio=z["audio"], sr=int(h["sr"]),
-                       segments=segs, trace=trace, basis_mean=z["basis_mean"], basis=z["basis"], meta=h["meta"],
-                       truth=z["truth"] if "truth" in z.files else None)
-        except (KeyError, TypeError, ValueError) as exc:
+            result = cls(meshes=z["meshes"], faces=z["faces"], fps=float(h["fps"]), audio=z["audio"],
+                         sr=int(h["sr"]), segments=segs, trace=trace, basis_mean=z["basis_mean"], basis=z["basis"],
+                         meta=h["meta"], truth=z["truth"] if "truth" in z.files else None)
+        except VSynthError:
+            raise
+        except (KeyError, TypeError, ValueError, AttributeError, IndexError, OverflowError) as exc:
             raise VSynthError(f"the result file is incomplete or damaged ({exc})", path=path) from None
+        _check_loaded(result, path)
+        return result
+
+
+def _check_loaded(r: "Result", path) -> None:
+    """Shapes, finiteness and index ranges of a loaded result (what export and the app rely on)."""
+    from .validate import check_finite, check_index, check_shapes
+
+    arrays = {"meshes": r.meshes, "faces": r.faces, "audio": r.audio, "basis_mean": r.basis_mean, "basis": r.basis,
+              "positions": r.trace.positions, "state_path": r.trace.state_path}
+    dims = check_shapes(arrays, {"meshes": ("L", "V", 3), "faces": ("nf", 3), "audio": ("n",), "basis_mean": ("D",),
+                                 "basis": ("k", "D"), "positions": ("L", "k"), "state_path": ("L",)}, path=path)
+    if dims["D"] != 3 * dims["V"] or dims["L"] < 1:
+        raise VSynthError(f"member 'basis' has {dims['D']} columns; expected 3 x {dims['V']} vertices", path=path)
+    for name in ("meshes", "audio", "basis_mean", "basis", "positions"):
+        check_finite(name, arrays[name], path=path)
+    check_index("faces", r.faces, dims["V"], path=path, what=f"the meshes have {dims['V']} vertices")
+    check_index("state_path", r.trace.state_path, 2 ** 31, path=path)
+    if not (np.isfinite(r.fps) and r.fps > 0) or not 1 <= r.sr <= 1_000_000:
+        raise VSynthError(f"fps={r.fps} / sr={r.sr} are not a positive frame and sample rate", path=path)

@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from .errors import LabelError, ParameterError
+from .errors import AudioError, LabelError, ModelError, ParameterError
 from .features import mfcc
 from .jobs import Progress, run
 from .labels import Segments
@@ -146,6 +146,9 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments, *, conf
     fps = model.fps
     L = max(int(round(duration * fps)), 2)
     feats = model.normaliser(mfcc(audio, sr=sr, fps=fps, n_frames=L, config=model.config.features))
+    if not np.isfinite(feats).all():
+        raise AudioError("the audio's features are not finite (is the amplitude far outside -1..1?)",
+                         path=(meta or {}).get("audio"))
     timings["features"] = time.perf_counter() - t
     yield Progress("features", 0.1, f"{L} frames of MFCCs")
 
@@ -222,7 +225,12 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments, *, conf
     SD, bp = accumulate(Sd, model.states.transitions_, preds=cache["preds"])
     repairs: list[Repair] = []
     rounds = 0
-    while (b := first_break(SD)) is not None:
+    # bounded by construction: at most max_repairs rounds add units, and every other round lifts
+    # the constraint at a new frame (a frame already lifted that still breaks is an error)
+    for _ in range(max(config.max_repairs, 0) + L + 1):
+        b = first_break(SD)
+        if b is None:
+            break
         rounds += 1
         touched = [i for i, (a, z) in enumerate(spans) if a <= b < z or a <= b - 1 < z]
         added = 0
@@ -235,6 +243,9 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments, *, conf
                     blocks[i] = block(i)
         method = "units"
         if added == 0:
+            if free[b]:
+                raise ModelError(f"no state of the model has an example for frame {b}: the state path "
+                                 "cannot be repaired", path=model.meta.get("path"))
             free[b] = True
             method = "all-states" if config.repair else "relaxed"
         if repairs and repairs[-1].frame == b and repairs[-1].method == method:
@@ -244,6 +255,8 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments, *, conf
         if added:
             Sd = combine(L, N, spans, blocks)
         SD, bp = accumulate(Sd, model.states.transitions_, free_rows=free, preds=cache["preds"])
+    else:
+        raise ModelError(f"the state path still breaks after {rounds} repair rounds", path=model.meta.get("path"))
     path = backtrack(SD, bp)
     timings["viterbi"] = time.perf_counter() - t
     yield Progress("viterbi", 0.6, f"state path ({len(repairs)} repairs)")

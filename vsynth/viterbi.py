@@ -152,9 +152,25 @@ def accumulate(Sd: np.ndarray, transitions: np.ndarray, *, free_rows: np.ndarray
     SD : np.ndarray [shape=(L, N)]
     backpointers : np.ndarray [shape=(L, N)], int32 (-1 where SD is inf)
     """
+    from .errors import ModelError
+
+    Sd = np.asarray(Sd, np.float64)
+    if Sd.ndim != 2 or len(Sd) == 0:
+        raise ModelError(f"the state distance matrix has shape {Sd.shape}; expected (frames, states)")
+    if np.isnan(Sd).any() or (Sd == -np.inf).any():
+        raise ModelError("the state distances are not finite (NaN): non-finite features or model data")
+    N = Sd.shape[1]
+    if transitions is not None and np.shape(transitions) != (N, N):
+        raise ModelError(f"the transition matrix has shape {np.shape(transitions)} but there are {N} states")
     ptr, idx = preds if preds is not None else predecessors(transitions)
+    ptr, idx = np.asarray(ptr, np.int64), np.asarray(idx, np.int64)
+    if ptr.shape != (N + 1,) or ptr[0] != 0 or ptr[-1] != len(idx) or (np.diff(ptr) < 0).any() \
+            or (idx.size and (idx.min() < 0 or idx.max() >= N)):
+        raise ModelError(f"the predecessor lists do not match the {N} states")
     free = np.zeros(len(Sd), np.bool_) if free_rows is None else np.asarray(free_rows, np.bool_)
-    return _accumulate(np.asarray(Sd, np.float64), ptr, idx, free)
+    if free.shape != (len(Sd),):
+        raise ValueError(f"free_rows has shape {free.shape}; expected ({len(Sd)},)")
+    return _accumulate(np.ascontiguousarray(Sd), ptr, idx, free)
 
 
 def first_break(SD: np.ndarray) -> int | None:

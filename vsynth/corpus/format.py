@@ -345,17 +345,9 @@ def _write_csv(path: Path, header: list[str], rows: list[list]) -> None:
 
 # --------------------------------------------------------------------------- reading
 def _read_csv(path: Path, required: list[str]) -> list[dict]:
-    if not path.exists():
-        raise CorpusError("missing file", path=path)
-    try:
-        with open(path, newline="", encoding="utf-8") as f:
-            reader = csv.DictReader(f)
-            missing = [c for c in required if c not in (reader.fieldnames or [])]
-            if missing:
-                raise CorpusError(f"missing column(s) {', '.join(missing)}", path=path, row=1)
-            return list(reader)
-    except UnicodeDecodeError as exc:
-        raise CorpusError(f"not UTF-8 text ({exc})", path=path) from None
+    from ..validate import read_csv
+
+    return read_csv(path, required, error=CorpusError)
 
 
 def load_corpus(path, *, check_values: bool = True) -> Corpus:
@@ -380,18 +372,22 @@ def load_corpus(path, *, check_values: bool = True) -> Corpus:
     mpath = path / "manifest.json"
     if not mpath.exists():
         raise CorpusError("missing manifest.json: not a vsynth corpus", path=path)
-    try:
-        manifest = json.loads(mpath.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise CorpusError(f"not valid JSON ({exc})", path=mpath) from None
-    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
-        raise CorpusError(f"not a vsynth corpus manifest (format={manifest.get('format') if isinstance(manifest, dict) else None!r})", path=mpath)
+    from ..validate import read_json
+
+    manifest = read_json(mpath, expect=dict, what="the corpus manifest", error=CorpusError)
+    if manifest.get("format") != FORMAT:
+        raise CorpusError(f"not a vsynth corpus manifest (format={manifest.get('format')!r})", path=mpath)
     if manifest.get("format_version") != FORMAT_VERSION:
         raise CorpusError(f"corpus format version {manifest.get('format_version')!r}; this vsynth reads "
                           f"version {FORMAT_VERSION}", path=mpath)
     for key in ("fps", "n_frames", "n_vertices"):
-        if not isinstance(manifest.get(key), (int, float)) or manifest[key] <= 0:
-            raise CorpusError(f"{key}={manifest.get(key)!r} must be a positive number", path=mpath)
+        v = manifest.get(key)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0 \
+                or (key != "fps" and not float(v).is_integer()):
+            kind = "number" if key == "fps" else "whole number"
+            raise CorpusError(f"{key}={v!r} must be a positive {kind}", path=mpath)
+    if not isinstance(manifest.get("fingerprint"), str) or not manifest["fingerprint"]:
+        raise CorpusError("the manifest has no fingerprint (a string)", path=mpath)
     fpath = path / "frames.npy"
     if not fpath.exists():
         raise CorpusError("missing file", path=fpath)
@@ -427,11 +423,11 @@ def load_corpus(path, *, check_values: bool = True) -> Corpus:
     regions = {}
     rpath = path / "regions.json"
     if rpath.exists():
-        try:
-            raw = json.loads(rpath.read_text())
-            regions = {k: np.asarray(v, dtype=np.int64) for k, v in raw.items()}
-        except (json.JSONDecodeError, TypeError, ValueError) as exc:
-            raise CorpusError(f"not a JSON object of index lists ({exc})", path=rpath) from None
+        raw = read_json(rpath, expect=dict, what="regions.json", error=CorpusError)
+        for k, v in raw.items():
+            if not isinstance(v, list) or not all(isinstance(i, int) and not isinstance(i, bool) for i in v):
+                raise CorpusError(f"region {k!r} must be a list of vertex indices (integers)", path=rpath)
+        regions = {k: np.asarray(v, dtype=np.int64) for k, v in raw.items()}
         for k, v in regions.items():
             if v.size and (v.min() < 0 or v.max() >= nv):
                 raise CorpusError(f"region {k!r} holds vertex indices outside 0..{nv - 1}", path=rpath)

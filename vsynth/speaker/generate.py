@@ -269,6 +269,7 @@ def generate_corpus(path, *, seed: int = 0, n_sentences: int | None = None, minu
     split : str
         ``train`` (default) or ``heldout``.
     """
+    _check_seed(seed)
     texts = load_sentences(split)
     if n_sentences is not None:
         if not 1 <= n_sentences <= len(texts) * 1000:
@@ -343,13 +344,23 @@ def cache_dir() -> Path:
     """Where generated corpora and models are cached (``$VSYNTH_CACHE_DIR`` or the user cache)."""
     env = os.environ.get("VSYNTH_CACHE_DIR")
     if env:
+        if os.path.exists(env) and not os.path.isdir(env):
+            from ..errors import VSynthError
+
+            raise VSynthError("VSYNTH_CACHE_DIR names a file, not a directory", path=env)
         return Path(env)
     import platformdirs
 
     return Path(platformdirs.user_cache_dir("vsynth", appauthor=False))
 
 
+def _check_seed(seed) -> None:
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2 ** 32:
+        raise ParameterError(f"seed={seed!r} must be a whole number in 0-{2 ** 32 - 1}")
+
+
 def demo_corpus_path(*, seed: int = 0, n_sentences: int | None = None, minutes: float | None = None) -> Path:
+    _check_seed(seed)
     key = f"speaker-g{GENERATOR_VERSION}-seed{seed}"
     if n_sentences is not None:
         key += f"-n{n_sentences}"
@@ -360,12 +371,16 @@ def demo_corpus_path(*, seed: int = 0, n_sentences: int | None = None, minutes: 
 
 def demo_corpus(*, seed: int = 0, n_sentences: int | None = None, minutes: float | None = None, refresh: bool = False):
     """The cached virtual-speaker corpus for these settings, generating it if needed (a job)."""
+    from .._io import file_lock
+
     path = demo_corpus_path(seed=seed, n_sentences=n_sentences, minutes=minutes)
-    if path.exists() and not refresh:
-        try:
-            load_corpus(path, check_values=False)
-            yield Progress("cached", 1.0, f"using cached corpus {path}")
-            return path
-        except CorpusError:
-            pass  # damaged cache: regenerate
-    return (yield from generate_corpus(path, seed=seed, n_sentences=n_sentences, minutes=minutes, force=True))
+    # one lock per cache key: a second process waits, then finds the first one's corpus
+    with file_lock(path.with_name(f".{path.name}.lock")):
+        if path.exists() and not refresh:
+            try:
+                load_corpus(path, check_values=False)
+                yield Progress("cached", 1.0, f"using cached corpus {path}")
+                return path
+            except CorpusError:
+                pass  # damaged cache: regenerate
+        return (yield from generate_corpus(path, seed=seed, n_sentences=n_sentences, minutes=minutes, force=True))

@@ -49,28 +49,166 @@ VOCASET_FPS = 60.0
 PICKLES = ("raw_audio_fixed.pkl", "subj_seq_to_idx.pkl", "templates.pkl")
 _FACE_FILES = ("FLAME_sample.ply", "template.ply", "template.obj", "FLAME_sample.obj")
 
+# What a VOCASET pickle (protocol 2, written by Python 2 numpy) needs to rebuild its plain
+# numeric arrays, and nothing else.  Every global resolves to a checking wrapper, so no object
+# dtype (or structured dtype holding objects) can ever be built, and ``_frombuffer`` (the
+# protocol-5 path that builds arrays from raw bytes) is not allowed at all.
+_SAFE_KINDS = "biufcSU"
+_CONTAINERS = {("builtins", "dict"): dict, ("__builtin__", "dict"): dict, ("builtins", "list"): list,
+               ("__builtin__", "list"): list, ("builtins", "tuple"): tuple, ("builtins", "set"): set,
+               ("__builtin__", "set"): set, ("builtins", "frozenset"): frozenset,
+               ("collections", "OrderedDict"): dict}
+#: Opcodes that fetch objects from outside the pickle or call arbitrary constructors.
+_FORBIDDEN_OPS = {"PERSID", "BINPERSID", "INST", "OBJ", "NEWOBJ", "NEWOBJ_EX", "EXT1", "EXT2", "EXT4"}
+MAX_PICKLE_BYTES = 16 * 1024 ** 3
+
+
+def _plain(dt) -> np.dtype:
+    if isinstance(dt, _SafeDtype):
+        dt = dt.dtype
+    if not isinstance(dt, np.dtype):
+        raise pickle.UnpicklingError(f"{type(dt).__name__} where a dtype belongs")
+    if dt.hasobject or dt.kind not in _SAFE_KINDS or dt.fields is not None or dt.subdtype is not None:
+        raise pickle.UnpicklingError(f"builds an array of dtype {dt}, which is not plain numbers")
+    return dt
+
+
+class _SafeDtype:
+    """Stands in for ``numpy.dtype(code)``.  Its BUILD state is never handed to numpy (a crafted
+    dtype state can set the has-object flag): only the byte order is taken from it."""
+
+    __slots__ = ("dtype",)
+
+    def __init__(self, code, align=False, copy=False):
+        self.dtype = _safe_dtype(code)
+
+    def __setstate__(self, state):
+        if not isinstance(state, tuple) or len(state) < 2 or state[1] not in ("<", ">", "|", "="):
+            raise pickle.UnpicklingError("dtype state is not (version, byte order, ...)")
+        if any(x is not None for x in state[2:5]):
+            raise pickle.UnpicklingError("dtype state describes a structured dtype, not plain numbers")
+        if state[1] in "<>":
+            self.dtype = self.dtype.newbyteorder(state[1])
+
+
+def _safe_dtype(obj, align=False, copy=False) -> np.dtype:
+    if isinstance(obj, (np.dtype, _SafeDtype)):
+        return _plain(obj)
+    if isinstance(obj, (bytes, bytearray)):
+        obj = bytes(obj).decode("latin1")
+    if not isinstance(obj, str) or len(obj) > 8:
+        raise pickle.UnpicklingError(f"dtype code {obj!r} is not a short string")
+    try:
+        return _plain(np.dtype(obj))
+    except TypeError as exc:
+        raise pickle.UnpicklingError(f"dtype code {obj!r}: {exc}") from None
+
+
+def _safe_reconstruct(cls, shape, dtype_code):
+    if cls is not np.ndarray:
+        raise pickle.UnpicklingError("reconstructs something other than a numpy array")
+    from numpy.core.multiarray import _reconstruct  # noqa: PLC0415 - numpy keeps the old alias
+
+    return _SafeArray(_reconstruct(np.ndarray, (0,), _safe_dtype(dtype_code)))
+
+
+class _SafeArray:
+    """Stands in for an array until BUILD gives its state; checks that state before numpy sees it."""
+
+    __slots__ = ("arr",)
+
+    def __init__(self, arr):
+        self.arr = arr
+
+    def __setstate__(self, state):
+        if not (isinstance(state, tuple) and len(state) in (4, 5)):
+            raise pickle.UnpicklingError("array state is not (version, shape, dtype, fortran, data)")
+        shape, dtype, data = state[-4], _plain(state[-3]), state[-1]
+        state = state[:-3] + (dtype,) + state[-2:]
+        if not (isinstance(shape, tuple) and all(type(n) is int and n >= 0 for n in shape)):
+            raise pickle.UnpicklingError(f"array shape {shape!r} is not a tuple of sizes")
+        if not isinstance(data, (bytes, bytearray)):
+            raise pickle.UnpicklingError("array data is not raw bytes")
+        if int(np.prod(shape, dtype=np.float64)) * dtype.itemsize != len(data):
+            raise pickle.UnpicklingError(f"array of shape {shape} and dtype {dtype} does not match its "
+                                         f"{len(data)} bytes of data")
+        self.arr.__setstate__(state)
+
+
+def _safe_scalar(dtype, data=None):
+    dtype = _plain(dtype)
+    if not isinstance(data, (bytes, bytearray)) or len(data) != dtype.itemsize:
+        raise pickle.UnpicklingError("numpy scalar data does not match its dtype")
+    return np.frombuffer(bytes(data), dtype)[0]
+
+
+def _encode(text, encoding="latin1"):
+    if not isinstance(text, str) or encoding not in ("latin1", "latin-1"):
+        raise pickle.UnpicklingError("_codecs.encode is allowed only for latin1 text")
+    return text.encode("latin1")
+
+
 _ALLOWED = {
-    ("numpy.core.multiarray", "_reconstruct"), ("numpy._core.multiarray", "_reconstruct"),
-    ("numpy.core.multiarray", "scalar"), ("numpy._core.multiarray", "scalar"),
-    ("numpy", "ndarray"), ("numpy", "dtype"), ("numpy.core.numeric", "_frombuffer"),
-    ("numpy._core.numeric", "_frombuffer"), ("collections", "OrderedDict"), ("collections", "defaultdict"),
-    ("builtins", "dict"), ("builtins", "list"), ("builtins", "tuple"), ("builtins", "set"),
-    ("builtins", "frozenset"), ("builtins", "int"), ("builtins", "float"), ("builtins", "complex"),
-    ("builtins", "str"), ("builtins", "bytes"), ("builtins", "bytearray"), ("builtins", "bool"),
-    ("__builtin__", "dict"), ("__builtin__", "list"), ("__builtin__", "set"), ("copy_reg", "_reconstructor"),
-    ("copyreg", "_reconstructor"), ("__builtin__", "object"), ("builtins", "object"), ("_codecs", "encode"),
+    ("numpy.core.multiarray", "_reconstruct"): _safe_reconstruct,
+    ("numpy._core.multiarray", "_reconstruct"): _safe_reconstruct,
+    ("numpy.core.multiarray", "scalar"): _safe_scalar, ("numpy._core.multiarray", "scalar"): _safe_scalar,
+    ("numpy", "ndarray"): np.ndarray, ("numpy", "dtype"): _SafeDtype, ("_codecs", "encode"): _encode,
+    **_CONTAINERS,
 }
+
+
+def _scan_opcodes(f) -> None:
+    """Read the pickle's opcodes without executing anything; refuse the ones that reach outside."""
+    import pickletools
+
+    try:
+        for op, arg, _ in pickletools.genops(f):
+            if op.name in _FORBIDDEN_OPS:
+                raise pickle.UnpicklingError(f"uses the {op.name} opcode, which plain data never needs")
+            if op.name == "GLOBAL":
+                module, _, name = str(arg).partition(" ")
+                if (module, name) not in _ALLOWED:
+                    raise pickle.UnpicklingError(f"refers to {module}.{name}, which is not plain data")
+    except pickle.UnpicklingError:
+        raise
+    except ValueError as exc:  # pickletools reports malformed streams as ValueError
+        raise pickle.UnpicklingError(f"malformed pickle ({exc})") from None
+    f.seek(0)
 
 
 class _DataUnpickler(pickle.Unpickler):
     def find_class(self, module, name):
         if (module, name) in _ALLOWED:
-            return super().find_class(module, name)
+            return _ALLOWED[(module, name)]
         raise pickle.UnpicklingError(f"refers to {module}.{name}, which is not plain data")
 
 
+def _unwrap(obj, depth: int = 0):
+    """Replace the :class:`_SafeArray` stand-ins by their arrays; check every array is plain."""
+    if depth > 32:
+        raise pickle.UnpicklingError("nested more than 32 levels deep")
+    if isinstance(obj, _SafeArray):
+        obj = obj.arr
+    if isinstance(obj, _SafeDtype):
+        return obj.dtype
+    if isinstance(obj, np.ndarray):
+        _safe_dtype(obj.dtype)
+        return obj
+    if isinstance(obj, dict):
+        return {k: _unwrap(v, depth + 1) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return type(obj)(_unwrap(v, depth + 1) for v in obj)
+    if obj is None or isinstance(obj, (int, float, complex, str, bytes, bool, np.generic, set, frozenset)):
+        return obj
+    raise pickle.UnpicklingError(f"holds a {type(obj).__name__}, which is not plain data")
+
+
 def load_trusted_pickle(path: Path, *, trust: bool):
-    """Unpickle a VOCASET part: only with ``trust``; only numpy arrays, numbers and containers."""
+    """Unpickle a VOCASET part: only with ``trust``; only numeric arrays, numbers and containers.
+
+    The opcodes are scanned first without executing anything (:mod:`pickletools`); then a
+    restricted unpickler whose every allowed global is a checking wrapper rebuilds the data.
+    """
     path = Path(path)
     if not path.is_file():
         raise CorpusError("missing VOCASET file", path=path)
@@ -79,11 +217,17 @@ def load_trusted_pickle(path: Path, *, trust: bool):
                           "vsynth loads it only when you trust the file: pass --trust-pickle "
                           "(trust_pickle=True)", path=path)
     try:
+        if path.stat().st_size > MAX_PICKLE_BYTES:
+            raise CorpusError(f"larger than {MAX_PICKLE_BYTES // 1024 ** 3} GiB: not a VOCASET part", path=path)
         with open(path, "rb") as f:
-            return _DataUnpickler(f, encoding="latin1").load()
+            _scan_opcodes(f)
+            return _unwrap(_DataUnpickler(f, encoding="latin1").load())
     except pickle.UnpicklingError as exc:
         raise CorpusError(f"not a VOCASET data pickle: {exc}", path=path) from None
-    except (EOFError, ValueError, TypeError, AttributeError, ImportError, IndexError, KeyError, OSError) as exc:
+    except RecursionError:
+        raise CorpusError("not a VOCASET data pickle: nested too deeply", path=path) from None
+    except (EOFError, ValueError, TypeError, AttributeError, ImportError, IndexError, KeyError, OSError,
+            MemoryError, OverflowError) as exc:
         raise CorpusError(f"cannot unpickle the file ({type(exc).__name__}: {exc})", path=path) from None
 
 
@@ -106,7 +250,13 @@ def _audio(entry, where: str, path: Path) -> tuple[np.ndarray, int]:
         y = y.astype(np.float32) / float(np.iinfo(y.dtype).max + 1)
     from ...audio import check_audio
 
-    sr = int(entry["sample_rate"])
+    sr = entry["sample_rate"]
+    if y.dtype.kind not in "fiub":
+        raise CorpusError(f"{where}: the audio is not an array of numbers (dtype {y.dtype})", path=path)
+    ok = isinstance(sr, (int, float, np.integer, np.floating)) and not isinstance(sr, bool)
+    if not (ok and np.isfinite(sr) and float(sr).is_integer() and 1 <= sr <= 1_000_000):
+        raise CorpusError(f"{where}: sample_rate {sr!r} is not a whole number of Hz in 1-1000000", path=path)
+    sr = int(sr)
     return check_audio(y.astype(np.float32), sr, path=f"{path} [{where}]"), sr
 
 
