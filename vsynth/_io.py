@@ -348,7 +348,7 @@ def load_npz(path, *, fmt: str, version: int, what: str, error=VSynthError, hint
         raise error(f"no such {what} file", path=path)
     if path.is_dir():
         raise error(f"expected a {what} file, got a directory", path=path)
-    headers = npz_headers(path, error=error)
+    headers = npz_headers(path, error=error, what=what)
     h = headers.get("header")
     if h is None or h[0] != () or h[1].kind != "U":
         raise error(f"not a vsynth {what} (no JSON header)", path=path)

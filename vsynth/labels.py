@@ -766,7 +766,7 @@ def _atomic_write(path: str | os.PathLike, write) -> None:
     target = Path(path)
     try:
         mode = target.stat().st_mode & 0o777 if target.exists() else 0o644
-        with atomic_file(target) as tmp:
+        with atomic_file(target, error=LabelError) as tmp:
             write(os.fspath(tmp))
             os.chmod(tmp, mode)
     except OSError as exc:

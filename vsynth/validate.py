@@ -44,7 +44,7 @@ def _member_cap() -> int:
         return MAX_MEMBER_BYTES
 
 
-def npz_headers(path, *, error=VSynthError) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
+def npz_headers(path, *, error=VSynthError, what: str = "array") -> dict[str, tuple[tuple[int, ...], np.dtype]]:
     """Declared ``(shape, dtype)`` of every member of an ``.npz``, read from the headers only.
 
     Raises
@@ -82,7 +82,7 @@ def npz_headers(path, *, error=VSynthError) -> dict[str, tuple[tuple[int, ...], 
     except VSynthError:
         raise
     except zipfile.BadZipFile as exc:
-        raise error(f"not a valid .npz file ({exc})", path=path) from None
+        raise error(f"not a vsynth {what} (not a valid .npz file: {exc})", path=path) from None
     except IsADirectoryError:
         raise error("expected a file, got a directory", path=path) from None
     except OSError as exc:
