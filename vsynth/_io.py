@@ -18,7 +18,7 @@ import numpy as np
 
 from .errors import VSynthError
 
-__all__ = ["read_rows", "os_error", "rename_noreplace", "file_lock", "atomic_file", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_save_npy", "atomic_directory", "NpyStreamWriter",
+__all__ = ["read_rows", "os_error", "check_output_path", "rename_noreplace", "file_lock", "atomic_file", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_save_npy", "atomic_directory", "NpyStreamWriter",
            "save_npz", "load_npz"]
 
 
@@ -212,6 +212,20 @@ def make_parent(path, *, error=VSynthError) -> None:
         raise os_error(exc, path, action="cannot create the output folder", error=error) from None
     if not path.parent.is_dir():
         raise error("cannot create the output: a parent is a file, not a directory", path=path)
+
+
+def check_output_path(path, *, directory: bool = False, error=VSynthError) -> Path:
+    """Refuse, before any work, an output whose parent is a file or that is a directory when a
+    file is wanted (``directory=False``); nothing is created."""
+    path = Path(path)
+    if not directory and path.is_dir():
+        raise error("is a directory; give a file name (a directory is never replaced by a file)", path=path)
+    parent = path.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise error(f"cannot create the output: {parent} is a file, not a directory", path=path)
+    return path
 
 
 @contextlib.contextmanager

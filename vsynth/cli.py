@@ -111,6 +111,9 @@ def cmd_build(a) -> int:
         out = out.with_name(out.name + ".npz")
     if out.exists() and not a.force:
         raise VSynthError("already exists; pass --force to overwrite it", path=out)
+    from ._io import check_output_path
+
+    check_output_path(out)
     corpus = _load_corpus_arg(a.corpus)
     config = BuildConfig(n_components=a.components, pca_solver=a.solver, n_dims=a.dims, manifold_mode=a.mode,
                          n_landmarks=a.landmarks, n_states=a.states, random_state=a.seed,
@@ -131,8 +134,13 @@ def cmd_synth(a) -> int:
         out = out.with_name(out.name + ".npz")
     if out.exists() and not a.force:
         raise VSynthError("already exists; pass --force to overwrite it", path=out)
+    from ._io import check_output_path
+
+    check_output_path(out)
+    if a.obj:
+        check_output_path(a.obj, directory=True)
     model = load_model(a.model)
-    cfg = SynthesisConfig(**({"n_units": a.units} if a.units else {}), repair=not a.no_repair)
+    cfg = SynthesisConfig(**({"n_units": a.units} if a.units is not None else {}), repair=not a.no_repair)
     result = synthesise_file(model, a.audio, phones=a.phones, text=a.text, config=cfg, alphabet=a.alphabet)
     from ._io import atomic_file
 

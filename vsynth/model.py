@@ -236,7 +236,16 @@ def load_model(path, *, corpus=None) -> Model:
                          f"fingerprint {model.corpus_fingerprint[:12]}), not {corpus.name!r} "
                          f"({corpus.fingerprint[:12]})", path=path)
     model.meta["path"] = str(path)
+    _resolve_corpus_path(model.meta, path)
     return model
+
+
+def _resolve_corpus_path(meta: dict, model_path: Path) -> None:
+    """A relative corpus path is relative to the model file's folder (else to the working directory)."""
+    cpath = meta.get("corpus", {}).get("path")
+    if isinstance(cpath, str) and cpath and not Path(cpath).is_absolute():
+        beside = Path(model_path).resolve().parent / cpath
+        meta["corpus"]["path"] = str(beside if beside.exists() else Path(cpath).resolve())
 
 
 def corpus_features(corpus, config: FeatureConfig):
@@ -274,6 +283,9 @@ def build_job(corpus, config: BuildConfig | None = None):
     k = min(config.n_components, corpus.n_frames - 1, corpus.n_vertices * 3)
     pca = ShapePCA(k, solver=config.pca_solver, max_fit_frames=config.pca_max_fit_frames,
                    random_state=config.random_state).fit(corpus.frames)
+    from .build_check import adapt_states, check_usable, check_variance, floor_covariances
+
+    check_variance(pca.total_variance_, corpus.n_frames, path=corpus.path)
     yield Progress("pca", 0.40, "projecting frames")
     positions = pca.transform(corpus.frames)
     timings["pca"] = time.perf_counter() - t
@@ -293,9 +305,16 @@ def build_job(corpus, config: BuildConfig | None = None):
     timings["manifold"] = time.perf_counter() - t
 
     t = time.perf_counter()
+    n_states = adapt_states(manifold.Y_, config.n_states)
+    if n_states != config.n_states:
+        from dataclasses import replace
+
+        config = replace(config, n_states=n_states)
     yield Progress("states", 0.85, f"{config.n_states} states, transitions and Gaussians")
     states = StateModel(config.n_states, shrinkage=config.shrinkage, random_state=config.random_state).fit(
         manifold.Y_, positions, vel, offsets)
+    states.covariances_ = floor_covariances(states.covariances_)
+    check_usable(states)
     timings["states"] = time.perf_counter() - t
 
     t = time.perf_counter()

@@ -79,6 +79,7 @@ def _do_export(a, fmt: str) -> int:
         from ..model import load_model
 
         model = load_model(a.model)
+        _check_model_matches(model, result, a.model)
     real = _real(a.real) if a.real else None
     size = _size(a.size) if a.size else None
     kw = dict(force=a.force, n_modes=a.modes, jaw=True if a.jaw else None, model=model, labels=a.labels)
@@ -95,6 +96,19 @@ def _do_export(a, fmt: str) -> int:
     path = _run(export_job(result, fmt, out, **kw), a.quiet)
     print(f"wrote {path}")
     return 0
+
+
+def _check_model_matches(model, result, path) -> None:
+    """A --model must be the one the result was synthesised with (same corpus and vertex count)."""
+    from ..errors import ModelError
+
+    fp = result.meta.get("model_fingerprint")
+    if result.meshes.shape[1] != model.n_vertices:
+        raise ModelError(f"this model has {model.n_vertices} vertices but the result's meshes have "
+                         f"{result.meshes.shape[1]}", path=path)
+    if fp and fp != model.corpus_fingerprint:
+        raise ModelError(f"this model was built from another corpus (fingerprint {model.corpus_fingerprint[:12]}) "
+                         f"than the result's model ({str(fp)[:12]})", path=path)
 
 
 def cmd_export(a) -> int:

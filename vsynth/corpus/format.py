@@ -216,6 +216,8 @@ class CorpusWriter:
                  name: str | None = None, force: bool = False):
         if not (fps > 0 and np.isfinite(fps)):
             raise CorpusError(f"fps={fps} must be a positive number", path=path)
+        if int(n_vertices) < 1:
+            raise CorpusError(f"the meshes have {int(n_vertices)} vertices; a corpus needs at least 1", path=path)
         self.path = Path(path)
         self.fps = float(fps)
         self.n_vertices = int(n_vertices)
@@ -330,6 +332,11 @@ class CorpusWriter:
             "extras": sorted(self._extras), "fingerprint": self._hash.hexdigest(),
         }
         (self.tmp / "manifest.json").write_text(json.dumps(manifest, indent=2, ensure_ascii=False) + "\n")
+        try:  # a corpus that is written must load: check it before it is moved into place
+            load_corpus(self.tmp, check_values=False)
+        except CorpusError as exc:
+            self.abort()
+            raise CorpusError(f"the corpus written would not load ({exc.message})", path=self.path) from None
         self._closed = True
         self._ctx.__exit__(None, None, None)
         return self.path

@@ -11,8 +11,12 @@ def cmd_evaluate(a) -> int:
     from ..model import load_model
     from ..synthesis import SynthesisConfig
 
+    from ..errors import ParameterError
+
+    if a.sentences is not None and a.sentences < 1:
+        raise ParameterError(f"--sentences {a.sentences} must be at least 1")
     model = load_model(a.model)
-    cfg = SynthesisConfig(n_units=a.units) if a.units else SynthesisConfig()
+    cfg = SynthesisConfig(n_units=a.units) if a.units is not None else SynthesisConfig()
     ev = _run(evaluate_job(model, methods=a.methods or METHODS, n_sentences=a.sentences, seed=a.seed,
                            folds=a.folds, config=cfg, ablations=a.ablations), a.quiet)
     print(ev.table())
