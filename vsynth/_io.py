@@ -70,7 +70,9 @@ def os_error(exc: OSError, path=None, *, action: str = "cannot write", error=VSy
     """
     where = path if path is not None else (exc.filename or None)
     reason = _HINTS.get(exc.errno) or exc.strerror or type(exc).__name__
-    return error(f"{action}: {reason}", path=where)
+    err = error(f"{action}: {reason}", path=where)
+    err.errno = exc.errno  # so an outer writer can re-attribute it to the output the user named
+    return err
 
 
 def _renameat2():
@@ -174,6 +176,10 @@ def atomic_file(path, *, suffix: str = "", force: bool = True, error=VSynthError
                 raise _exists_error(error, path) from None
     except OSError as exc:
         raise os_error(exc, path, error=error) from None
+    except VSynthError as exc:
+        if getattr(exc, "errno", None) is None:
+            raise
+        raise os_error(OSError(exc.errno, exc.message), path, error=error) from None  # name the real output
     finally:
         with contextlib.suppress(OSError):
             if tmp.is_dir():
@@ -254,6 +260,8 @@ def atomic_directory(target, *, force: bool = False, error=VSynthError):
         shutil.rmtree(tmp, ignore_errors=True)
         if isinstance(exc, OSError):
             raise os_error(exc, target, error=error) from None
+        if isinstance(exc, VSynthError) and getattr(exc, "errno", None) is not None:
+            raise os_error(OSError(exc.errno, exc.message), target, error=error) from None
         raise
     try:
         if not force:

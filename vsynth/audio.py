@@ -115,5 +115,9 @@ def write_wav(path: str | os.PathLike, y: np.ndarray, sr: int) -> None:
 
     from ._io import atomic_file
 
+    import io
+
+    buf = io.BytesIO()  # encoded in memory, so a full disk is a real OSError (not libsndfile's "System error")
+    sf.write(buf, np.asarray(y, dtype=np.float32), int(sr), subtype="PCM_16", format="WAV")
     with atomic_file(path) as tmp:
-        sf.write(str(tmp), np.asarray(y, dtype=np.float32), int(sr), subtype="PCM_16", format="WAV")
+        tmp.write_bytes(buf.getvalue())

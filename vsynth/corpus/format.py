@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from .._io import NpyStreamWriter, atomic_directory
-from ..errors import CorpusError
+from ..errors import CorpusError, VSynthError
 from ..labels import Segments
 from ..phones import PHONES
 
@@ -189,6 +189,27 @@ class Corpus:
 
 
 # --------------------------------------------------------------------------- writing
+def _os_guard(method):
+    """A disk-full, read-only or permission failure while writing aborts the corpus (nothing is
+    left) and becomes one CorpusError line naming the output."""
+    import functools
+
+    @functools.wraps(method)
+    def guarded(self, *args, **kwargs):
+        try:
+            return method(self, *args, **kwargs)
+        except (OSError, VSynthError) as exc:
+            if isinstance(exc, VSynthError) and getattr(exc, "errno", None) is None:
+                raise
+            from .._io import os_error
+
+            self.abort()
+            raise os_error(exc if isinstance(exc, OSError) else OSError(exc.errno, str(exc)), self.path,
+                           error=CorpusError) from None
+
+    return guarded
+
+
 class CorpusWriter:
     """Write a corpus sentence by sentence, streaming frames to disk.
 
@@ -244,6 +265,7 @@ class CorpusWriter:
             self.abort(exc_type, exc, tb)
         return False
 
+    @_os_guard
     def add_sentence(self, sentence_id: str, text: str, frames: np.ndarray, audio: np.ndarray, sr: int,
                      segments: Segments, *, split: str = "train", extras: dict[str, np.ndarray] | None = None) -> None:
         """Append one sentence.
@@ -286,10 +308,12 @@ class CorpusWriter:
         self.sentences.append(Sentence(sentence_id, text, start, len(frames), audio_name, split))
         self.segments.append(segments)
 
+    @_os_guard
     def set_regions(self, regions: dict[str, np.ndarray]) -> None:
         clean = {k: [int(i) for i in np.asarray(v).ravel()] for k, v in regions.items()}
         (self.tmp / "regions.json").write_text(json.dumps(clean) + "\n")
 
+    @_os_guard
     def set_jaw_extremes(self, closed: np.ndarray, opened: np.ndarray) -> None:
         np.save(self.tmp / "jaw_closed.npy", np.asarray(closed, np.float32), allow_pickle=False)
         np.save(self.tmp / "jaw_open.npy", np.asarray(opened, np.float32), allow_pickle=False)
@@ -307,6 +331,7 @@ class CorpusWriter:
         except BaseException:
             pass
 
+    @_os_guard
     def close(self) -> Path:
         """Finish the corpus and move it into place; returns its path."""
         if self._closed:
