@@ -268,9 +268,9 @@ def _install_signal_handlers() -> None:
 
 
 def main(argv=None) -> int:
+    _install_signal_handlers()
     parser = make_parser()
     a = parser.parse_args(argv)
-    _install_signal_handlers()
     try:
         return int(a.func(a) or 0)
     except Terminated as exc:

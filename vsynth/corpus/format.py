@@ -22,6 +22,7 @@ import csv
 import hashlib
 import io
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -414,7 +415,7 @@ def load_corpus(path, *, check_values: bool = True) -> Corpus:
                           f"version {FORMAT_VERSION}", path=mpath)
     for key in ("fps", "n_frames", "n_vertices"):
         v = manifest.get(key)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0 \
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0 \
                 or (key != "fps" and not float(v).is_integer()):
             kind = "number" if key == "fps" else "whole number"
             raise CorpusError(f"{key}={v!r} must be a positive {kind}", path=mpath)
