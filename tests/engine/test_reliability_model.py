@@ -176,3 +176,80 @@ def test_result_files_are_checked_too(small_model, small_corpus, tmp_path):
     with pytest.raises(VSynthError) as e:
         Result.load(tmp_path / "bad.npz")
     assert "\n" not in str(e.value) and "bad.npz" in str(e.value)
+
+
+def test_export_model_must_match_the_result(small_model, small_model_path, small_corpus, tmp_path, capsys):
+    from _reliability import assert_clean_failure
+    from vsynth.cli import main
+
+    y, sr = small_corpus.audio(1)
+    res = synthesise(small_model, y, sr, small_corpus.segments[1]).save(tmp_path / "r.npz")
+    other = rewrite_npz(small_model_path, tmp_path / "other.npz",
+                        header=lambda h: h["meta"]["corpus"].update(fingerprint="f" * 32))
+    for fmt, out in (("gltf", "a.glb"), ("mp4", "a.mp4")):
+        rc = main(["export", str(res), "-f", fmt, "-o", str(tmp_path / out), "--model", str(other), "-q"])
+        assert_clean_failure(rc, capsys.readouterr().err, needle="another corpus")
+        assert not (tmp_path / out).exists()
+
+
+def test_zero_counts_are_errors_not_defaults(small_model_path, small_corpus, tmp_path, capsys):
+    from _reliability import assert_clean_failure
+    from vsynth.audio import write_wav
+    from vsynth.cli import main
+    from vsynth.labels import write_labels
+
+    rc = main(["evaluate", str(small_model_path), "--sentences", "0", "-q"])
+    assert_clean_failure(rc, capsys.readouterr().err, needle="--sentences 0")
+    rc = main(["evaluate", str(small_model_path), "--units", "0", "-q"])
+    assert_clean_failure(rc, capsys.readouterr().err, needle="n_units=0")
+    y, sr = small_corpus.audio(1)
+    write_wav(tmp_path / "a.wav", y, sr)
+    write_labels(tmp_path / "a.lab", small_corpus.segments[1], format="lab")
+    rc = main(["synth", str(small_model_path), str(tmp_path / "a.wav"), "--phones", str(tmp_path / "a.lab"),
+               "-o", str(tmp_path / "r.npz"), "--units", "0", "-q"])
+    assert_clean_failure(rc, capsys.readouterr().err, needle="n_units=0")
+    assert not (tmp_path / "r.npz").exists()
+
+
+def test_relative_corpus_path_resolves_beside_the_model(small_model_path, small_corpus, tmp_path, monkeypatch):
+    import os
+
+    rel = os.path.relpath(small_corpus.path, tmp_path)
+    p = rewrite_npz(small_model_path, tmp_path / "m.npz", header=lambda h: h["meta"]["corpus"].update(path=rel))
+    monkeypatch.chdir("/")
+    m = load_model(p)
+    from vsynth.corpus import load_corpus
+
+    assert load_corpus(m.meta["corpus"]["path"], check_values=False).fingerprint == small_corpus.fingerprint
+
+
+def test_motionless_or_overfull_builds(small_corpus, tmp_path):
+    import warnings
+
+    from vsynth.build_check import BuildWarning
+    from vsynth.corpus.format import CorpusWriter
+    from vsynth.errors import CorpusError
+    from vsynth.model import build
+
+    # a 0-vertex capture is refused before anything exists at the output
+    with pytest.raises(CorpusError, match="0 vertices"):
+        CorpusWriter(tmp_path / "zero", fps=60, n_vertices=0)
+    assert not (tmp_path / "zero").exists() and not list(tmp_path.iterdir())
+    sub = small_corpus.subset([0])
+    # all-zero meshes: refused with the reason (used to build, then LinAlgError in synthesis)
+    zero = copy.copy(sub)
+    zero.frames = np.zeros_like(np.asarray(sub.frames))
+    with pytest.raises(ModelError, match="never move"):
+        build(zero, n_states=20, n_components=8, n_dims=4)
+    # two distinct shapes only, 200 states asked: fewer states with a warning, and it synthesises
+    two = copy.copy(sub)
+    f = np.repeat(np.asarray(sub.frames[:1]), sub.n_frames, 0)
+    f[::2] = sub.frames[sub.n_frames // 2]
+    two.frames = f
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        m = build(two, n_states=min(200, sub.n_frames), n_components=8, n_dims=4)
+    assert any(issubclass(x.category, BuildWarning) for x in w) and m.states.n_states < 20
+    m = load_model(m.save(tmp_path / "two.npz"))
+    y, sr = sub.audio(0)
+    assert np.isfinite(synthesise(m, y, sr, sub.segments[0]).meshes).all()
