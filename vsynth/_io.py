@@ -69,7 +69,13 @@ def os_error(exc: OSError, path=None, *, action: str = "cannot write", error=VSy
         The :class:`VSynthError` subclass to return.
     """
     where = path if path is not None else (exc.filename or None)
-    reason = _HINTS.get(exc.errno) or exc.strerror or type(exc).__name__
+    reason = _HINTS.get(exc.errno) or exc.strerror
+    if not reason:  # numpy's "N requested and 0 written" carries no errno: look at the disk itself
+        try:
+            full = where is not None and os.statvfs(Path(where).parent).f_bavail == 0
+        except OSError:
+            full = False
+        reason = _HINTS[errno.ENOSPC] if full else (str(exc) or type(exc).__name__)
     err = error(f"{action}: {reason}", path=where)
     err.errno = exc.errno  # so an outer writer can re-attribute it to the output the user named
     return err

@@ -211,3 +211,29 @@ def test_signal_during_corpus_demo_cleans_up(sig, tmp_path):
     assert p.returncode == 128 + sig, (p.returncode, err)
     assert "Traceback" not in err and "terminated" in err
     assert not out.exists() and not leftovers(tmp_path) and list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="mounting a tmpfs needs root")
+def test_real_full_and_read_only_outputs(small_model, small_model_path, small_corpus, synth_inputs, tmp_path, capsys):
+    from vsynth.synthesis import synthesise
+
+    y, sr = small_corpus.audio(3)
+    res = synthesise(small_model, y, sr, small_corpus.segments[3]).save(tmp_path / "r.npz")
+    wav, lab = synth_inputs
+    mnt = tmp_path / "small"
+    mnt.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=32k", "tmpfs", str(mnt)], capture_output=True).returncode:
+        pytest.skip("mount is not allowed here")
+    try:
+        for mode, needle in (("rw", "the disk is full"), ("ro", "read-only")):
+            if mode == "ro":
+                subprocess.run(["mount", "-o", "remount,ro", str(mnt)], check=True)
+            # (build writes through the same save_npz as synth; demo is test_real_full_tmpfs)
+            cases = [["synth", small_model_path, wav, "--phones", lab, "-o", mnt / "r.npz"]]
+            cases += [["export", res, "-f", f, "-o", mnt / f"out.{f}"] for f in ("npy", "obj", "gltf", "mp4")]
+            for args in cases:
+                rc, err = _main(args + ["-q"], capsys)
+                assert_clean_failure(rc, err, needle=needle)
+                assert str(mnt) in err and list(mnt.iterdir()) == [], (args, err)
+    finally:
+        subprocess.run(["umount", str(mnt)])

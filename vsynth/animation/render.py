@@ -426,7 +426,7 @@ def _write_wav(path: Path, audio: np.ndarray, sr: int) -> None:
     a = np.asarray(audio, np.float64).reshape(-1)
     a = np.nan_to_num(a)
     pcm = (np.clip(a, -1.0, 1.0) * 32767.0).round().astype("<i2")
-    with wave.open(str(path), "wb") as w:
+    with open(path, "wb") as f, wave.open(f, "wb") as w:  # (wave.open(str) prints noise if open fails)
         w.setnchannels(1)
         w.setsampwidth(2)
         w.setframerate(int(sr))
@@ -435,6 +435,13 @@ def _write_wav(path: Path, audio: np.ndarray, sr: int) -> None:
 
 def _tmp_for(path: Path) -> Path:
     return path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix or '.mp4'}")
+
+
+def _disk_full(path: Path) -> bool:
+    try:
+        return os.statvfs(path.parent).f_bavail == 0
+    except OSError:
+        return False
 
 
 def write_mp4_job(frames: Iterable[np.ndarray], n_frames: int, path, *, fps: float, audio=None, sr: int | None = None,
@@ -451,7 +458,9 @@ def write_mp4_job(frames: Iterable[np.ndarray], n_frames: int, path, *, fps: flo
         raise VSynthError("already exists; pass force=True (--force) to overwrite it", path=path)
     if not fps > 0:
         raise ParameterError(f"fps={fps} must be positive")
-    path.parent.mkdir(parents=True, exist_ok=True)
+    from .._io import make_parent, os_error, rename_noreplace
+
+    make_parent(path)
     tmp = _tmp_for(path)
     wav = None
     writer = None
@@ -490,18 +499,31 @@ def write_mp4_job(frames: Iterable[np.ndarray], n_frames: int, path, *, fps: flo
             raise VSynthError("no frames to write")
         writer.close()
         writer = None
-        os.replace(tmp, path)
+        if force:
+            os.replace(tmp, path)
+        else:
+            try:
+                rename_noreplace(tmp, path)
+            except FileExistsError:
+                raise VSynthError("already exists (it appeared while this command ran); pass --force to "
+                                  "overwrite it", path=path) from None
         ok = True
+    except OSError as exc:  # disk full, read-only, permissions: one line naming the video
+        raise os_error(exc, path) from None
+    except RuntimeError as exc:  # ffmpeg died (e.g. it could not write): name the output, not a traceback
+        reason = "the disk is full" if _disk_full(path) else str(exc).strip().splitlines()[-1][:200]
+        raise VSynthError(f"cannot write the video ({reason})", path=path) from None
     finally:
         if writer is not None:
             try:
                 writer.close()
             except Exception:  # pragma: no cover - ffmpeg already gone
                 pass
-        if wav is not None:
-            wav.unlink(missing_ok=True)
-        if not ok:
-            tmp.unlink(missing_ok=True)
+        for leftover in ((wav,) if wav is not None else ()) + (() if ok else (tmp,)):
+            try:
+                leftover.unlink(missing_ok=True)
+            except OSError:  # a read-only disk: there is nothing to remove
+                pass
     yield Progress("done", 1.0, f"wrote {path}")
     return path
 
