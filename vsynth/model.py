@@ -380,14 +380,17 @@ def cached_build_job(corpus, config: BuildConfig | None = None):
 
     config = config or BuildConfig()
     key = hashlib.blake2b(json.dumps(config.to_dict(), sort_keys=True).encode(), digest_size=6).hexdigest()
+    from ._io import file_lock
+
     path = cache_dir() / "models" / f"{corpus.fingerprint[:16]}-{key}-v{MODEL_FORMAT_VERSION}.npz"
-    if path.exists():
-        try:
-            model = load_model(path, corpus=corpus)
-            yield Progress("cached", 1.0, f"using cached model {path.name}")
-            return model
-        except ModelError:
-            pass
-    model = yield from build_job(corpus, config)
-    model.save(path)
+    with file_lock(path.with_name(f".{path.name}.lock")):  # one builder per cache key; others wait, then load
+        if path.exists():
+            try:
+                model = load_model(path, corpus=corpus)
+                yield Progress("cached", 1.0, f"using cached model {path.name}")
+                return model
+            except ModelError:
+                pass
+        model = yield from build_job(corpus, config)
+        model.save(path)
     return model

@@ -151,7 +151,7 @@ def export_npy(meshes, path, *, force: bool = False) -> Path:
     _refuse_existing(path, force)
     m = _check_meshes(meshes)
     path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_save_npy(path, np.ascontiguousarray(m, np.float32))
+    atomic_save_npy(path, np.ascontiguousarray(m, np.float32), force=force)
     return path
 
 
@@ -335,7 +335,7 @@ def export_gltf(result, path, *, n_modes: int = 20, jaw=None, scale: float | Non
     else:
         data = _glb_bytes(doc, blob)
     path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_bytes(path, data)
+    atomic_write_bytes(path, data, force=force)
     return path
 
 
@@ -395,7 +395,7 @@ def export_keyframes_json(result, path, *, force: bool = False) -> Path:
     path = Path(path)
     _refuse_existing(path, force)
     path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(path, keyframes(result))
+    atomic_write_json(path, keyframes(result), force=force)
     return path
 
 
@@ -411,7 +411,7 @@ def export_keyframes_tsv(result, path, *, force: bool = False) -> Path:
     for i, s in enumerate(k["states"]):
         rows.append(f"state\t{i}\t{s['state']}\t{s['start_frame']}\t{s['end_frame']}\t{s['start']:.6f}\t{s['end']:.6f}")
     path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(path, "\n".join(rows) + "\n")
+    atomic_write_text(path, "\n".join(rows) + "\n", force=force)
     return path
 
 
