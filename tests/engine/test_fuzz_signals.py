@@ -96,3 +96,14 @@ def test_concurrent_builds_to_one_output(one_sentence_corpus, tmp_path):
     assert_clean_failure(rc, err, needle="already exists")
     winner = next(seed for rc, _, seed in results if rc == 0)
     assert load_model(out).config.random_state == winner and not leftovers(tmp_path)
+
+
+def test_concurrent_cache_users_share_one_corpus(tmp_path):
+    cache = tmp_path / "cache"
+    env = cli_env(VSYNTH_CACHE_DIR=cache)
+    procs = [subprocess.Popen(cli_command("corpus", "demo", "--sentences", 1, "--seed", 5, "--no-pca"),
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env) for _ in range(2)]
+    results = [(p.wait(timeout=180), p.communicate()[1]) for p in procs]
+    assert [rc for rc, _ in results] == [0, 0], results
+    assert sum("using cached corpus" in err for _, err in results) == 1, results  # generated once, then shared
+    assert "Traceback" not in "".join(err for _, err in results) and not leftovers(cache)
