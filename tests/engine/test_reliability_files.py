@@ -201,3 +201,30 @@ def test_strict_json_helper():
     for bad in ("[1e400]", '{"a": NaN}', '{"a": -Infinity}', "[" * 70 + "]" * 70, "{", '"str"'):
         with pytest.raises(VSynthError):
             loads_json(bad, expect=(dict, list) if bad != '"str"' else dict)
+
+
+@pytest.mark.parametrize("name, content", [
+    ("texts.csv", "id,text\ns1,caf\xe9\n".encode("latin1")), ("sentences.txt", "s1 caf\xe9\n".encode("latin1")),
+    ("texts.csv", b"id,text\ns1,\"" + b"x" * 200_000 + b"\"\n"),
+])
+def test_importer_text_files(name, content, tmp_path):
+    from vsynth.corpus.importers.common import read_texts
+
+    (tmp_path / name).write_bytes(content)
+    with pytest.raises(CorpusError) as e:
+        read_texts(tmp_path)
+    assert str(tmp_path / name) in str(e.value) and "\n" not in str(e.value)
+
+
+@pytest.mark.parametrize("content", ['{"fps": NaN}', "[60]", '{"fps": 1e400}', "caf\xe9", None])
+def test_capture_json(content, tmp_path):
+    from vsynth.corpus.importers.meshes import capture_fps
+
+    p = tmp_path / "capture.json"
+    if content is None:
+        p.mkdir()
+    else:
+        p.write_bytes(content.encode("latin1"))
+    with pytest.raises((CorpusError, ParameterError)) as e:
+        capture_fps(tmp_path, None)
+    assert "\n" not in str(e.value)

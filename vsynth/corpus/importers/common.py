@@ -115,27 +115,40 @@ def read_texts(source: Path) -> dict[str, dict]:
     for name in ("texts.csv", "sentences.csv"):
         p = source / name
         if p.is_file():
-            with open(p, newline="", encoding="utf-8-sig") as f:
-                reader = csv.DictReader(f)
-                cols = [c.strip().lower() for c in reader.fieldnames or []]
-                key = next((c for c in ("id", "sentence", "sequence", "name") if c in cols), None)
-                if key is None or "text" not in cols:
-                    raise CorpusError("expected a header with columns 'id' (or 'sequence') and 'text'", path=p, row=1)
-                for r, row in enumerate(reader, start=2):
-                    row = {(k or "").strip().lower(): (v or "").strip() for k, v in row.items()}
-                    if not row.get(key):
-                        raise CorpusError("empty sentence id", path=p, row=r)
-                    out[row[key]] = {"text": row.get("text", ""), "split": row.get("split") or "train", "row": r,
-                                     "path": p}
-            return out
+            try:
+                return _read_texts_csv(p)
+            except UnicodeDecodeError as exc:
+                raise CorpusError(f"not UTF-8 text (byte {exc.start})", path=p) from None
+            except csv.Error as exc:
+                raise CorpusError(f"malformed CSV ({exc})", path=p) from None
     p = source / "sentences.txt"
     if p.is_file():
-        for r, line in enumerate(p.read_text(encoding="utf-8-sig").splitlines(), start=1):
+        try:
+            text = p.read_text(encoding="utf-8-sig")
+        except UnicodeDecodeError as exc:
+            raise CorpusError(f"not UTF-8 text (byte {exc.start})", path=p) from None
+        for r, line in enumerate(text.splitlines(), start=1):
             line = line.strip()
             if not line or line.startswith("#"):
                 continue
             sid, _, text = line.partition(" ") if " " in line else line.partition("\t")
             out[sid.strip()] = {"text": text.strip(), "split": "train", "row": r, "path": p}
+    return out
+
+
+def _read_texts_csv(p: Path) -> dict[str, dict]:
+    out: dict[str, dict] = {}
+    with open(p, newline="", encoding="utf-8-sig") as f:
+        reader = csv.DictReader(f)
+        cols = [c.strip().lower() for c in reader.fieldnames or []]
+        key = next((c for c in ("id", "sentence", "sequence", "name") if c in cols), None)
+        if key is None or "text" not in cols:
+            raise CorpusError("expected a header with columns 'id' (or 'sequence') and 'text'", path=p, row=1)
+        for r, row in enumerate(reader, start=2):
+            row = {(k or "").strip().lower(): (v or "").strip() for k, v in row.items()}
+            if not row.get(key):
+                raise CorpusError("empty sentence id", path=p, row=r)
+            out[row[key]] = {"text": row.get("text", ""), "split": row.get("split") or "train", "row": r, "path": p}
     return out
 
 

@@ -10,7 +10,6 @@ forced aligner).  No mesh file carries timing, so the frame rate comes from ``--
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -213,10 +212,9 @@ def capture_fps(src: Path, fps) -> float:
         return positive_fps(fps)
     p = src / "capture.json"
     if p.is_file():
-        try:
-            meta = json.loads(p.read_text(encoding="utf-8"))
-        except json.JSONDecodeError as exc:
-            raise CorpusError(f"not valid JSON ({exc.msg})", path=p, row=exc.lineno) from None
+        from ...validate import read_json
+
+        meta = read_json(p, expect=dict, what="capture.json", error=CorpusError)
         if isinstance(meta, dict) and meta.get("fps") is not None:
             return positive_fps(meta["fps"], what="capture.json fps")
     raise ParameterError("the mesh frames carry no timing: give the capture's frame rate with --fps "
