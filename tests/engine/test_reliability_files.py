@@ -104,8 +104,6 @@ class _Payload:
 
 def _object_frombuffer() -> bytes:
     # numpy's protocol-5 path: _frombuffer(raw bytes, dtype('O'), shape, order) -> an object array of pointers
-    from numpy._core.numeric import _frombuffer  # noqa: F401 - the global the pickle names
-
     buf = pickle.PickleBuffer(b"\x00" * 8)
     return pickle.dumps(_Reduce(("numpy._core.numeric", "_frombuffer"), (buf, np.dtype("O"), (1,), "C")), protocol=5)
 

@@ -107,9 +107,7 @@ def _safe_dtype(obj, align=False, copy=False) -> np.dtype:
 def _safe_reconstruct(cls, shape, dtype_code):
     if cls is not np.ndarray:
         raise pickle.UnpicklingError("reconstructs something other than a numpy array")
-    from numpy.core.multiarray import _reconstruct  # noqa: PLC0415 - numpy keeps the old alias
-
-    return _SafeArray(_reconstruct(np.ndarray, (0,), _safe_dtype(dtype_code)))
+    return _SafeArray(np.ndarray((0,), _safe_dtype(dtype_code)))
 
 
 class _SafeArray:
