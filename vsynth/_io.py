@@ -124,23 +124,42 @@ def rename_noreplace(src, dst) -> None:
 
 @contextlib.contextmanager
 def file_lock(path, *, error=VSynthError):
-    """Hold an exclusive ``flock`` on ``path`` (created if needed) for the block.
+    """Hold an exclusive ``flock`` on the lock file ``path`` for the block; remove it afterwards.
 
     Used per cache key, so two processes filling the same cache entry take turns instead of
-    both generating it (the second then finds the first's result).
+    both generating it (the second then finds the first's result).  The lock file is deleted
+    while still held; a waiter that then gets the lock on the deleted file notices (its inode
+    is no longer the path's) and tries again, so deleting it is safe.
     """
     import fcntl
 
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
     except OSError as exc:
         raise os_error(exc, path, action="cannot create the lock file", error=error) from None
+    while True:
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise os_error(exc, path, action="cannot create the lock file", error=error) from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+            try:
+                same = os.stat(path).st_ino == os.fstat(fd).st_ino
+            except FileNotFoundError:
+                same = False
+        except BaseException:
+            os.close(fd)
+            raise
+        if same:
+            break
+        os.close(fd)  # the holder deleted it meanwhile: lock the new one
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
         yield path
     finally:
+        with contextlib.suppress(OSError):
+            os.unlink(path)
         os.close(fd)  # closing releases the lock
 
 

@@ -237,3 +237,25 @@ def test_real_full_and_read_only_outputs(small_model, small_model_path, small_co
                 assert str(mnt) in err and list(mnt.iterdir()) == [], (args, err)
     finally:
         subprocess.run(["umount", str(mnt)])
+
+
+def test_file_lock_leaves_nothing_and_survives_deletion(tmp_path):
+    import threading
+
+    lock = tmp_path / ".k.lock"
+    inside, crowded = [], []
+
+    def worker():
+        with file_lock(lock):
+            inside.append(threading.get_ident())
+            crowded.append(len(inside) > 1)  # never two holders at once
+            time.sleep(0.05)
+            inside.pop()
+
+    threads = [threading.Thread(target=worker) for _ in range(6)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(crowded) == 6 and not any(crowded)
+    assert not lock.exists() and list(tmp_path.iterdir()) == []
