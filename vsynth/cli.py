@@ -256,19 +256,33 @@ def _on_signal(signum, frame):
     raise Terminated(signum)
 
 
-def _install_signal_handlers() -> None:
+def _install_signal_handlers() -> dict:
+    """SIGTERM/SIGHUP -> :class:`Terminated`; returns the previous handlers (restored by :func:`main`)."""
     import signal
     import threading
 
+    old = {}
     if threading.current_thread() is not threading.main_thread():
-        return
+        return old
     for name in ("SIGTERM", "SIGHUP"):
         if hasattr(signal, name):
-            signal.signal(getattr(signal, name), _on_signal)
+            sig = getattr(signal, name)
+            old[sig] = signal.signal(sig, _on_signal)
+    return old
 
 
 def main(argv=None) -> int:
-    _install_signal_handlers()
+    import signal
+
+    previous = _install_signal_handlers()
+    try:
+        return _main(argv)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _main(argv) -> int:
     parser = make_parser()
     a = parser.parse_args(argv)
     try:
