@@ -223,7 +223,11 @@ def _finite_float(text):
 
 
 def loads_json(text: str, *, path=None, expect: type | tuple = dict, what: str = "JSON", error=VSynthError):
-    """Parse JSON strictly: no NaN/Infinity, no overflowing numbers, bounded nesting, top-level ``expect``."""
+    """Parse JSON strictly: no NaN/Infinity, no overflowing numbers, bounded nesting, top-level ``expect``.
+
+    Messages read ``PATH: not valid JSON (...)``; ``what`` names the text when there is no path.
+    """
+    pre = "" if path is not None else f"{what}: "
     # nesting is bounded before parsing (the C parser recurses); brackets inside strings only over-count
     depth = level = 0
     if text.count("[") + text.count("{") > MAX_JSON_DEPTH:
@@ -234,17 +238,17 @@ def loads_json(text: str, *, path=None, expect: type | tuple = dict, what: str =
             elif ch in "]}":
                 level -= 1
     if depth > MAX_JSON_DEPTH:
-        raise error(f"{what} is nested more than {MAX_JSON_DEPTH} levels deep", path=path)
+        raise error(f"{pre}not valid JSON (nested more than {MAX_JSON_DEPTH} levels deep)", path=path)
     try:
         obj = json.loads(text, parse_constant=_no_constant, parse_float=_finite_float)
     except RecursionError:
-        raise error(f"{what} is nested too deeply", path=path) from None
+        raise error(f"{pre}not valid JSON (nested too deeply)", path=path) from None
     except ValueError as exc:  # JSONDecodeError is a ValueError
-        raise error(f"{what} is not valid JSON ({exc})", path=path) from None
+        raise error(f"{pre}not valid JSON ({exc})", path=path) from None
     if not isinstance(obj, expect):
         names = expect.__name__ if isinstance(expect, type) else " or ".join(t.__name__ for t in expect)
         kind = {"dict": "an object", "list": "an array"}.get(names, names)
-        raise error(f"{what} must be {kind}, got {type(obj).__name__}", path=path)
+        raise error(f"{pre}the JSON must be {kind}, got {type(obj).__name__}", path=path)
     return obj
 
 
@@ -252,15 +256,15 @@ def _read_text(path: Path, *, what: str, error) -> str:
     if not path.exists():
         raise error(f"missing {what}", path=path)
     if path.is_dir():
-        raise error(f"{what} must be a file, got a directory", path=path)
+        raise error("expected a file, got a directory", path=path)
     try:
         if path.stat().st_size > MAX_TEXT_BYTES:
-            raise error(f"{what} is larger than {MAX_TEXT_BYTES // 1024 ** 2} MiB", path=path)
+            raise error(f"larger than {MAX_TEXT_BYTES // 1024 ** 2} MiB", path=path)
         return path.read_text(encoding="utf-8")
     except UnicodeDecodeError as exc:
-        raise error(f"{what} is not UTF-8 text (byte {exc.start})", path=path) from None
+        raise error(f"not UTF-8 text (byte {exc.start})", path=path) from None
     except OSError as exc:
-        raise error(f"cannot read {what} ({exc.strerror or exc})", path=path) from None
+        raise error(f"cannot read the file ({exc.strerror or exc})", path=path) from None
 
 
 def read_json(path, *, expect: type | tuple = dict, what: str | None = None, error=VSynthError):
