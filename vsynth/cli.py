@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 from . import __version__
+from ._paths import output_file
 from .errors import Cancelled, VSynthError
 
 __all__ = ["main"]
@@ -81,9 +82,9 @@ def cmd_corpus_info(a) -> int:
 def cmd_corpus_import(a) -> int:
     from .corpus.importers import import_corpus
 
+    kind_only = {k: getattr(a, k, None) for k in ("trust_pickle", "channel_map", "subject", "landmarks")}
     path = _run(import_corpus(a.kind, a.source, a.output, force=a.force, fps=a.fps, licence=a.licence,
-                              trust_pickle=a.trust_pickle, labels=a.labels, channel_map=a.channel_map,
-                              lip_index=a.lip_index, subject=a.subject, landmarks=a.landmarks), a.quiet)
+                              labels=a.labels, lip_index=a.lip_index, **kind_only), a.quiet)
     from .corpus import load_corpus
     from .report import corpus_summary
 
@@ -106,11 +107,7 @@ def cmd_build(a) -> int:
     from .model import BuildConfig, build_job
     from .features import FeatureConfig
 
-    out = Path(a.output)
-    if out.suffix != ".npz":
-        out = out.with_name(out.name + ".npz")
-    if out.exists() and not a.force:
-        raise VSynthError("already exists; pass --force to overwrite it", path=out)
+    out = output_file(a.output, suffix=".npz", what="model", force=a.force)
     corpus = _load_corpus_arg(a.corpus)
     config = BuildConfig(n_components=a.components, pca_solver=a.solver, n_dims=a.dims, manifold_mode=a.mode,
                          n_landmarks=a.landmarks, n_states=a.states, random_state=a.seed,
@@ -126,11 +123,7 @@ def cmd_synth(a) -> int:
     from .model import load_model
     from .synthesis import SynthesisConfig, synthesise_file
 
-    out = Path(a.output)
-    if out.suffix != ".npz":
-        out = out.with_name(out.name + ".npz")
-    if out.exists() and not a.force:
-        raise VSynthError("already exists; pass --force to overwrite it", path=out)
+    out = output_file(a.output, suffix=".npz", what="result", force=a.force)
     model = load_model(a.model)
     cfg = SynthesisConfig(**({"n_units": a.units} if a.units else {}), repair=not a.no_repair)
     result = synthesise_file(model, a.audio, phones=a.phones, text=a.text, config=cfg, alphabet=a.alphabet)
@@ -144,15 +137,67 @@ def cmd_synth(a) -> int:
     return 0
 
 
+def cmd_doctor(a) -> int:
+    from .doctor import run_checks, format_table
+
+    checks = run_checks()
+    if a.json:
+        import json
+
+        print(json.dumps([c.to_dict() for c in checks], indent=1))
+    else:
+        print(format_table(checks))
+    return 1 if any(c.required and not c.ok for c in checks) else 0
+
+
 def _add_common(p):
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
 
-def make_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="vsynth", description="Visual speech synthesis: hybrid unit selection / state model.")
-    p.add_argument("--version", action="version", version=f"vsynth {__version__}")
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+EXAMPLES = """\
+examples, one per command:
+  vsynth corpus demo -o speaker/                  generate the virtual speaker's corpus
+  vsynth corpus info speaker/                     summarise a corpus
+  vsynth corpus import meshes capture/ -o mine/ --fps 60   import a capture (see 'corpus import KIND --help')
+  vsynth build speaker/ -o speaker                write speaker.npz (the suffix is added when missing)
+  vsynth synth speaker speech.wav --text "Maybe the baby." -o out   synthesise; writes out.npz
+  vsynth evaluate speaker --out evaluation/       held-out metrics against baselines
+  vsynth score pred.npy truth.npy --lip-index speaker   LVE, MVE, FDD... of any system's output
+  vsynth export out --format mp4 -o out.mp4       OBJ/PLY/npy/glTF/keyframes/video
+  vsynth render out -o out.mp4                    render a result to MP4 with its audio
+  vsynth doctor                                   check the system libraries, tools and cache
 
+Paths: a model or result written to -o NAME is NAME.npz when NAME does not end in .npz, and
+NAME finds NAME.npz when read (docs/cli.md).  Errors are one line naming the file; exit code 2.
+"""
+
+IMPORT_KINDS = {
+    "meshes": ("per-sentence OBJ/PLY frame sequences or .npy arrays, with audio and phone labels",
+               "a folder with one OBJ/PLY frame folder (or .npy array) per sentence, its audio and labels"),
+    "vocaset": ("one subject of the VOCASET release (60 fps; pickled parts need --trust-pickle)",
+                "the VOCASET release folder"),
+    "ema": ("MOCHA-TIMIT style articulograph tracks (EST .ema or text tables)",
+            "a folder of EMA track files with audio and phone labels"),
+}
+
+
+def _import_kind(isub, kind: str):
+    """The ``corpus import KIND`` parser with the options every kind shares; returns it for the kind's own."""
+    summary, source = IMPORT_KINDS[kind]
+    k = isub.add_parser(kind, help=summary, description=f"Import {summary} as a vsynth corpus (docs/importing.md).")
+    k.add_argument("source", help=source)
+    k.add_argument("-o", "--output", required=True, help="the corpus folder to write (must not exist unless --force)")
+    k.add_argument("--fps", type=float, default=None, help="frame rate of frame sequences without timing")
+    k.add_argument("--labels", help="folder of phone label files (default: beside the data)")
+    k.add_argument("--licence", default="", help="licence / usage note stored in the manifest")
+    k.add_argument("--lip-index", help="file of lip vertex indices (and optional upper/lower regions, JSON)")
+    k.add_argument("--force", action="store_true", help="replace an existing corpus (once the import succeeded)")
+    _add_common(k)
+    k.set_defaults(func=cmd_corpus_import, kind=kind)
+    return k
+
+
+def _add_corpus(sub) -> None:
     pc = sub.add_parser("corpus", help="create, import and inspect corpora")
     csub = pc.add_subparsers(dest="corpus_command", required=True, metavar="SUBCOMMAND")
     d = csub.add_parser("demo", help="generate the virtual-speaker corpus (cached)")
@@ -165,28 +210,33 @@ def make_parser() -> argparse.ArgumentParser:
     _add_common(d)
     d.set_defaults(func=cmd_corpus_demo)
     i = csub.add_parser("info", help="summarise a corpus")
-    i.add_argument("corpus")
+    i.add_argument("corpus", help="corpus folder (from 'corpus demo' or 'corpus import')")
     i.add_argument("--no-pca", action="store_true")
     i.set_defaults(func=cmd_corpus_info)
-    im = csub.add_parser("import", help="import a real capture (meshes, vocaset, ema)")
-    im.add_argument("kind", choices=["meshes", "vocaset", "ema"])
-    im.add_argument("source")
-    im.add_argument("-o", "--output", required=True)
-    im.add_argument("--fps", type=float, default=None, help="frame rate of frame sequences without timing")
-    im.add_argument("--labels", help="folder of phone label files (default: beside the data)")
-    im.add_argument("--licence", default="", help="licence / usage note stored in the manifest")
-    im.add_argument("--trust-pickle", action="store_true", help="allow loading pickled files (runs their code!)")
-    im.add_argument("--channel-map", help="EMA: JSON file or 'name=col,col,col;...' mapping coils to columns")
-    im.add_argument("--lip-index", help="file of lip vertex indices (and optional upper/lower regions, JSON)")
-    im.add_argument("--landmarks", help="comma-separated landmark vertex indices to derive the lip region from")
-    im.add_argument("--subject", help="VOCASET subject name")
-    im.add_argument("--force", action="store_true")
-    _add_common(im)
-    im.set_defaults(func=cmd_corpus_import)
+    im = csub.add_parser("import", help="import a real capture (meshes, vocaset, ema)",
+                         description="Import a real capture as a vsynth corpus.  Each kind has its own options: "
+                                     "'vsynth corpus import KIND --help'.")
+    isub = im.add_subparsers(dest="kind", required=True, metavar="KIND")
+    m = _import_kind(isub, "meshes")
+    m.add_argument("--landmarks", help="comma-separated landmark vertex indices to derive the lip region from")
+    v = _import_kind(isub, "vocaset")
+    v.add_argument("--subject", help="VOCASET subject name (e.g. FaceTalk_170725_00137_TA)")
+    v.add_argument("--trust-pickle", action="store_true", help="allow loading pickled files (runs their code!)")
+    v.add_argument("--landmarks", help="comma-separated landmark vertex indices to derive the lip region from")
+    e = _import_kind(isub, "ema")
+    e.add_argument("--channel-map", help="JSON file or 'name=col,col,col;...' mapping coils to columns")
+
+
+def make_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="vsynth", description="Visual speech synthesis: hybrid unit selection / state model.",
+                                epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--version", action="version", version=f"vsynth {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _add_corpus(sub)
 
     b = sub.add_parser("build", help="build a model from a corpus ('demo' = the virtual speaker)")
-    b.add_argument("corpus")
-    b.add_argument("-o", "--output", required=True, help="model file (.npz)")
+    b.add_argument("corpus", help="corpus folder, or 'demo' for the virtual speaker's cached corpus")
+    b.add_argument("-o", "--output", required=True, help="model file (.npz appended when missing)")
     b.add_argument("--states", type=int, default=200, help="number of states N (200)")
     b.add_argument("--components", type=int, default=100, help="shape PCA components (100)")
     b.add_argument("--solver", choices=["randomized", "em", "full"], default="randomized")
@@ -201,13 +251,13 @@ def make_parser() -> argparse.ArgumentParser:
     b.set_defaults(func=cmd_build)
 
     s = sub.add_parser("synth", help="synthesise lower-face motion for speech")
-    s.add_argument("model")
-    s.add_argument("audio")
+    s.add_argument("model", help="model file from 'vsynth build' (NAME finds NAME.npz)")
+    s.add_argument("audio", help="speech audio (WAV, FLAC...)")
     g = s.add_mutually_exclusive_group(required=False)
     g.add_argument("--phones", help="phone label file (TextGrid, .lab, MOCHA, CSV, JSON)")
     g.add_argument("--text", help="transcript: phones by eSpeak NG, aligned to the audio")
     s.add_argument("--alphabet", default="auto", help="phone alphabet of --phones (auto)")
-    s.add_argument("-o", "--output", required=True, help="result file (.npz)")
+    s.add_argument("-o", "--output", required=True, help="result file (.npz appended when missing)")
     s.add_argument("--obj", help="also write an OBJ sequence to this folder")
     s.add_argument("--units", type=int, default=None, help="units selected per phone (K)")
     s.add_argument("--no-repair", action="store_true")
@@ -216,10 +266,16 @@ def make_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_synth)
 
     from vsynth.evaluation import cli as cli_evaluate
+    from vsynth.evaluation import score_cli
     from vsynth.animation import cli as cli_export
 
     cli_evaluate.register(sub)
+    score_cli.register(sub)
     cli_export.register(sub)
+    dr = sub.add_parser("doctor", help="check the system libraries, tools, extras and cache a machine needs",
+                        description="One table of checks, each with its fix; exit code 1 when a required one fails.")
+    dr.add_argument("--json", action="store_true", help="print the checks as JSON")
+    dr.set_defaults(func=cmd_doctor)
     return p
 
 

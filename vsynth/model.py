@@ -144,9 +144,9 @@ class Model:
     # ---- persistence
     def save(self, path) -> Path:
         """Write the model to ``path`` (``.npz``) atomically."""
-        path = Path(path)
-        if path.suffix != ".npz":
-            path = path.with_suffix(path.suffix + ".npz") if path.suffix else path.with_suffix(".npz")
+        from ._paths import output_file
+
+        path = output_file(path, suffix=".npz", what="model")  # appends .npz when missing (vsynth._paths)
         header = {"format": MODEL_FORMAT, "format_version": MODEL_FORMAT_VERSION, "vsynth_version": __version__,
                   "config": self.config.to_dict(), "meta": self.meta}
         arrays = {
@@ -191,7 +191,9 @@ def load_model(path, *, corpus=None) -> Model:
     ModelError
         Missing or unreadable file, another format or version, or another corpus.
     """
-    path = Path(path)
+    from ._paths import input_file
+
+    path = input_file(path, suffix=".npz")  # "mymodel" finds mymodel.npz (the rule of vsynth._paths)
     z, header = load_npz(path, fmt=MODEL_FORMAT, version=MODEL_FORMAT_VERSION, what="model", error=ModelError,
                          hint=": rebuild it with 'vsynth build'")
     try:

@@ -187,8 +187,10 @@ class Result:
 
     # ------------------------------------------------------------------ persistence
     def save(self, path) -> Path:
-        """Write ``.npz`` + JSON header atomically."""
-        path = Path(path)
+        """Write ``.npz`` + JSON header atomically (``.npz`` appended when missing, as :mod:`vsynth._paths`)."""
+        from ._paths import output_file
+
+        path = output_file(path, suffix=".npz", what="result")
         tr = self.trace
         header = {
             "format": RESULT_FORMAT, "format_version": RESULT_FORMAT_VERSION, "vsynth_version": __version__,
@@ -214,6 +216,9 @@ class Result:
 
     @classmethod
     def load(cls, path) -> "Result":
+        from ._paths import input_file
+
+        path = input_file(path, suffix=".npz")  # "out" finds out.npz (the rule of vsynth._paths)
         z, h = load_npz(path, fmt=RESULT_FORMAT, version=RESULT_FORMAT_VERSION, what="result")
         try:
             sels = [Selection(candidates=z[f"sel{i}_candidates"], costs=z[f"sel{i}_costs"], **s)
