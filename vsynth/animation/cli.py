@@ -12,6 +12,8 @@ from ..errors import ParameterError, VSynthError
 
 __all__ = ["register"]
 
+_FILE_SUFFIXES = {"npy": (".npy",), "gltf": (".glb", ".gltf"), "json": (".json",), "tsv": (".tsv",), "mp4": (".mp4",),
+                  "photo": (".mp4",)}  # formats that write one file (obj/ply write a folder)
 _SUFFIX_FORMAT = {".npy": "npy", ".glb": "gltf", ".gltf": "gltf", ".json": "json", ".tsv": "tsv", ".mp4": "mp4"}
 
 
@@ -53,6 +55,10 @@ def _do_export(a, fmt: str) -> int:
     from ..result import Result
 
     out = Path(a.output)
+    if fmt in _FILE_SUFFIXES and out.suffix.lower() not in _FILE_SUFFIXES[fmt]:  # the rule of vsynth._paths
+        from .._paths import output_file
+
+        out = output_file(a.output, suffix=_FILE_SUFFIXES[fmt][0], what=f"{fmt} export", force=a.force)
     if out.exists() and not a.force:
         raise VSynthError("already exists; pass --force to overwrite it", path=out)
     video_only = [n for n, v in (("--side-by-side", a.side_by_side), ("--real", a.real), ("--teeth", a.teeth))

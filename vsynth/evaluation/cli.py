@@ -29,7 +29,7 @@ def cmd_evaluate(a) -> int:
 
 def register(sub) -> None:
     e = sub.add_parser("evaluate", help="held-out objective evaluation against baselines")
-    e.add_argument("model")
+    e.add_argument("model", help="model file from 'vsynth build' (NAME finds NAME.npz)")
     e.add_argument("--out", help="folder for per_sentence.csv, evaluation.json, evaluation.png")
     e.add_argument("--sentences", type=int, help="only the first N held-out sentences")
     e.add_argument("--folds", type=int, help="k-fold cross-validation by sentence (imported corpora)")
