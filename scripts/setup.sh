@@ -42,6 +42,13 @@ fi
 .venv/bin/python -m pip install -q --upgrade pip >/dev/null
 .venv/bin/python -m pip install -q -e ".[test]"
 
+# What this machine has and lacks, each with its fix (a failed required check stops here).
+echo "setup: vsynth doctor"
+if ! .venv/bin/vsynth doctor; then
+  echo "setup: a required check failed; apply its fix (above) and run again" >&2
+  exit 1
+fi
+
 case "$MODE" in
   app)
     exec .venv/bin/vsynth-studio

@@ -167,6 +167,7 @@ def test_bad_inputs_are_one_line_naming_the_file(tmp_path, pair, capsys):
 def test_a_result_scored_against_ground_truth_agrees_with_evaluate(small_model, small_model_path, tmp_path):
     """The held-out sentence's hybrid result, scored by the CLI, gives the numbers of ``vsynth evaluate``."""
     from vsynth.evaluation.evaluate import evaluate_job, heldout_takes
+    from vsynth.evaluation.metrics import METRICS
     from vsynth.jobs import run
     from vsynth.synthesis import synthesise
 
@@ -179,7 +180,8 @@ def test_a_result_scored_against_ground_truth_agrees_with_evaluate(small_model, 
     rep = _score(tmp_path, tmp_path / "hybrid", tmp_path / "truth.npy", "--lip-index", small_model_path, "--trim")
     s = rep["sequences"][0]
     assert s["fps"] == small_model.fps
-    for key in ("lve_mm2", "lve_mm", "mve_mm", "upper_mve_mm", "lower_mve_mm", "vel_rmse_mm_s", "lip_open_r",
-                "lip_open_rmse_mm", "jaw_open_r", "closure_rate"):
+    for key in METRICS:                                   # every metric evaluate reports, whatever it grows to
         assert s[key] == pytest.approx(row[key], rel=1e-9, nan_ok=True), key
-    assert np.isfinite(s["lve_mm2"]) and np.isfinite(s["closure_rate"])
+    finite = [k for k in METRICS if np.isfinite(row[k])]
+    assert {"lve_mm2", "mve_mm", "vel_rmse_mm_s", "lip_open_r"} <= set(finite)
+    assert any("closure" in k for k in finite)            # the phone labels travelled with the result

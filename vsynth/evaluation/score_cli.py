@@ -16,7 +16,8 @@ from ..errors import ParameterError, VSynthError
 
 __all__ = ["register", "score_paths", "load_regions"]
 
-HEADLINE = ("lve", "lve_mm2", "lve_mm", "mve_mm", "fdd", "vel_rmse_mm_s", "lip_open_r", "closure_rate")
+HEADLINE = ("lve", "lve_mm2", "lve_mm", "mve_mm", "fdd", "vel_rmse_mm_s", "lip_open_r", "closure_rate",
+            "false_closure_rate")
 
 
 def _upper_indices(path, n_vertices: int) -> np.ndarray:
