@@ -228,7 +228,8 @@ def _add_corpus(sub) -> None:
 
 
 def make_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="vsynth", description="Visual speech synthesis: hybrid unit selection / state model.",
+    p = argparse.ArgumentParser(prog="vsynth",
+                                description="Visual speech synthesis: hybrid unit selection / state model.",
                                 epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--version", action="version", version=f"vsynth {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")

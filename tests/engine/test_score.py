@@ -164,24 +164,28 @@ def test_bad_inputs_are_one_line_naming_the_file(tmp_path, pair, capsys):
         assert named in err and len(err.splitlines()) == 1, err
 
 
-def test_a_result_scored_against_ground_truth_agrees_with_evaluate(small_model, small_model_path, tmp_path):
-    """The held-out sentence's hybrid result, scored by the CLI, gives the numbers of ``vsynth evaluate``."""
-    from vsynth.evaluation.evaluate import evaluate_job, heldout_takes
+def test_a_result_scored_against_ground_truth_agrees_with_evaluate(small_model, small_model_path,
+                                                                   small_corpus_path, tmp_path):
+    """The held-out sentence's hybrid result, scored by ``vsynth score``, gives the numbers of ``vsynth evaluate``."""
+    from vsynth.evaluation.evaluate import heldout_takes
     from vsynth.evaluation.metrics import METRICS
-    from vsynth.jobs import run
     from vsynth.synthesis import synthesise
 
-    ev = run(evaluate_job(small_model, methods=["hybrid"], n_sentences=1))
-    row = next(r for r in ev.rows if r["method"] == "hybrid")
-    t1, _ = heldout_takes(n_sentences=1)[0]
+    assert main(["evaluate", str(small_model_path), "--sentences", "1", "--methods", "hybrid", "--out",
+                 str(tmp_path / "ev"), "-q"]) == 0
+    rows = json.loads((tmp_path / "ev" / "evaluation.json").read_text())["rows"]
+    row = {k: (np.nan if v is None else v) for k, v in next(r for r in rows if r["method"] == "hybrid").items()}
+    t1, _ = heldout_takes(n_sentences=1)[0]                              # the virtual speaker's ground truth
     result = synthesise(small_model, t1.audio, t1.sr, t1.segments)
     result.save(tmp_path / "hybrid")                                     # -> hybrid.npz
     np.save(tmp_path / "truth.npy", t1.frames)
-    rep = _score(tmp_path, tmp_path / "hybrid", tmp_path / "truth.npy", "--lip-index", small_model_path, "--trim")
-    s = rep["sequences"][0]
-    assert s["fps"] == small_model.fps
-    for key in METRICS:                                   # every metric evaluate reports, whatever it grows to
-        assert s[key] == pytest.approx(row[key], rel=1e-9, nan_ok=True), key
+    for regions_from in (small_model_path, small_corpus_path):          # a model or its corpus
+        rep = _score(tmp_path, tmp_path / "hybrid", tmp_path / "truth.npy", "--lip-index", regions_from, "--trim")
+        s = rep["sequences"][0]
+        assert s["fps"] == small_model.fps
+        for key in METRICS:                               # every metric evaluate reports, whatever it grows to
+            got = np.nan if s[key] is None else s[key]
+            assert got == pytest.approx(row[key], rel=1e-9, nan_ok=True), (regions_from, key)
     finite = [k for k in METRICS if np.isfinite(row[k])]
     assert {"lve_mm2", "mve_mm", "vel_rmse_mm_s", "lip_open_r"} <= set(finite)
     assert any("closure" in k for k in finite)            # the phone labels travelled with the result

@@ -157,7 +157,8 @@ def _csv_text(rows: list[dict]) -> str:
     w = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
     w.writeheader()
     for r in rows:
-        w.writerow({k: (repr(float(v)) if isinstance(v, float) else v) for k, v in r.items()})
+        w.writerow({k: ((repr(float(v)) if math.isfinite(v) else "") if isinstance(v, float) else v)
+                    for k, v in r.items()})
     return buf.getvalue()
 
 
@@ -201,7 +202,8 @@ def register(sub) -> None:
                     "one CSV row per sequence).",
         epilog="example: vsynth score pred/ truth/ --units m --fps 30 --lip-index lips.json "
                "--upper-index upper.txt --template neutral.ply --csv scores.csv --json scores.json")
-    s.add_argument("pred", help="predicted sequence(s): .npy, folder of OBJ/PLY frames, result .npz, or folder of these")
+    s.add_argument("pred", help="predicted sequence(s): .npy, folder of OBJ/PLY frames, result .npz, "
+                                "or a folder of these")
     s.add_argument("truth", help="ground-truth sequence(s), in the same forms as PRED")
     s.add_argument("--lip-index", metavar="FILE|CORPUS|MODEL",
                    help="lip vertex indices (JSON or text list, as 'corpus import --lip-index'), or a corpus "
