@@ -179,8 +179,9 @@ def test_a_result_scored_against_ground_truth_agrees_with_evaluate(small_model, 
     result = synthesise(small_model, t1.audio, t1.sr, t1.segments)
     result.save(tmp_path / "hybrid")                                     # -> hybrid.npz
     np.save(tmp_path / "truth.npy", t1.frames)
-    for regions_from in (small_model_path, small_corpus_path):          # a model or its corpus
-        rep = _score(tmp_path, tmp_path / "hybrid", tmp_path / "truth.npy", "--lip-index", regions_from, "--trim")
+    for i, regions_from in enumerate((small_model_path, small_corpus_path)):   # a model or its corpus
+        rep = _score(tmp_path, tmp_path / "hybrid", tmp_path / "truth.npy", "--lip-index", regions_from, "--trim",
+                     name=f"s{i}")
         s = rep["sequences"][0]
         assert s["fps"] == small_model.fps
         for key in METRICS:                               # every metric evaluate reports, whatever it grows to
