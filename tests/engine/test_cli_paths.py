@@ -22,8 +22,8 @@ def speech(small_corpus, tmp_path):
 
 def test_build_then_synth_then_export_with_the_names_given(small_corpus_path, speech, tmp_path, capsys):
     wav, labels = speech
-    assert main(["build", str(small_corpus_path), "-o", str(tmp_path / "mymodel"), "--states", "30",
-                 "--components", "12", "-q"]) == 0
+    assert main(["build", str(small_corpus_path), "-o", str(tmp_path / "mymodel"), "--states", "10",
+                 "--components", "5", "--dims", "3", "--mode", "landmark", "--landmarks", "300", "-q"]) == 0
     assert (tmp_path / "mymodel.npz").is_file() and not (tmp_path / "mymodel").exists()
     assert f"wrote {tmp_path / 'mymodel.npz'}" in capsys.readouterr().out
     # the name given to -o is the name to read it back by
