@@ -171,23 +171,24 @@ Paths: a model or result written to -o NAME is NAME.npz when NAME does not end i
 NAME finds NAME.npz when read (docs/cli.md).  Errors are one line naming the file; exit code 2.
 """
 
-IMPORT_KINDS = {
+IMPORT_KINDS = {  # kind: (summary, the source argument, --fps)
     "meshes": ("per-sentence OBJ/PLY frame sequences or .npy arrays, with audio and phone labels",
-               "a folder with one OBJ/PLY frame folder (or .npy array) per sentence, its audio and labels"),
+               "a folder with one OBJ/PLY frame folder (or .npy array) per sentence, its audio and labels",
+               "frame rate of the captures (required unless capture.json gives it)"),
     "vocaset": ("one subject of the VOCASET release (60 fps; pickled parts need --trust-pickle)",
-                "the VOCASET release folder"),
+                "the VOCASET release folder", "frame rate (default 60, VOCASET's)"),
     "ema": ("MOCHA-TIMIT style articulograph tracks (EST .ema or text tables)",
-            "a folder of EMA track files with audio and phone labels"),
+            "a folder of EMA track files with audio and phone labels", "output frame rate (default 60)"),
 }
 
 
 def _import_kind(isub, kind: str):
     """The ``corpus import KIND`` parser with the options every kind shares; returns it for the kind's own."""
-    summary, source = IMPORT_KINDS[kind]
+    summary, source, fps = IMPORT_KINDS[kind]
     k = isub.add_parser(kind, help=summary, description=f"Import {summary} as a vsynth corpus (docs/importing.md).")
     k.add_argument("source", help=source)
     k.add_argument("-o", "--output", required=True, help="the corpus folder to write (must not exist unless --force)")
-    k.add_argument("--fps", type=float, default=None, help="frame rate of frame sequences without timing")
+    k.add_argument("--fps", type=float, default=None, help=fps)
     k.add_argument("--labels", help="folder of phone label files (default: beside the data)")
     k.add_argument("--licence", default="", help="licence / usage note stored in the manifest")
     k.add_argument("--lip-index", help="file of lip vertex indices (and optional upper/lower regions, JSON)")
