@@ -190,3 +190,21 @@ def test_a_result_scored_against_ground_truth_agrees_with_evaluate(small_model, 
     finite = [k for k in METRICS if np.isfinite(row[k])]
     assert {"lve_mm2", "mve_mm", "vel_rmse_mm_s", "lip_open_r"} <= set(finite)
     assert any("closure" in k for k in finite)            # the phone labels travelled with the result
+
+
+def test_hand_computed_lip_opening(tmp_path):
+    """Opening = y of the upper mid-lip landmark minus y of the lower one; r and RMSE against truth."""
+    gaps = np.array([4.0, 3.0, 2.0, 1.0, 0.0, 0.0])
+    truth = np.zeros((6, 2, 3))
+    truth[:, 0, 1] = gaps
+    pred = truth.copy()
+    pred[:, 0, 1] = 2 * gaps + 1                     # r = 1 exactly; errors gaps + 1 = 5, 4, 3, 2, 1, 1
+    np.save(tmp_path / "p.npy", pred)
+    np.save(tmp_path / "t.npy", truth)
+    (tmp_path / "lips.json").write_text(json.dumps({"lip": [0, 1], "landmark_upper_lip": [0],
+                                                    "landmark_lower_lip": [1]}))
+    s = _score(tmp_path, tmp_path / "p.npy", tmp_path / "t.npy", "--lip-index", tmp_path / "lips.json",
+               "--fps", 60)["sequences"][0]
+    assert s["lip_open_r"] == pytest.approx(1.0, rel=1e-12)
+    assert s["lip_open_rmse_mm"] == pytest.approx(math.sqrt((25 + 16 + 9 + 4 + 1 + 1) / 6), rel=1e-12)
+    assert s["lve_mm2"] == pytest.approx(np.mean((gaps + 1) ** 2), rel=1e-12)
