@@ -187,10 +187,8 @@ class Result:
 
     # ------------------------------------------------------------------ persistence
     def save(self, path) -> Path:
-        """Write ``.npz`` + JSON header atomically (``.npz`` appended when missing, as :mod:`vsynth._paths`)."""
-        from ._paths import output_file
-
-        path = output_file(path, suffix=".npz", what="result")
+        """Write ``.npz`` + JSON header atomically, to exactly ``path`` (the CLI applies :mod:`vsynth._paths`)."""
+        path = Path(path)
         tr = self.trace
         header = {
             "format": RESULT_FORMAT, "format_version": RESULT_FORMAT_VERSION, "vsynth_version": __version__,

@@ -60,7 +60,7 @@ def test_export_to_a_folder_for_a_one_file_format_names_its_suffix(small_model, 
     from vsynth.synthesis import synthesise_file
 
     wav, labels = speech
-    synthesise_file(small_model, wav, phones=labels).save(tmp_path / "r")
+    synthesise_file(small_model, wav, phones=labels).save(tmp_path / "r.npz")  # read back as "r"
     for fmt, suffix in (("npy", ".npy"), ("gltf", ".glb"), ("json", ".json")):
         assert main(["export", str(tmp_path / "r"), "--format", fmt, "-o", str(tmp_path / "x") + "/", "-q"]) == 2
         err = capsys.readouterr().err.strip()

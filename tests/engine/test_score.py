@@ -177,7 +177,7 @@ def test_a_result_scored_against_ground_truth_agrees_with_evaluate(small_model, 
     row = {k: (np.nan if v is None else v) for k, v in next(r for r in rows if r["method"] == "hybrid").items()}
     t1, _ = heldout_takes(n_sentences=1)[0]                              # the virtual speaker's ground truth
     result = synthesise(small_model, t1.audio, t1.sr, t1.segments)
-    result.save(tmp_path / "hybrid")                                     # -> hybrid.npz
+    result.save(tmp_path / "hybrid.npz")                                 # scored below as "hybrid"
     np.save(tmp_path / "truth.npy", t1.frames)
     for i, regions_from in enumerate((small_model_path, small_corpus_path)):   # a model or its corpus
         rep = _score(tmp_path, tmp_path / "hybrid", tmp_path / "truth.npy", "--lip-index", regions_from, "--trim",
