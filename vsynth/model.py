@@ -145,9 +145,9 @@ class Model:
     def save(self, path, *, force: bool = True) -> Path:
         """Write the model to ``path`` (``.npz``) atomically (``force=False``: never replace a file
         that appeared there meanwhile)."""
-        path = Path(path)
-        if path.suffix != ".npz":
-            path = path.with_suffix(path.suffix + ".npz") if path.suffix else path.with_suffix(".npz")
+        from ._paths import output_file
+
+        path = output_file(path, suffix=".npz", what="model")  # appends .npz when missing (vsynth._paths)
         header = {"format": MODEL_FORMAT, "format_version": MODEL_FORMAT_VERSION, "vsynth_version": __version__,
                   "config": self.config.to_dict(), "meta": self.meta}
         arrays = {
@@ -192,9 +192,10 @@ def load_model(path, *, corpus=None) -> Model:
     ModelError
         Missing or unreadable file, another format or version, or another corpus.
     """
+    from ._paths import input_file
     from .model_check import check_model_arrays, check_model_headers
 
-    path = Path(path)
+    path = input_file(path, suffix=".npz")  # "mymodel" finds mymodel.npz (the rule of vsynth._paths)
     dims = {}
     z, header = load_npz(path, fmt=MODEL_FORMAT, version=MODEL_FORMAT_VERSION, what="model", error=ModelError,
                          hint=": rebuild it with 'vsynth build'",

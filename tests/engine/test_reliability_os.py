@@ -105,7 +105,8 @@ def test_output_paths_that_cannot_be(small_model_path, synth_inputs, tmp_path, c
     (tmp_path / "adir.npz" / "keep").write_text("mine")
     rc, err = _main(["synth", small_model_path, wav, "--phones", lab, "-o", tmp_path / "adir.npz", "--force", "-q"],
                     capsys)
-    assert_clean_failure(rc, err, needle="is a directory")
+    line = assert_clean_failure(rc, err)
+    assert "is a folder" in line or "is a directory" in line, line
     assert (tmp_path / "adir.npz" / "keep").read_text() == "mine"
     # VSYNTH_CACHE_DIR a file
     monkeypatch.setenv("VSYNTH_CACHE_DIR", str(tmp_path / "afile"))
