@@ -336,8 +336,10 @@ def main(argv=None) -> int:
     try:
         return _main(argv)
     finally:
+        # in-process callers (argv given) get their handlers back; the console script is exiting with
+        # its outputs complete, so a late SIGTERM/SIGHUP must not kill it mid-exit
         for sig, handler in previous.items():
-            signal.signal(sig, handler)
+            signal.signal(sig, handler if argv is not None else signal.SIG_IGN)
 
 
 def _main(argv) -> int:
