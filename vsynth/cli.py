@@ -48,8 +48,16 @@ def _run(job, quiet=False):
     from .jobs import run
 
     bar = None if quiet else ProgressBar()
+
+    def report(p):
+        _check_pending()  # a signal whose exception a C callback swallowed still stops the job here
+        if bar:
+            bar(p)
+
     try:
-        return run(job, bar)
+        out = run(job, report)
+        _check_pending()
+        return out
     finally:
         if bar:
             bar.done()
@@ -310,8 +318,35 @@ class Terminated(KeyboardInterrupt):
         self.signum = signum
 
 
+_PENDING: list[int] = []  # signals received during this main(); kept in case an exception was swallowed
+
+
+def _signal_exception(signum: int) -> BaseException:
+    import signal
+
+    return KeyboardInterrupt() if signum == signal.SIGINT else Terminated(signum)
+
+
 def _on_signal(signum, frame):
-    raise Terminated(signum)
+    _PENDING.append(signum)
+    raise _signal_exception(signum)
+
+
+def _check_pending() -> None:
+    if _PENDING:
+        raise _signal_exception(_PENDING[0])
+
+
+def _unraisable(hook):
+    """An exception raised by our signal handler inside a C callback (numba's compiler calls back
+    into Python) cannot propagate; keep it quiet - it is pending and re-raised at the next progress."""
+
+    def quiet(info):
+        if _PENDING and isinstance(info.exc_value, KeyboardInterrupt):
+            return
+        hook(info)
+
+    return quiet
 
 
 def _install_signal_handlers() -> dict:
@@ -322,7 +357,7 @@ def _install_signal_handlers() -> dict:
     old = {}
     if threading.current_thread() is not threading.main_thread():
         return old
-    for name in ("SIGTERM", "SIGHUP"):
+    for name in ("SIGTERM", "SIGHUP", "SIGINT"):
         if hasattr(signal, name):
             sig = getattr(signal, name)
             old[sig] = signal.signal(sig, _on_signal)
@@ -332,12 +367,15 @@ def _install_signal_handlers() -> dict:
 def main(argv=None) -> int:
     import signal
 
+    _PENDING.clear()
     previous = _install_signal_handlers()
+    hook, sys.unraisablehook = sys.unraisablehook, _unraisable(sys.unraisablehook)
     try:
         return _main(argv)
     finally:
         # in-process callers (argv given) get their handlers back; the console script is exiting with
-        # its outputs complete, so a late SIGTERM/SIGHUP must not kill it mid-exit
+        # its outputs complete, so a late signal must not kill it mid-exit
+        sys.unraisablehook = hook
         for sig, handler in previous.items():
             signal.signal(sig, handler if argv is not None else signal.SIG_IGN)
 
