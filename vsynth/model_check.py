@@ -139,11 +139,15 @@ def check_model_arrays(z, dims: dict, path) -> None:
         raise ModelError(f"state {int(np.flatnonzero(counts == 0)[0])} has no frames (member 'state_labels')",
                          path=path)
     C = np.asarray(z["state_covariances"], np.float64)
-    if not np.allclose(C, np.swapaxes(C, 1, 2), rtol=1e-4, atol=1e-8 * max(float(np.abs(C).max()), 1e-30)):
+    if float(np.abs(C - np.swapaxes(C, 1, 2)).max()) > 1e-4 * max(float(np.abs(C).max()), 1e-30):
         raise ModelError("member 'state_covariances' holds non-symmetric matrices", path=path)
+    # positive (semi)definite up to float32 rounding: a small jitter keeps rounding from refusing a
+    # model its own build made, while a clearly indefinite matrix is still refused
+    d = C.shape[-1]
+    jitter = 1e-5 * max(float(np.trace(C, axis1=1, axis2=2).mean()) / d, 1e-30)
     try:
-        np.linalg.cholesky(C)
+        np.linalg.cholesky(C + jitter * np.eye(d))
     except np.linalg.LinAlgError:
-        bad = next((j for j in range(N) if np.linalg.eigvalsh(C[j]).min() <= 0), 0)
+        bad = next((j for j in range(N) if np.linalg.eigvalsh(C[j]).min() < -jitter), 0)
         raise ModelError(f"state {bad}'s covariance (member 'state_covariances') is not positive definite",
                          path=path) from None

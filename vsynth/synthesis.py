@@ -102,7 +102,11 @@ def _cache(model, config: SynthesisConfig) -> dict:
         c["mfcc64"] = np.ascontiguousarray(model.mfcc, np.float64)  # DTW kernels work in float64
     pkey = ("prec", config.coupled_dims)
     if pkey not in c:
-        c[pkey] = StatePrecisions(model.states.means_, model.states.covariances_, config.coupled_dims)
+        try:
+            c[pkey] = StatePrecisions(model.states.means_, model.states.covariances_, config.coupled_dims)
+        except np.linalg.LinAlgError as exc:
+            raise ModelError(f"the model's state covariances are singular ({exc})",
+                             path=model.meta.get("path")) from None
     return {"V": c[key], "preds": c["preds"], "prec": c[pkey], "mfcc64": c["mfcc64"]}
 
 
@@ -263,7 +267,11 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments, *, conf
 
     # ---- trajectory (eq. 4) and meshes
     t = time.perf_counter()
-    positions = mlpg(path, cache["prec"])
+    try:
+        positions = mlpg(path, cache["prec"])
+    except np.linalg.LinAlgError as exc:
+        raise ModelError(f"the trajectory cannot be solved: the state Gaussians are degenerate ({exc})",
+                         path=model.meta.get("path")) from None
     velocities = np.empty_like(positions)
     velocities[1:] = positions[1:] - positions[:-1]
     velocities[0] = velocities[1] if L > 1 else 0.0
