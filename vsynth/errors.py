@@ -34,7 +34,7 @@ class VSynthError(Exception):
     """
 
     def __init__(self, message: str, *, path: str | os.PathLike | None = None, row: int | None = None):
-        self.message = message
+        self.message = _one_line(str(message))  # quoted file content can hold line breaks
         self.path = None if path is None else os.fspath(path)
         self.row = row
         super().__init__(self.__str__())
@@ -49,6 +49,14 @@ class VSynthError(Exception):
         elif self.row is not None:
             where = f"row {self.row}: "
         return where + self.message
+
+
+_LINE_BREAKS = {ord(c): repr(c)[1:-1] for c in "\n\r\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029"}
+
+
+def _one_line(text: str) -> str:
+    """``text`` with every line break escaped (``\\n``), so an error is always one line."""
+    return text.translate(_LINE_BREAKS)
 
 
 class CorpusError(VSynthError):
