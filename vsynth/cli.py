@@ -112,9 +112,12 @@ def cmd_build(a) -> int:
     if out.exists() and not a.force:
         raise VSynthError("already exists; pass --force to overwrite it", path=out)
     corpus = _load_corpus_arg(a.corpus)
+    levers = {k: v for k, v in {"n_states": a.states, "shrinkage": a.shrinkage, "cluster_space": a.cluster_space,
+                                "velocity_scale": a.velocity_scale}.items() if v is not None}
+    base = BuildConfig.PAPER if a.paper else {}
     config = BuildConfig(n_components=a.components, pca_solver=a.solver, n_dims=a.dims, manifold_mode=a.mode,
-                         n_landmarks=a.landmarks, n_states=a.states, random_state=a.seed,
-                         features=FeatureConfig(n_mfcc=a.mfcc, deltas=a.deltas))
+                         n_landmarks=a.landmarks, random_state=a.seed,
+                         features=FeatureConfig(n_mfcc=a.mfcc, deltas=a.deltas), **{**base, **levers})
     model = _run(build_job(corpus, config), a.quiet)
     model.save(out)
     print(model.summary())
@@ -132,7 +135,9 @@ def cmd_synth(a) -> int:
     if out.exists() and not a.force:
         raise VSynthError("already exists; pass --force to overwrite it", path=out)
     model = load_model(a.model)
-    cfg = SynthesisConfig(**({"n_units": a.units} if a.units else {}), repair=not a.no_repair)
+    params = {"repair": not a.no_repair, **({"n_units": a.units} if a.units else {}),
+              **({"contact": False} if a.no_contact else {})}
+    cfg = SynthesisConfig.paper(**params) if a.paper else SynthesisConfig(**params)
     result = synthesise_file(model, a.audio, phones=a.phones, text=a.text, config=cfg, alphabet=a.alphabet)
     result.save(out)
     if a.obj:
@@ -187,7 +192,12 @@ def make_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("build", help="build a model from a corpus ('demo' = the virtual speaker)")
     b.add_argument("corpus")
     b.add_argument("-o", "--output", required=True, help="model file (.npz)")
-    b.add_argument("--states", type=int, default=200, help="number of states N (200)")
+    b.add_argument("--states", type=int, default=None, help="number of states N (default: see BuildConfig)")
+    b.add_argument("--shrinkage", type=float, default=None, help="covariance shrinkage kappa")
+    b.add_argument("--cluster-space", choices=["manifold", "state", "manifold+gap"], default=None,
+                   help="where k-means finds the states (the paper: manifold)")
+    b.add_argument("--velocity-scale", type=float, default=None, help="multiplies beta, the velocity scale")
+    b.add_argument("--paper", action="store_true", help="the paper's configuration (levers as in the original)")
     b.add_argument("--components", type=int, default=100, help="shape PCA components (100)")
     b.add_argument("--solver", choices=["randomized", "em", "full"], default="randomized")
     b.add_argument("--dims", type=int, default=10, help="manifold dimensions (10)")
@@ -211,6 +221,8 @@ def make_parser() -> argparse.ArgumentParser:
     s.add_argument("--obj", help="also write an OBJ sequence to this folder")
     s.add_argument("--units", type=int, default=None, help="units selected per phone (K)")
     s.add_argument("--no-repair", action="store_true")
+    s.add_argument("--no-contact", action="store_true", help="no lip-contact term in MLPG")
+    s.add_argument("--paper", action="store_true", help="the paper's synthesis settings (K = 3, no contact term)")
     s.add_argument("--force", action="store_true")
     _add_common(s)
     s.set_defaults(func=cmd_synth)

@@ -9,14 +9,47 @@ The first ``coupled_dims`` shape dimensions keep their full joint covariance (al
 and velocities coupled: band width 2 d); the remaining dimensions use their own 2 x 2
 position/velocity marginals and are solved together as one tridiagonal system.  With
 ``coupled_dims`` equal to the number of components the solve is the full joint one.
+
+Contact (beyond the paper): :func:`mlpg` can add a soft constraint at chosen frames that drives
+affine functions of the position (the inner-lip gaps, ``gap = G c + g0``) to target values,
+i.e. the penalty ``w ||G c_t + g0 - target_t||^2``.  It is projected onto the coupled dimensions:
+the other dimensions are solved first, their share of the gaps is held fixed, and the coupled
+dimensions (which carry nearly all of the lip opening) absorb the rest.  The penalty adds
+``w G_c' G_c`` to the diagonal block of each constrained frame, so the system keeps its band and
+its cost.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.linalg import solveh_banded
 
-__all__ = ["mlpg", "StatePrecisions"]
+__all__ = ["mlpg", "StatePrecisions", "Contact"]
+
+
+@dataclass(frozen=True)
+class Contact:
+    """Soft constraints for :func:`mlpg`: at frame ``t = frames[i]`` the penalty
+    ``sum_j weights[i, j] (rows[j] @ c_t + offset[j] - targets[i, j])^2``.
+
+    Attributes
+    ----------
+    frames : np.ndarray [shape=(n,)], int
+        Distinct frames.
+    rows : np.ndarray [shape=(p, k)]
+    offset : np.ndarray [shape=(p,)]
+    targets : np.ndarray [shape=(n, p)]
+    weights : np.ndarray [shape=(n, p)]
+        Precision of each constraint (1 / variance, in the constrained quantity's units; 0 = free).
+    """
+
+    frames: np.ndarray
+    rows: np.ndarray
+    offset: np.ndarray
+    targets: np.ndarray
+    weights: np.ndarray
 
 
 class StatePrecisions:
@@ -91,13 +124,16 @@ def _one_blas_thread():
     return _LIMITER.limit(limits=1, user_api="blas")
 
 
-def mlpg(states: np.ndarray, precisions: StatePrecisions) -> np.ndarray:
+def mlpg(states: np.ndarray, precisions: StatePrecisions, *, contact: "Contact | None" = None) -> np.ndarray:
     """Smooth position trajectory for a state sequence.
 
     Parameters
     ----------
     states : np.ndarray [shape=(L,)], int
     precisions : StatePrecisions
+    contact : Contact, optional
+        Soft constraints on affine functions of the positions at some frames (needs at least
+        one coupled dimension; ignored otherwise).
 
     Returns
     -------
@@ -108,23 +144,6 @@ def mlpg(states: np.ndarray, precisions: StatePrecisions) -> np.ndarray:
     L = len(s)
     k, m = precisions.k, precisions.m
     out = np.empty((L, k))
-    if m:
-        P = precisions.P[s]                       # (L, 2m, 2m)
-        Ppp, Ppv, Pvp, Pvv = P[:, :m, :m], P[:, :m, m:], P[:, m:, :m], P[:, m:, m:]
-        mu = np.concatenate([precisions.mu_p[s, :m], precisions.mu_v[s, :m]], axis=1)
-        a = np.einsum("tij,tj->ti", P, mu)        # P_t mu_t
-        ap, av = a[:, :m], a[:, m:]
-        # o_t = [c_t, c_t - c_{t-1}] for t >= 1; position only at t = 0
-        diag = Ppp + Ppv + Pvp + Pvv
-        diag[0] = precisions.P0[s[0]]
-        diag[:-1] += Pvv[1:]
-        off = -(Pvp[1:] + Pvv[1:])                # A[block t-1, block t], from o_t
-        b = ap + av
-        b[0] = precisions.P0[s[0]] @ precisions.mu_p[s[0], :m]
-        b[:-1] -= av[1:]
-        ab = _band_upper(diag, off)
-        with _one_blas_thread():
-            out[:, :m] = solveh_banded(ab, b.ravel(), check_finite=False).reshape(L, m)
     rest = precisions.rest
     if len(rest):
         rpp, rpv, rvv = precisions.r_pp[s], precisions.r_pv[s], precisions.r_vv[s]   # (L, r)
@@ -148,4 +167,31 @@ def mlpg(states: np.ndarray, precisions: StatePrecisions) -> np.ndarray:
         ab[0] = up.ravel()
         with _one_blas_thread():
             out[:, rest] = solveh_banded(ab, b.T.ravel(), check_finite=False).reshape(r, L).T
+    if m:
+        P = precisions.P[s]                       # (L, 2m, 2m)
+        Ppp, Ppv, Pvp, Pvv = P[:, :m, :m], P[:, :m, m:], P[:, m:, :m], P[:, m:, m:]
+        mu = np.concatenate([precisions.mu_p[s, :m], precisions.mu_v[s, :m]], axis=1)
+        a = np.einsum("tij,tj->ti", P, mu)        # P_t mu_t
+        ap, av = a[:, :m], a[:, m:]
+        # o_t = [c_t, c_t - c_{t-1}] for t >= 1; position only at t = 0
+        diag = Ppp + Ppv + Pvp + Pvv
+        diag[0] = precisions.P0[s[0]]
+        diag[:-1] += Pvv[1:]
+        off = -(Pvp[1:] + Pvv[1:])                # A[block t-1, block t], from o_t
+        b = ap + av
+        b[0] = precisions.P0[s[0]] @ precisions.mu_p[s[0], :m]
+        b[:-1] -= av[1:]
+        if contact is not None and len(contact.frames):
+            f = np.asarray(contact.frames, np.int64)
+            Gc = contact.rows[:, :m]
+            # targets less the share of the already solved other dimensions
+            h = contact.targets - contact.offset[None, :]
+            if len(rest):
+                h = h - out[f][:, rest] @ contact.rows[:, rest].T
+            w = contact.weights
+            diag[f] += np.einsum("pi,np,pj->nij", Gc, w, Gc, optimize=True)
+            b[f] += (w * h) @ Gc
+        ab = _band_upper(diag, off)
+        with _one_blas_thread():
+            out[:, :m] = solveh_banded(ab, b.ravel(), check_finite=False).reshape(L, m)
     return out.astype(np.float32)

@@ -50,9 +50,21 @@ class BuildConfig:
     n_states : int
         N (200).
     shrinkage : float
-        Covariance shrinkage pseudo-count.
+        Covariance shrinkage pseudo-count (kappa; 20 in the paper's configuration).
+    cluster_space : {'manifold', 'state', 'manifold+gap'}
+        Where k-means finds the states (:class:`~vsynth.states.ClusterSpace`; the paper: manifold).
+    gap_weight : float
+        Weight of the lip-gap features in ``manifold+gap``.
+    velocity_scale : float
+        Multiplies beta, the velocity part's scale in the state matrix (the paper: 1).
     features : FeatureConfig
     random_state : int
+
+    Notes
+    -----
+    :meth:`paper` is the original method's configuration.  The defaults of ``n_states``,
+    ``shrinkage``, ``cluster_space`` and ``velocity_scale`` were chosen by leave-one-out
+    validation on training sentences (``scripts/choose_defaults.py``, docs/evaluation.md).
     """
 
     n_components: int = 100
@@ -63,8 +75,20 @@ class BuildConfig:
     n_landmarks: int = 2000
     n_states: int = 200
     shrinkage: float = 20.0
+    cluster_space: str = "manifold"
+    gap_weight: float = 1.0
+    velocity_scale: float = 1.0
     features: FeatureConfig = field(default_factory=FeatureConfig)
     random_state: int = 0
+
+    #: the original method's settings of the levers (models saved before the levers existed had them)
+    PAPER = {"n_states": 200, "shrinkage": 20.0, "cluster_space": "manifold", "gap_weight": 1.0,
+             "velocity_scale": 1.0}
+
+    @classmethod
+    def paper(cls, **params) -> "BuildConfig":
+        """The paper's configuration; ``params`` override fields."""
+        return cls(**{**cls.PAPER, **params})
 
     def to_dict(self) -> dict:
         d = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "features"}
@@ -73,7 +97,7 @@ class BuildConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "BuildConfig":
-        d = dict(d)
+        d = {**{k: v for k, v in cls.PAPER.items() if k not in ("n_states", "shrinkage")}, **dict(d)}
         feats = FeatureConfig(**d.pop("features", {}))
         return cls(features=feats, **d)
 
@@ -244,6 +268,16 @@ def corpus_features(corpus, config: FeatureConfig):
     return out
 
 
+def cluster_space(config: BuildConfig, Y, positions, pca, regions):
+    """The fitted :class:`~vsynth.states.ClusterSpace` of a build (refitted exactly from a model's arrays)."""
+    from .contact import central_rows
+    from .states import ClusterSpace
+
+    space = ClusterSpace(config.cluster_space, gap_weight=config.gap_weight)
+    rows = central_rows(pca.mean_, pca.components_, regions) if config.cluster_space == "manifold+gap" else None
+    return space.fit(Y, positions, rows)
+
+
 def build_job(corpus, config: BuildConfig | None = None):
     """Build a model from ``corpus`` (a job: yields Progress, returns a :class:`Model`).
 
@@ -276,6 +310,9 @@ def build_job(corpus, config: BuildConfig | None = None):
     offsets = corpus.offsets
     vel = velocities(positions, offsets)
     scaling = StateScaling().fit(positions, vel)
+    if not 0 < config.velocity_scale <= 100:
+        raise ParameterError(f"velocity_scale={config.velocity_scale} is outside the allowed range 0-100")
+    scaling.beta_ *= config.velocity_scale
     M = scaling.transform(positions, vel)
     timings["state_matrix"] = time.perf_counter() - t
 
@@ -283,13 +320,16 @@ def build_job(corpus, config: BuildConfig | None = None):
     yield Progress("manifold", 0.45, f"distance matrix and its PCA ({corpus.n_frames} states)")
     manifold = Manifold(config.n_dims, mode=config.manifold_mode, n_landmarks=config.n_landmarks,
                         random_state=config.random_state).fit(M)
-    del M
     timings["manifold"] = time.perf_counter() - t
 
     t = time.perf_counter()
     yield Progress("states", 0.85, f"{config.n_states} states, transitions and Gaussians")
+    space = cluster_space(config, manifold.Y_, positions, pca, dict(corpus.regions))
+    X = space.transform(manifold.Y_, M, positions)
+    del M
     states = StateModel(config.n_states, shrinkage=config.shrinkage, random_state=config.random_state).fit(
-        manifold.Y_, positions, vel, offsets)
+        X, positions, vel, offsets)
+    del X
     timings["states"] = time.perf_counter() - t
 
     t = time.perf_counter()

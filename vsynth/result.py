@@ -107,6 +107,9 @@ class Trace:
         Normalised target MFCCs.
     timings : dict
         Seconds per stage.
+    contact : np.ndarray [shape=(L,)], int8
+        Frames the contact term of MLPG acted on: 0 none, 1 bilabial (p, b, m),
+        2 labiodental (f, v); all 0 when contact was off.
     """
 
     selections: list
@@ -119,6 +122,12 @@ class Trace:
     manifold: np.ndarray
     mfcc: np.ndarray
     timings: dict = field(default_factory=dict)
+    contact: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.contact is None:
+            self.contact = np.zeros(len(self.state_path), np.int8)
+        self.contact = np.asarray(self.contact, np.int8)
 
 
 @dataclass
@@ -203,7 +212,7 @@ class Result:
         arrays = {"meshes": self.meshes, "faces": self.faces,
                   "audio": self.audio, "seg_starts": self.segments.starts, "seg_ends": self.segments.ends,
                   "Sd": tr.Sd, "SD": tr.SD, "state_path": tr.state_path, "positions": tr.positions,
-                  "velocities": tr.velocities, "manifold": tr.manifold, "mfcc": tr.mfcc,
+                  "velocities": tr.velocities, "manifold": tr.manifold, "mfcc": tr.mfcc, "contact": tr.contact,
                   "basis_mean": self.basis_mean, "basis": self.basis}
         for i, s in enumerate(tr.selections):
             arrays[f"sel{i}_candidates"] = s.candidates
@@ -220,7 +229,8 @@ class Result:
                     for i, s in enumerate(h["selections"])]
             trace = Trace(selections=sels, Sd=z["Sd"], SD=z["SD"], state_path=z["state_path"],
                           repairs=[Repair(**r) for r in h["repairs"]], positions=z["positions"],
-                          velocities=z["velocities"], manifold=z["manifold"], mfcc=z["mfcc"], timings=h["timings"])
+                          velocities=z["velocities"], manifold=z["manifold"], mfcc=z["mfcc"], timings=h["timings"],
+                          contact=z["contact"] if "contact" in z.files else None)
             segs = Segments(starts=z["seg_starts"], ends=z["seg_ends"], labels=tuple(h["labels"]))
             return cls(meshes=z["meshes"], faces=z["faces"], fps=float(h["fps"]), audio=z["audio"], sr=int(h["sr"]),
                        segments=segs, trace=trace, basis_mean=z["basis_mean"], basis=z["basis"], meta=h["meta"],

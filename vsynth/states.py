@@ -1,6 +1,8 @@
 """The state model (method §4): clusters on the manifold, transitions, per-state Gaussians.
 
-``N`` states (200) come from k-means on the manifold coordinates ``Y``.  The binary transition
+``N`` states (200) come from k-means on the manifold coordinates ``Y`` (the paper), or - a lever
+of the build, see :class:`ClusterSpace` - on the full state matrix ``M`` or on ``Y`` plus
+lip-gap features.  The binary transition
 matrix ``T`` records which state-to-state steps occur between consecutive frames of a sentence
 (``0`` = observed, ``inf`` = never seen); every state may also stay where it is.  Each state
 keeps the mean and full covariance of ``[position, velocity]`` (shape PCA coefficients and
@@ -14,7 +16,59 @@ import numpy as np
 
 from .errors import ParameterError
 
-__all__ = ["StateModel"]
+__all__ = ["StateModel", "ClusterSpace", "CLUSTER_SPACES"]
+
+CLUSTER_SPACES = ("manifold", "state", "manifold+gap")
+
+
+class ClusterSpace:
+    """The space k-means clusters in, and the map of any frames into it.
+
+    Parameters
+    ----------
+    space : {'manifold', 'state', 'manifold+gap'}
+        ``manifold``: the manifold coordinates ``Y`` (the paper); ``state``: the full state
+        matrix ``M`` (scaled positions and velocities); ``manifold+gap``: ``Y`` plus the mean
+        vertical gap and depth difference across the central inner-lip contour
+        (:mod:`vsynth.contact`), each standardised and scaled to the spread of ``Y``'s first
+        coordinate times ``gap_weight``, so states separate closed from nearly closed lips.
+    gap_weight : float
+
+    Notes
+    -----
+    :meth:`fit` depends only on the corpus's own arrays, so a loaded model refits it exactly.
+    """
+
+    def __init__(self, space: str = "manifold", *, gap_weight: float = 1.0):
+        if space not in CLUSTER_SPACES:
+            raise ParameterError(f"cluster_space={space!r} is not one of {', '.join(CLUSTER_SPACES)}")
+        if not 0 < gap_weight <= 100:
+            raise ParameterError(f"gap_weight={gap_weight} is outside the allowed range 0-100")
+        self.space, self.gap_weight = space, gap_weight
+
+    def fit(self, Y: np.ndarray, positions: np.ndarray, rows=None) -> "ClusterSpace":
+        """``rows``: ``(pairs, G, g0)`` from :func:`vsynth.contact.central_rows` (``manifold+gap`` only)."""
+        if self.space == "manifold+gap":
+            if rows is None:
+                raise ParameterError("cluster_space='manifold+gap' needs an inner_contour region in the corpus")
+            _, G, g0 = rows
+            p = len(G) // 2
+            # mean gap and mean depth difference: two rows
+            self.rows_ = np.vstack([G[:p].mean(0), G[p:].mean(0)])
+            self.offset_ = np.array([g0[:p].mean(), g0[p:].mean()])
+            f = np.asarray(positions, np.float64) @ self.rows_.T + self.offset_
+            self.mean_, self.std_ = f.mean(0), np.maximum(f.std(0), 1e-9)
+            self.scale_ = float(np.std(np.asarray(Y)[:, 0])) * self.gap_weight
+        return self
+
+    def transform(self, Y: np.ndarray | None, M: np.ndarray | None, positions: np.ndarray | None) -> np.ndarray:
+        """Clustering features [shape=(n, d)] of frames given their ``Y``, ``M`` and positions."""
+        if self.space == "state":
+            return np.asarray(M, np.float64)
+        if self.space == "manifold":
+            return np.asarray(Y, np.float64)
+        f = (np.asarray(positions, np.float64) @ self.rows_.T + self.offset_ - self.mean_) / self.std_
+        return np.hstack([np.asarray(Y, np.float64), self.scale_ * f])
 
 
 class StateModel:
@@ -51,6 +105,7 @@ class StateModel:
         self.random_state = random_state
 
     def fit(self, Y: np.ndarray, positions: np.ndarray, velocities: np.ndarray, offsets: np.ndarray) -> "StateModel":
+        """Cluster the features ``Y`` [shape=(n, d)] (see :class:`ClusterSpace`) into states."""
         from sklearn.cluster import KMeans
 
         n = len(Y)
@@ -98,6 +153,13 @@ class StateModel:
         self.means_ = means.astype(np.float32)
         self.covariances_ = covs.astype(np.float32)
         self.pooled_covariance_ = pooled.astype(np.float32)
+
+    def predict(self, features: np.ndarray) -> np.ndarray:
+        """Nearest state [shape=(n,)], int32, of frames given in the clustering space."""
+        from scipy.spatial import cKDTree
+
+        _, idx = cKDTree(np.asarray(self.centroids_, np.float64)).query(np.asarray(features, np.float64))
+        return idx.astype(np.int32)
 
     def transition_costs(self) -> np.ndarray:
         """``T`` as in the paper: 0 where a transition was observed, ``inf`` elsewhere [shape=(N, N)]."""

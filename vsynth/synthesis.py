@@ -30,7 +30,7 @@ from .select import dtw_costs
 from .units import unit_spans
 from .viterbi import accumulate, backtrack, combine, first_break, predecessors, segment_state_distances, windowed
 
-__all__ = ["SynthesisConfig", "synthesis_job", "synthesise", "resynthesis_job", "resynthesise", "synthesise_file",
+__all__ = ["SynthesisConfig", "contact_constraints", "synthesis_job", "synthesise", "resynthesis_job", "resynthesise", "synthesise_file",
            "target_segments"]
 
 
@@ -64,6 +64,17 @@ class SynthesisConfig:
     exclude_sentences : tuple of int
         Corpus sentences whose units may not be used (e.g. to re-synthesise a training sentence
         without its own recording: leave-one-out).
+    contact : bool
+        Contact-aware MLPG (beyond the paper, :mod:`vsynth.contact`): at the central part of
+        every p, b, m (and f, v) a soft constraint drives the central inner-lip gaps to the
+        contact gaps of the corpus's own closed (labiodental) frames.  Needs an
+        ``inner_contour`` region; recorded per frame in ``trace.contact``.
+    contact_labiodental : bool
+        Also constrain f and v (the labiodental tuck), not only p, b, m.
+    contact_sd_mm : float
+        Standard deviation of the contact constraint (mm): smaller is stiffer.
+    contact_fraction : float
+        Central share of each contact phone's segment that is constrained (at least its centre).
     """
 
     n_units: int = 3
@@ -76,6 +87,15 @@ class SynthesisConfig:
     relevance: str = "units"
     align_tolerance: int = 2
     exclude_sentences: tuple = ()
+    contact: bool = True
+    contact_labiodental: bool = True
+    contact_sd_mm: float = 0.1
+    contact_fraction: float = 0.5
+
+    @classmethod
+    def paper(cls, **params) -> "SynthesisConfig":
+        """The original method's settings (K = 3, no contact term); ``params`` override fields."""
+        return cls(**{"n_units": 3, "contact": False, **params})
 
     def __post_init__(self):
         if not 1 <= self.n_units <= 1000:
@@ -88,6 +108,10 @@ class SynthesisConfig:
             raise ParameterError(f"relevance={self.relevance!r} is not one of aligned, units, all")
         if not 0 <= self.align_tolerance <= 50:
             raise ParameterError(f"align_tolerance={self.align_tolerance} is outside the allowed range 0-50")
+        if not 0.001 <= self.contact_sd_mm <= 100:
+            raise ParameterError(f"contact_sd_mm={self.contact_sd_mm} is outside the allowed range 0.001-100")
+        if not 0 <= self.contact_fraction <= 1:
+            raise ParameterError(f"contact_fraction={self.contact_fraction} is outside the allowed range 0-1")
 
 
 def _cache(model, config: SynthesisConfig) -> dict:
@@ -103,7 +127,33 @@ def _cache(model, config: SynthesisConfig) -> dict:
     pkey = ("prec", config.coupled_dims)
     if pkey not in c:
         c[pkey] = StatePrecisions(model.states.means_, model.states.covariances_, config.coupled_dims)
-    return {"V": c[key], "preds": c["preds"], "prec": c[pkey], "mfcc64": c["mfcc64"]}
+    if "contact" not in c:
+        from .contact import ContactModel
+
+        c["contact"] = ContactModel.from_model(model)
+    return {"V": c[key], "preds": c["preds"], "prec": c[pkey], "mfcc64": c["mfcc64"], "contact": c["contact"]}
+
+
+def contact_constraints(cm, segments, *, config: SynthesisConfig, fps: float, n_frames: int):
+    """Frames that need contact [shape=(L,)], int8, and the :class:`~vsynth.mlpg.Contact` for MLPG
+    (None when contact is off or the model has no inner-lip contour)."""
+    from .contact import LABIODENTAL, contact_frames
+    from .mlpg import Contact
+
+    kinds = np.zeros(n_frames, np.int8)
+    if not config.contact or not cm.available:
+        return kinds, None
+    kinds = contact_frames(segments, fps=fps, n_frames=n_frames, fraction=config.contact_fraction)
+    if not config.contact_labiodental:
+        kinds[kinds == LABIODENTAL] = 0
+    kinds[~np.isin(kinds, list(cm.targets))] = 0
+    f = np.flatnonzero(kinds)
+    if not len(f):
+        return kinds, None
+    targets = np.stack([cm.targets[int(k)] for k in kinds[f]])
+    # the mean squared deviation over the constrained pairs has standard deviation contact_sd_mm
+    weights = np.stack([cm.masks[int(k)] for k in kinds[f]]) / (config.contact_sd_mm ** 2 * len(cm.pairs))
+    return kinds, Contact(frames=f, rows=cm.G, offset=cm.g0, targets=targets, weights=weights)
 
 
 def target_segments(segments: Segments, duration: float, *, path=None) -> Segments:
@@ -250,7 +300,8 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments, *, conf
 
     # ---- trajectory (eq. 4) and meshes
     t = time.perf_counter()
-    positions = mlpg(path, cache["prec"])
+    contact, constraint = contact_constraints(cache["contact"], segments, config=config, fps=fps, n_frames=L)
+    positions = mlpg(path, cache["prec"], contact=constraint)
     velocities = np.empty_like(positions)
     velocities[1:] = positions[1:] - positions[:-1]
     velocities[0] = velocities[1] if L > 1 else 0.0
@@ -270,7 +321,7 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments, *, conf
         truth = truth[:L] if len(truth) > L else np.concatenate([truth, np.repeat(truth[-1:], L - len(truth), 0)])
     trace = Trace(selections=selections, Sd=Sd.astype(np.float32), SD=SD.astype(np.float32), state_path=path,
                   repairs=repairs, positions=positions, velocities=velocities, manifold=manifold, mfcc=feats,
-                  timings=timings)
+                  timings=timings, contact=contact)
     result = Result(meshes=meshes, faces=np.asarray(model.faces), fps=fps, audio=audio, sr=int(sr), segments=segments,
                     trace=trace, basis_mean=model.pca.mean_, basis=model.pca.components_, meta=meta,
                     truth=None if truth is None else np.asarray(truth, np.float32))

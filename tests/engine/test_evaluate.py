@@ -51,10 +51,12 @@ def test_score_files_scores_other_systems_outputs(small_corpus, tmp_path):
 def test_heldout_evaluation_orders_methods_and_writes_a_report(small_model, tmp_path):
     ev = run(evaluate_job(small_model, n_sentences=2, seed=0))
     methods = {r["method"] for r in ev.rows}
-    assert methods == {"interpolation", "concatenation", "global", "hybrid", "ceiling"}
+    assert methods == {"interpolation", "concatenation", "global", "hybrid", "oracle", "variability"}
     s = ev.summary
-    assert s["ceiling"]["lve_mm2"]["mean"] < s["interpolation"]["lve_mm2"]["mean"]
-    assert np.isclose(s["interpolation"]["position_lve"], 0.0) and np.isclose(s["ceiling"]["position_lve"], 100.0)
+    assert s["variability"]["lve_mm2"]["mean"] < s["interpolation"]["lve_mm2"]["mean"]
+    assert np.isclose(s["interpolation"]["position_lve"], 0.0) and np.isclose(s["variability"]["position_lve"], 100.0)
+    # the oracle path (MLPG on the true states) is a reference the hybrid cannot reach on LVE
+    assert s["oracle"]["lve_mm2"]["mean"] < s["hybrid"]["lve_mm2"]["mean"]
     assert s["hybrid"]["vel_rmse_mm_s"]["mean"] < s["interpolation"]["vel_rmse_mm_s"]["mean"]
     # deterministic given the seed
     ev2 = run(evaluate_job(small_model, n_sentences=2, seed=0, methods=("hybrid",)))
@@ -65,7 +67,9 @@ def test_heldout_evaluation_orders_methods_and_writes_a_report(small_model, tmp_
     assert [p.name for p in paths] == ["per_sentence.csv", "evaluation.json", "evaluation.png"]
     assert (tmp_path / "out" / "evaluation.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     rows = (tmp_path / "out" / "per_sentence.csv").read_text().splitlines()
-    assert len(rows) == 1 + 2 * 5 and rows[0].startswith("sentence,method,lve_mm2")
+    assert len(rows) == 1 + 2 * 6 and rows[0].startswith("sentence,method,lve_mm2")
+    header = rows[0].split(",")
+    assert {"closure_rate", "false_closure_rate", "labiodental_rate", "lip_open_r"} <= set(header)
     assert "hybrid" in ev.table()
 
 
@@ -73,7 +77,7 @@ def test_kfold_by_sentence(small_model, small_corpus):
     ev = run(evaluate_job(small_model, folds=2, methods=("interpolation", "hybrid"), corpus=small_corpus.subset(range(8))))
     assert {r["fold"] for r in ev.rows} == {0, 1}
     assert len(ev.rows) == 8 * 2
-    assert np.isnan(ev.summary["hybrid"]["position_lve"])       # no ceiling for real captures
+    assert np.isnan(ev.summary["hybrid"]["position_lve"])       # no reference points for real captures
 
 
 def test_cli_evaluate(small_model_path, tmp_path, capsys):
@@ -82,4 +86,4 @@ def test_cli_evaluate(small_model_path, tmp_path, capsys):
     assert main(["evaluate", str(small_model_path), "--sentences", "1", "--methods", "interpolation", "hybrid",
                  "--out", str(tmp_path / "e"), "-q"]) == 0
     out = capsys.readouterr().out
-    assert "ceiling" in out and "hybrid" in out and (tmp_path / "e" / "evaluation.json").exists()
+    assert "variability" in out and "oracle" in out and "hybrid" in out and (tmp_path / "e" / "evaluation.json").exists()

@@ -10,15 +10,20 @@ model's frame rate (L = round(duration * fps)).
 * :func:`global_state_model` - the same states, transitions and MLPG, but every corpus frame is a
   relevant example (no unit selection).
 * :func:`hybrid` - the method itself.
+* :func:`oracle_path` - a reference point, not a method: MLPG (without the contact term) on the
+  *true* state sequence, i.e. every ground-truth frame's nearest state in the clustering space.
+  It is the best that state-mean output can do, and needs the ground truth.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from ..errors import ParameterError
 from ..synthesis import SynthesisConfig, synthesise, target_segments
 
-__all__ = ["viseme_interpolation", "unit_concatenation", "global_state_model", "hybrid", "predict", "BASELINES"]
+__all__ = ["viseme_interpolation", "unit_concatenation", "global_state_model", "hybrid", "oracle_path", "true_states",
+           "predict", "BASELINES"]
 
 
 def _frames(model, audio, sr) -> int:
@@ -83,12 +88,47 @@ def hybrid(model, audio, sr, segments, *, config: SynthesisConfig | None = None)
     return synthesise(model, audio, sr, segments, config=config).meshes
 
 
+def true_states(model, truth: np.ndarray) -> np.ndarray:
+    """The state of every ground-truth frame [shape=(L,)]: nearest centroid in the model's clustering space."""
+    from ..manifold import velocities
+    from ..model import cluster_space
+
+    cache = model.__dict__.setdefault("_baseline_cache", {})
+    if "space" not in cache:
+        cache["space"] = cluster_space(model.config, model.manifold.Y_, model.positions, model.pca, model.regions)
+    space = cache["space"]
+    pos = model.pca.transform(np.asarray(truth, np.float32))
+    vel = velocities(pos, np.array([0, len(pos)]))
+    M = model.state_matrix(pos, vel)
+    Y = None if space.space == "state" else model.manifold.transform(M)
+    return model.states.predict(space.transform(Y, M, pos))
+
+
+def oracle_path(model, audio, sr, segments, *, truth: np.ndarray, config: SynthesisConfig | None = None) -> np.ndarray:
+    """MLPG on the true state sequence of ``truth`` [shape=(L, V, 3)] (see the module notes)."""
+    from ..mlpg import StatePrecisions, mlpg
+
+    config = config or SynthesisConfig()
+    L = _frames(model, audio, sr)
+    truth = np.asarray(truth)[:L]
+    if len(truth) < L:
+        truth = np.concatenate([truth, np.repeat(truth[-1:], L - len(truth), 0)])
+    prec = StatePrecisions(model.states.means_, model.states.covariances_, config.coupled_dims)
+    return model.meshes(mlpg(true_states(model, truth), prec))
+
+
 BASELINES = {"interpolation": viseme_interpolation, "concatenation": unit_concatenation,
-             "global": global_state_model, "hybrid": hybrid}
+             "global": global_state_model, "hybrid": hybrid, "oracle": oracle_path}
 
 
-def predict(method: str, model, audio, sr, segments, *, config: SynthesisConfig | None = None) -> np.ndarray:
-    """Vertices [shape=(L, V, 3)] from one of :data:`BASELINES`; ``config`` is the hybrid's."""
+def predict(method: str, model, audio, sr, segments, *, config: SynthesisConfig | None = None,
+            truth: np.ndarray | None = None) -> np.ndarray:
+    """Vertices [shape=(L, V, 3)] from one of :data:`BASELINES`; ``config`` is the hybrid's (and the
+    oracle's MLPG settings); ``truth`` is needed by ``oracle``."""
     if method == "hybrid":
         return hybrid(model, audio, sr, segments, config=config)
+    if method == "oracle":
+        if truth is None:
+            raise ParameterError("the oracle-path reference needs the ground truth")
+        return oracle_path(model, audio, sr, segments, truth=truth, config=config)
     return BASELINES[method](model, audio, sr, segments)

@@ -12,15 +12,17 @@ def cmd_evaluate(a) -> int:
     from ..synthesis import SynthesisConfig
 
     model = load_model(a.model)
-    cfg = SynthesisConfig(n_units=a.units) if a.units else SynthesisConfig()
+    params = {"n_units": a.units} if a.units else {}
+    cfg = SynthesisConfig.paper(**params) if a.paper else SynthesisConfig(**params)
     ev = _run(evaluate_job(model, methods=a.methods or METHODS, n_sentences=a.sentences, seed=a.seed,
-                           folds=a.folds, config=cfg, ablations=a.ablations), a.quiet)
+                           folds=a.folds, config=cfg, ablations=a.ablations, oracle=not a.no_oracle), a.quiet)
     print(ev.table())
     if ev.ablations:
         print("\nablations (hybrid)")
         for r in ev.ablations:
-            print(f"  {r['ablation']:>10} = {str(r['value']):<9} LVE {r['lve_mm']:.3f} mm  vel {r['vel_rmse_mm_s']:.1f} mm/s"
-                  f"  closure {r['closure_rate']:.2f}  repairs {r['repairs']:.1f}")
+            print(f"  {r['ablation']:>14} = {str(r['value']):<12} LVE {r['lve_mm2']:.2f} mm² ({r['lve_mm']:.3f} mm)"
+                  f"  vel {r['vel_rmse_mm_s']:.1f} mm/s  closure {r['closure_rate']:.2f}"
+                  f"  false {r['false_closure_rate']:.3f}  f/v {r['labiodental_rate']:.2f}  repairs {r['repairs']:.1f}")
     if a.out:
         paths = write_report(ev, Path(a.out))
         print("\nwrote " + ", ".join(str(p) for p in paths))
@@ -36,6 +38,9 @@ def register(sub) -> None:
     e.add_argument("--methods", nargs="+", choices=["interpolation", "concatenation", "global", "hybrid"])
     e.add_argument("--units", type=int, help="K units per phone for the hybrid")
     e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--paper", action="store_true",
+                   help="the hybrid with the paper's synthesis settings (evaluate a model built with --paper)")
+    e.add_argument("--no-oracle", action="store_true", help="skip the oracle-path reference")
     e.add_argument("--ablations", action="store_true", help="also run the ablations (rebuilds models)")
     e.add_argument("-q", "--quiet", action="store_true")
     e.set_defaults(func=cmd_evaluate)

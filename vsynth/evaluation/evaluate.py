@@ -1,13 +1,20 @@
 """Held-out objective evaluation against baselines (method §6, made objective and repeatable).
 
 For the virtual speaker, the held-out sentences (``resources/sentences.tsv``, split ``heldout``,
-never in a training corpus) are spoken with fixed seeds; the first take is the ground truth and a
-second take (same audio and timing, fresh articulatory variation) is the ceiling: its error is
-the natural variability that no method can beat.  Every method is synthesised from the take's
-audio and phone labels and scored with :mod:`vsynth.evaluation.metrics`; each method's position is reported
-between viseme interpolation (0 %) and the ceiling (100 %).
+never in a training corpus) are spoken with fixed seeds; the first take is the ground truth.  Two
+reference points are reported beside the methods; neither is a bound:
 
-For imported corpora, ``folds`` > 1 runs k-fold cross-validation by sentence (no ceiling).
+* ``variability`` - *natural variability*: a second take (same audio and timing, fresh
+  articulatory variation) scored against the first.  It is how much two renditions of the same
+  speech differ, not an upper bound: a method can come closer to take 1 than take 2 does.
+* ``oracle`` - MLPG on the *true* state sequence (each true frame's nearest state): the best that
+  state-mean output can do (:func:`vsynth.evaluation.baselines.oracle_path`).
+
+Every method is synthesised from the take's audio and phone labels and scored with
+:mod:`vsynth.evaluation.metrics`; each method's *position* is where its LVE lies between viseme
+interpolation (0 %) and natural variability (100 %; above 100 % is possible).
+
+For imported corpora, ``folds`` > 1 runs k-fold cross-validation by sentence (no references).
 """
 
 from __future__ import annotations
@@ -27,7 +34,11 @@ from .metrics import METRICS, score
 __all__ = ["Evaluation", "evaluate_job", "heldout_takes", "write_report", "METHODS"]
 
 METHODS = ("interpolation", "concatenation", "global", "hybrid")
-HEADLINE = ("lve_mm", "mve_mm", "vel_rmse_mm_s", "lip_open_r", "jaw_open_r", "closure_rate")
+VARIABILITY = "variability"   # the second take: natural variability (a reference point, not a bound)
+ORACLE = "oracle"             # MLPG on the true state sequence (a reference point)
+HEADLINE = ("lve_mm2", "lve_mm", "vel_rmse_mm_s", "lip_open_r", "closure_rate", "false_closure_rate",
+            "labiodental_rate")
+LABELS = {VARIABILITY: "natural variability (take 2)", ORACLE: "oracle path (true states)"}
 
 
 @dataclass
@@ -54,7 +65,7 @@ class Evaluation:
 
     def table(self) -> str:
         cols = ["method", *HEADLINE, "position"]
-        lines = ["  ".join(f"{c:>14}" for c in cols)]
+        lines = ["  ".join(f"{c[:14]:>14}" for c in cols)]
         for m, stats in self.summary.items():
             vals = [f"{m:>14}"]
             for k in HEADLINE:
@@ -80,14 +91,20 @@ def heldout_takes(*, seed: int = 0, n_sentences: int | None = None):
     return list(zip(first, second))
 
 
+def _stat(fn, values) -> float:
+    """``fn`` (nanmean / nanstd) of ``values``, nan without a warning when none is finite."""
+    v = np.asarray(values, np.float64)
+    return float(fn(v)) if np.isfinite(v).any() else np.nan
+
+
 def _summarise(rows, methods) -> dict:
     summary = {}
     for m in methods:
         rs = [r for r in rows if r["method"] == m]
-        summary[m] = {k: {"mean": float(np.nanmean([r[k] for r in rs])) if rs else np.nan,
-                          "sd": float(np.nanstd([r[k] for r in rs])) if rs else np.nan} for k in METRICS}
+        summary[m] = {k: {"mean": _stat(np.nanmean, [r[k] for r in rs]),
+                          "sd": _stat(np.nanstd, [r[k] for r in rs])} for k in METRICS}
     lo = summary.get("interpolation")
-    hi = summary.get("ceiling")
+    hi = summary.get(VARIABILITY)
     for m, st in summary.items():
         for key, metric in (("position_lve", "lve_mm2"), ("position_vel", "vel_rmse_mm_s"), ("position_mve", "mve_mm")):
             if lo is not None and hi is not None:
@@ -110,7 +127,7 @@ def _is_virtual(model) -> bool:
 
 
 def evaluate_job(model, *, methods=METHODS, n_sentences: int | None = None, seed: int = 0, folds: int | None = None,
-                 config=None, ablations: bool = False, corpus=None):
+                 config=None, ablations: bool = False, corpus=None, oracle: bool = True):
     """Evaluate ``model`` (a job returning an :class:`Evaluation`).
 
     Parameters
@@ -123,11 +140,14 @@ def evaluate_job(model, *, methods=METHODS, n_sentences: int | None = None, seed
     seed : int
         Seeds the held-out takes; everything is deterministic given it.
     folds : int, optional
-        k-fold cross-validation by sentence on ``corpus`` (imported corpora, no ceiling).
+        k-fold cross-validation by sentence on ``corpus`` (imported corpora, no reference points).
     config : SynthesisConfig, optional
         The hybrid's settings.
     ablations : bool
-        Also run the ablations (state count, manifold dims, repair, K, DTW vs duration).
+        Also run the ablations (state count, manifold dims, repair, K, DTW vs duration, contact,
+        clustering space, velocity scale beta, shrinkage kappa).
+    oracle : bool
+        Also score the oracle-path reference (virtual speaker only).
     """
     from .baselines import BASELINES, predict
     from ..synthesis import SynthesisConfig
@@ -147,13 +167,14 @@ def evaluate_job(model, *, methods=METHODS, n_sentences: int | None = None, seed
     takes = heldout_takes(seed=seed, n_sentences=n_sentences)
     regions = model.regions
     rows, curves = [], {}
-    total = len(takes) * (len(methods) + 1)
+    run_methods = [*methods, *([ORACLE] if oracle else [])]
+    total = len(takes) * (len(run_methods) + 1)
     done = 0
     for i, (t1, t2) in enumerate(takes):
         truth = t1.frames
-        preds = {"ceiling": t2.frames}
-        for m in methods:
-            preds[m] = predict(m, model, t1.audio, t1.sr, t1.segments, config=config)
+        preds = {}
+        for m in run_methods:
+            preds[m] = predict(m, model, t1.audio, t1.sr, t1.segments, config=config, truth=truth)
             done += 1
             yield Progress("methods", 0.05 + 0.9 * done / total, f"sentence {i + 1}/{len(takes)}: {m}")
         for m, p in preds.items():
@@ -161,13 +182,17 @@ def evaluate_job(model, *, methods=METHODS, n_sentences: int | None = None, seed
             row = {"sentence": i, "text": t1.text, "method": m,
                    **score(p[:n], truth[:n], regions=regions, fps=model.fps, segments=t1.segments)}
             rows.append(row)
+        preds[VARIABILITY] = t2.frames
+        n = min(len(t2.frames), len(truth))
+        rows.append({"sentence": i, "text": t1.text, "method": VARIABILITY,
+                     **score(t2.frames[:n], truth[:n], regions=regions, fps=model.fps, segments=t1.segments)})
         if i == 0:
             from .metrics import opening
 
             up, lo = int(regions["landmark_upper_lip"][0]), int(regions["landmark_lower_lip"][0])
             curves = {"truth": opening(truth, up, lo, vertical=True).tolist(),
                       **{m: opening(p, up, lo, vertical=True).tolist() for m, p in preds.items()}, "text": t1.text}
-    summary = _summarise(rows, [*methods, "ceiling"])
+    summary = _summarise(rows, [*run_methods, VARIABILITY])
     ev = Evaluation(rows=rows, summary=summary, curves=curves,
                     meta={"seed": seed, "sentences": len(takes), "model": model.meta.get("path"),
                           "config": config.__dict__, "seconds": 0.0, "fps": model.fps})
@@ -187,7 +212,7 @@ def _score_hybrid(model, takes, config) -> dict:
         n = min(r.n_frames, len(t1.frames))
         rows.append(score(r.meshes[:n], t1.frames[:n], regions=model.regions, fps=model.fps, segments=t1.segments))
         rows[-1]["repairs"] = len(r.trace.repairs)
-    return {k: float(np.nanmean([r[k] for r in rows])) for k in (*HEADLINE, "lve_mm2", "repairs")}
+    return {k: _stat(np.nanmean, [r[k] for r in rows]) for k in (*HEADLINE, "repairs")}
 
 
 def _ablations(model, takes, config):
@@ -201,11 +226,14 @@ def _ablations(model, takes, config):
     variants += [("repair", flag, replace(config, repair=flag)) for flag in (True, False)]
     variants += [("selection", s, replace(config, selection=s)) for s in ("dtw", "duration")]
     variants += [("relevance", s, replace(config, relevance=s)) for s in ("aligned", "units")]
+    variants += [("contact", flag, replace(config, contact=flag)) for flag in (True, False)]
     for i, (name, value, cfg) in enumerate(variants):
         yield Progress("ablations", i / (len(variants) + 7), f"ablation {name}={value}")
         out.append({"ablation": name, "value": value, **_score_hybrid(model, takes, cfg)})
     corpus = load_corpus(model.meta["corpus"]["path"], check_values=False)
     rebuilds = [("n_states", n) for n in (50, 100, 200, 400)] + [("n_dims", d) for d in (3, 10, 20)]
+    rebuilds += [("cluster_space", c) for c in ("manifold", "state", "manifold+gap")]
+    rebuilds += [("velocity_scale", b) for b in (0.5, 1.0)] + [("shrinkage", k) for k in (2.0, 20.0)]
     for j, (name, value) in enumerate(rebuilds):
         yield Progress("ablations", (len(variants) + j) / (len(variants) + len(rebuilds)), f"rebuild {name}={value}")
         if getattr(model.config, name) == value:
@@ -250,7 +278,7 @@ def write_report(ev: Evaluation, out_dir) -> list[Path]:
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    keys = ["sentence", "method", *METRICS, "text"]
+    keys = ["sentence", "method", *METRICS, "text"]  # every metric, the closure metrics among them
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=keys, extrasaction="ignore", lineterminator="\n")
     w.writeheader()
@@ -287,36 +315,45 @@ def _figure(ev: Evaluation, path: Path) -> None:
     from .._io import atomic_file
 
     methods = list(ev.summary)
-    panels = [("lve_mm", "LVE (mm)"), ("vel_rmse_mm_s", "velocity RMSE (mm/s)"), ("closure_rate", "bilabial closure rate")]
-    fig = plt.figure(figsize=(13, 7.5), dpi=110)
-    gs = fig.add_gridspec(2, 3, height_ratios=[1, 1.1])
+    panels = [("lve_mm2", "LVE (mm²; mean LVE in mm in the label)"), ("vel_rmse_mm_s", "velocity RMSE (mm/s)"),
+              ("lip_open_r", "lip-opening correlation"), ("closure_rate", "bilabial closure (central contour)"),
+              ("false_closure_rate", "false closures (share of open frames)"),
+              ("labiodental_rate", "labiodental contact (f, v)")]
+    fig = plt.figure(figsize=(14, 10), dpi=110)
+    gs = fig.add_gridspec(3, 3, height_ratios=[1, 1, 1.1])
     colours = {"interpolation": "#c0504d", "concatenation": "#f79646", "global": "#8064a2", "hybrid": "#1f77b4",
-               "ceiling": "#7f7f7f"}
+               ORACLE: "#2ca02c", VARIABILITY: "#7f7f7f"}
+    names = [LABELS.get(m, m).replace(" (", "\n(") for m in methods]
     for j, (k, title) in enumerate(panels):
-        ax = fig.add_subplot(gs[0, j])
+        ax = fig.add_subplot(gs[j // 3, j % 3])
         vals = [[r[k] for r in ev.rows if r["method"] == m] for m in methods]
-        means = [np.nanmean(v) for v in vals]
-        sds = [np.nanstd(v) for v in vals]
-        ax.bar(range(len(methods)), means, yerr=sds, capsize=3, color=[colours.get(m, "#999") for m in methods])
+        means = [np.nanmean(v) if np.isfinite(v).any() else np.nan for v in (np.asarray(x, float) for x in vals)]
+        sds = [np.nanstd(v) if np.isfinite(v).any() else np.nan for v in (np.asarray(x, float) for x in vals)]
+        ax.bar(range(len(methods)), means, yerr=sds, capsize=3, color=[colours.get(m, "#999") for m in methods],
+               hatch=None)
         for x, v in enumerate(vals):
             ax.plot(np.full(len(v), x) + np.random.default_rng(x).uniform(-0.18, 0.18, len(v)), v, ".",
                     color="k", ms=3, alpha=0.5)
-        ax.set_xticks(range(len(methods)), methods, rotation=25, fontsize=8)
+        labels = names
+        if k == "lve_mm2":
+            mm = [ev.summary[m].get("lve_mm", {}).get("mean", np.nan) for m in methods]
+            labels = [f"{n}\n{v:.2f} mm" for n, v in zip(names, mm)]
+        ax.set_xticks(range(len(methods)), labels, rotation=30, fontsize=7)
         ax.set_title(title, fontsize=10)
         ax.grid(axis="y", alpha=0.3)
     if ev.curves:
-        ax = fig.add_subplot(gs[1, :])
+        ax = fig.add_subplot(gs[2, :])
         fps = ev.meta.get("fps", 60.0)
         t = np.arange(len(ev.curves["truth"])) / fps
         ax.plot(t, ev.curves["truth"], color="k", lw=2.2, label="truth (take 1)")
         for m in methods:
             if m in ev.curves:
-                ax.plot(t[:len(ev.curves[m])], ev.curves[m], lw=1.2, color=colours.get(m), label=m,
-                        ls="--" if m == "ceiling" else "-")
+                ax.plot(t[:len(ev.curves[m])], ev.curves[m], lw=1.2, color=colours.get(m), label=LABELS.get(m, m),
+                        ls="--" if m in (VARIABILITY, ORACLE) else "-")
         ax.set_xlabel("time (s)")
         ax.set_ylabel("lip opening (mm)")
         ax.set_title(f"“{ev.curves.get('text', '')}”", fontsize=10)
-        ax.legend(ncol=6, fontsize=8, loc="upper right")
+        ax.legend(ncol=4, fontsize=8, loc="upper right")
         ax.grid(alpha=0.3)
     fig.tight_layout()
     with atomic_file(path) as tmp:

@@ -13,12 +13,14 @@ from pathlib import Path
 
 import numpy as np
 
+from ..contact import CLOSURE_MM  # lips count as closed when every central inner-lip gap is at most this (mm)
 from ..errors import VSynthError
 
 __all__ = ["lve", "mean_vertex_error", "velocity_rmse", "opening", "curve_stats", "closure_rate", "score",
-           "score_files", "CLOSURE_MM", "METRICS"]
+           "score_files", "contour_closure_rate", "false_closure_rate", "labiodental_rate", "CLOSURE_MM",
+           "LABIODENTAL_MM", "METRICS"]
 
-CLOSURE_MM = 1.0  # lips count as closed when the mid-lip gap is at most this (mm)
+LABIODENTAL_MM = 4.0  # f/v: the lower lip counts as tucked when at least this far behind the upper (mm)
 
 METRICS = {
     "lve_mm2": "lip vertex error: per frame the largest squared distance over lip vertices, mean over frames (mm^2)",
@@ -31,7 +33,13 @@ METRICS = {
     "lip_open_rmse_mm": "RMSE of lip opening (mm)",
     "jaw_open_r": "correlation of predicted and true jaw opening (chin-to-nose distance)",
     "jaw_open_rmse_mm": "RMSE of jaw opening (mm)",
-    "closure_rate": f"fraction of p/b/m centres (+-1 frame) where the lip gap is <= {CLOSURE_MM} mm",
+    "closure_rate": f"fraction of p/b/m centres (+-1 frame) where every gap across the central inner-lip "
+                    f"contour is <= {CLOSURE_MM} mm",
+    "false_closure_rate": "fraction of the frames where the truth is open (some central gap > "
+                          f"{CLOSURE_MM} mm) that the prediction closes",
+    "labiodental_rate": f"fraction of f/v centres (+-1 frame) where the central lower inner lip is at least "
+                        f"{LABIODENTAL_MM} mm behind the upper (the labiodental tuck)",
+    "landmark_closure_rate": f"as closure_rate, but from the two mid-lip landmarks only (the older metric)",
 }
 
 
@@ -96,6 +104,40 @@ def closure_rate(gap: np.ndarray, segments, *, fps: float, threshold: float = CL
     return hits / n if n else np.nan
 
 
+def _centres(segments, phones, *, fps: float, n: int):
+    """Frame windows ``[lo, hi)`` of the centres (+-1 frame) of the segments labelled ``phones``."""
+    for a, b, lab in segments:
+        if lab in phones:
+            c = int(round((a + b) / 2 * fps))
+            lo, hi = max(c - 1, 0), min(c + 2, n)
+            if lo < hi:
+                yield lo, hi
+
+
+def contour_closure_rate(gaps: np.ndarray, segments, *, fps: float, threshold: float = CLOSURE_MM) -> float:
+    """Fraction of p/b/m segments closed at the centre (+-1 frame): every central-contour gap
+    (``gaps`` [shape=(T, p)], mm) at most ``threshold`` in one of those frames."""
+    shut = np.asarray(gaps).max(1) <= threshold
+    hits = [bool(shut[lo:hi].any()) for lo, hi in _centres(segments, ("p", "b", "m"), fps=fps, n=len(shut))]
+    return float(np.mean(hits)) if hits else np.nan
+
+
+def false_closure_rate(pred_gaps: np.ndarray, true_gaps: np.ndarray, *, threshold: float = CLOSURE_MM) -> float:
+    """Fraction of the truly open frames (some central gap > threshold) that the prediction closes."""
+    open_true = np.asarray(true_gaps).max(1) > threshold
+    shut_pred = np.asarray(pred_gaps).max(1) <= threshold
+    return float((open_true & shut_pred).sum() / open_true.sum()) if open_true.any() else np.nan
+
+
+def labiodental_rate(depths: np.ndarray, segments, *, fps: float, threshold: float = LABIODENTAL_MM) -> float:
+    """Fraction of f/v segments whose central lower inner lip is, on average over the central pairs
+    (``depths`` [shape=(T, p)] = z_lower - z_upper, mm), at least ``threshold`` behind the upper
+    at the centre (+-1 frame)."""
+    tucked = np.asarray(depths).mean(1) <= -threshold
+    hits = [bool(tucked[lo:hi].any()) for lo, hi in _centres(segments, ("f", "v"), fps=fps, n=len(tucked))]
+    return float(np.mean(hits)) if hits else np.nan
+
+
 def _landmark(regions: dict, name: str) -> int | None:
     v = regions.get(name)
     return int(np.asarray(v).ravel()[0]) if v is not None and len(np.asarray(v).ravel()) else None
@@ -119,7 +161,18 @@ def score(pred, truth, *, regions: dict, fps: float, segments=None) -> dict:
         gp, gt = opening(pred, up, lo, vertical=True), opening(truth, up, lo, vertical=True)
         out["lip_open_r"], out["lip_open_rmse_mm"] = curve_stats(gp, gt)
         if segments is not None:
-            out["closure_rate"] = closure_rate(gp, segments, fps=fps)
+            out["landmark_closure_rate"] = closure_rate(gp, segments, fps=fps)
+    inner = regions.get("inner_contour")
+    if inner is not None and len(np.asarray(inner).ravel()) >= 4:
+        from ..contact import contour_pairs, pair_depths, pair_gaps
+
+        pairs = contour_pairs(truth.mean(0), inner)
+        if len(pairs):
+            gp, gt = pair_gaps(pred, pairs), pair_gaps(truth, pairs)
+            out["false_closure_rate"] = false_closure_rate(gp, gt)
+            if segments is not None:
+                out["closure_rate"] = contour_closure_rate(gp, segments, fps=fps)
+                out["labiodental_rate"] = labiodental_rate(pair_depths(pred, pairs), segments, fps=fps)
     nose, chin = _landmark(regions, "landmark_nose"), _landmark(regions, "landmark_chin")
     if nose is not None and chin is not None:
         out["jaw_open_r"], out["jaw_open_rmse_mm"] = curve_stats(opening(pred, nose, chin), opening(truth, nose, chin))
