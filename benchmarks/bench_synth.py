@@ -35,8 +35,9 @@ def main() -> None:
     dur = len(sp.audio) / sp.sr
     print(f"model {path.name}: {model.n_frames} frames, {model.states.n_states} states; sentence {dur:.2f} s, "
           f"{len(sp.segments)} phones")
-    for coupled in (30, 100):
-        cfg = SynthesisConfig(coupled_dims=coupled)
+    rtf = {}
+    for coupled, contact in ((30, True), (30, False), (100, True)):
+        cfg = SynthesisConfig(coupled_dims=coupled, contact=contact)
         synthesise(model, sp.audio, sp.sr, sp.segments, config=cfg)  # warm-up: numba, caches
         times, stages = [], []
         for _ in range(10):
@@ -46,8 +47,10 @@ def main() -> None:
             stages.append(r.trace.timings)
         med = float(np.median(times))
         st = {k: 1000 * float(np.median([s[k] for s in stages])) for k in stages[0]}
-        print(f"synthesis (coupled_dims={coupled}): median {1000 * med:.0f} ms -> real-time factor {dur / med:.0f}x  ("
-              + ", ".join(f"{k} {v:.0f} ms" for k, v in st.items()) + ")")
+        rtf[coupled, contact] = dur / med
+        print(f"synthesis (coupled_dims={coupled}, contact={contact}): median {1000 * med:.0f} ms -> real-time factor "
+              f"{dur / med:.0f}x  (" + ", ".join(f"{k} {v:.0f} ms" for k, v in st.items()) + ")")
+    print(f"contact term: real-time factor with / without = {rtf[30, True] / rtf[30, False]:.2f} (this run)")
     t = time.perf_counter()
     for _ in range(3):
         align_text(sp.audio, sp.sr, text)

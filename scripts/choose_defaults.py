@@ -13,9 +13,10 @@ used).  The levers:
 
 Stage 1 varies one build lever at a time from the paper's configuration (each with K in
 {3, 10}, contact on); stage 2 combines each lever's best value and scans K and the contact
-stiffness on that build.  A configuration is *admissible* when bilabial closure >= 95 % and
-false closures <= 3 %; among the admissible the lowest LVE (mm^2) wins (the lowest LVE overall if
-none is admissible).  Prints a Markdown table and writes every row and the choice as JSON.
+stiffness on that build.  A configuration is *admissible* when bilabial closure >= 95 %,
+false closures <= 3 % and the velocity RMSE is at most 2 % above the paper configuration's; among
+the admissible the lowest LVE (mm^2) wins (failing that, the lowest LVE among those meeting the
+closure goals).  Prints a Markdown table and writes every row and the choice as JSON.
 Heavy (about 10 rebuilds): run it under ``flock /tmp/vsynth-heavy.lock``.
 """
 
@@ -68,12 +69,13 @@ def interpolation(model, corpus, sentences) -> dict:
     return {k: float(np.nanmean([r[k] for r in rows])) for k in KEYS}
 
 
-def admissible(row) -> bool:
-    return row["closure_rate"] >= 0.95 and row["false_closure_rate"] <= 0.03
+def admissible(row, vel_limit: float) -> bool:
+    return row["closure_rate"] >= 0.95 and row["false_closure_rate"] <= 0.03 and row["vel_rmse_mm_s"] <= vel_limit
 
 
-def best(rows):
-    ok = [r for r in rows if admissible(r)] or rows
+def best(rows, vel_limit: float):
+    """Lowest LVE among the admissible rows; failing that, among those that meet the closure goals."""
+    ok = ([r for r in rows if admissible(r, vel_limit)] or [r for r in rows if admissible(r, np.inf)] or rows)
     return min(ok, key=lambda r: r["lve_mm2"])
 
 
@@ -112,9 +114,11 @@ def main(argv=None) -> int:
     def score_row(stage, levers, cfg):
         m = get_model(levers)
         r = {"stage": stage, "build": dict(levers), "n_units": cfg.n_units, "contact": cfg.contact,
-             "contact_sd_mm": cfg.contact_sd_mm, **validate(m, corpus, val, cfg)}
+             "contact_sd_mm": cfg.contact_sd_mm, "contact_fraction": cfg.contact_fraction,
+             **validate(m, corpus, val, cfg)}
         rows.append(r)
-        print(f"  {stage} {levers} K={cfg.n_units} contact={cfg.contact} sd={cfg.contact_sd_mm}: "
+        print(f"  {stage} {levers} K={cfg.n_units} contact={cfg.contact} sd={cfg.contact_sd_mm} "
+              f"fraction={cfg.contact_fraction}: "
               + "  ".join(f"{k} {r[k]:.3f}" for k in KEYS), flush=True)
         return r
 
@@ -122,7 +126,8 @@ def main(argv=None) -> int:
     m0 = get_model({})
     ref = {"stage": "reference", "build": {}, "method": "interpolation", **interpolation(m0, corpus, val)}
     print("  interpolation: " + "  ".join(f"{k} {ref[k]:.3f}" for k in KEYS), flush=True)
-    score_row("paper", {}, base)
+    paper = score_row("paper", {}, base)
+    vel_limit = paper["vel_rmse_mm_s"] * 1.02   # velocity error no worse than the paper's (2 % noise margin)
     for K in (3, 10):
         score_row("contact", {}, replace(base, contact=True, n_units=K))
     chosen = {}
@@ -131,22 +136,26 @@ def main(argv=None) -> int:
         for v in values:
             for K in (3, 10):
                 cands.append(score_row(f"lever:{lever}", {lever: v}, replace(base, contact=True, n_units=K)))
-        b = best(cands)
+        b = best(cands, vel_limit)
         chosen[lever] = b["build"].get(lever, BuildConfig.PAPER[lever])
     combined = {k: v for k, v in chosen.items() if v != BuildConfig.PAPER[k]}
     final = []
     for K in (3, 5, 10, 20):
         for sd in (0.03, 0.1, 0.3):
-            final.append(score_row("combined", combined, replace(base, contact=True, n_units=K, contact_sd_mm=sd)))
+            for frac in (0.3, 0.5):
+                final.append(score_row("combined", combined, replace(base, contact=True, n_units=K, contact_sd_mm=sd,
+                                                                     contact_fraction=frac)))
     # the combination must not be worse than the best single lever
-    overall = best([r for r in rows if r["contact"]])
+    overall = best([r for r in rows if r["contact"]], vel_limit)
     choice = {"build": overall["build"], "n_units": overall["n_units"], "contact": True,
-              "contact_sd_mm": overall["contact_sd_mm"], "validation": {k: overall[k] for k in KEYS},
+              "contact_sd_mm": overall["contact_sd_mm"], "contact_fraction": overall["contact_fraction"],
+              "validation": {k: overall[k] for k in KEYS},
               "interpolation": {k: ref[k] for k in KEYS}}
-    print("\n| stage | build levers | K | contact (sd mm) | LVE mm² (mm) | vel mm/s | closure | false | f/v | lip r |")
+    print("\n| stage | build levers | K | contact (sd mm, fraction) | LVE mm² (mm) | vel mm/s | closure | false | f/v | lip r |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for r in [ref, *rows]:
-        c = "" if "contact" not in r else (f"on ({r['contact_sd_mm']:g})" if r["contact"] else "off")
+        c = "" if "contact" not in r else (f"on ({r['contact_sd_mm']:g}, {r['contact_fraction']:g})" if r["contact"]
+                                           else "off")
         print(f"| {r['stage']} | {r.get('method') or r['build'] or 'paper'} | {r.get('n_units', '')} | {c} | "
               f"{r['lve_mm2']:.2f} ({r['lve_mm']:.2f}) | {r['vel_rmse_mm_s']:.1f} | {r['closure_rate']:.2f} | "
               f"{r['false_closure_rate']:.3f} | {r['labiodental_rate']:.2f} | {r['lip_open_r']:.2f} |")

@@ -189,3 +189,30 @@ def test_oracle_path_beats_the_hybrid_on_a_training_sentence(small_model, small_
     so = score(o[:n], truth[:n], regions=small_corpus.regions, fps=60, segments=seg)
     sh = score(h[:n], truth[:n], regions=small_corpus.regions, fps=60, segments=seg)
     assert so["lve_mm2"] < sh["lve_mm2"]
+
+
+def test_cli_paper_and_no_contact_flags(small_model_path, small_corpus, tmp_path, capsys):
+    import soundfile as sf
+
+    from vsynth.cli import main, make_parser
+    from vsynth.labels import write_labels
+    from vsynth.result import Result
+
+    i = _bilabial_sentence(small_corpus)
+    y, sr = small_corpus.audio(i)
+    sf.write(tmp_path / "s.wav", y, sr)
+    write_labels(tmp_path / "s.lab", small_corpus.segments[i], format="lab")
+    runs = {"default": [], "paper": ["--paper"], "off": ["--no-contact"]}
+    for name, extra in runs.items():
+        out = tmp_path / f"{name}.npz"
+        assert main(["synth", str(small_model_path), str(tmp_path / "s.wav"), "--phones", str(tmp_path / "s.lab"),
+                     "-o", str(out), "-q", *extra]) == 0, capsys.readouterr().err
+        r = Result.load(out)
+        assert r.meta["config"]["contact"] == (name == "default")
+        assert (r.trace.contact > 0).any() == (name == "default")
+    # build: --paper gives the paper's levers, explicit levers override them
+    a = make_parser().parse_args(["build", "demo", "-o", "x.npz", "--paper", "--cluster-space", "state"])
+    assert a.paper and a.cluster_space == "state" and a.states is None
+    with pytest.raises(SystemExit) as e:
+        make_parser().parse_args(["build", "demo", "-o", "x.npz", "--cluster-space", "bogus"])
+    assert e.value.code == 2
