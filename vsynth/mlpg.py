@@ -189,7 +189,7 @@ def mlpg(states: np.ndarray, precisions: StatePrecisions, *, contact: "Contact |
             if len(rest):
                 h = h - out[f][:, rest] @ contact.rows[:, rest].T
             w = contact.weights
-            diag[f] += np.einsum("pi,np,pj->nij", Gc, w, Gc, optimize=True)
+            diag[f] += (Gc.T[None] * w[:, None, :]) @ Gc        # G_c' diag(w_i) G_c per frame
             b[f] += (w * h) @ Gc
         ab = _band_upper(diag, off)
         with _one_blas_thread():
