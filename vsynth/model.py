@@ -75,7 +75,7 @@ class BuildConfig:
     n_landmarks: int = 2000
     n_states: int = 200
     shrinkage: float = 20.0
-    cluster_space: str = "manifold"
+    cluster_space: str = "manifold+gap"
     gap_weight: float = 1.0
     velocity_scale: float = 1.0
     features: FeatureConfig = field(default_factory=FeatureConfig)
@@ -84,6 +84,16 @@ class BuildConfig:
     #: the original method's settings of the levers (models saved before the levers existed had them)
     PAPER = {"n_states": 200, "shrinkage": 20.0, "cluster_space": "manifold", "gap_weight": 1.0,
              "velocity_scale": 1.0}
+
+    def __post_init__(self):
+        from .states import CLUSTER_SPACES
+
+        if self.cluster_space not in CLUSTER_SPACES:
+            raise ParameterError(f"cluster_space={self.cluster_space!r} is not one of {', '.join(CLUSTER_SPACES)}")
+        if not 0 < self.velocity_scale <= 100:
+            raise ParameterError(f"velocity_scale={self.velocity_scale} is outside the allowed range 0-100")
+        if not 0 < self.gap_weight <= 100:
+            raise ParameterError(f"gap_weight={self.gap_weight} is outside the allowed range 0-100")
 
     @classmethod
     def paper(cls, **params) -> "BuildConfig":
@@ -310,8 +320,6 @@ def build_job(corpus, config: BuildConfig | None = None):
     offsets = corpus.offsets
     vel = velocities(positions, offsets)
     scaling = StateScaling().fit(positions, vel)
-    if not 0 < config.velocity_scale <= 100:
-        raise ParameterError(f"velocity_scale={config.velocity_scale} is outside the allowed range 0-100")
     scaling.beta_ *= config.velocity_scale
     M = scaling.transform(positions, vel)
     timings["state_matrix"] = time.perf_counter() - t

@@ -129,29 +129,32 @@ def test_truth_scores_full_closure_and_no_false_closures(small_corpus):
 
 
 @pytest.fixture(scope="module")
-def gap_model(small_corpus):
-    """The small model, clustered on the manifold plus lip-gap features, with beta halved."""
-    from vsynth.model import build
+def paper_model(small_corpus):
+    """The small model in the paper's configuration (states on the manifold only), with beta halved."""
+    from vsynth.model import BuildConfig, build
 
-    return build(small_corpus, n_states=120, n_components=40, n_dims=10, cluster_space="manifold+gap", velocity_scale=0.5, gap_weight=2.0)
+    return build(small_corpus, BuildConfig.paper(n_states=120, n_components=40, n_dims=10, velocity_scale=0.5))
 
 
-def test_levers_are_recorded_and_states_follow_their_space(gap_model, small_model, small_corpus, tmp_path):
+def test_levers_are_recorded_and_states_follow_their_space(paper_model, small_model, small_corpus, tmp_path):
     from vsynth.evaluation.baselines import true_states
     from vsynth.model import load_model
 
-    c = gap_model.config
-    assert (c.cluster_space, c.velocity_scale, c.gap_weight) == ("manifold+gap", 0.5, 2.0)
-    assert np.isclose(gap_model.scaling.beta_, 0.5 * small_model.scaling.beta_)
-    # the centroids live in Y plus two gap features
-    assert gap_model.states.centroids_.shape[1] == gap_model.manifold.Y_.shape[1] + 2
-    back = load_model(gap_model.save(tmp_path / "gap.npz"))
+    c = paper_model.config
+    assert (c.cluster_space, c.velocity_scale, c.shrinkage) == ("manifold", 0.5, 20.0)
+    assert small_model.config.cluster_space == "manifold+gap"           # the validated default
+    assert np.isclose(paper_model.scaling.beta_, 0.5 * small_model.scaling.beta_)
+    # the default's centroids live in Y plus two gap features, the paper's in Y
+    Y = small_model.manifold.Y_.shape[1]
+    assert small_model.states.centroids_.shape[1] == Y + 2 and paper_model.states.centroids_.shape[1] == Y
+    back = load_model(paper_model.save(tmp_path / "paper.npz"))
     assert back.config == c
     # the true state of a training frame, recomputed from its vertices, is (nearly always) its k-means label
     for m in (small_model, back):
         a, b = int(small_corpus.offsets[2]), int(small_corpus.offsets[3])
         agree = np.mean(true_states(m, np.asarray(small_corpus.frames[a:b])) == m.states.labels_[a:b])
         assert agree >= 0.9, agree
+
     # states separate closed from open lips better with the gap features: fewer states are half closed
     def mixed(m):
         pairs = ContactModel.from_model(m).pairs
@@ -159,7 +162,7 @@ def test_levers_are_recorded_and_states_follow_their_space(gap_model, small_mode
         share = np.bincount(m.states.labels_, weights=shut, minlength=m.states.n_states) / np.maximum(
             m.states.counts_, 1)
         return int(((share > 0.1) & (share < 0.9)).sum())
-    assert mixed(gap_model) < mixed(small_model)
+    assert mixed(small_model) < mixed(paper_model)
 
 
 def test_build_levers_are_checked_and_old_models_mean_the_paper(small_corpus):
@@ -167,6 +170,8 @@ def test_build_levers_are_checked_and_old_models_mean_the_paper(small_corpus):
 
     with pytest.raises(ParameterError, match="cluster_space"):
         build(small_corpus, n_states=20, n_components=10, cluster_space="bogus")
+    with pytest.raises(ParameterError, match="velocity_scale"):
+        BuildConfig(velocity_scale=0.0)
     old = BuildConfig().to_dict()
     for key in ("cluster_space", "gap_weight", "velocity_scale"):
         old.pop(key)

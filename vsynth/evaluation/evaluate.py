@@ -167,7 +167,7 @@ def evaluate_job(model, *, methods=METHODS, n_sentences: int | None = None, seed
     takes = heldout_takes(seed=seed, n_sentences=n_sentences)
     regions = model.regions
     rows, curves = [], {}
-    run_methods = [*methods, *([ORACLE] if oracle else [])]
+    run_methods = [*methods, *([ORACLE] if oracle and ORACLE not in methods else [])]
     total = len(takes) * (len(run_methods) + 1)
     done = 0
     for i, (t1, t2) in enumerate(takes):
