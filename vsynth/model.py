@@ -22,7 +22,7 @@ from .jobs import Progress, run
 from .manifold import Manifold, StateScaling, velocities
 from .pca import ShapePCA
 from .phones import PHONES
-from .states import StateModel
+from .states import StateModel, fit_cluster_space as cluster_space
 from .units import UnitDatabase
 
 __all__ = ["BuildConfig", "Model", "build", "build_job", "load_model", "MODEL_FORMAT_VERSION"]
@@ -63,8 +63,9 @@ class BuildConfig:
     Notes
     -----
     :meth:`paper` is the original method's configuration.  The defaults of ``n_states``,
-    ``shrinkage``, ``cluster_space`` and ``velocity_scale`` were chosen by leave-one-out
-    validation on training sentences (``scripts/choose_defaults.py``, docs/evaluation.md).
+    ``shrinkage``, ``cluster_space`` and ``velocity_scale`` were chosen by validation on
+    held-back training sentences, never the test sentences (``scripts/choose_defaults.py``,
+    docs/evaluation.md): only ``cluster_space`` differs from the paper.
     """
 
     n_components: int = 100
@@ -276,16 +277,6 @@ def corpus_features(corpus, config: FeatureConfig):
         if i % 8 == 0:
             yield Progress("features", (i + 1) / corpus.n_sentences, f"MFCCs of sentence {i + 1}/{corpus.n_sentences}")
     return out
-
-
-def cluster_space(config: BuildConfig, Y, positions, pca, regions):
-    """The fitted :class:`~vsynth.states.ClusterSpace` of a build (refitted exactly from a model's arrays)."""
-    from .contact import central_rows
-    from .states import ClusterSpace
-
-    space = ClusterSpace(config.cluster_space, gap_weight=config.gap_weight)
-    rows = central_rows(pca.mean_, pca.components_, regions) if config.cluster_space == "manifold+gap" else None
-    return space.fit(Y, positions, rows)
 
 
 def build_job(corpus, config: BuildConfig | None = None):

@@ -16,7 +16,7 @@ import numpy as np
 
 from .errors import ParameterError
 
-__all__ = ["StateModel", "ClusterSpace", "CLUSTER_SPACES"]
+__all__ = ["StateModel", "ClusterSpace", "CLUSTER_SPACES", "fit_cluster_space"]
 
 CLUSTER_SPACES = ("manifold", "state", "manifold+gap")
 
@@ -69,6 +69,16 @@ class ClusterSpace:
             return np.asarray(Y, np.float64)
         f = (np.asarray(positions, np.float64) @ self.rows_.T + self.offset_ - self.mean_) / self.std_
         return np.hstack([np.asarray(Y, np.float64), self.scale_ * f])
+
+
+def fit_cluster_space(config, Y, positions, pca, regions) -> ClusterSpace:
+    """The fitted :class:`ClusterSpace` of a build with ``config`` (a ``BuildConfig``); a loaded
+    model's is refitted exactly from its own arrays (``Y_``, positions, PCA, regions)."""
+    from .contact import central_rows
+
+    space = ClusterSpace(config.cluster_space, gap_weight=config.gap_weight)
+    rows = central_rows(pca.mean_, pca.components_, regions) if config.cluster_space == "manifold+gap" else None
+    return space.fit(Y, positions, rows)
 
 
 class StateModel:

@@ -91,7 +91,7 @@ def hybrid(model, audio, sr, segments, *, config: SynthesisConfig | None = None)
 def true_states(model, truth: np.ndarray) -> np.ndarray:
     """The state of every ground-truth frame [shape=(L,)]: nearest centroid in the model's clustering space."""
     from ..manifold import velocities
-    from ..model import cluster_space
+    from ..states import fit_cluster_space as cluster_space
 
     cache = model.__dict__.setdefault("_baseline_cache", {})
     if "space" not in cache:
