@@ -80,8 +80,9 @@ def unit_concatenation(model, audio, sr, segments) -> np.ndarray:
     return model.meshes((acc / np.maximum(wsum, 1e-9)[:, None]).astype(np.float32))
 
 
-def global_state_model(model, audio, sr, segments) -> np.ndarray:
-    return synthesise(model, audio, sr, segments, relevance="all").meshes
+def global_state_model(model, audio, sr, segments, *, config: SynthesisConfig | None = None) -> np.ndarray:
+    """The hybrid's settings (``config``: contact term, MLPG), with every corpus frame relevant."""
+    return synthesise(model, audio, sr, segments, config=config, relevance="all").meshes
 
 
 def hybrid(model, audio, sr, segments, *, config: SynthesisConfig | None = None) -> np.ndarray:
@@ -125,8 +126,8 @@ def predict(method: str, model, audio, sr, segments, *, config: SynthesisConfig 
             truth: np.ndarray | None = None) -> np.ndarray:
     """Vertices [shape=(L, V, 3)] from one of :data:`BASELINES`; ``config`` is the hybrid's (and the
     oracle's MLPG settings); ``truth`` is needed by ``oracle``."""
-    if method == "hybrid":
-        return hybrid(model, audio, sr, segments, config=config)
+    if method in ("hybrid", "global"):
+        return BASELINES[method](model, audio, sr, segments, config=config)
     if method == "oracle":
         if truth is None:
             raise ParameterError("the oracle-path reference needs the ground truth")
