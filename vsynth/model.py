@@ -22,7 +22,7 @@ from .jobs import Progress, run
 from .manifold import Manifold, StateScaling, velocities
 from .pca import ShapePCA
 from .phones import PHONES
-from .states import StateModel
+from .states import StateModel, fit_cluster_space as cluster_space
 from .units import UnitDatabase
 
 __all__ = ["BuildConfig", "Model", "build", "build_job", "load_model", "MODEL_FORMAT_VERSION"]
@@ -50,9 +50,22 @@ class BuildConfig:
     n_states : int
         N (200).
     shrinkage : float
-        Covariance shrinkage pseudo-count.
+        Covariance shrinkage pseudo-count (kappa; 20 in the paper's configuration).
+    cluster_space : {'manifold', 'state', 'manifold+gap'}
+        Where k-means finds the states (:class:`~vsynth.states.ClusterSpace`; the paper: manifold).
+    gap_weight : float
+        Weight of the lip-gap features in ``manifold+gap``.
+    velocity_scale : float
+        Multiplies beta, the velocity part's scale in the state matrix (the paper: 1).
     features : FeatureConfig
     random_state : int
+
+    Notes
+    -----
+    :meth:`paper` is the original method's configuration.  The defaults of ``n_states``,
+    ``shrinkage``, ``cluster_space`` and ``velocity_scale`` were chosen by validation on
+    held-back training sentences, never the test sentences (``scripts/choose_defaults.py``,
+    docs/evaluation.md): only ``cluster_space`` differs from the paper.
     """
 
     n_components: int = 100
@@ -63,8 +76,30 @@ class BuildConfig:
     n_landmarks: int = 2000
     n_states: int = 200
     shrinkage: float = 20.0
+    cluster_space: str = "manifold+gap"
+    gap_weight: float = 1.0
+    velocity_scale: float = 1.0
     features: FeatureConfig = field(default_factory=FeatureConfig)
     random_state: int = 0
+
+    #: the original method's settings of the levers (models saved before the levers existed had them)
+    PAPER = {"n_states": 200, "shrinkage": 20.0, "cluster_space": "manifold", "gap_weight": 1.0,
+             "velocity_scale": 1.0}
+
+    def __post_init__(self):
+        from .states import CLUSTER_SPACES
+
+        if self.cluster_space not in CLUSTER_SPACES:
+            raise ParameterError(f"cluster_space={self.cluster_space!r} is not one of {', '.join(CLUSTER_SPACES)}")
+        if not 0 < self.velocity_scale <= 100:
+            raise ParameterError(f"velocity_scale={self.velocity_scale} is outside the allowed range 0-100")
+        if not 0 < self.gap_weight <= 100:
+            raise ParameterError(f"gap_weight={self.gap_weight} is outside the allowed range 0-100")
+
+    @classmethod
+    def paper(cls, **params) -> "BuildConfig":
+        """The paper's configuration; ``params`` override fields."""
+        return cls(**{**cls.PAPER, **params})
 
     def to_dict(self) -> dict:
         d = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "features"}
@@ -73,7 +108,7 @@ class BuildConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "BuildConfig":
-        d = dict(d)
+        d = {**{k: v for k, v in cls.PAPER.items() if k not in ("n_states", "shrinkage")}, **dict(d)}
         feats = FeatureConfig(**d.pop("features", {}))
         return cls(features=feats, **d)
 
@@ -295,6 +330,7 @@ def build_job(corpus, config: BuildConfig | None = None):
     offsets = corpus.offsets
     vel = velocities(positions, offsets)
     scaling = StateScaling().fit(positions, vel)
+    scaling.beta_ *= config.velocity_scale
     M = scaling.transform(positions, vel)
     timings["state_matrix"] = time.perf_counter() - t
 
@@ -302,7 +338,6 @@ def build_job(corpus, config: BuildConfig | None = None):
     yield Progress("manifold", 0.45, f"distance matrix and its PCA ({corpus.n_frames} states)")
     manifold = Manifold(config.n_dims, mode=config.manifold_mode, n_landmarks=config.n_landmarks,
                         random_state=config.random_state).fit(M)
-    del M
     timings["manifold"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -312,8 +347,12 @@ def build_job(corpus, config: BuildConfig | None = None):
 
         config = replace(config, n_states=n_states)
     yield Progress("states", 0.85, f"{config.n_states} states, transitions and Gaussians")
+    space = cluster_space(config, manifold.Y_, positions, pca, dict(corpus.regions))
+    X = space.transform(manifold.Y_, M, positions)
+    del M
     states = StateModel(config.n_states, shrinkage=config.shrinkage, random_state=config.random_state).fit(
-        manifold.Y_, positions, vel, offsets)
+        X, positions, vel, offsets)
+    del X
     states.covariances_ = floor_covariances(states.covariances_)
     check_usable(states)
     timings["states"] = time.perf_counter() - t
