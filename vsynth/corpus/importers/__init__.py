@@ -7,6 +7,8 @@ meshes     a folder of per-sentence OBJ/PLY frame sequences or ``.npy`` [frames,
            arrays, with per-sentence audio and phone labels (:mod:`.meshes`)
 vocaset    the VOCASET release folder, one subject at a time (:mod:`.vocaset`)
 ema        MOCHA-TIMIT style articulograph tracks (EST ``.ema`` or text tables) (:mod:`.ema`)
+video      talking-face video files (a file or a folder), tracked with MediaPipe FaceMesh; needs the
+           ``vsynth[video]`` extra (:mod:`.video`)
 =========  ==================================================================================
 
 Every importer streams sentence by sentence into a :class:`~vsynth.corpus.CorpusWriter` (at most
@@ -21,19 +23,22 @@ from pathlib import Path
 from ...errors import CorpusError, ParameterError
 from .ema import import_ema
 from .meshes import import_meshes
+from .video import import_video
 from .vocaset import import_vocaset
 
 __all__ = ["IMPORTERS", "import_corpus"]
 
-IMPORTERS = {"meshes": import_meshes, "vocaset": import_vocaset, "ema": import_ema}
+IMPORTERS = {"meshes": import_meshes, "vocaset": import_vocaset, "ema": import_ema, "video": import_video}
 """Importer of each kind: ``f(source, output, **options) -> job``."""
 
 _APPLIES = {"trust_pickle": ("vocaset",), "channel_map": ("ema",), "subject": ("vocaset",),
-            "landmarks": ("meshes", "vocaset")}
+            "landmarks": ("meshes", "vocaset"), "ipd_mm": ("video",), "max_gap_s": ("video",),
+            "smooth_s": ("video",)}
 
 
 def import_corpus(kind, source, output, *, force=False, fps=None, licence=None, trust_pickle=False, labels=None,
-                  channel_map=None, lip_index=None, subject=None, landmarks=None):
+                  channel_map=None, lip_index=None, subject=None, landmarks=None,
+                  ipd_mm=None, max_gap_s=None, smooth_s=None):
     """Import a capture as a vsynth corpus.
 
     The options and the source are checked when this is called (a bad one raises at once); the
@@ -42,9 +47,9 @@ def import_corpus(kind, source, output, *, force=False, fps=None, licence=None, 
 
     Parameters
     ----------
-    kind : {"meshes", "vocaset", "ema"}
+    kind : {"meshes", "vocaset", "ema", "video"}
     source : path-like
-        The capture folder.
+        The capture folder (``video``: also a single video file).
     output : path-like
         The corpus directory to write; it must not exist unless ``force``.
     force : bool
@@ -66,6 +71,9 @@ def import_corpus(kind, source, output, *, force=False, fps=None, licence=None, 
         ``vocaset``: the subject to import.
     landmarks : str, optional
         ``"i,j,k[;radius=R]"``: landmark vertices to derive the lip region from.
+    ipd_mm, max_gap_s, smooth_s : float, optional
+        ``video``: inter-pupillary distance (mm, default 63), longest interpolated face-lost gap
+        (s, default 0.25), Savitzky-Golay window (s, default 0.2; 0 = off).
 
     Raises
     ------
@@ -76,15 +84,16 @@ def import_corpus(kind, source, output, *, force=False, fps=None, licence=None, 
     """
     if kind not in IMPORTERS:
         raise ParameterError(f"unknown importer kind {kind!r}; known kinds: {', '.join(IMPORTERS)}")
-    given = {"trust_pickle": trust_pickle, "channel_map": channel_map, "subject": subject, "landmarks": landmarks}
+    given = {"trust_pickle": trust_pickle, "channel_map": channel_map, "subject": subject, "landmarks": landmarks,
+             "ipd_mm": ipd_mm, "max_gap_s": max_gap_s, "smooth_s": smooth_s}
     for name, value in given.items():
-        if value and kind not in _APPLIES[name]:
-            flag = "--" + name.replace("_", "-")
+        if value is not None and value is not False and value != "" and kind not in _APPLIES[name]:
+            flag = "--" + name.replace("_s", "").replace("_mm", "").replace("_", "-")
             raise ParameterError(f"{flag} applies to the {' and '.join(_APPLIES[name])} importer(s), not {kind!r}")
     src = Path(source)
     if not src.exists():
         raise CorpusError("the capture folder does not exist", path=src)
-    if not src.is_dir():
+    if not src.is_dir() and kind != "video":
         raise CorpusError("expected a capture folder, got a file", path=src)
     out = Path(output)
     if out.exists() and not force:
@@ -96,4 +105,7 @@ def import_corpus(kind, source, output, *, force=False, fps=None, licence=None, 
         pass
     options = {"force": bool(force), "fps": fps, "licence": licence, "trust_pickle": bool(trust_pickle), "labels": labels,
                    "channel_map": channel_map, "lip_index": lip_index, "subject": subject, "landmarks": landmarks}
+    if kind == "video":
+        options.update({k: v for k, v in (("ipd_mm", ipd_mm), ("max_gap_s", max_gap_s), ("smooth_s", smooth_s))
+                        if v is not None})
     return IMPORTERS[kind](src, out, **options)

@@ -1,0 +1,506 @@
+"""Import talking-face video: MediaPipe FaceMesh landmarks of the lower face (see docs/importing.md).
+
+SRC is a video file or a folder of them (``.mp4 .mov .m4v .mkv .avi .webm``).  Each video is one
+sentence, unless a subtitle file beside it (``<stem>.srt`` or ``<stem>.vtt``) cuts it into one
+sentence per cue (ids ``<stem>_001``...; the cue text is the sentence text).  The audio is a WAV
+(or FLAC...) beside the video, else the video's own audio track.  Phones come from a label file per
+sentence (``<id>.lab``, TextGrid... beside the video or in ``--labels``), else from the sentence
+text (``texts.csv``/``sentences.txt`` in the folder, ``<stem>.txt`` beside the video, or the cue)
+through the forced aligner :func:`vsynth.align.align_text`.
+
+Per frame (decoded with PyAV, streamed: one sentence in memory at a time):
+
+1. **Landmarks.**  FaceMesh in tracking mode, 478 points (:class:`.facemesh.FaceTracker`).
+2. **Checks.**  A frame with several faces, or a face whose pupils are less than
+   :data:`MIN_IPD_PX` pixels apart, is an error naming the frame ranges.  Frames without a face
+   are filled by linear interpolation when the gap lasts at most ``max_gap_s`` (default 0.25 s;
+   the gaps are listed in the manifest under ``provenance.face_lost``); longer gaps are an error.
+3. **Head pose.**  A similarity Procrustes fit (Umeyama) of the stable landmarks (nose bridge,
+   forehead, inner and outer eye corners) to the corpus reference removes head motion and
+   distance to the camera.  The reference is the mean face of the first sentence, turned upright
+   and frontal (x between the inner eye corners, y up, z towards the camera, origin the nose tip).
+4. **Scale.**  Millimetres: the reference's inter-pupillary distance is ``ipd_mm`` (default 63).
+5. **Jitter.**  A Savitzky-Golay filter (polynomial order 2, window ``smooth_s`` seconds, default
+   0.2 s = 5 frames at 25 fps, rounded to an odd frame count >= 5; 0 turns it off) along time.
+   Its effect on lip-aperture peaks is measured in ``benchmarks/bench_import.py``.
+6. **Rate.**  Linear interpolation at ``i / fps`` (default: the video's frame rate), as many
+   frames as the sentence's audio lasts.
+
+The corpus keeps :data:`.facemesh.LOWER_FACE` (210 points: nose base, cheeks, lips, jaw line,
+chin) with triangles from MediaPipe's tesselation; regions ``lip`` (the lip contours and the
+points between them), ``landmark_upper_lip``/``landmark_lower_lip`` (inner-lip midpoints, whose
+distance is the lip aperture), ``chin``, ``landmark_chin``, ``nose``, ``landmark_nose``,
+``upper``/``lower`` (above/below the mouth corners).  Jaw extremes are the means of the 5 frames
+with the smallest and largest chin-to-nose distance.
+"""
+
+from __future__ import annotations
+
+import heapq
+import re
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ...errors import AudioError, CorpusError, ParameterError
+from ...jobs import Progress
+from ..format import CorpusWriter
+from . import facemesh as fmesh
+from .common import (
+    AUDIO_SUFFIXES,
+    LABEL_SUFFIXES,
+    SentenceData,
+    find_by_stem,
+    frame_tolerance_s,
+    natural_key,
+    positive_fps,
+    provenance,
+    read_texts,
+    sentence_segments,
+)
+from .regions import _inside_polygon
+
+__all__ = ["MIN_IPD_PX", "VIDEO_SUFFIXES", "Cue", "import_video", "read_cues"]
+
+VIDEO_SUFFIXES = (".mp4", ".mov", ".m4v", ".mkv", ".avi", ".webm")
+SUBTITLE_SUFFIXES = (".srt", ".vtt")
+MIN_IPD_PX = 12.0
+"""Smallest accepted distance between the pupils, in pixels (a face about 30 px wide)."""
+MAX_SIDE_PX = 720
+"""Frames larger than this are scaled down before tracking (FaceMesh works on a 192 px face crop)."""
+N_EXTREME = 5
+_TIME = re.compile(r"(?:(\d+):)?(\d{1,2}):(\d{2})[.,](\d{1,3})")
+
+
+@dataclass(frozen=True)
+class Cue:
+    """One subtitle cue: seconds from the start of the video, and its text."""
+
+    start: float
+    end: float
+    text: str
+
+
+def _seconds(m: re.Match) -> float:
+    h, mi, s, ms = m.groups()
+    return int(h or 0) * 3600 + int(mi) * 60 + int(s) + int(ms.ljust(3, "0")) / 1000
+
+
+def read_cues(path) -> list[Cue]:
+    """Cues of an SRT or WebVTT file, in time order.
+
+    Raises
+    ------
+    CorpusError
+        No cues, a cue ending before it starts, or cues that overlap (naming the line).
+    """
+    path = Path(path)
+    lines = path.read_text(encoding="utf-8-sig", errors="replace").splitlines()
+    cues, rows = [], []
+    i = 0
+    while i < len(lines):
+        line = lines[i]
+        if "-->" in line:
+            a, _, b = line.partition("-->")
+            ma, mb = _TIME.search(a), _TIME.search(b)
+            if not (ma and mb):
+                raise CorpusError(f"cannot read the cue times {line.strip()!r}", path=path, row=i + 1)
+            text = []
+            j = i + 1
+            while j < len(lines) and lines[j].strip():
+                text.append(re.sub(r"<[^>]+>", "", lines[j]).strip())
+                j += 1
+            start, end = _seconds(ma), _seconds(mb)
+            if end <= start:
+                raise CorpusError("the cue ends before it starts", path=path, row=i + 1)
+            if cues and start < cues[-1].end - 1e-6:
+                raise CorpusError(f"the cue starts at {start:.3f} s, before the previous one ends "
+                                  f"({cues[-1].end:.3f} s)", path=path, row=i + 1)
+            cues.append(Cue(start, end, " ".join(t for t in text if t)))
+            rows.append(i + 1)
+            i = j
+        else:
+            i += 1
+    if not cues:
+        raise CorpusError("no subtitle cues ('00:00:01,000 --> 00:00:03,500') found", path=path)
+    return cues
+
+
+def _ranges(frames: np.ndarray, times: np.ndarray) -> str:
+    """'frames 3-7 (0.12-0.28 s), 40 (1.60 s)' for sorted frame numbers."""
+    if not len(frames):
+        return ""
+    runs, start = [], frames[0]
+    for a, b in zip(frames[:-1], frames[1:]):
+        if b != a + 1:
+            runs.append((start, a))
+            start = b
+    runs.append((start, frames[-1]))
+    out = [f"{a}-{b} ({times[a]:.2f}-{times[b]:.2f} s)" if b > a else f"{a} ({times[a]:.2f} s)" for a, b in runs[:8]]
+    more = f" and {len(runs) - 8} more" if len(runs) > 8 else ""
+    return "frames " + ", ".join(out) + more
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    idx = np.flatnonzero(mask)
+    if not len(idx):
+        return []
+    cut = np.flatnonzero(np.diff(idx) > 1)
+    starts = np.r_[idx[0], idx[cut + 1]]
+    ends = np.r_[idx[cut], idx[-1]]
+    return list(zip(starts.tolist(), ends.tolist()))
+
+
+def _decode(path: Path):
+    """Yield (frame number, seconds, RGB uint8) for every frame of the first video stream; the rate first."""
+    import av
+
+    try:
+        container = av.open(str(path))
+    except (av.error.FFmpegError, OSError) as exc:
+        raise CorpusError(f"cannot open the video ({exc})", path=path) from None
+    with container:
+        if not container.streams.video:
+            raise CorpusError("the file has no video stream", path=path)
+        vs = container.streams.video[0]
+        vs.thread_type = "AUTO"
+        rate = float(vs.average_rate or vs.guessed_rate or 0) or None
+        yield rate
+        tb = float(vs.time_base) if vs.time_base else None
+        t0 = None
+        scale = None
+        try:
+            for i, fr in enumerate(container.decode(vs)):
+                if scale is None:
+                    side = max(fr.width, fr.height)
+                    scale = MAX_SIDE_PX / side if side > MAX_SIDE_PX else 1.0
+                if fr.pts is not None and tb:
+                    t = fr.pts * tb
+                    t0 = t if t0 is None else t0
+                    t -= t0
+                else:
+                    t = i / (rate or 25.0)
+                if scale < 1.0:
+                    fr = fr.reformat(width=round(fr.width * scale) // 2 * 2, height=round(fr.height * scale) // 2 * 2)
+                yield i, float(t), fr.to_ndarray(format="rgb24")
+        except av.error.FFmpegError as exc:
+            raise CorpusError(f"cannot decode the video ({exc})", path=path) from None
+
+
+def _extract_audio(path: Path, wav: Path) -> None:
+    """The video's first audio track, as mono float WAV at its own rate (streamed)."""
+    import av
+    import soundfile as sf
+
+    with av.open(str(path)) as c:
+        if not c.streams.audio:
+            raise AudioError(f"the video has no audio track and there is no {path.stem}.wav beside it", path=path)
+        st = c.streams.audio[0]
+        rate = int(st.rate or st.codec_context.sample_rate)
+        res = av.AudioResampler(format="flt", layout="mono", rate=rate)
+        with sf.SoundFile(str(wav), "w", samplerate=rate, channels=1, subtype="FLOAT") as out:
+            for fr in c.decode(st):
+                for r in res.resample(fr):
+                    out.write(r.to_ndarray().reshape(-1))
+            for r in res.resample(None):
+                out.write(r.to_ndarray().reshape(-1))
+
+
+def _read_audio(path: Path, t0: float | None = None, t1: float | None = None):
+    import soundfile as sf
+
+    from ...audio import check_audio
+
+    try:
+        with sf.SoundFile(str(path)) as f:
+            sr = f.samplerate
+            start = 0 if t0 is None else int(round(t0 * sr))
+            stop = f.frames if t1 is None else min(f.frames, int(round(t1 * sr)))
+            f.seek(start)
+            y = f.read(max(stop - start, 0), dtype="float32", always_2d=True).mean(axis=1)
+    except (sf.LibsndfileError, RuntimeError) as exc:
+        raise AudioError(f"cannot read the audio ({exc})", path=path) from None
+    return check_audio(y, sr, path=path), sr
+
+
+def _savgol(x: np.ndarray, rate: float, smooth_s: float) -> np.ndarray:
+    if smooth_s <= 0:
+        return x
+    from scipy.signal import savgol_filter
+
+    win = max(5, int(round(smooth_s * rate)) // 2 * 2 + 1)
+    if win > len(x):
+        win = len(x) if len(x) % 2 else len(x) - 1
+    if win < 5:
+        return x
+    return savgol_filter(x, win, 2, axis=0, mode="interp")
+
+
+class _Pose:
+    """Corpus reference face and the per-frame normalisation onto it."""
+
+    def __init__(self, faces: np.ndarray, ipd_mm: float):
+        stable = list(fmesh.STABLE)
+        ref = faces[0]
+        for _ in range(2):
+            s, R, t = fmesh.similarity_fit(faces[:, stable], ref[stable])
+            ref = (s[:, None, None] * np.einsum("tij,tkj->tki", R, faces) + t[:, None]).mean(0)
+        self.ref_stable = ref[stable]
+        self.F, self.origin = fmesh.frontal_frame(ref)
+        ipd = float(np.linalg.norm(ref[fmesh.PUPILS[0]] - ref[fmesh.PUPILS[1]]))
+        self.mm = ipd_mm / ipd
+        self.ref_ipd_px = ipd
+
+    def normalise(self, faces: np.ndarray) -> np.ndarray:
+        """[T, 478, 3] pixels -> [T, 478, 3] mm in the frontal reference frame."""
+        s, R, t = fmesh.similarity_fit(faces[:, list(fmesh.STABLE)], self.ref_stable)
+        X = s[:, None, None] * np.einsum("tij,tkj->tki", R, faces) + t[:, None]
+        return (X - self.origin) @ self.F.T * self.mm
+
+
+def _regions(mean: np.ndarray) -> dict[str, np.ndarray]:
+    pos = {v: i for i, v in enumerate(fmesh.LOWER_FACE)}
+
+    def sub(ids):
+        return np.array(sorted(pos[i] for i in ids if i in pos), np.int64)
+
+    outer = sub(fmesh.LIP_OUTER)
+    contour = [pos[i] for i in fmesh.LIP_OUTER]
+    inside = np.flatnonzero(_inside_polygon(mean[:, :2], mean[contour, :2]))
+    lip = np.union1d(np.union1d(outer, sub(fmesh.LIP_INNER)), inside)
+    corner_y = mean[[pos[i] for i in fmesh.MOUTH_CORNERS], 1].mean()
+    lower = np.flatnonzero(mean[:, 1] < corner_y)
+    upper = np.flatnonzero(mean[:, 1] >= corner_y)
+    return {"lip": lip, "landmark_upper_lip": sub([fmesh.UPPER_LIP_MID]),
+            "landmark_lower_lip": sub([fmesh.LOWER_LIP_MID]), "chin": sub(fmesh.CHIN),
+            "landmark_chin": sub([fmesh.CHIN_TIP]), "nose": sub(fmesh.NOSE), "landmark_nose": sub([fmesh.NOSE_TIP]),
+            "upper": upper, "lower": lower, "mouth_corners": sub(fmesh.MOUTH_CORNERS)}
+
+
+def _discover(src: Path) -> list[Path]:
+    if src.is_file():
+        if src.suffix.lower() not in VIDEO_SUFFIXES:
+            raise CorpusError(f"not a video file (expected {', '.join(VIDEO_SUFFIXES)})", path=src)
+        return [src]
+    vids = [p for p in src.iterdir() if p.is_file() and not p.name.startswith(".")
+            and p.suffix.lower() in VIDEO_SUFFIXES]
+    if not vids:
+        raise CorpusError(f"no video files found (expected {', '.join(VIDEO_SUFFIXES)})", path=src)
+    return sorted(vids, key=lambda p: natural_key(p.name))
+
+
+def import_video(source, output, *, fps=None, labels=None, ipd_mm=63.0, max_gap_s=0.25, smooth_s=0.2,
+                 licence=None, force=False, **_ignored):
+    """Import talking-face video (checks now, returns the job: a generator yielding Progress,
+    returning the corpus path).  See the module docstring for the method.
+
+    Parameters
+    ----------
+    source : path-like
+        A video file or a folder of videos.
+    output : path-like
+    fps : float, optional
+        Output frame rate (default: the first video's rate).
+    labels : path-like, optional
+        Folder of phone label files named by sentence id.
+    ipd_mm : float
+        The speaker's inter-pupillary distance in millimetres (sets the metric scale).
+    max_gap_s : float
+        Longest run of frames without a face that is interpolated, in seconds.
+    smooth_s : float
+        Savitzky-Golay window in seconds (0: no smoothing).
+    licence : str, optional
+    force : bool
+    """
+    fmesh.require_mediapipe()
+    import av  # noqa: F401  (PyAV is part of the same extra)
+
+    src = Path(source)
+    fps = None if fps is None else positive_fps(fps)
+    for name, value in (("--ipd", ipd_mm), ("--max-gap", max_gap_s), ("--smooth", smooth_s)):
+        try:
+            ok = float(value) >= 0 and np.isfinite(float(value)) and (name != "--ipd" or float(value) > 0)
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise ParameterError(f"{name}={value!r} must be a {'positive' if name == '--ipd' else 'non-negative'} "
+                                 f"number ({'mm' if name == '--ipd' else 'seconds'})")
+    ipd_mm, max_gap_s, smooth_s = float(ipd_mm), float(max_gap_s), float(smooth_s)
+    labels_dir = None if labels is None else Path(labels)
+    if labels_dir is not None and not labels_dir.is_dir():
+        raise CorpusError("the --labels folder does not exist", path=labels_dir)
+    videos = _discover(src)
+    folder = src if src.is_dir() else src.parent
+    texts = read_texts(folder)
+    plan = []  # (video, [(sentence id, cue or None)])
+    for v in videos:
+        sub = find_by_stem(v.stem, [v.parent], SUBTITLE_SUFFIXES)
+        if sub is not None:
+            cues = read_cues(sub)
+            plan.append((v, [(f"{v.stem}_{k + 1:03d}", c) for k, c in enumerate(cues)]))
+        else:
+            plan.append((v, [(v.stem, None)]))
+    total = sum(len(s) for _, s in plan)
+    opts = {"fps": fps, "labels": labels, "ipd_mm": ipd_mm, "max_gap_s": max_gap_s, "smooth_s": smooth_s,
+            "filter": f"Savitzky-Golay, order 2, {smooth_s:g} s" if smooth_s > 0 else "none"}
+    prov = provenance("video", src, opts)
+    prov["face_lost"] = []
+    speaker = {"name": (src if src.is_dir() else src.parent).resolve().name,
+               "capture": "talking-face video, MediaPipe FaceMesh 478-point landmarks (lower-face subset)",
+               "units": "mm (inter-pupillary distance)", "facemesh_landmarks": list(fmesh.LOWER_FACE)}
+    state: dict = {}
+    subset = list(fmesh.LOWER_FACE)
+
+    def sentence_text(sid, stem, cue):
+        info = texts.get(sid, {})
+        if info.get("text"):
+            return info["text"], info.get("split", "train")
+        if cue is not None and cue.text:
+            return cue.text, info.get("split", "train")
+        txt = find_by_stem(stem, [folder], (".txt",)) if cue is None else None
+        return (txt.read_text(encoding="utf-8-sig").strip() if txt else ""), info.get("split", "train")
+
+    def finish(video, sid, cue, recs, rate, audio_path, tmp):
+        if not recs:
+            raise CorpusError(f"sentence {sid!r}: no video frames" + (f" between {cue.start:.2f} and {cue.end:.2f} s"
+                                                                       if cue else ""), path=video)
+        nums = np.array([r[0] for r in recs])
+        t = np.array([r[1] for r in recs])
+        nfaces = np.array([len(r[2]) for r in recs])
+        ft = np.zeros(nums.max() + 1)
+        ft[nums] = t
+        multi = nums[nfaces > 1]
+        if len(multi):
+            raise CorpusError(f"several faces in {_ranges(multi, ft)} (counting from 0): crop the video to one "
+                              "speaker", path=video)
+        lost = nfaces == 0
+        if lost.all():
+            raise CorpusError(f"sentence {sid!r}: no face found in any frame", path=video)
+        faces = np.full((len(recs), 478, 3), np.nan)
+        for k, r in enumerate(recs):
+            if len(r[2]):
+                faces[k] = r[2][0]
+        ipd = np.linalg.norm(faces[:, fmesh.PUPILS[0]] - faces[:, fmesh.PUPILS[1]], axis=1)
+        small = ~lost & (ipd < MIN_IPD_PX)
+        if small.any():
+            raise CorpusError(f"the face is too small in {_ranges(nums[small], ft)}: the pupils are "
+                              f"{np.nanmin(ipd[small]):.1f} px apart, at least {MIN_IPD_PX:g} px are needed "
+                              "(film closer or at a higher resolution)", path=video)
+        gaps = _runs(lost)
+        long = [(a, b) for a, b in gaps if (t[min(b + 1, len(t) - 1)] - t[max(a - 1, 0)]) > max_gap_s + 1e-9]
+        if long:
+            rng = np.concatenate([np.arange(a, b + 1) for a, b in long])
+            raise CorpusError(f"the face is lost for longer than {max_gap_s:g} s in {_ranges(nums[rng], ft)}: "
+                              "cut these stretches out or raise --max-gap", path=video)
+        if gaps:
+            ok = ~lost
+            flat = faces.reshape(len(faces), -1)
+            for j in range(flat.shape[1]):
+                flat[lost, j] = np.interp(t[lost], t[ok], flat[ok, j])
+            for a, b in gaps:
+                prov["face_lost"].append({"sentence": sid, "video": video.name, "frames": [int(nums[a]), int(nums[b])],
+                                          "seconds": [round(float(t[a]), 3), round(float(t[b]), 3)]})
+        if "pose" not in state:
+            state["pose"] = _Pose(faces[~lost], ipd_mm)
+            speaker["reference_ipd_px"] = round(state["pose"].ref_ipd_px, 2)
+        norm = state["pose"].normalise(faces)
+        pts = norm[:, subset]
+        pts = _savgol(pts.reshape(len(pts), -1), rate, smooth_s).reshape(pts.shape)
+        t0, t1 = (0.0, None) if cue is None else (cue.start, cue.end)
+        audio, sr = _read_audio(audio_path, None if cue is None else t0, t1)
+        audio_s = len(audio) / sr
+        video_s = (t[-1] - t[0]) + 1.0 / rate if cue is None else audio_s
+        if cue is None and abs(video_s - audio_s) > max(frame_tolerance_s(rate), 0.1):
+            raise CorpusError(f"sentence {sid!r}: the video lasts {video_s:.3f} s but its audio "
+                              f"({audio_path.name}) {audio_s:.3f} s", path=video)
+        out_fps = state.setdefault("fps", fps or rate)
+        n_out = max(2, int(round(audio_s * out_fps)))
+        rel = t - t0
+        flat = pts.reshape(len(pts), -1)
+        tq = np.arange(n_out) / out_fps
+        frames = np.empty((n_out, flat.shape[1]), np.float32)
+        for j in range(flat.shape[1]):
+            frames[:, j] = np.interp(tq, rel, flat[:, j])
+        frames = frames.reshape(n_out, len(subset), 3)
+        lab = (find_by_stem(sid, [labels_dir], LABEL_SUFFIXES) if labels_dir is not None else
+               find_by_stem(sid, [video.parent, folder / "lab", folder / "labels"], LABEL_SUFFIXES))
+        text, split = sentence_text(sid, video.stem, cue)
+        segs = sentence_segments(sid, audio, sr, label_path=lab, text=text, where=video)
+        return SentenceData(sid, text, frames, audio, sr, segs, split, str(video))
+
+    def sentences(tmp: Path):
+        for video, items in plan:
+            audio_path = find_by_stem(video.stem, [video.parent], AUDIO_SUFFIXES)
+            if audio_path is None:
+                audio_path = tmp / f"{video.stem}.wav"
+                _extract_audio(video, audio_path)
+            frames = _decode(video)
+            rate = fps_video = next(frames)
+            k = 0
+            recs: list = []
+            with fmesh.FaceTracker() as tracker:
+                for num, t, rgb in frames:
+                    if rate is None:
+                        rate = fps_video = 25.0
+                    while k < len(items) and items[k][1] is not None and t >= items[k][1].end:
+                        yield finish(video, items[k][0], items[k][1], recs, rate, audio_path, tmp)
+                        recs, k = [], k + 1
+                    if k >= len(items):
+                        break
+                    lm = tracker.process(rgb)
+                    cue = items[k][1]
+                    if cue is None or t >= cue.start:
+                        recs.append((num, t, lm))
+                while k < len(items):
+                    yield finish(video, items[k][0], items[k][1], recs, fps_video or 25.0, audio_path, tmp)
+                    recs, k = [], k + 1
+            if audio_path.parent == tmp:
+                audio_path.unlink()
+
+    def job():
+        writer = None
+        acc = None
+        closed, opened = [], []  # heaps of (+-opening, counter, frame)
+        n_frames = count = 0
+        pos = {v: i for i, v in enumerate(subset)}
+        chin, nose = pos[fmesh.CHIN_TIP], pos[fmesh.NOSE_TIP]
+        try:
+            with tempfile.TemporaryDirectory(prefix="vsynth-video-") as tmp:
+                yield Progress("import", 0.0, f"tracking faces in {len(videos)} video(s)")
+                for sent in sentences(Path(tmp)):
+                    if writer is None:
+                        writer = CorpusWriter(output, fps=state["fps"], n_vertices=len(subset),
+                                              faces=fmesh.lower_face_triangles(), speaker=speaker, provenance=prov,
+                                              licence=licence or "", name=speaker["name"], force=force)
+                        acc = np.zeros((len(subset), 3))
+                    writer.add_sentence(sent.id, sent.text, sent.frames, sent.audio, sent.sr, sent.segments,
+                                        split=sent.split)
+                    acc += sent.frames.sum(0, dtype=np.float64)
+                    opening = np.linalg.norm(sent.frames[:, chin] - sent.frames[:, nose], axis=1)
+                    for f in np.argsort(opening)[:N_EXTREME]:
+                        heapq.heappush(closed, (-float(opening[f]), n_frames + int(f), sent.frames[f]))
+                        if len(closed) > N_EXTREME:
+                            heapq.heappop(closed)
+                    for f in np.argsort(opening)[-N_EXTREME:]:
+                        heapq.heappush(opened, (float(opening[f]), n_frames + int(f), sent.frames[f]))
+                        if len(opened) > N_EXTREME:
+                            heapq.heappop(opened)
+                    n_frames += len(sent.frames)
+                    count += 1
+                    yield Progress("import", 0.97 * count / max(total, 1), f"sentence {count}/{total}: {sent.id}")
+            if writer is None:
+                raise CorpusError("no sentences found to import", path=src)
+            writer.set_regions(_regions((acc / n_frames).astype(np.float32)))
+            writer.set_jaw_extremes(np.mean([c[2] for c in closed], 0), np.mean([o[2] for o in opened], 0))
+            yield Progress("write", 0.99, "writing the corpus")
+            out = writer.close()
+        except BaseException:
+            if writer is not None:
+                writer.abort()
+            raise
+        yield Progress("done", 1.0, f"{count} sentences, {n_frames / state['fps'] / 60:.1f} min")
+        return out
+
+    return job()
