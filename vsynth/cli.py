@@ -83,12 +83,19 @@ def cmd_corpus_import(a) -> int:
 
     path = _run(import_corpus(a.kind, a.source, a.output, force=a.force, fps=a.fps, licence=a.licence,
                               trust_pickle=a.trust_pickle, labels=a.labels, channel_map=a.channel_map,
-                              lip_index=a.lip_index, subject=a.subject, landmarks=a.landmarks), a.quiet)
+                              lip_index=a.lip_index, subject=a.subject, landmarks=a.landmarks,
+                              **_video_options(a)), a.quiet)
     from .corpus import load_corpus
     from .report import corpus_summary
 
     print(corpus_summary(load_corpus(path), pca=False))
     return 0
+
+
+def _video_options(a) -> dict:
+    """``corpus import video`` options that were given (the video importer's defaults otherwise)."""
+    names = {"ipd": "ipd_mm", "max_gap": "max_gap_s", "smooth": "smooth_s"}
+    return {key: getattr(a, flag) for flag, key in names.items() if getattr(a, flag, None) is not None}
 
 
 def _load_corpus_arg(value: str):
@@ -168,8 +175,8 @@ def make_parser() -> argparse.ArgumentParser:
     i.add_argument("corpus")
     i.add_argument("--no-pca", action="store_true")
     i.set_defaults(func=cmd_corpus_info)
-    im = csub.add_parser("import", help="import a real capture (meshes, vocaset, ema)")
-    im.add_argument("kind", choices=["meshes", "vocaset", "ema"])
+    im = csub.add_parser("import", help="import a real capture (meshes, vocaset, ema, video)")
+    im.add_argument("kind", choices=["meshes", "vocaset", "ema", "video"])
     im.add_argument("source")
     im.add_argument("-o", "--output", required=True)
     im.add_argument("--fps", type=float, default=None, help="frame rate of frame sequences without timing")
@@ -180,6 +187,9 @@ def make_parser() -> argparse.ArgumentParser:
     im.add_argument("--lip-index", help="file of lip vertex indices (and optional upper/lower regions, JSON)")
     im.add_argument("--landmarks", help="comma-separated landmark vertex indices to derive the lip region from")
     im.add_argument("--subject", help="VOCASET subject name")
+    im.add_argument("--ipd", type=float, metavar="MM", help="video: inter-pupillary distance in mm (63)")
+    im.add_argument("--max-gap", type=float, metavar="S", help="video: longest face-lost gap to interpolate (0.25 s)")
+    im.add_argument("--smooth", type=float, metavar="S", help="video: Savitzky-Golay window (0.2 s; 0 = off)")
     im.add_argument("--force", action="store_true")
     _add_common(im)
     im.set_defaults(func=cmd_corpus_import)

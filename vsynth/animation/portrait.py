@@ -185,8 +185,13 @@ def talking_video(path, opening, *, fps: float = 25.0, size: int = 192, audio=No
     from .render import write_mp4_job
 
     op = np.clip(np.asarray(opening, np.float64), 0, None)
-    base = np.asarray(Image.fromarray(default_portrait() if portrait is None else np.asarray(portrait))
-                      .resize((size, size), Image.LANCZOS))
+    photo = default_portrait() if portrait is None else np.asarray(portrait)
+    # frame the face: a square 1.6 x the landmarks' extent, centred on them
+    full = photo_landmarks(photo)[:, :2]
+    centre, side = 0.5 * (full.min(0) + full.max(0)), 1.6 * float(np.ptp(full, axis=0).max())
+    lo = np.clip(centre - side / 2, 0, None)
+    box = (*lo, *np.minimum(lo + side, photo.shape[1::-1]))
+    base = np.asarray(Image.fromarray(photo).crop(tuple(float(v) for v in box)).resize((size, size), Image.LANCZOS))
     lm = photo_landmarks(base)[:, :2]
     ring = np.array([[x, y] for x in (0, size / 2, size - 1) for y in (0, size / 2, size - 1) if (x, y) != (size / 2,
                                                                                                             size / 2)])
@@ -194,7 +199,10 @@ def talking_video(path, opening, *, fps: float = 25.0, size: int = 192, audio=No
     corner_y = lm[list(_CORNERS), 1].mean()
     chin_y = lm[_CHIN, 1]
     w = np.clip((src[:, 1] - corner_y) / max(chin_y - corner_y, 1.0), 0.0, 1.0) ** 0.7
-    w[list(_OUTER_LO) + list(_INNER_LO)] = 1.0
+    # the lower lip opens most in the middle: a parabolic profile across the mouth
+    cx, half = lm[list(_CORNERS), 0].mean(), 0.5 * abs(lm[_CORNERS[1], 0] - lm[_CORNERS[0], 0])
+    lower = list(_OUTER_LO) + list(_INNER_LO)
+    w[lower] = 1.0 - 0.7 * np.clip(np.abs(lm[lower, 0] - cx) / max(half, 1.0), 0, 1) ** 2
     w[list(_OUTER_UP) + list(_INNER_UP) + list(_CORNERS)] = 0.0
     w[len(lm):] = 0.0
     # the jaw drops and the chin swings slightly back towards the throat: straight down in the image
@@ -208,10 +216,10 @@ def talking_video(path, opening, *, fps: float = 25.0, size: int = 192, audio=No
             dst = src.copy()
             dst[:, 1] += w * dy * op[t]
             img = piecewise_affine_warp(base, src, dst)
-            if op[t] > 0.02:
-                im = Image.fromarray(img)
-                ImageDraw.Draw(im).polygon([tuple(p) for p in dst[inner]], fill=(58, 20, 24))
-                img = np.asarray(im)
+            # the mouth interior (the photo's teeth too, so its look does not jump as it opens)
+            im = Image.fromarray(img)
+            ImageDraw.Draw(im).polygon([tuple(p) for p in dst[inner]], fill=(58, 20, 24))
+            img = np.asarray(im)
             im = Image.fromarray(img).transform((size, size), Image.AFFINE, _head_motion(t / fps, size, head_motion),
                                                 resample=Image.BILINEAR, fillcolor=(40, 40, 40))
             if hide[t]:

@@ -1,0 +1,199 @@
+"""The video importer: a round trip through a synthetic talking-face video of a real portrait,
+face-lost and multi-face errors, subtitle cuts, the CLI, and a model built from the import."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mediapipe", reason="the vsynth[video] extra (in the test extra) is needed")
+
+from vsynth.corpus import load_corpus  # noqa: E402
+from vsynth.corpus.importers import import_corpus  # noqa: E402
+from vsynth.errors import CorpusError, ParameterError  # noqa: E402
+from vsynth.jobs import run  # noqa: E402
+
+FPS = 25.0
+SIZE = 176
+
+
+def _opening(corpus, i: int, n: int) -> np.ndarray:
+    """The virtual speaker's jaw opening in sentence ``i``, resampled to ``n`` video frames, in 0..1."""
+    from vsynth.animation.jaw import jaw_opening
+
+    F = corpus.sentence_frames(i)
+    ap = jaw_opening(np.asarray(F), corpus.regions)
+    t = np.arange(len(F)) / corpus.fps
+    ap = np.interp(np.arange(n) / FPS, t, ap)
+    return (ap - ap.min()) / (ap.max() - ap.min())
+
+
+def _video(folder, corpus, i, name=None, **kw):
+    """A talking video of the portrait for sentence ``i`` of ``corpus`` (its audio muxed in) and its text."""
+    from vsynth.animation.portrait import talking_video
+
+    audio, sr = corpus.audio(i)
+    n = int(round(len(audio) / sr * FPS))
+    op = _opening(corpus, i, n)
+    name = name or corpus.sentences[i].id
+    folder.mkdir(parents=True, exist_ok=True)
+    talking_video(folder / f"{name}.mp4", op, fps=FPS, size=SIZE, audio=audio, sr=sr, **kw)
+    return op, corpus.sentences[i].text
+
+
+@pytest.fixture(scope="module")
+def capture(small_corpus, tmp_path_factory):
+    """Three videos with their transcripts (texts.csv): phones come from the forced aligner."""
+    folder = tmp_path_factory.mktemp("video") / "capture"
+    ops, rows = {}, ["id,text"]
+    for i in range(3):
+        op, text = _video(folder, small_corpus, i)
+        ops[small_corpus.sentences[i].id] = op
+        rows.append(f'{small_corpus.sentences[i].id},"{text}"')
+    (folder / "texts.csv").write_text("\n".join(rows) + "\n")
+    return folder, ops
+
+
+@pytest.fixture(scope="module")
+def imported(capture, tmp_path_factory):
+    folder, _ = capture
+    return load_corpus(run(import_corpus("video", folder, tmp_path_factory.mktemp("out") / "corpus")))
+
+
+def test_round_trip_follows_the_opening_and_removes_head_motion(imported, capture):
+    _, ops = capture
+    c = imported
+    assert c.n_sentences == 3 and c.fps == FPS and c.n_vertices == 210 and len(c.faces) > 300
+    r = c.regions
+    for key in ("lip", "landmark_upper_lip", "landmark_lower_lip", "chin", "landmark_chin", "nose", "landmark_nose",
+                "upper", "lower"):
+        assert len(r[key]), key
+    ups, lows = [], []
+    for i, s in enumerate(c.sentences):
+        F = c.sentence_frames(i)
+        up, lo = F[:, r["landmark_upper_lip"][0]], F[:, r["landmark_lower_lip"][0]]
+        ap = np.linalg.norm(up - lo, axis=1)
+        op = ops[s.id]
+        n = min(len(ap), len(op))
+        assert abs(len(ap) - len(op)) <= 2
+        assert np.corrcoef(ap[:n], op[:n])[0, 1] >= 0.95, s.id
+        ups.append(up - up.mean(0))
+        lows.append(lo - lo.mean(0))
+    up_motion = np.sqrt((np.concatenate(ups) ** 2).sum(1).mean())
+    lo_motion = np.sqrt((np.concatenate(lows) ** 2).sum(1).mean())
+    # the head turns by 4 degrees and moves by 3 % of the frame; after normalisation the upper lip
+    # (which the warp leaves in place) moves far less than the lower lip
+    assert up_motion < 0.35 * lo_motion
+    # millimetres: the mouth is some 40-60 mm wide for a 63 mm inter-pupillary distance
+    corners = c.frames[:, r["mouth_corners"]].mean(0)
+    assert 35 < np.linalg.norm(corners[0] - corners[1]) < 75
+    # phones from the transcript through the forced aligner; jaw extremes from the data
+    assert len(c.segments[0]) > 5 and {"sil"} < set(c.segments[0].labels)
+    closed, opened = c.jaw_extremes()
+    chin, nose = r["landmark_chin"][0], r["landmark_nose"][0]
+    assert np.linalg.norm(opened[chin] - opened[nose]) > np.linalg.norm(closed[chin] - closed[nose]) + 2
+    m = c.manifest
+    assert m["provenance"]["importer"] == "video" and m["provenance"]["face_lost"] == []
+    assert "Savitzky-Golay" in m["provenance"]["options"]["filter"]
+
+
+def test_a_model_builds_and_synthesis_runs(imported, tmp_path):
+    from vsynth.animation.jaw import JawModel
+    from vsynth.model import build
+    from vsynth.synthesis import synthesise
+
+    model = build(imported, n_states=24, n_components=12, n_dims=6)
+    audio, sr = imported.audio(1)
+    res = synthesise(model, audio, sr, imported.segments[1])
+    assert res.meshes.shape[1:] == (210, 3) and np.isfinite(res.meshes).all()
+    assert abs(res.n_frames - imported.sentences[1].n_frames) <= 2
+    jaw = JawModel.from_corpus(imported)
+    alpha = jaw.fit(res.meshes)
+    assert np.ptp(alpha) > 0.2  # the synthetic jaw opens and closes
+
+
+def test_face_lost_gaps_and_several_faces(small_corpus, tmp_path):
+    audio, sr = small_corpus.audio(3)
+    n = int(round(len(audio) / sr * FPS))
+    hide = np.zeros(n, bool)
+    hide[12:14] = True  # 0.08 s: interpolated
+    hide[30:45] = True  # 0.6 s: too long
+    _video(tmp_path / "lost", small_corpus, 3, name="lost", hide=hide)
+    seg = small_corpus.segments[3]
+    (tmp_path / "lost" / "lost.lab").write_text("".join(f"{a} {b} {x}\n" for a, b, x in zip(seg.starts, seg.ends,
+                                                                                          seg.labels)))
+    (tmp_path / "lost" / "two.lab").write_text((tmp_path / "lost" / "lost.lab").read_text())
+    with pytest.raises(CorpusError) as err:
+        run(import_corpus("video", tmp_path / "lost" / "lost.mp4", tmp_path / "o1"))
+    msg = str(err.value)
+    assert "lost.mp4" in msg and "frames 30-44" in msg and "longer than 0.25 s" in msg and "12-13" not in msg
+    assert not (tmp_path / "o1").exists()
+    c = load_corpus(run(import_corpus("video", tmp_path / "lost" / "lost.mp4", tmp_path / "o2", max_gap_s=1.0)))
+    lost = c.manifest["provenance"]["face_lost"]
+    assert [g["frames"] for g in lost] == [[12, 13], [30, 44]]
+
+    two = np.zeros(n, bool)
+    two[5:10] = True
+    _video(tmp_path / "two", small_corpus, 3, name="two", second_face=two)
+    with pytest.raises(CorpusError, match=r"several faces in frames 5-9 "):
+        run(import_corpus("video", tmp_path / "two", tmp_path / "o3", labels=tmp_path / "lost"))
+
+
+def test_subtitles_cut_a_long_video(small_corpus, tmp_path):
+    """Two sentences back to back in one video, cut by a WebVTT file; phones from the cue texts."""
+    from vsynth.animation.portrait import talking_video
+
+    a0, sr = small_corpus.audio(0)
+    a1, _ = small_corpus.audio(1)
+    gap = np.zeros(int(0.4 * sr), np.float32)
+    audio = np.concatenate([a0, gap, a1])
+    n0, n1 = (int(round(len(a) / sr * FPS)) for a in (a0, a1))
+    ng = int(round(len(gap) / sr * FPS))
+    op = np.concatenate([_opening(small_corpus, 0, n0), np.zeros(ng), _opening(small_corpus, 1, n1)])
+    talking_video(tmp_path / "talk.mp4", op, fps=FPS, size=SIZE, audio=audio, sr=sr, head_motion=0.5)
+    d0 = len(a0) / sr
+    (tmp_path / "talk.vtt").write_text(
+        "WEBVTT\n\n1\n00:00:00.000 --> 00:00:%06.3f\n%s\n\n2\n00:00:%06.3f --> 00:00:%06.3f\n<v Eileen>%s\n"
+        % (d0, small_corpus.sentences[0].text, d0 + 0.4, d0 + 0.4 + len(a1) / sr, small_corpus.sentences[1].text))
+    c = load_corpus(run(import_corpus("video", tmp_path / "talk.mp4", tmp_path / "out")))
+    assert [s.id for s in c.sentences] == ["talk_001", "talk_002"]
+    assert c.sentences[1].text == small_corpus.sentences[1].text
+    assert abs(c.sentences[0].n_frames - n0) <= 2 and abs(c.sentences[1].n_frames - n1) <= 2
+    r = c.regions
+    F = c.sentence_frames(1)
+    ap = np.linalg.norm(F[:, r["landmark_upper_lip"][0]] - F[:, r["landmark_lower_lip"][0]], axis=1)
+    m = min(len(ap), n1)
+    assert np.corrcoef(ap[:m], op[n0 + ng:n0 + ng + m])[0, 1] >= 0.9
+
+
+def test_cli_and_bad_input(capture, tmp_path, capsys, monkeypatch):
+    from vsynth.cli import main
+
+    folder, _ = capture
+    one = folder / next(iter(capture[1]))
+    assert main(["corpus", "import", "video", str(one.with_suffix(".mp4")), "-o", str(tmp_path / "c"),
+                 "--ipd", "60", "--smooth", "0", "-q"]) == 0
+    c = load_corpus(tmp_path / "c")
+    assert c.n_sentences == 1 and c.manifest["provenance"]["options"]["ipd_mm"] == 60
+    capsys.readouterr()
+    (tmp_path / "notes.txt").write_text("not a video")
+    assert main(["corpus", "import", "video", str(tmp_path / "notes.txt"), "-o", str(tmp_path / "d"), "-q"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "notes.txt" in err[0] and "not a video file" in err[0]
+    assert main(["corpus", "import", "ema", str(folder), "-o", str(tmp_path / "e"), "--ipd", "60"]) == 2
+    assert "--ipd applies to the video importer" in capsys.readouterr().err
+    with pytest.raises(ParameterError, match="--ipd"):
+        import_corpus("video", folder, tmp_path / "f", ipd_mm=-3)
+    # without mediapipe the command names the extra to install
+    monkeypatch.setitem(sys.modules, "mediapipe.python.solutions", None)
+    monkeypatch.setitem(sys.modules, "mediapipe.python", None)
+    assert main(["corpus", "import", "video", str(folder), "-o", str(tmp_path / "g")]) == 2
+    assert "pip install 'vsynth[video]'" in capsys.readouterr().err
+
+
+def test_texts_beside_and_manifest_is_json(imported):
+    m = json.loads((imported.path / "manifest.json").read_text())
+    assert m["speaker"]["facemesh_landmarks"][:3] == [0, 1, 2] and m["speaker"]["units"].startswith("mm")
