@@ -162,7 +162,7 @@ def test_photo_video(spoken, tmp_path):
     (tmp_path / "face.json").write_text(json.dumps(pts))
     frames = list(photo_frames(res, load_photo(tmp_path / "face.png"), PhotoPoints.load(tmp_path / "face.json")))
     ref = list(photo_frames(res))
-    assert len(frames) == n and frames[0].shape == (H, W, 3) and ref[0].shape == (480, 640, 3)
+    assert len(frames) == n and frames[0].shape == (H, W, 3) and ref[0].shape == (480, 480, 3)  # the portrait
     # and the CLI
     from vsynth.cli import main
 
@@ -175,7 +175,7 @@ def test_photo_video(spoken, tmp_path):
 def test_photo_needs_a_matching_mesh(spoken, tmp_path):
     res = playback_result(spoken.frames[:10, :500], np.array([[0, 1, 2]]), fps=60.0, audio=spoken.audio, sr=spoken.sr,
                           segments=spoken.segments)
-    with pytest.raises(VSynthError, match="demo photo"):
+    with pytest.raises(VSynthError, match="give --points"):
         next(photo_frames(res))
 
 

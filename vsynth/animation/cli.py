@@ -69,8 +69,9 @@ def _do_export(a, fmt: str) -> int:
         raise ParameterError("--jaw only applies to --format gltf")
     if fmt == "photo" and a.size and a.photo:
         raise ParameterError("--size applies to the demo photo only; resize your photo instead")
-    if fmt == "photo" and bool(a.photo) != bool(a.points):
-        raise ParameterError("give both --photo and --points (or neither, for the virtual speaker's demo photo)")
+    if fmt == "photo" and a.points and not a.photo:
+        raise ParameterError("--points needs --photo, the photo they were marked on (--photo alone finds them "
+                             "with FaceMesh)")
     if not 1 <= a.modes <= 10000:
         raise ParameterError(f"--modes {a.modes} must be at least 1")
     result = Result.load(a.result)
@@ -88,10 +89,13 @@ def _do_export(a, fmt: str) -> int:
         if a.photo:
             kw.update(photo=a.photo, points=a.points)
         else:
-            from .photo import demo_photo
+            from .jaw import JawModel
+            from .photo import mesh_ties
+            from .portrait import portrait_photo
 
-            img, pts = demo_photo(size or (640, 480))
-            kw.update(photo=img, points=pts)
+            jaw = JawModel.for_result(result, model)
+            img, pts = portrait_photo(size, **mesh_ties(jaw, model))
+            kw.update(photo=img, points=pts, jaw=jaw)
     path = _run(export_job(result, fmt, out, **kw), a.quiet)
     print(f"wrote {path}")
     return 0
@@ -114,9 +118,11 @@ def _video_options(p) -> None:
     p.add_argument("--real", metavar="NPY", help="mp4: real meshes [frames, vertices, 3] to show beside the result")
     p.add_argument("--labels", action="store_true", help="burn in the phone label and time")
     p.add_argument("--teeth", action="store_true", help="mp4: draw the lower teeth posed by the fitted jaw")
-    p.add_argument("--size", metavar="WxH", help="video size of one view (mp4) or of the demo photo (640x480)")
+    p.add_argument("--size", metavar="WxH", help="video size of one view (mp4, 640x480) or of the default "
+                   "portrait (photo, 480x480)")
     p.add_argument("--photo", metavar="IMAGE", help="photo: the face photograph to warp")
-    p.add_argument("--points", metavar="JSON", help="photo: its 2-D correspondences (docs/export.md)")
+    p.add_argument("--points", metavar="JSON", help="photo: its 2-D correspondences (docs/export.md; default: "
+                   "FaceMesh on the photo)")
     p.add_argument("--model", metavar="MODEL", help="model file: regions and jaw extremes for imported corpora")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
@@ -143,6 +149,6 @@ def register(sub) -> None:
                                    "--points or --demo-photo is given).")
     r.add_argument("result", help="result file (.npz)")
     r.add_argument("-o", "--output", required=True, help="output .mp4")
-    r.add_argument("--demo-photo", action="store_true", help="photo mode with the virtual speaker's demo photo")
+    r.add_argument("--demo-photo", action="store_true", help="photo mode with the bundled portrait photograph")
     _video_options(r)
     r.set_defaults(func=cmd_render)

@@ -19,7 +19,10 @@ moves are copied unchanged.  The mouth opening (inside the inner lip contour) is
 oral cavity with the lower teeth of the jaw model projected into it.
 
 The correspondence file (JSON, ``format: vsynth-photo-points``) is described in
-``docs/export.md``; :func:`demo_photo` makes one for the virtual speaker (a rendered photo).
+``docs/export.md``.  Without one, MediaPipe FaceMesh finds the points on the photo
+(:mod:`vsynth.animation.portrait`); the default photo is a real public-domain portrait shipped
+with its landmarks.  :func:`demo_photo` makes a rendered "photo" of the virtual speaker with exact
+correspondences.
 """
 
 from __future__ import annotations
@@ -46,6 +49,7 @@ __all__ = [
     "demo_photo",
     "fit_affine_camera",
     "load_photo",
+    "mesh_ties",
     "photo_frames",
     "photo_video",
     "photo_video_job",
@@ -590,26 +594,42 @@ def _label_burner(h: int):
         return ImageFont.load_default()
 
 
+def mesh_ties(jaw, model) -> dict:
+    """How photo points are tied to this mesh: by FaceMesh landmark (meshes imported from video),
+    else by nearest vertex (:func:`vsynth.animation.portrait.photo_points`)."""
+    from ..corpus.importers.facemesh import LOWER_FACE
+
+    regions = dict(getattr(model, "regions", None) or jaw.regions or {})
+    if jaw.n_vertices == len(LOWER_FACE) and ("mouth_corners" in regions or not regions):
+        return {"facemesh_vertices": LOWER_FACE}
+    return {"shape": jaw.closed, "regions": regions}
+
+
 def photo_frames(result, photo=None, points=None, *, jaw=None, model=None, labels: bool = False,
                  size=None) -> Iterator[np.ndarray]:
     """Yield the warped photo for every frame of ``result``.
 
-    ``photo`` and ``points`` default to :func:`demo_photo` (virtual-speaker results only; ``size``
-    picks its resolution, default 640 x 480).  ``jaw`` defaults to
-    :meth:`vsynth.animation.jaw.JawModel.for_result` (``model`` supplies imported corpora's jaw).
+    ``photo`` defaults to the bundled public-domain portrait
+    (:func:`vsynth.animation.portrait.portrait_photo`; ``size`` picks its frame size, default
+    480 x 480).  ``points`` default to FaceMesh landmarks of the photo (shipped for the portrait;
+    computed with the ``vsynth[video]`` extra for any other photo) tied to the mesh.  ``jaw``
+    defaults to :meth:`vsynth.animation.jaw.JawModel.for_result` (``model`` supplies imported
+    corpora's jaw).
     """
     from .jaw import JawModel
 
-    if (photo is None) != (points is None):
-        raise VSynthError("give both a photo and its correspondence file (--photo and --points), or neither")
-    if photo is None:
-        from ..speaker.generate import face_model
-
-        if result.meshes.shape[1] != face_model().n_vertices:
-            raise VSynthError(f"the demo photo shows the virtual speaker; for meshes of {result.meshes.shape[1]} "
-                              "vertices give a photo and its correspondences (--photo, --points)")
-        photo, points = demo_photo(size or (640, 480))
+    if points is not None and photo is None:
+        raise VSynthError("a correspondence file (--points) needs its photo (--photo)")
     jaw = jaw or JawModel.for_result(result, model)
+    if photo is None:
+        from .portrait import portrait_photo
+
+        photo, points = portrait_photo(size, **mesh_ties(jaw, model))
+    elif points is None:
+        from .portrait import photo_points
+
+        photo = _as_image(photo)
+        points = photo_points(photo, **mesh_ties(jaw, model))
     anim = PhotoAnimator(photo, points, jaw)
     alpha = jaw.fit(result.meshes)
     names = None

@@ -20,9 +20,12 @@ import numpy as np
 from .._resources import resource_path
 from ..errors import VSynthError
 
-__all__ = ["PORTRAIT", "default_portrait", "photo_landmarks", "photo_points", "talking_video"]
+__all__ = ["PORTRAIT", "default_portrait", "photo_landmarks", "photo_points", "portrait_photo", "talking_video"]
 
 PORTRAIT = "astronaut_face.png"
+PORTRAIT_LANDMARKS = "astronaut_face.landmarks.json"
+PORTRAIT_SIZE = (480, 480)
+"""Default photo-mode frame size of the portrait (twice its pixels)."""
 _OUTER_LO = (146, 91, 181, 84, 17, 314, 405, 321, 375)
 _OUTER_UP = (185, 40, 39, 37, 0, 267, 269, 270, 409)
 _INNER_LO = (95, 88, 178, 87, 14, 317, 402, 318, 324)
@@ -114,7 +117,7 @@ def _nearest_vertices(lm: np.ndarray, groups, shape: np.ndarray, regions: dict) 
 
 
 def photo_points(image, *, shape: np.ndarray | None = None, regions: dict | None = None,
-                 facemesh_vertices=None) -> dict:
+                 facemesh_vertices=None, landmarks: np.ndarray | None = None) -> dict:
     """A ``vsynth-photo-points`` document for ``image`` from FaceMesh.
 
     Parameters
@@ -126,9 +129,11 @@ def photo_points(image, *, shape: np.ndarray | None = None, regions: dict | None
     facemesh_vertices : sequence of int, optional
         For meshes imported from video: the FaceMesh landmark of each mesh vertex
         (:data:`vsynth.corpus.importers.facemesh.LOWER_FACE`); ties are then exact.
+    landmarks : np.ndarray [shape=(478, 2 or 3)], optional
+        The photo's FaceMesh landmarks in pixels (x right, y down), when already known.
     """
     img = np.asarray(image)
-    lm = photo_landmarks(img)
+    lm = photo_landmarks(img) if landmarks is None else np.asarray(landmarks, np.float64)
     groups = _groups()
     if facemesh_vertices is not None:
         pos = {int(v): k for k, v in enumerate(facemesh_vertices)}
@@ -145,6 +150,26 @@ def photo_points(image, *, shape: np.ndarray | None = None, regions: dict | None
                     "vertex": v})
     return {"format": "vsynth-photo-points", "version": 1, "image_size": [int(img.shape[1]), int(img.shape[0])],
             "source": "MediaPipe FaceMesh on the photo", "points": pts}
+
+
+def portrait_photo(size=None, **mesh) -> tuple[np.ndarray, dict]:
+    """The bundled portrait resized to ``size`` (width, height; default :data:`PORTRAIT_SIZE`; a
+    size of another shape is filled and centre-cropped) and its correspondences for a mesh
+    (keywords of :func:`photo_points`), from the FaceMesh landmarks shipped beside it."""
+    import json
+
+    from PIL import Image
+
+    w, h = PORTRAIT_SIZE if size is None else (int(size[0]), int(size[1]))
+    img = default_portrait()
+    doc = json.loads(resource_path(PORTRAIT_LANDMARKS).read_text(encoding="utf-8"))
+    lm = np.asarray(doc["landmarks"], np.float64)
+    s0 = max(w / img.shape[1], h / img.shape[0])
+    big = Image.fromarray(img).resize((round(img.shape[1] * s0), round(img.shape[0] * s0)), Image.LANCZOS)
+    ox, oy = (big.width - w) // 2, (big.height - h) // 2
+    out = np.asarray(big.crop((ox, oy, ox + w, oy + h)))
+    lm = (lm + 0.5) * s0 - 0.5 - [ox, oy]
+    return out, photo_points(out, landmarks=lm, **mesh)
 
 
 def _head_motion(t: float, size: int, amount: float) -> tuple:

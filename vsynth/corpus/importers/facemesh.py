@@ -11,6 +11,8 @@ without it.
 
 from __future__ import annotations
 
+import os
+import warnings
 from functools import lru_cache
 
 import numpy as np
@@ -67,6 +69,7 @@ EXTRA = "video"
 
 def require_mediapipe():
     """Import mediapipe's FaceMesh solution, or say which extra to install."""
+    os.environ.setdefault("GLOG_minloglevel", "2")  # mediapipe's C++ start-up chatter
     try:
         from mediapipe.python.solutions import face_mesh
     except ImportError:
@@ -118,7 +121,9 @@ class FaceTracker:
 
     def process(self, rgb: np.ndarray) -> np.ndarray:
         h, w = rgb.shape[:2]
-        res = self._mesh.process(np.ascontiguousarray(rgb[..., :3]))
+        with warnings.catch_warnings():  # protobuf deprecation noise inside mediapipe 0.10.14
+            warnings.filterwarnings("ignore", message=".*GetPrototype.*")
+            res = self._mesh.process(np.ascontiguousarray(rgb[..., :3]))
         faces = res.multi_face_landmarks or []
         out = np.empty((len(faces), 478, 3))
         for k, face in enumerate(faces):
