@@ -142,8 +142,9 @@ def test_face_lost_gaps_and_several_faces(small_corpus, tmp_path):
         run(import_corpus("video", tmp_path / "two", tmp_path / "o3", labels=tmp_path / "lost"))
 
 
-def test_subtitles_cut_a_long_video(small_corpus, tmp_path):
-    """Two sentences back to back in one video, cut by a WebVTT file; phones from the cue texts."""
+def test_subtitles_or_pauses_cut_a_long_video(small_corpus, tmp_path):
+    """Two sentences back to back in one video, cut by a WebVTT file (phones from the cue texts), or
+    at the pause between them."""
     from vsynth.animation.portrait import talking_video
 
     a0, sr = small_corpus.audio(0)
@@ -167,6 +168,15 @@ def test_subtitles_cut_a_long_video(small_corpus, tmp_path):
     ap = np.linalg.norm(F[:, r["landmark_upper_lip"][0]] - F[:, r["landmark_lower_lip"][0]], axis=1)
     m = min(len(ap), n1)
     assert np.corrcoef(ap[:m], op[n0 + ng:n0 + ng + m])[0, 1] >= 0.9
+    # without subtitles, a text of two lines cuts the video at its longest pause
+    (tmp_path / "talk.vtt").unlink()
+    (tmp_path / "talk.txt").write_text(f"{small_corpus.sentences[0].text}\n{small_corpus.sentences[1].text}\n")
+    c = load_corpus(run(import_corpus("video", tmp_path / "talk.mp4", tmp_path / "out2")))
+    assert [s.text for s in c.sentences] == [small_corpus.sentences[0].text, small_corpus.sentences[1].text]
+    assert abs(c.sentences[0].n_frames / FPS - (d0 + 0.2)) < 0.4
+    (tmp_path / "talk.txt").write_text("one\ntwo\nthree\nfour\nfive\nsix\nseven\neight\nnine\nten\n")
+    with pytest.raises(CorpusError, match="10 sentences but the audio has only"):
+        run(import_corpus("video", tmp_path / "talk.mp4", tmp_path / "out3"))
 
 
 def test_cli_and_bad_input(capture, tmp_path, capsys, monkeypatch):

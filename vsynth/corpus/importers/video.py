@@ -2,7 +2,8 @@
 
 SRC is a video file or a folder of them (``.mp4 .mov .m4v .mkv .avi .webm``).  Each video is one
 sentence, unless a subtitle file beside it (``<stem>.srt`` or ``<stem>.vtt``) cuts it into one
-sentence per cue (ids ``<stem>_001``...; the cue text is the sentence text).  The audio is a WAV
+sentence per cue (ids ``<stem>_001``...; the cue text is the sentence text), or a ``<stem>.txt``
+of several lines (one sentence per line) cuts it at its longest pauses (:func:`silence_cuts`).  The audio is a WAV
 (or FLAC...) beside the video, else the video's own audio track.  Phones come from a label file per
 sentence (``<id>.lab``, TextGrid... beside the video or in ``--labels``), else from the sentence
 text (``texts.csv``/``sentences.txt`` in the folder, ``<stem>.txt`` beside the video, or the cue)
@@ -37,14 +38,12 @@ with the smallest and largest chin-to-nose distance.
 from __future__ import annotations
 
 import heapq
-import re
 import tempfile
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ...errors import AudioError, CorpusError, ParameterError
+from ...errors import CorpusError, ParameterError
 from ...jobs import Progress
 from ..format import CorpusWriter
 from . import facemesh as fmesh
@@ -61,168 +60,25 @@ from .common import (
     sentence_segments,
 )
 from .regions import _inside_polygon
+from .videoio import (
+    SUBTITLE_SUFFIXES,
+    Cue,
+    decode_frames,
+    extract_audio,
+    frame_ranges,
+    read_audio,
+    read_cues,
+    runs,
+    silence_cuts,
+    text_lines,
+)
 
-__all__ = ["MIN_IPD_PX", "VIDEO_SUFFIXES", "Cue", "import_video", "read_cues"]
+__all__ = ["MIN_IPD_PX", "VIDEO_SUFFIXES", "import_video"]
 
 VIDEO_SUFFIXES = (".mp4", ".mov", ".m4v", ".mkv", ".avi", ".webm")
-SUBTITLE_SUFFIXES = (".srt", ".vtt")
 MIN_IPD_PX = 12.0
 """Smallest accepted distance between the pupils, in pixels (a face about 30 px wide)."""
-MAX_SIDE_PX = 720
-"""Frames larger than this are scaled down before tracking (FaceMesh works on a 192 px face crop)."""
 N_EXTREME = 5
-_TIME = re.compile(r"(?:(\d+):)?(\d{1,2}):(\d{2})[.,](\d{1,3})")
-
-
-@dataclass(frozen=True)
-class Cue:
-    """One subtitle cue: seconds from the start of the video, and its text."""
-
-    start: float
-    end: float
-    text: str
-
-
-def _seconds(m: re.Match) -> float:
-    h, mi, s, ms = m.groups()
-    return int(h or 0) * 3600 + int(mi) * 60 + int(s) + int(ms.ljust(3, "0")) / 1000
-
-
-def read_cues(path) -> list[Cue]:
-    """Cues of an SRT or WebVTT file, in time order.
-
-    Raises
-    ------
-    CorpusError
-        No cues, a cue ending before it starts, or cues that overlap (naming the line).
-    """
-    path = Path(path)
-    lines = path.read_text(encoding="utf-8-sig", errors="replace").splitlines()
-    cues, rows = [], []
-    i = 0
-    while i < len(lines):
-        line = lines[i]
-        if "-->" in line:
-            a, _, b = line.partition("-->")
-            ma, mb = _TIME.search(a), _TIME.search(b)
-            if not (ma and mb):
-                raise CorpusError(f"cannot read the cue times {line.strip()!r}", path=path, row=i + 1)
-            text = []
-            j = i + 1
-            while j < len(lines) and lines[j].strip():
-                text.append(re.sub(r"<[^>]+>", "", lines[j]).strip())
-                j += 1
-            start, end = _seconds(ma), _seconds(mb)
-            if end <= start:
-                raise CorpusError("the cue ends before it starts", path=path, row=i + 1)
-            if cues and start < cues[-1].end - 1e-6:
-                raise CorpusError(f"the cue starts at {start:.3f} s, before the previous one ends "
-                                  f"({cues[-1].end:.3f} s)", path=path, row=i + 1)
-            cues.append(Cue(start, end, " ".join(t for t in text if t)))
-            rows.append(i + 1)
-            i = j
-        else:
-            i += 1
-    if not cues:
-        raise CorpusError("no subtitle cues ('00:00:01,000 --> 00:00:03,500') found", path=path)
-    return cues
-
-
-def _ranges(frames: np.ndarray, times: np.ndarray) -> str:
-    """'frames 3-7 (0.12-0.28 s), 40 (1.60 s)' for sorted frame numbers."""
-    if not len(frames):
-        return ""
-    runs, start = [], frames[0]
-    for a, b in zip(frames[:-1], frames[1:]):
-        if b != a + 1:
-            runs.append((start, a))
-            start = b
-    runs.append((start, frames[-1]))
-    out = [f"{a}-{b} ({times[a]:.2f}-{times[b]:.2f} s)" if b > a else f"{a} ({times[a]:.2f} s)" for a, b in runs[:8]]
-    more = f" and {len(runs) - 8} more" if len(runs) > 8 else ""
-    return "frames " + ", ".join(out) + more
-
-
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    idx = np.flatnonzero(mask)
-    if not len(idx):
-        return []
-    cut = np.flatnonzero(np.diff(idx) > 1)
-    starts = np.r_[idx[0], idx[cut + 1]]
-    ends = np.r_[idx[cut], idx[-1]]
-    return list(zip(starts.tolist(), ends.tolist()))
-
-
-def _decode(path: Path):
-    """Yield (frame number, seconds, RGB uint8) for every frame of the first video stream; the rate first."""
-    import av
-
-    try:
-        container = av.open(str(path))
-    except (av.error.FFmpegError, OSError) as exc:
-        raise CorpusError(f"cannot open the video ({exc})", path=path) from None
-    with container:
-        if not container.streams.video:
-            raise CorpusError("the file has no video stream", path=path)
-        vs = container.streams.video[0]
-        vs.thread_type = "AUTO"
-        rate = float(vs.average_rate or vs.guessed_rate or 0) or None
-        yield rate
-        tb = float(vs.time_base) if vs.time_base else None
-        t0 = None
-        scale = None
-        try:
-            for i, fr in enumerate(container.decode(vs)):
-                if scale is None:
-                    side = max(fr.width, fr.height)
-                    scale = MAX_SIDE_PX / side if side > MAX_SIDE_PX else 1.0
-                if fr.pts is not None and tb:
-                    t = fr.pts * tb
-                    t0 = t if t0 is None else t0
-                    t -= t0
-                else:
-                    t = i / (rate or 25.0)
-                if scale < 1.0:
-                    fr = fr.reformat(width=round(fr.width * scale) // 2 * 2, height=round(fr.height * scale) // 2 * 2)
-                yield i, float(t), fr.to_ndarray(format="rgb24")
-        except av.error.FFmpegError as exc:
-            raise CorpusError(f"cannot decode the video ({exc})", path=path) from None
-
-
-def _extract_audio(path: Path, wav: Path) -> None:
-    """The video's first audio track, as mono float WAV at its own rate (streamed)."""
-    import av
-    import soundfile as sf
-
-    with av.open(str(path)) as c:
-        if not c.streams.audio:
-            raise AudioError(f"the video has no audio track and there is no {path.stem}.wav beside it", path=path)
-        st = c.streams.audio[0]
-        rate = int(st.rate or st.codec_context.sample_rate)
-        res = av.AudioResampler(format="flt", layout="mono", rate=rate)
-        with sf.SoundFile(str(wav), "w", samplerate=rate, channels=1, subtype="FLOAT") as out:
-            for fr in c.decode(st):
-                for r in res.resample(fr):
-                    out.write(r.to_ndarray().reshape(-1))
-            for r in res.resample(None):
-                out.write(r.to_ndarray().reshape(-1))
-
-
-def _read_audio(path: Path, t0: float | None = None, t1: float | None = None):
-    import soundfile as sf
-
-    from ...audio import check_audio
-
-    try:
-        with sf.SoundFile(str(path)) as f:
-            sr = f.samplerate
-            start = 0 if t0 is None else int(round(t0 * sr))
-            stop = f.frames if t1 is None else min(f.frames, int(round(t1 * sr)))
-            f.seek(start)
-            y = f.read(max(stop - start, 0), dtype="float32", always_2d=True).mean(axis=1)
-    except (sf.LibsndfileError, RuntimeError) as exc:
-        raise AudioError(f"cannot read the audio ({exc})", path=path) from None
-    return check_audio(y, sr, path=path), sr
 
 
 def _savgol(x: np.ndarray, rate: float, smooth_s: float) -> np.ndarray:
@@ -334,12 +190,15 @@ def import_video(source, output, *, fps=None, labels=None, ipd_mm=63.0, max_gap_
     videos = _discover(src)
     folder = src if src.is_dir() else src.parent
     texts = read_texts(folder)
-    plan = []  # (video, [(sentence id, cue or None)])
+    plan = []  # (video, [(sentence id, cue or None)]); cues "silence" are found in the audio
     for v in videos:
         sub = find_by_stem(v.stem, [v.parent], SUBTITLE_SUFFIXES)
+        lines = text_lines(v) if sub is None else []
         if sub is not None:
             cues = read_cues(sub)
             plan.append((v, [(f"{v.stem}_{k + 1:03d}", c) for k, c in enumerate(cues)]))
+        elif len(lines) > 1:
+            plan.append((v, [(f"{v.stem}_{k + 1:03d}", Cue(-1.0, -1.0, t)) for k, t in enumerate(lines)]))
         else:
             plan.append((v, [(v.stem, None)]))
     total = sum(len(s) for _, s in plan)
@@ -373,7 +232,7 @@ def import_video(source, output, *, fps=None, labels=None, ipd_mm=63.0, max_gap_
         ft[nums] = t
         multi = nums[nfaces > 1]
         if len(multi):
-            raise CorpusError(f"several faces in {_ranges(multi, ft)} (counting from 0): crop the video to one "
+            raise CorpusError(f"several faces in {frame_ranges(multi, ft)} (counting from 0): crop the video to one "
                               "speaker", path=video)
         lost = nfaces == 0
         if lost.all():
@@ -385,14 +244,14 @@ def import_video(source, output, *, fps=None, labels=None, ipd_mm=63.0, max_gap_
         ipd = np.linalg.norm(faces[:, fmesh.PUPILS[0]] - faces[:, fmesh.PUPILS[1]], axis=1)
         small = ~lost & (ipd < MIN_IPD_PX)
         if small.any():
-            raise CorpusError(f"the face is too small in {_ranges(nums[small], ft)}: the pupils are "
+            raise CorpusError(f"the face is too small in {frame_ranges(nums[small], ft)}: the pupils are "
                               f"{np.nanmin(ipd[small]):.1f} px apart, at least {MIN_IPD_PX:g} px are needed "
                               "(film closer or at a higher resolution)", path=video)
-        gaps = _runs(lost)
+        gaps = runs(lost)
         long = [(a, b) for a, b in gaps if (t[min(b + 1, len(t) - 1)] - t[max(a - 1, 0)]) > max_gap_s + 1e-9]
         if long:
             rng = np.concatenate([np.arange(a, b + 1) for a, b in long])
-            raise CorpusError(f"the face is lost for longer than {max_gap_s:g} s in {_ranges(nums[rng], ft)}: "
+            raise CorpusError(f"the face is lost for longer than {max_gap_s:g} s in {frame_ranges(nums[rng], ft)}: "
                               "cut these stretches out or raise --max-gap", path=video)
         if gaps:
             ok = ~lost
@@ -409,7 +268,7 @@ def import_video(source, output, *, fps=None, labels=None, ipd_mm=63.0, max_gap_
         pts = norm[:, subset]
         pts = _savgol(pts.reshape(len(pts), -1), rate, smooth_s).reshape(pts.shape)
         t0, t1 = (0.0, None) if cue is None else (cue.start, cue.end)
-        audio, sr = _read_audio(audio_path, None if cue is None else t0, t1)
+        audio, sr = read_audio(audio_path, None if cue is None else t0, t1)
         audio_s = len(audio) / sr
         video_s = (t[-1] - t[0]) + 1.0 / rate if cue is None else audio_s
         if cue is None and abs(video_s - audio_s) > max(frame_tolerance_s(rate), 0.1):
@@ -435,8 +294,11 @@ def import_video(source, output, *, fps=None, labels=None, ipd_mm=63.0, max_gap_
             audio_path = find_by_stem(video.stem, [video.parent], AUDIO_SUFFIXES)
             if audio_path is None:
                 audio_path = tmp / f"{video.stem}.wav"
-                _extract_audio(video, audio_path)
-            frames = _decode(video)
+                extract_audio(video, audio_path)
+            if items[0][1] is not None and items[0][1].start < 0:
+                cuts = silence_cuts(audio_path, len(items))
+                items = [(sid, Cue(a, b, c.text)) for (sid, c), a, b in zip(items, cuts[:-1], cuts[1:])]
+            frames = decode_frames(video)
             rate = fps_video = next(frames)
             k = 0
             recs: list = []
