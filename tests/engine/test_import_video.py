@@ -207,3 +207,15 @@ def test_cli_and_bad_input(capture, tmp_path, capsys, monkeypatch):
 def test_texts_beside_and_manifest_is_json(imported):
     m = json.loads((imported.path / "manifest.json").read_text())
     assert m["speaker"]["facemesh_landmarks"][:3] == [0, 1, 2] and m["speaker"]["units"].startswith("mm")
+
+
+def test_a_face_too_small(tmp_path):
+    from vsynth.animation.portrait import talking_video
+
+    sr = 16000
+    audio = (0.05 * np.random.default_rng(0).normal(size=int(1.2 * sr))).astype(np.float32)
+    talking_video(tmp_path / "far.mp4", np.linspace(0, 1, 30), fps=FPS, size=40, audio=audio, sr=sr, head_motion=0)
+    (tmp_path / "far.lab").write_text("0 1.2 sil\n")
+    with pytest.raises(CorpusError, match=r"far.mp4: the face is too small in frames 0-29 .*at least 12 px"):
+        run(import_corpus("video", tmp_path / "far.mp4", tmp_path / "out"))
+    assert not (tmp_path / "out").exists()
