@@ -219,3 +219,14 @@ def test_a_face_too_small(tmp_path):
     with pytest.raises(CorpusError, match=r"far.mp4: the face is too small in frames 0-29 .*at least 12 px"):
         run(import_corpus("video", tmp_path / "far.mp4", tmp_path / "out"))
     assert not (tmp_path / "out").exists()
+
+
+def test_closing_the_job_cancels_and_leaves_nothing(capture, tmp_path):
+    folder, _ = capture
+    job = import_corpus("video", folder, tmp_path / "out")
+    for p in job:
+        if p.fraction > 0.2:  # the first sentence is written, the second being tracked
+            break
+    job.close()
+    assert not (tmp_path / "out").exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out")]

@@ -312,6 +312,9 @@ def import_video(source, output, *, fps=None, labels=None, ipd_mm=63.0, max_gap_
                     if k >= len(items):
                         break
                     lm = tracker.process(rgb)
+                    if num % 100 == 0:  # progress (and a chance to cancel) within long videos
+                        yield Progress("import", 0.97 * state.get("done", 0) / max(total, 1),
+                                       f"{video.name}: frame {num} ({t:.0f} s)")
                     cue = items[k][1]
                     if cue is None or t >= cue.start:
                         recs.append((num, t, lm))
@@ -332,6 +335,9 @@ def import_video(source, output, *, fps=None, labels=None, ipd_mm=63.0, max_gap_
             with tempfile.TemporaryDirectory(prefix="vsynth-video-") as tmp:
                 yield Progress("import", 0.0, f"tracking faces in {len(videos)} video(s)")
                 for sent in sentences(Path(tmp)):
+                    if isinstance(sent, Progress):
+                        yield sent
+                        continue
                     if writer is None:
                         writer = CorpusWriter(output, fps=state["fps"], n_vertices=len(subset),
                                               faces=fmesh.lower_face_triangles(), speaker=speaker, provenance=prov,
@@ -351,6 +357,7 @@ def import_video(source, output, *, fps=None, labels=None, ipd_mm=63.0, max_gap_
                             heapq.heappop(opened)
                     n_frames += len(sent.frames)
                     count += 1
+                    state["done"] = count
                     yield Progress("import", 0.97 * count / max(total, 1), f"sentence {count}/{total}: {sent.id}")
             if writer is None:
                 raise CorpusError("no sentences found to import", path=src)
