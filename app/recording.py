@@ -126,7 +126,31 @@ def parse_prompts(text: str) -> list[tuple[str, str]]:
     return out
 
 
-# ----------------------------------------------------------------------------- one take
+# ----------------------------------------------------------------------------- preview and takes
+class _Preview:
+    """Reads the camera on a thread between takes, so the speaker can frame the face."""
+
+    def __init__(self, camera):
+        self.camera = camera
+        self.latest = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                frame = self.camera.read()
+            except Exception:  # the take reports camera failures
+                return
+            if frame is not None:
+                self.latest = frame
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+
+
 class _Take:
     """Frames from the camera (on a thread, to a raw file) and audio from the microphone."""
 
@@ -264,6 +288,9 @@ class RecordDialog(QDialog):
         self.record_button.setEnabled(self.camera is not None)
         self._timer = QTimer(self)
         self._timer.timeout.connect(self._show_latest)
+        self._preview = _Preview(self.camera) if self.camera is not None else None
+        if self._preview is not None:
+            self._timer.start(40)
         self._fill_list()
 
     # ---------------------------------------------------------------- prompts and folder
@@ -314,9 +341,11 @@ class RecordDialog(QDialog):
             self.status.setText(f"Cannot start recording: {exc}")
             return
         self.folder = folder
+        if self._preview is not None:
+            self._preview.stop()
+            self._preview = None
         self.take = _Take(self.camera, mic, folder / f".{self.current()[0]}.frames.tmp")
         self.take.start()
-        self._timer.start(40)
         self.record_button.setEnabled(False)
         self.stop_button.setEnabled(True)
         self.status.setText(f"Recording {self.current()[0]}… read the sentence, then press Stop and save.")
@@ -325,7 +354,6 @@ class RecordDialog(QDialog):
         take, self.take = self.take, None
         if take is None:
             return
-        self._timer.stop()
         sid, text = self.current()
         try:
             audio, sr = take.stop()
@@ -347,6 +375,8 @@ class RecordDialog(QDialog):
                 take.microphone.close()
             self.record_button.setEnabled(self.camera is not None)
             self.stop_button.setEnabled(False)
+            if self.camera is not None:
+                self._preview = _Preview(self.camera)
             self._fill_list()
 
     def _texts_on_disk(self) -> dict[str, str]:
@@ -357,7 +387,8 @@ class RecordDialog(QDialog):
             return {r["id"]: r["text"] for r in csv.DictReader(f) if r.get("id")}
 
     def _show_latest(self) -> None:
-        frame = self.take.latest if self.take is not None else None
+        source = self.take if self.take is not None else self._preview
+        frame = source.latest if source is not None else None
         if frame is None:
             return
         h, w, _ = frame.shape
@@ -367,6 +398,10 @@ class RecordDialog(QDialog):
     def done(self, result: int) -> None:  # noqa: D401 - Qt override: close the devices
         if self.take is not None:
             self.stop_take()
+        self._timer.stop()
+        if self._preview is not None:
+            self._preview.stop()
+            self._preview = None
         if self.camera is not None:
             self.camera.close()
             self.camera = None

@@ -84,6 +84,7 @@ def test_record_takes_for_the_importer(qtbot, tmp_path, small_corpus):
     dlg = RecordDialog(folder=tmp_path / "session", camera_factory=lambda: cam,
                        microphone_factory=lambda: FakeMicrophone(audio, sr))
     qtbot.addWidget(dlg)
+    qtbot.waitUntil(lambda: dlg.preview.pixmap() is not None and not dlg.preview.pixmap().isNull(), timeout=3000)
     dlg.load_prompts(tmp_path / "prompts.txt")
     assert dlg.list.count() == 2 and dlg.prompt_label.text() == text
     assert dlg.record_button.isEnabled() and not dlg.stop_button.isEnabled()
