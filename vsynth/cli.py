@@ -179,7 +179,7 @@ def make_parser() -> argparse.ArgumentParser:
     im.add_argument("kind", choices=["meshes", "vocaset", "ema", "video"])
     im.add_argument("source")
     im.add_argument("-o", "--output", required=True)
-    im.add_argument("--fps", type=float, default=None, help="frame rate of frame sequences without timing")
+    im.add_argument("--fps", type=float, default=None, help="frame rate of frame sequences without timing (video: output rate)")
     im.add_argument("--labels", help="folder of phone label files (default: beside the data)")
     im.add_argument("--licence", default="", help="licence / usage note stored in the manifest")
     im.add_argument("--trust-pickle", action="store_true", help="allow loading pickled files (runs their code!)")
