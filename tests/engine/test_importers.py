@@ -234,7 +234,7 @@ def test_ply_big_endian_extra_properties_and_quads(tmp_path):
 def test_unknown_kind_and_wrong_options():
     with pytest.raises(ParameterError, match="unknown importer kind 'kinect'; known kinds: meshes, vocaset, ema"):
         import_corpus("kinect", ".", "x")
-    assert set(IMPORTERS) == {"meshes", "vocaset", "ema"}
+    assert set(IMPORTERS) == {"meshes", "vocaset", "ema", "video"}
     with pytest.raises(ParameterError, match="--subject applies to the vocaset"):
         import_corpus("meshes", ".", "x", subject="someone")
 
