@@ -113,6 +113,16 @@ def test_a_model_builds_and_synthesis_runs(imported, tmp_path):
     jaw = JawModel.from_corpus(imported)
     alpha = jaw.fit(res.meshes)
     assert np.ptp(alpha) > 0.2  # the synthetic jaw opens and closes
+    # photo mode: the portrait's FaceMesh points are this mesh's vertices
+    from itertools import islice
+
+    from vsynth.animation.photo import photo_frames
+
+    a, b = sorted((int(np.argmin(alpha)), int(np.argmax(alpha))))
+    frames = list(islice(photo_frames(res, model=model), a, b + 1, b - a))
+    assert frames[0].shape == (480, 480, 3)
+    assert np.abs(frames[-1][250:400].astype(int) - frames[0][250:400]).mean() > 1.0  # the mouth and jaw moved
+    assert np.array_equal(frames[-1][:120], frames[0][:120])  # the forehead did not
 
 
 def test_face_lost_gaps_and_several_faces(small_corpus, tmp_path):
