@@ -274,6 +274,9 @@ def import_video(source, output, *, fps=None, labels=None, ipd_mm=63.0, max_gap_
         if cue is None and abs(video_s - audio_s) > max(frame_tolerance_s(rate), 0.1):
             raise CorpusError(f"sentence {sid!r}: the video lasts {video_s:.3f} s but its audio "
                               f"({audio_path.name}) {audio_s:.3f} s", path=video)
+        if cue is not None and t[-1] + 1.0 / rate < t0 + audio_s - 0.1:
+            raise CorpusError(f"sentence {sid!r}: the video ends at {t[-1] + 1.0 / rate:.2f} s, before its cue "
+                              f"({t0:.2f}-{t0 + audio_s:.2f} s)", path=video)
         out_fps = state.setdefault("fps", fps or rate)
         n_out = max(2, int(round(audio_s * out_fps)))
         rel = t - t0
