@@ -187,7 +187,7 @@ class Result:
 
     # ------------------------------------------------------------------ persistence
     def save(self, path) -> Path:
-        """Write ``.npz`` + JSON header atomically."""
+        """Write ``.npz`` + JSON header atomically, to exactly ``path`` (the CLI applies :mod:`vsynth._paths`)."""
         path = Path(path)
         tr = self.trace
         header = {
@@ -214,6 +214,9 @@ class Result:
 
     @classmethod
     def load(cls, path) -> "Result":
+        from ._paths import input_file
+
+        path = input_file(path, suffix=".npz")  # "out" finds out.npz (the rule of vsynth._paths)
         z, h = load_npz(path, fmt=RESULT_FORMAT, version=RESULT_FORMAT_VERSION, what="result")
         try:
             sels = [Selection(candidates=z[f"sel{i}_candidates"], costs=z[f"sel{i}_costs"], **s)

@@ -203,8 +203,11 @@ def test_cli_and_bad_input(capture, tmp_path, capsys, monkeypatch):
     assert main(["corpus", "import", "video", str(tmp_path / "notes.txt"), "-o", str(tmp_path / "d"), "-q"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "notes.txt" in err[0] and "not a video file" in err[0]
-    assert main(["corpus", "import", "ema", str(folder), "-o", str(tmp_path / "e"), "--ipd", "60"]) == 2
-    assert "--ipd applies to the video importer" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_:  # a video option on another kind: argparse rejects it
+        main(["corpus", "import", "ema", str(folder), "-o", str(tmp_path / "e"), "--ipd", "60"])
+    assert exit_.value.code == 2 and "--ipd" in capsys.readouterr().err
+    with pytest.raises(ParameterError, match="--ipd applies to the video importer"):
+        import_corpus("ema", folder, tmp_path / "e", ipd_mm=60)
     with pytest.raises(ParameterError, match="--ipd"):
         import_corpus("video", folder, tmp_path / "f", ipd_mm=-3)
     # without mediapipe the command names the extra to install

@@ -148,7 +148,7 @@ def _discover(src: Path) -> list[Path]:
 
 
 def import_video(source, output, *, fps=None, labels=None, ipd_mm=63.0, max_gap_s=0.25, smooth_s=0.2,
-                 licence=None, force=False, **_ignored):
+                 licence=None, force=False, lip_index=None, **_ignored):
     """Import talking-face video (checks now, returns the job: a generator yielding Progress,
     returning the corpus path).  See the module docstring for the method.
 
@@ -170,6 +170,8 @@ def import_video(source, output, *, fps=None, labels=None, ipd_mm=63.0, max_gap_
     licence : str, optional
     force : bool
     """
+    if lip_index is not None:
+        raise ParameterError("--lip-index does not apply to video: its regions come from the FaceMesh landmarks")
     fmesh.require_mediapipe()
     import av  # noqa: F401  (PyAV is part of the same extra)
 
