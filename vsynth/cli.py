@@ -90,7 +90,8 @@ def cmd_corpus_info(a) -> int:
 def cmd_corpus_import(a) -> int:
     from .corpus.importers import import_corpus
 
-    kind_only = {k: getattr(a, k, None) for k in ("trust_pickle", "channel_map", "subject", "landmarks")}
+    kind_only = {k: getattr(a, k, None) for k in ("trust_pickle", "channel_map", "subject", "landmarks", "ipd_mm",
+                                                  "max_gap_s", "smooth_s")}
     path = _run(import_corpus(a.kind, a.source, a.output, force=a.force, fps=a.fps, licence=a.licence,
                               labels=a.labels, lip_index=a.lip_index, **kind_only), a.quiet)
     from .corpus import load_corpus
@@ -213,6 +214,9 @@ IMPORT_KINDS = {  # kind: (summary, the source argument, --fps)
                 "the VOCASET release folder", "frame rate (default 60, VOCASET's)"),
     "ema": ("MOCHA-TIMIT style articulograph tracks (EST .ema or text tables)",
             "a folder of EMA track files with audio and phone labels", "output frame rate (default 60)"),
+    "video": ("talking-face video tracked with MediaPipe FaceMesh (needs the vsynth[video] extra)",
+              "a video file, or a folder of videos, with transcripts (texts.csv, subtitles) or phone labels",
+              "output frame rate (default: the video's)"),
 }
 
 
@@ -248,7 +252,7 @@ def _add_corpus(sub) -> None:
     i.add_argument("corpus", help="corpus folder (from 'corpus demo' or 'corpus import')")
     i.add_argument("--no-pca", action="store_true")
     i.set_defaults(func=cmd_corpus_info)
-    im = csub.add_parser("import", help="import a real capture (meshes, vocaset, ema)",
+    im = csub.add_parser("import", help="import a real capture (meshes, vocaset, ema, video)",
                          description="Import a real capture as a vsynth corpus.  Each kind has its own options: "
                                      "'vsynth corpus import KIND --help'.")
     isub = im.add_subparsers(dest="kind", required=True, metavar="KIND")
@@ -260,6 +264,12 @@ def _add_corpus(sub) -> None:
     v.add_argument("--landmarks", help="comma-separated landmark vertex indices to derive the lip region from")
     e = _import_kind(isub, "ema")
     e.add_argument("--channel-map", help="JSON file or 'name=col,col,col;...' mapping coils to columns")
+    w = _import_kind(isub, "video")
+    w.add_argument("--ipd", dest="ipd_mm", type=float, metavar="MM", help="inter-pupillary distance in mm (63)")
+    w.add_argument("--max-gap", dest="max_gap_s", type=float, metavar="S",
+                   help="longest face-lost gap to interpolate (0.25 s)")
+    w.add_argument("--smooth", dest="smooth_s", type=float, metavar="S",
+                   help="Savitzky-Golay window against landmark jitter (0.2 s; 0 = off)")
 
 
 def make_parser() -> argparse.ArgumentParser:
