@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 from . import __version__
+from ._paths import output_file
 from .errors import Cancelled, VSynthError
 
 __all__ = ["main"]
@@ -47,8 +48,16 @@ def _run(job, quiet=False):
     from .jobs import run
 
     bar = None if quiet else ProgressBar()
+
+    def report(p):
+        _check_pending()  # a signal whose exception a C callback swallowed still stops the job here
+        if bar:
+            bar(p)
+
     try:
-        return run(job, bar)
+        out = run(job, report)
+        _check_pending()
+        return out
     finally:
         if bar:
             bar.done()
@@ -81,9 +90,10 @@ def cmd_corpus_info(a) -> int:
 def cmd_corpus_import(a) -> int:
     from .corpus.importers import import_corpus
 
+    kind_only = {k: getattr(a, k, None) for k in ("trust_pickle", "channel_map", "subject", "landmarks", "ipd_mm",
+                                                  "max_gap_s", "smooth_s")}
     path = _run(import_corpus(a.kind, a.source, a.output, force=a.force, fps=a.fps, licence=a.licence,
-                              trust_pickle=a.trust_pickle, labels=a.labels, channel_map=a.channel_map,
-                              lip_index=a.lip_index, subject=a.subject, landmarks=a.landmarks), a.quiet)
+                              labels=a.labels, lip_index=a.lip_index, **kind_only), a.quiet)
     from .corpus import load_corpus
     from .report import corpus_summary
 
@@ -106,17 +116,19 @@ def cmd_build(a) -> int:
     from .model import BuildConfig, build_job
     from .features import FeatureConfig
 
-    out = Path(a.output)
-    if out.suffix != ".npz":
-        out = out.with_name(out.name + ".npz")
-    if out.exists() and not a.force:
-        raise VSynthError("already exists; pass --force to overwrite it", path=out)
+    out = output_file(a.output, suffix=".npz", what="model", force=a.force)
+    from ._io import check_output_path
+
+    check_output_path(out)
     corpus = _load_corpus_arg(a.corpus)
+    levers = {k: v for k, v in {"n_states": a.states, "shrinkage": a.shrinkage, "cluster_space": a.cluster_space,
+                                "velocity_scale": a.velocity_scale}.items() if v is not None}
+    base = BuildConfig.PAPER if a.paper else {}
     config = BuildConfig(n_components=a.components, pca_solver=a.solver, n_dims=a.dims, manifold_mode=a.mode,
-                         n_landmarks=a.landmarks, n_states=a.states, random_state=a.seed,
-                         features=FeatureConfig(n_mfcc=a.mfcc, deltas=a.deltas))
+                         n_landmarks=a.landmarks, random_state=a.seed,
+                         features=FeatureConfig(n_mfcc=a.mfcc, deltas=a.deltas), **{**base, **levers})
     model = _run(build_job(corpus, config), a.quiet)
-    model.save(out)
+    model.save(out, force=a.force)
     print(model.summary())
     print(f"\nwrote {out}")
     return 0
@@ -126,33 +138,105 @@ def cmd_synth(a) -> int:
     from .model import load_model
     from .synthesis import SynthesisConfig, synthesise_file
 
-    out = Path(a.output)
-    if out.suffix != ".npz":
-        out = out.with_name(out.name + ".npz")
-    if out.exists() and not a.force:
-        raise VSynthError("already exists; pass --force to overwrite it", path=out)
-    model = load_model(a.model)
-    cfg = SynthesisConfig(**({"n_units": a.units} if a.units else {}), repair=not a.no_repair)
-    result = synthesise_file(model, a.audio, phones=a.phones, text=a.text, config=cfg, alphabet=a.alphabet)
-    result.save(out)
-    if a.obj:
-        from .animation.export import export_obj_sequence
+    out = output_file(a.output, suffix=".npz", what="result", force=a.force)
+    from ._io import check_output_path
 
-        export_obj_sequence(result.meshes, model.faces, a.obj, force=a.force)
+    check_output_path(out)
+    if a.obj:
+        check_output_path(a.obj, directory=True)
+    model = load_model(a.model)
+    params = {"repair": not a.no_repair, **({"n_units": a.units} if a.units is not None else {}),
+              **({"contact": False} if a.no_contact else {})}
+    cfg = SynthesisConfig.paper(**params) if a.paper else SynthesisConfig(**params)
+    result = synthesise_file(model, a.audio, phones=a.phones, text=a.text, config=cfg, alphabet=a.alphabet)
+    from ._io import atomic_file
+
+    obj_existed = bool(a.obj) and Path(a.obj).exists()
+    if obj_existed and not a.force:
+        raise VSynthError("already exists; pass --force to overwrite it", path=a.obj)
+    try:  # both outputs or neither: the .npz is renamed into place only after the OBJ frames are written
+        with atomic_file(out, force=a.force) as tmp:
+            result.save(tmp)
+            if a.obj:
+                from .animation.export import export_obj_sequence
+
+                export_obj_sequence(result.meshes, model.faces, a.obj, force=a.force)
+    except BaseException:
+        if a.obj and not obj_existed and Path(a.obj).is_dir():
+            import shutil
+
+            shutil.rmtree(a.obj, ignore_errors=True)
+        raise
     print(result.summary())
     print(f"\nwrote {out}" + (f" and OBJ frames in {a.obj}" if a.obj else ""))
     return 0
+
+
+def cmd_doctor(a) -> int:
+    from .doctor import run_checks, format_table
+
+    checks = run_checks()
+    if a.json:
+        import json
+
+        print(json.dumps([c.to_dict() for c in checks], indent=1))
+    else:
+        print(format_table(checks))
+    return 1 if any(c.required and not c.ok for c in checks) else 0
 
 
 def _add_common(p):
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
 
-def make_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="vsynth", description="Visual speech synthesis: hybrid unit selection / state model.")
-    p.add_argument("--version", action="version", version=f"vsynth {__version__}")
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+EXAMPLES = """\
+examples, one per command:
+  vsynth corpus demo -o speaker/                  generate the virtual speaker's corpus
+  vsynth corpus info speaker/                     summarise a corpus
+  vsynth corpus import meshes capture/ -o mine/ --fps 60   import a capture (see 'corpus import KIND --help')
+  vsynth build speaker/ -o speaker                write speaker.npz (the suffix is added when missing)
+  vsynth synth speaker speech.wav --text "Maybe the baby." -o out   synthesise; writes out.npz
+  vsynth evaluate speaker --out evaluation/       held-out metrics against baselines
+  vsynth score pred.npy truth.npy --lip-index speaker   LVE, MVE, FDD... of any system's output
+  vsynth export out --format mp4 -o out.mp4       OBJ/PLY/npy/glTF/keyframes/video
+  vsynth render out -o out.mp4                    render a result to MP4 with its audio
+  vsynth doctor                                   check the system libraries, tools and cache
 
+Paths: a model or result written to -o NAME is NAME.npz when NAME does not end in .npz, and
+NAME finds NAME.npz when read (docs/cli.md).  Errors are one line naming the file; exit code 2.
+"""
+
+IMPORT_KINDS = {  # kind: (summary, the source argument, --fps)
+    "meshes": ("per-sentence OBJ/PLY frame sequences or .npy arrays, with audio and phone labels",
+               "a folder with one OBJ/PLY frame folder (or .npy array) per sentence, its audio and labels",
+               "frame rate of the captures (required unless capture.json gives it)"),
+    "vocaset": ("one subject of the VOCASET release (60 fps; pickled parts need --trust-pickle)",
+                "the VOCASET release folder", "frame rate (default 60, VOCASET's)"),
+    "ema": ("MOCHA-TIMIT style articulograph tracks (EST .ema or text tables)",
+            "a folder of EMA track files with audio and phone labels", "output frame rate (default 60)"),
+    "video": ("talking-face video tracked with MediaPipe FaceMesh (needs the vsynth[video] extra)",
+              "a video file, or a folder of videos, with transcripts (texts.csv, subtitles) or phone labels",
+              "output frame rate (default: the video's)"),
+}
+
+
+def _import_kind(isub, kind: str):
+    """The ``corpus import KIND`` parser with the options every kind shares; returns it for the kind's own."""
+    summary, source, fps = IMPORT_KINDS[kind]
+    k = isub.add_parser(kind, help=summary, description=f"Import {summary} as a vsynth corpus (docs/importing.md).")
+    k.add_argument("source", help=source)
+    k.add_argument("-o", "--output", required=True, help="the corpus folder to write (must not exist unless --force)")
+    k.add_argument("--fps", type=float, default=None, help=fps)
+    k.add_argument("--labels", help="folder of phone label files (default: beside the data)")
+    k.add_argument("--licence", default="", help="licence / usage note stored in the manifest")
+    k.add_argument("--lip-index", help="file of lip vertex indices (and optional upper/lower regions, JSON)")
+    k.add_argument("--force", action="store_true", help="replace an existing corpus (once the import succeeded)")
+    _add_common(k)
+    k.set_defaults(func=cmd_corpus_import, kind=kind)
+    return k
+
+
+def _add_corpus(sub) -> None:
     pc = sub.add_parser("corpus", help="create, import and inspect corpora")
     csub = pc.add_subparsers(dest="corpus_command", required=True, metavar="SUBCOMMAND")
     d = csub.add_parser("demo", help="generate the virtual-speaker corpus (cached)")
@@ -165,29 +249,46 @@ def make_parser() -> argparse.ArgumentParser:
     _add_common(d)
     d.set_defaults(func=cmd_corpus_demo)
     i = csub.add_parser("info", help="summarise a corpus")
-    i.add_argument("corpus")
+    i.add_argument("corpus", help="corpus folder (from 'corpus demo' or 'corpus import')")
     i.add_argument("--no-pca", action="store_true")
     i.set_defaults(func=cmd_corpus_info)
-    im = csub.add_parser("import", help="import a real capture (meshes, vocaset, ema)")
-    im.add_argument("kind", choices=["meshes", "vocaset", "ema"])
-    im.add_argument("source")
-    im.add_argument("-o", "--output", required=True)
-    im.add_argument("--fps", type=float, default=None, help="frame rate of frame sequences without timing")
-    im.add_argument("--labels", help="folder of phone label files (default: beside the data)")
-    im.add_argument("--licence", default="", help="licence / usage note stored in the manifest")
-    im.add_argument("--trust-pickle", action="store_true", help="allow loading pickled files (runs their code!)")
-    im.add_argument("--channel-map", help="EMA: JSON file or 'name=col,col,col;...' mapping coils to columns")
-    im.add_argument("--lip-index", help="file of lip vertex indices (and optional upper/lower regions, JSON)")
-    im.add_argument("--landmarks", help="comma-separated landmark vertex indices to derive the lip region from")
-    im.add_argument("--subject", help="VOCASET subject name")
-    im.add_argument("--force", action="store_true")
-    _add_common(im)
-    im.set_defaults(func=cmd_corpus_import)
+    im = csub.add_parser("import", help="import a real capture (meshes, vocaset, ema, video)",
+                         description="Import a real capture as a vsynth corpus.  Each kind has its own options: "
+                                     "'vsynth corpus import KIND --help'.")
+    isub = im.add_subparsers(dest="kind", required=True, metavar="KIND")
+    m = _import_kind(isub, "meshes")
+    m.add_argument("--landmarks", help="comma-separated landmark vertex indices to derive the lip region from")
+    v = _import_kind(isub, "vocaset")
+    v.add_argument("--subject", help="VOCASET subject name (e.g. FaceTalk_170725_00137_TA)")
+    v.add_argument("--trust-pickle", action="store_true", help="allow loading pickled files (runs their code!)")
+    v.add_argument("--landmarks", help="comma-separated landmark vertex indices to derive the lip region from")
+    e = _import_kind(isub, "ema")
+    e.add_argument("--channel-map", help="JSON file or 'name=col,col,col;...' mapping coils to columns")
+    w = _import_kind(isub, "video")
+    w.add_argument("--ipd", dest="ipd_mm", type=float, metavar="MM", help="inter-pupillary distance in mm (63)")
+    w.add_argument("--max-gap", dest="max_gap_s", type=float, metavar="S",
+                   help="longest face-lost gap to interpolate (0.25 s)")
+    w.add_argument("--smooth", dest="smooth_s", type=float, metavar="S",
+                   help="Savitzky-Golay window against landmark jitter (0.2 s; 0 = off)")
+
+
+def make_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="vsynth",
+                                description="Visual speech synthesis: hybrid unit selection / state model.",
+                                epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--version", action="version", version=f"vsynth {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _add_corpus(sub)
 
     b = sub.add_parser("build", help="build a model from a corpus ('demo' = the virtual speaker)")
-    b.add_argument("corpus")
-    b.add_argument("-o", "--output", required=True, help="model file (.npz)")
-    b.add_argument("--states", type=int, default=200, help="number of states N (200)")
+    b.add_argument("corpus", help="corpus folder, or 'demo' for the virtual speaker's cached corpus")
+    b.add_argument("-o", "--output", required=True, help="model file (.npz appended when missing)")
+    b.add_argument("--states", type=int, default=None, help="number of states N (default: see BuildConfig)")
+    b.add_argument("--shrinkage", type=float, default=None, help="covariance shrinkage kappa")
+    b.add_argument("--cluster-space", choices=["manifold", "state", "manifold+gap"], default=None,
+                   help="where k-means finds the states (the paper: manifold)")
+    b.add_argument("--velocity-scale", type=float, default=None, help="multiplies beta, the velocity scale")
+    b.add_argument("--paper", action="store_true", help="the paper's configuration (levers as in the original)")
     b.add_argument("--components", type=int, default=100, help="shape PCA components (100)")
     b.add_argument("--solver", choices=["randomized", "em", "full"], default="randomized")
     b.add_argument("--dims", type=int, default=10, help="manifold dimensions (10)")
@@ -201,33 +302,116 @@ def make_parser() -> argparse.ArgumentParser:
     b.set_defaults(func=cmd_build)
 
     s = sub.add_parser("synth", help="synthesise lower-face motion for speech")
-    s.add_argument("model")
-    s.add_argument("audio")
+    s.add_argument("model", help="model file from 'vsynth build' (NAME finds NAME.npz)")
+    s.add_argument("audio", help="speech audio (WAV, FLAC...)")
     g = s.add_mutually_exclusive_group(required=False)
     g.add_argument("--phones", help="phone label file (TextGrid, .lab, MOCHA, CSV, JSON)")
     g.add_argument("--text", help="transcript: phones by eSpeak NG, aligned to the audio")
     s.add_argument("--alphabet", default="auto", help="phone alphabet of --phones (auto)")
-    s.add_argument("-o", "--output", required=True, help="result file (.npz)")
+    s.add_argument("-o", "--output", required=True, help="result file (.npz appended when missing)")
     s.add_argument("--obj", help="also write an OBJ sequence to this folder")
     s.add_argument("--units", type=int, default=None, help="units selected per phone (K)")
     s.add_argument("--no-repair", action="store_true")
+    s.add_argument("--no-contact", action="store_true", help="no lip-contact term in MLPG")
+    s.add_argument("--paper", action="store_true", help="the paper's synthesis settings (K = 3, no contact term)")
     s.add_argument("--force", action="store_true")
     _add_common(s)
     s.set_defaults(func=cmd_synth)
 
     from vsynth.evaluation import cli as cli_evaluate
+    from vsynth.evaluation import score_cli
     from vsynth.animation import cli as cli_export
 
     cli_evaluate.register(sub)
+    score_cli.register(sub)
     cli_export.register(sub)
+    dr = sub.add_parser("doctor", help="check the system libraries, tools, extras and cache a machine needs",
+                        description="One table of checks, each with its fix; exit code 1 when a required one fails.")
+    dr.add_argument("--json", action="store_true", help="print the checks as JSON")
+    dr.set_defaults(func=cmd_doctor)
     return p
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP arrived: unwinds like Ctrl-C, so every temp file and folder is removed."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+_PENDING: list[int] = []  # signals received during this main(); kept in case an exception was swallowed
+
+
+def _signal_exception(signum: int) -> BaseException:
+    import signal
+
+    return KeyboardInterrupt() if signum == signal.SIGINT else Terminated(signum)
+
+
+def _on_signal(signum, frame):
+    _PENDING.append(signum)
+    raise _signal_exception(signum)
+
+
+def _check_pending() -> None:
+    if _PENDING:
+        raise _signal_exception(_PENDING[0])
+
+
+def _unraisable(hook):
+    """An exception raised by our signal handler inside a C callback (numba's compiler calls back
+    into Python) cannot propagate; keep it quiet - it is pending and re-raised at the next progress."""
+
+    def quiet(info):
+        if _PENDING and isinstance(info.exc_value, KeyboardInterrupt):
+            return
+        hook(info)
+
+    return quiet
+
+
+def _install_signal_handlers() -> dict:
+    """SIGTERM/SIGHUP -> :class:`Terminated`; returns the previous handlers (restored by :func:`main`)."""
+    import signal
+    import threading
+
+    old = {}
+    if threading.current_thread() is not threading.main_thread():
+        return old
+    for name in ("SIGTERM", "SIGHUP", "SIGINT"):
+        if hasattr(signal, name):
+            sig = getattr(signal, name)
+            old[sig] = signal.signal(sig, _on_signal)
+    return old
+
+
 def main(argv=None) -> int:
+    import signal
+
+    _PENDING.clear()
+    previous = _install_signal_handlers()
+    hook, sys.unraisablehook = sys.unraisablehook, _unraisable(sys.unraisablehook)
+    try:
+        return _main(argv)
+    finally:
+        # in-process callers (argv given) get their handlers back; the console script is exiting with
+        # its outputs complete, so a late signal must not kill it mid-exit
+        sys.unraisablehook = hook
+        for sig, handler in previous.items():
+            signal.signal(sig, handler if argv is not None else signal.SIG_IGN)
+
+
+def _main(argv) -> int:
     parser = make_parser()
     a = parser.parse_args(argv)
     try:
         return int(a.func(a) or 0)
+    except Terminated as exc:
+        import signal
+
+        print(f"\nvsynth: terminated ({signal.Signals(exc.signum).name})", file=sys.stderr)
+        return 128 + exc.signum
     except Cancelled:
         print("vsynth: cancelled", file=sys.stderr)
         return 130
@@ -239,6 +423,11 @@ def main(argv=None) -> int:
         return 2
     except MemoryError:
         print("vsynth: error: out of memory (try --mode landmark or a smaller corpus)", file=sys.stderr)
+        return 2
+    except OSError as exc:  # an OS failure no engine function mapped: still one line naming the path
+        from ._io import os_error
+
+        print(f"vsynth: error: {os_error(exc, action='cannot access')}", file=sys.stderr)
         return 2
 
 

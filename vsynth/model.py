@@ -22,7 +22,7 @@ from .jobs import Progress, run
 from .manifold import Manifold, StateScaling, velocities
 from .pca import ShapePCA
 from .phones import PHONES
-from .states import StateModel
+from .states import StateModel, fit_cluster_space as cluster_space
 from .units import UnitDatabase
 
 __all__ = ["BuildConfig", "Model", "build", "build_job", "load_model", "MODEL_FORMAT_VERSION"]
@@ -50,9 +50,22 @@ class BuildConfig:
     n_states : int
         N (200).
     shrinkage : float
-        Covariance shrinkage pseudo-count.
+        Covariance shrinkage pseudo-count (kappa; 20 in the paper's configuration).
+    cluster_space : {'manifold', 'state', 'manifold+gap'}
+        Where k-means finds the states (:class:`~vsynth.states.ClusterSpace`; the paper: manifold).
+    gap_weight : float
+        Weight of the lip-gap features in ``manifold+gap``.
+    velocity_scale : float
+        Multiplies beta, the velocity part's scale in the state matrix (the paper: 1).
     features : FeatureConfig
     random_state : int
+
+    Notes
+    -----
+    :meth:`paper` is the original method's configuration.  The defaults of ``n_states``,
+    ``shrinkage``, ``cluster_space`` and ``velocity_scale`` were chosen by validation on
+    held-back training sentences, never the test sentences (``scripts/choose_defaults.py``,
+    docs/evaluation.md): only ``cluster_space`` differs from the paper.
     """
 
     n_components: int = 100
@@ -63,8 +76,30 @@ class BuildConfig:
     n_landmarks: int = 2000
     n_states: int = 200
     shrinkage: float = 20.0
+    cluster_space: str = "manifold+gap"
+    gap_weight: float = 1.0
+    velocity_scale: float = 1.0
     features: FeatureConfig = field(default_factory=FeatureConfig)
     random_state: int = 0
+
+    #: the original method's settings of the levers (models saved before the levers existed had them)
+    PAPER = {"n_states": 200, "shrinkage": 20.0, "cluster_space": "manifold", "gap_weight": 1.0,
+             "velocity_scale": 1.0}
+
+    def __post_init__(self):
+        from .states import CLUSTER_SPACES
+
+        if self.cluster_space not in CLUSTER_SPACES:
+            raise ParameterError(f"cluster_space={self.cluster_space!r} is not one of {', '.join(CLUSTER_SPACES)}")
+        if not 0 < self.velocity_scale <= 100:
+            raise ParameterError(f"velocity_scale={self.velocity_scale} is outside the allowed range 0-100")
+        if not 0 < self.gap_weight <= 100:
+            raise ParameterError(f"gap_weight={self.gap_weight} is outside the allowed range 0-100")
+
+    @classmethod
+    def paper(cls, **params) -> "BuildConfig":
+        """The paper's configuration; ``params`` override fields."""
+        return cls(**{**cls.PAPER, **params})
 
     def to_dict(self) -> dict:
         d = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "features"}
@@ -73,7 +108,7 @@ class BuildConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "BuildConfig":
-        d = dict(d)
+        d = {**{k: v for k, v in cls.PAPER.items() if k not in ("n_states", "shrinkage")}, **dict(d)}
         feats = FeatureConfig(**d.pop("features", {}))
         return cls(features=feats, **d)
 
@@ -142,11 +177,12 @@ class Model:
         return model_summary(self)
 
     # ---- persistence
-    def save(self, path) -> Path:
-        """Write the model to ``path`` (``.npz``) atomically."""
-        path = Path(path)
-        if path.suffix != ".npz":
-            path = path.with_suffix(path.suffix + ".npz") if path.suffix else path.with_suffix(".npz")
+    def save(self, path, *, force: bool = True) -> Path:
+        """Write the model to ``path`` (``.npz``) atomically (``force=False``: never replace a file
+        that appeared there meanwhile)."""
+        from ._paths import output_file
+
+        path = output_file(path, suffix=".npz", what="model")  # appends .npz when missing (vsynth._paths)
         header = {"format": MODEL_FORMAT, "format_version": MODEL_FORMAT_VERSION, "vsynth_version": __version__,
                   "config": self.config.to_dict(), "meta": self.meta}
         arrays = {
@@ -174,7 +210,7 @@ class Model:
         }
         if self.jaw is not None:
             arrays["jaw_closed"], arrays["jaw_open"] = self.jaw
-        return save_npz(path, header, arrays)
+        return save_npz(path, header, arrays, force=force)
 
 
 def load_model(path, *, corpus=None) -> Model:
@@ -191,9 +227,15 @@ def load_model(path, *, corpus=None) -> Model:
     ModelError
         Missing or unreadable file, another format or version, or another corpus.
     """
-    path = Path(path)
+    from ._paths import input_file
+    from .model_check import check_model_arrays, check_model_headers
+
+    path = input_file(path, suffix=".npz")  # "mymodel" finds mymodel.npz (the rule of vsynth._paths)
+    dims = {}
     z, header = load_npz(path, fmt=MODEL_FORMAT, version=MODEL_FORMAT_VERSION, what="model", error=ModelError,
-                         hint=": rebuild it with 'vsynth build'")
+                         hint=": rebuild it with 'vsynth build'",
+                         check=lambda headers, h: dims.update(check_model_headers(headers, h, path)))
+    check_model_arrays(z, dims, path)
     try:
         config = BuildConfig.from_dict(header["config"])
         meta = header["meta"]
@@ -230,7 +272,16 @@ def load_model(path, *, corpus=None) -> Model:
                          f"fingerprint {model.corpus_fingerprint[:12]}), not {corpus.name!r} "
                          f"({corpus.fingerprint[:12]})", path=path)
     model.meta["path"] = str(path)
+    _resolve_corpus_path(model.meta, path)
     return model
+
+
+def _resolve_corpus_path(meta: dict, model_path: Path) -> None:
+    """A relative corpus path is relative to the model file's folder (else to the working directory)."""
+    cpath = meta.get("corpus", {}).get("path")
+    if isinstance(cpath, str) and cpath and not Path(cpath).is_absolute():
+        beside = Path(model_path).resolve().parent / cpath
+        meta["corpus"]["path"] = str(beside if beside.exists() else Path(cpath).resolve())
 
 
 def corpus_features(corpus, config: FeatureConfig):
@@ -268,6 +319,9 @@ def build_job(corpus, config: BuildConfig | None = None):
     k = min(config.n_components, corpus.n_frames - 1, corpus.n_vertices * 3)
     pca = ShapePCA(k, solver=config.pca_solver, max_fit_frames=config.pca_max_fit_frames,
                    random_state=config.random_state).fit(corpus.frames)
+    from .build_check import adapt_states, check_usable, check_variance, floor_covariances
+
+    check_variance(pca.total_variance_, corpus.n_frames, path=corpus.path)
     yield Progress("pca", 0.40, "projecting frames")
     positions = pca.transform(corpus.frames)
     timings["pca"] = time.perf_counter() - t
@@ -276,6 +330,7 @@ def build_job(corpus, config: BuildConfig | None = None):
     offsets = corpus.offsets
     vel = velocities(positions, offsets)
     scaling = StateScaling().fit(positions, vel)
+    scaling.beta_ *= config.velocity_scale
     M = scaling.transform(positions, vel)
     timings["state_matrix"] = time.perf_counter() - t
 
@@ -283,13 +338,23 @@ def build_job(corpus, config: BuildConfig | None = None):
     yield Progress("manifold", 0.45, f"distance matrix and its PCA ({corpus.n_frames} states)")
     manifold = Manifold(config.n_dims, mode=config.manifold_mode, n_landmarks=config.n_landmarks,
                         random_state=config.random_state).fit(M)
-    del M
     timings["manifold"] = time.perf_counter() - t
 
     t = time.perf_counter()
+    n_states = adapt_states(manifold.Y_, config.n_states)
+    if n_states != config.n_states:
+        from dataclasses import replace
+
+        config = replace(config, n_states=n_states)
     yield Progress("states", 0.85, f"{config.n_states} states, transitions and Gaussians")
+    space = cluster_space(config, manifold.Y_, positions, pca, dict(corpus.regions))
+    X = space.transform(manifold.Y_, M, positions)
+    del M
     states = StateModel(config.n_states, shrinkage=config.shrinkage, random_state=config.random_state).fit(
-        manifold.Y_, positions, vel, offsets)
+        X, positions, vel, offsets)
+    del X
+    states.covariances_ = floor_covariances(states.covariances_)
+    check_usable(states)
     timings["states"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -355,14 +420,17 @@ def cached_build_job(corpus, config: BuildConfig | None = None):
 
     config = config or BuildConfig()
     key = hashlib.blake2b(json.dumps(config.to_dict(), sort_keys=True).encode(), digest_size=6).hexdigest()
+    from ._io import file_lock
+
     path = cache_dir() / "models" / f"{corpus.fingerprint[:16]}-{key}-v{MODEL_FORMAT_VERSION}.npz"
-    if path.exists():
-        try:
-            model = load_model(path, corpus=corpus)
-            yield Progress("cached", 1.0, f"using cached model {path.name}")
-            return model
-        except ModelError:
-            pass
-    model = yield from build_job(corpus, config)
-    model.save(path)
+    with file_lock(path.with_name(f".{path.name}.lock")):  # one builder per cache key; others wait, then load
+        if path.exists():
+            try:
+                model = load_model(path, corpus=corpus)
+                yield Progress("cached", 1.0, f"using cached model {path.name}")
+                return model
+            except ModelError:
+                pass
+        model = yield from build_job(corpus, config)
+        model.save(path)
     return model

@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from .errors import LabelError, ParameterError
+from .errors import AudioError, LabelError, ModelError, ParameterError
 from .features import mfcc
 from .jobs import Progress, run
 from .labels import Segments
@@ -30,7 +30,7 @@ from .select import dtw_costs
 from .units import unit_spans
 from .viterbi import accumulate, backtrack, combine, first_break, predecessors, segment_state_distances, windowed
 
-__all__ = ["SynthesisConfig", "synthesis_job", "synthesise", "resynthesis_job", "resynthesise", "synthesise_file",
+__all__ = ["SynthesisConfig", "contact_constraints", "synthesis_job", "synthesise", "resynthesis_job", "resynthesise", "synthesise_file",
            "target_segments"]
 
 
@@ -64,6 +64,17 @@ class SynthesisConfig:
     exclude_sentences : tuple of int
         Corpus sentences whose units may not be used (e.g. to re-synthesise a training sentence
         without its own recording: leave-one-out).
+    contact : bool
+        Contact-aware MLPG (beyond the paper, :mod:`vsynth.contact`): at the central part of
+        every p, b, m (and f, v) a soft constraint drives the central inner-lip gaps to the
+        contact gaps of the corpus's own closed (labiodental) frames.  Needs an
+        ``inner_contour`` region; recorded per frame in ``trace.contact``.
+    contact_labiodental : bool
+        Also constrain f and v (the labiodental tuck), not only p, b, m.
+    contact_sd_mm : float
+        Standard deviation of the contact constraint (mm): smaller is stiffer.
+    contact_fraction : float
+        Central share of each contact phone's segment that is constrained (at least its centre).
     """
 
     n_units: int = 3
@@ -76,6 +87,15 @@ class SynthesisConfig:
     relevance: str = "units"
     align_tolerance: int = 2
     exclude_sentences: tuple = ()
+    contact: bool = True
+    contact_labiodental: bool = True
+    contact_sd_mm: float = 0.1
+    contact_fraction: float = 0.5
+
+    @classmethod
+    def paper(cls, **params) -> "SynthesisConfig":
+        """The original method's settings (K = 3, no contact term); ``params`` override fields."""
+        return cls(**{"n_units": 3, "contact": False, **params})
 
     def __post_init__(self):
         if not 1 <= self.n_units <= 1000:
@@ -88,6 +108,10 @@ class SynthesisConfig:
             raise ParameterError(f"relevance={self.relevance!r} is not one of aligned, units, all")
         if not 0 <= self.align_tolerance <= 50:
             raise ParameterError(f"align_tolerance={self.align_tolerance} is outside the allowed range 0-50")
+        if not 0.001 <= self.contact_sd_mm <= 100:
+            raise ParameterError(f"contact_sd_mm={self.contact_sd_mm} is outside the allowed range 0.001-100")
+        if not 0 <= self.contact_fraction <= 1:
+            raise ParameterError(f"contact_fraction={self.contact_fraction} is outside the allowed range 0-1")
 
 
 def _cache(model, config: SynthesisConfig) -> dict:
@@ -102,8 +126,38 @@ def _cache(model, config: SynthesisConfig) -> dict:
         c["mfcc64"] = np.ascontiguousarray(model.mfcc, np.float64)  # DTW kernels work in float64
     pkey = ("prec", config.coupled_dims)
     if pkey not in c:
-        c[pkey] = StatePrecisions(model.states.means_, model.states.covariances_, config.coupled_dims)
-    return {"V": c[key], "preds": c["preds"], "prec": c[pkey], "mfcc64": c["mfcc64"]}
+        try:
+            c[pkey] = StatePrecisions(model.states.means_, model.states.covariances_, config.coupled_dims)
+        except np.linalg.LinAlgError as exc:
+            raise ModelError(f"the model's state covariances are singular ({exc})",
+                             path=model.meta.get("path")) from None
+    if "contact" not in c:
+        from .contact import ContactModel
+
+        c["contact"] = ContactModel.from_model(model)
+    return {"V": c[key], "preds": c["preds"], "prec": c[pkey], "mfcc64": c["mfcc64"], "contact": c["contact"]}
+
+
+def contact_constraints(cm, segments, *, config: SynthesisConfig, fps: float, n_frames: int):
+    """Frames that need contact [shape=(L,)], int8, and the :class:`~vsynth.mlpg.Contact` for MLPG
+    (None when contact is off or the model has no inner-lip contour)."""
+    from .contact import LABIODENTAL, contact_frames
+    from .mlpg import Contact
+
+    kinds = np.zeros(n_frames, np.int8)
+    if not config.contact or not cm.available:
+        return kinds, None
+    kinds = contact_frames(segments, fps=fps, n_frames=n_frames, fraction=config.contact_fraction)
+    if not config.contact_labiodental:
+        kinds[kinds == LABIODENTAL] = 0
+    kinds[~np.isin(kinds, list(cm.targets))] = 0
+    f = np.flatnonzero(kinds)
+    if not len(f):
+        return kinds, None
+    targets = np.stack([cm.targets[int(k)] for k in kinds[f]])
+    # the mean squared deviation over the constrained pairs has standard deviation contact_sd_mm
+    weights = np.stack([cm.masks[int(k)] for k in kinds[f]]) / (config.contact_sd_mm ** 2 * len(cm.pairs))
+    return kinds, Contact(frames=f, rows=cm.G, offset=cm.g0, targets=targets, weights=weights)
 
 
 def target_segments(segments: Segments, duration: float, *, path=None) -> Segments:
@@ -146,6 +200,9 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments, *, conf
     fps = model.fps
     L = max(int(round(duration * fps)), 2)
     feats = model.normaliser(mfcc(audio, sr=sr, fps=fps, n_frames=L, config=model.config.features))
+    if not np.isfinite(feats).all():
+        raise AudioError("the audio's features are not finite (is the amplitude far outside -1..1?)",
+                         path=(meta or {}).get("audio"))
     timings["features"] = time.perf_counter() - t
     yield Progress("features", 0.1, f"{L} frames of MFCCs")
 
@@ -222,7 +279,12 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments, *, conf
     SD, bp = accumulate(Sd, model.states.transitions_, preds=cache["preds"])
     repairs: list[Repair] = []
     rounds = 0
-    while (b := first_break(SD)) is not None:
+    # bounded by construction: at most max_repairs rounds add units, and every other round lifts
+    # the constraint at a new frame (a frame already lifted that still breaks is an error)
+    for _ in range(max(config.max_repairs, 0) + L + 1):
+        b = first_break(SD)
+        if b is None:
+            break
         rounds += 1
         touched = [i for i, (a, z) in enumerate(spans) if a <= b < z or a <= b - 1 < z]
         added = 0
@@ -235,6 +297,9 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments, *, conf
                     blocks[i] = block(i)
         method = "units"
         if added == 0:
+            if free[b]:
+                raise ModelError(f"no state of the model has an example for frame {b}: the state path "
+                                 "cannot be repaired", path=model.meta.get("path"))
             free[b] = True
             method = "all-states" if config.repair else "relaxed"
         if repairs and repairs[-1].frame == b and repairs[-1].method == method:
@@ -244,13 +309,20 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments, *, conf
         if added:
             Sd = combine(L, N, spans, blocks)
         SD, bp = accumulate(Sd, model.states.transitions_, free_rows=free, preds=cache["preds"])
+    else:
+        raise ModelError(f"the state path still breaks after {rounds} repair rounds", path=model.meta.get("path"))
     path = backtrack(SD, bp)
     timings["viterbi"] = time.perf_counter() - t
     yield Progress("viterbi", 0.6, f"state path ({len(repairs)} repairs)")
 
     # ---- trajectory (eq. 4) and meshes
     t = time.perf_counter()
-    positions = mlpg(path, cache["prec"])
+    contact, constraint = contact_constraints(cache["contact"], segments, config=config, fps=fps, n_frames=L)
+    try:
+        positions = mlpg(path, cache["prec"], contact=constraint)
+    except np.linalg.LinAlgError as exc:
+        raise ModelError(f"the trajectory cannot be solved: the state Gaussians are degenerate ({exc})",
+                         path=model.meta.get("path")) from None
     velocities = np.empty_like(positions)
     velocities[1:] = positions[1:] - positions[:-1]
     velocities[0] = velocities[1] if L > 1 else 0.0
@@ -270,7 +342,7 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments, *, conf
         truth = truth[:L] if len(truth) > L else np.concatenate([truth, np.repeat(truth[-1:], L - len(truth), 0)])
     trace = Trace(selections=selections, Sd=Sd.astype(np.float32), SD=SD.astype(np.float32), state_path=path,
                   repairs=repairs, positions=positions, velocities=velocities, manifold=manifold, mfcc=feats,
-                  timings=timings)
+                  timings=timings, contact=contact)
     result = Result(meshes=meshes, faces=np.asarray(model.faces), fps=fps, audio=audio, sr=int(sr), segments=segments,
                     trace=trace, basis_mean=model.pca.mean_, basis=model.pca.components_, meta=meta,
                     truth=None if truth is None else np.asarray(truth, np.float32))

@@ -12,6 +12,8 @@ from ..errors import ParameterError, VSynthError
 
 __all__ = ["register"]
 
+_FILE_SUFFIXES = {"npy": (".npy",), "gltf": (".glb", ".gltf"), "json": (".json",), "tsv": (".tsv",), "mp4": (".mp4",),
+                  "photo": (".mp4",)}  # formats that write one file (obj/ply write a folder)
 _SUFFIX_FORMAT = {".npy": "npy", ".glb": "gltf", ".gltf": "gltf", ".json": "json", ".tsv": "tsv", ".mp4": "mp4"}
 
 
@@ -53,6 +55,10 @@ def _do_export(a, fmt: str) -> int:
     from ..result import Result
 
     out = Path(a.output)
+    if fmt in _FILE_SUFFIXES and out.suffix.lower() not in _FILE_SUFFIXES[fmt]:  # the rule of vsynth._paths
+        from .._paths import output_file
+
+        out = output_file(a.output, suffix=_FILE_SUFFIXES[fmt][0], what=f"{fmt} export", force=a.force)
     if out.exists() and not a.force:
         raise VSynthError("already exists; pass --force to overwrite it", path=out)
     video_only = [n for n, v in (("--side-by-side", a.side_by_side), ("--real", a.real), ("--teeth", a.teeth))
@@ -69,8 +75,9 @@ def _do_export(a, fmt: str) -> int:
         raise ParameterError("--jaw only applies to --format gltf")
     if fmt == "photo" and a.size and a.photo:
         raise ParameterError("--size applies to the demo photo only; resize your photo instead")
-    if fmt == "photo" and bool(a.photo) != bool(a.points):
-        raise ParameterError("give both --photo and --points (or neither, for the virtual speaker's demo photo)")
+    if fmt == "photo" and a.points and not a.photo:
+        raise ParameterError("--points needs --photo, the photo they were marked on (--photo alone finds them "
+                             "with FaceMesh)")
     if not 1 <= a.modes <= 10000:
         raise ParameterError(f"--modes {a.modes} must be at least 1")
     result = Result.load(a.result)
@@ -79,6 +86,7 @@ def _do_export(a, fmt: str) -> int:
         from ..model import load_model
 
         model = load_model(a.model)
+        _check_model_matches(model, result, a.model)
     real = _real(a.real) if a.real else None
     size = _size(a.size) if a.size else None
     kw = dict(force=a.force, n_modes=a.modes, jaw=True if a.jaw else None, model=model, labels=a.labels)
@@ -88,13 +96,29 @@ def _do_export(a, fmt: str) -> int:
         if a.photo:
             kw.update(photo=a.photo, points=a.points)
         else:
-            from .photo import demo_photo
+            from .jaw import JawModel
+            from .photo import mesh_ties
+            from .portrait import portrait_photo
 
-            img, pts = demo_photo(size or (640, 480))
-            kw.update(photo=img, points=pts)
+            jaw = JawModel.for_result(result, model)
+            img, pts = portrait_photo(size, **mesh_ties(jaw, model))
+            kw.update(photo=img, points=pts, jaw=jaw)
     path = _run(export_job(result, fmt, out, **kw), a.quiet)
     print(f"wrote {path}")
     return 0
+
+
+def _check_model_matches(model, result, path) -> None:
+    """A --model must be the one the result was synthesised with (same corpus and vertex count)."""
+    from ..errors import ModelError
+
+    fp = result.meta.get("model_fingerprint")
+    if result.meshes.shape[1] != model.n_vertices:
+        raise ModelError(f"this model has {model.n_vertices} vertices but the result's meshes have "
+                         f"{result.meshes.shape[1]}", path=path)
+    if fp and fp != model.corpus_fingerprint:
+        raise ModelError(f"this model was built from another corpus (fingerprint {model.corpus_fingerprint[:12]}) "
+                         f"than the result's model ({str(fp)[:12]})", path=path)
 
 
 def cmd_export(a) -> int:
@@ -114,9 +138,11 @@ def _video_options(p) -> None:
     p.add_argument("--real", metavar="NPY", help="mp4: real meshes [frames, vertices, 3] to show beside the result")
     p.add_argument("--labels", action="store_true", help="burn in the phone label and time")
     p.add_argument("--teeth", action="store_true", help="mp4: draw the lower teeth posed by the fitted jaw")
-    p.add_argument("--size", metavar="WxH", help="video size of one view (mp4) or of the demo photo (640x480)")
+    p.add_argument("--size", metavar="WxH", help="video size of one view (mp4, 640x480) or of the default "
+                   "portrait (photo, 480x480)")
     p.add_argument("--photo", metavar="IMAGE", help="photo: the face photograph to warp")
-    p.add_argument("--points", metavar="JSON", help="photo: its 2-D correspondences (docs/export.md)")
+    p.add_argument("--points", metavar="JSON", help="photo: its 2-D correspondences (docs/export.md; default: "
+                   "FaceMesh on the photo)")
     p.add_argument("--model", metavar="MODEL", help="model file: regions and jaw extremes for imported corpora")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
@@ -143,6 +169,6 @@ def register(sub) -> None:
                                    "--points or --demo-photo is given).")
     r.add_argument("result", help="result file (.npz)")
     r.add_argument("-o", "--output", required=True, help="output .mp4")
-    r.add_argument("--demo-photo", action="store_true", help="photo mode with the virtual speaker's demo photo")
+    r.add_argument("--demo-photo", action="store_true", help="photo mode with the bundled portrait photograph")
     _video_options(r)
     r.set_defaults(func=cmd_render)

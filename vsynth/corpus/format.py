@@ -22,13 +22,14 @@ import csv
 import hashlib
 import io
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from .._io import NpyStreamWriter, atomic_directory
-from ..errors import CorpusError
+from ..errors import CorpusError, VSynthError
 from ..labels import Segments
 from ..phones import PHONES
 
@@ -189,6 +190,27 @@ class Corpus:
 
 
 # --------------------------------------------------------------------------- writing
+def _os_guard(method):
+    """A disk-full, read-only or permission failure while writing aborts the corpus (nothing is
+    left) and becomes one CorpusError line naming the output."""
+    import functools
+
+    @functools.wraps(method)
+    def guarded(self, *args, **kwargs):
+        try:
+            return method(self, *args, **kwargs)
+        except (OSError, VSynthError) as exc:
+            if isinstance(exc, VSynthError) and getattr(exc, "errno", None) is None:
+                raise
+            from .._io import os_error
+
+            self.abort()
+            raise os_error(exc if isinstance(exc, OSError) else OSError(exc.errno, str(exc)), self.path,
+                           error=CorpusError) from None
+
+    return guarded
+
+
 class CorpusWriter:
     """Write a corpus sentence by sentence, streaming frames to disk.
 
@@ -216,6 +238,8 @@ class CorpusWriter:
                  name: str | None = None, force: bool = False):
         if not (fps > 0 and np.isfinite(fps)):
             raise CorpusError(f"fps={fps} must be a positive number", path=path)
+        if int(n_vertices) < 1:
+            raise CorpusError(f"the meshes have {int(n_vertices)} vertices; a corpus needs at least 1", path=path)
         self.path = Path(path)
         self.fps = float(fps)
         self.n_vertices = int(n_vertices)
@@ -242,6 +266,7 @@ class CorpusWriter:
             self.abort(exc_type, exc, tb)
         return False
 
+    @_os_guard
     def add_sentence(self, sentence_id: str, text: str, frames: np.ndarray, audio: np.ndarray, sr: int,
                      segments: Segments, *, split: str = "train", extras: dict[str, np.ndarray] | None = None) -> None:
         """Append one sentence.
@@ -284,10 +309,12 @@ class CorpusWriter:
         self.sentences.append(Sentence(sentence_id, text, start, len(frames), audio_name, split))
         self.segments.append(segments)
 
+    @_os_guard
     def set_regions(self, regions: dict[str, np.ndarray]) -> None:
         clean = {k: [int(i) for i in np.asarray(v).ravel()] for k, v in regions.items()}
         (self.tmp / "regions.json").write_text(json.dumps(clean) + "\n")
 
+    @_os_guard
     def set_jaw_extremes(self, closed: np.ndarray, opened: np.ndarray) -> None:
         np.save(self.tmp / "jaw_closed.npy", np.asarray(closed, np.float32), allow_pickle=False)
         np.save(self.tmp / "jaw_open.npy", np.asarray(opened, np.float32), allow_pickle=False)
@@ -305,6 +332,7 @@ class CorpusWriter:
         except BaseException:
             pass
 
+    @_os_guard
     def close(self) -> Path:
         """Finish the corpus and move it into place; returns its path."""
         if self._closed:
@@ -330,6 +358,11 @@ class CorpusWriter:
             "extras": sorted(self._extras), "fingerprint": self._hash.hexdigest(),
         }
         (self.tmp / "manifest.json").write_text(json.dumps(manifest, indent=2, ensure_ascii=False) + "\n")
+        try:  # a corpus that is written must load: check it before it is moved into place
+            load_corpus(self.tmp, check_values=False)
+        except CorpusError as exc:
+            self.abort()
+            raise CorpusError(f"the corpus written would not load ({exc.message})", path=self.path) from None
         self._closed = True
         self._ctx.__exit__(None, None, None)
         return self.path
@@ -345,17 +378,9 @@ def _write_csv(path: Path, header: list[str], rows: list[list]) -> None:
 
 # --------------------------------------------------------------------------- reading
 def _read_csv(path: Path, required: list[str]) -> list[dict]:
-    if not path.exists():
-        raise CorpusError("missing file", path=path)
-    try:
-        with open(path, newline="", encoding="utf-8") as f:
-            reader = csv.DictReader(f)
-            missing = [c for c in required if c not in (reader.fieldnames or [])]
-            if missing:
-                raise CorpusError(f"missing column(s) {', '.join(missing)}", path=path, row=1)
-            return list(reader)
-    except UnicodeDecodeError as exc:
-        raise CorpusError(f"not UTF-8 text ({exc})", path=path) from None
+    from ..validate import read_csv
+
+    return read_csv(path, required, error=CorpusError)
 
 
 def load_corpus(path, *, check_values: bool = True) -> Corpus:
@@ -380,18 +405,22 @@ def load_corpus(path, *, check_values: bool = True) -> Corpus:
     mpath = path / "manifest.json"
     if not mpath.exists():
         raise CorpusError("missing manifest.json: not a vsynth corpus", path=path)
-    try:
-        manifest = json.loads(mpath.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise CorpusError(f"not valid JSON ({exc})", path=mpath) from None
-    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
-        raise CorpusError(f"not a vsynth corpus manifest (format={manifest.get('format') if isinstance(manifest, dict) else None!r})", path=mpath)
+    from ..validate import read_json
+
+    manifest = read_json(mpath, expect=dict, what="the corpus manifest", error=CorpusError)
+    if manifest.get("format") != FORMAT:
+        raise CorpusError(f"not a vsynth corpus manifest (format={manifest.get('format')!r})", path=mpath)
     if manifest.get("format_version") != FORMAT_VERSION:
         raise CorpusError(f"corpus format version {manifest.get('format_version')!r}; this vsynth reads "
                           f"version {FORMAT_VERSION}", path=mpath)
     for key in ("fps", "n_frames", "n_vertices"):
-        if not isinstance(manifest.get(key), (int, float)) or manifest[key] <= 0:
-            raise CorpusError(f"{key}={manifest.get(key)!r} must be a positive number", path=mpath)
+        v = manifest.get(key)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0 \
+                or (key != "fps" and not float(v).is_integer()):
+            kind = "number" if key == "fps" else "whole number"
+            raise CorpusError(f"{key}={v!r} must be a positive {kind}", path=mpath)
+    if not isinstance(manifest.get("fingerprint"), str) or not manifest["fingerprint"]:
+        raise CorpusError("the manifest has no fingerprint (a string)", path=mpath)
     fpath = path / "frames.npy"
     if not fpath.exists():
         raise CorpusError("missing file", path=fpath)
@@ -427,11 +456,11 @@ def load_corpus(path, *, check_values: bool = True) -> Corpus:
     regions = {}
     rpath = path / "regions.json"
     if rpath.exists():
-        try:
-            raw = json.loads(rpath.read_text())
-            regions = {k: np.asarray(v, dtype=np.int64) for k, v in raw.items()}
-        except (json.JSONDecodeError, TypeError, ValueError) as exc:
-            raise CorpusError(f"not a JSON object of index lists ({exc})", path=rpath) from None
+        raw = read_json(rpath, expect=dict, what="regions.json", error=CorpusError)
+        for k, v in raw.items():
+            if not isinstance(v, list) or not all(isinstance(i, int) and not isinstance(i, bool) for i in v):
+                raise CorpusError(f"region {k!r} must be a list of vertex indices (integers)", path=rpath)
+        regions = {k: np.asarray(v, dtype=np.int64) for k, v in raw.items()}
         for k, v in regions.items():
             if v.size and (v.min() < 0 or v.max() >= nv):
                 raise CorpusError(f"region {k!r} holds vertex indices outside 0..{nv - 1}", path=rpath)
