@@ -115,7 +115,7 @@ class FaceModel:
         x = half * c
         border = np.where(up, vermilion_border(_LIP_CORNER_MM * c, _LIP_CORNER_MM, True),
                           vermilion_border(_LIP_CORNER_MM * c, _LIP_CORNER_MM, False))
-        y_in = 0.25 * sn
+        y_in = np.where(up, 0.7, 0.25) * sn                 # the upper inner contour sits above the corners
         y_out = np.where(up, _UP_MM, _DOWN_MM) * sn * (0.6 + 0.4 * np.abs(sn))
         y = np.where(f <= 1, y_in + np.minimum(f, 1.0) * (border - y_in), border + g * (y_out - border))
         z = sculpt(x, y, face_surface()(x, y), f, self.upper[:n], _LIP_CORNER_MM)
