@@ -62,9 +62,10 @@ def cmd_corpus_demo(a) -> int:
 
     if a.output:
         path = _run(generate_corpus(a.output, seed=a.seed, n_sentences=a.sentences, minutes=a.minutes,
-                                    force=a.force), a.quiet)
+                                    force=a.force, voices=a.voices), a.quiet)
     else:
-        path = _run(demo_corpus(seed=a.seed, n_sentences=a.sentences, minutes=a.minutes, refresh=a.force), a.quiet)
+        path = _run(demo_corpus(seed=a.seed, n_sentences=a.sentences, minutes=a.minutes, refresh=a.force,
+                                voices=a.voices), a.quiet)
     corpus = load_corpus(path)
     print(corpus_summary(corpus, pca=not a.no_pca))
     return 0
@@ -162,6 +163,10 @@ def make_parser() -> argparse.ArgumentParser:
     d.add_argument("--minutes", type=float, help="this many minutes of speech (sentences recur)")
     d.add_argument("--force", action="store_true", help="overwrite / regenerate")
     d.add_argument("--no-pca", action="store_true", help="skip the PCA variance line of the summary")
+    from .speaker.generate import DEFAULT_VOICES
+
+    d.add_argument("--voices", default=",".join(DEFAULT_VOICES),
+                   help="voice mix, one drawn per sentence (default %(default)s; flite:awb is kept for evaluation)")
     _add_common(d)
     d.set_defaults(func=cmd_corpus_demo)
     i = csub.add_parser("info", help="summarise a corpus")

@@ -20,16 +20,17 @@ from .._resources import resource_path
 from ..corpus.format import CorpusWriter, load_corpus
 from ..errors import CorpusError, ParameterError
 from ..jobs import Progress
+from ..audio import resample
 from ..labels import Segments
 from ..phones import map_phones
-from . import espeak
+from . import espeak, flite
 from .articulation import PARAMETERS, articulate
 from .face import FaceModel
 
-__all__ = ["GENERATOR_VERSION", "SpokenSentence", "load_sentences", "speak", "rearticulate",
+__all__ = ["GENERATOR_VERSION", "DEFAULT_VOICES", "UNSEEN_VOICE", "CORPUS_SR", "parse_voices", "speak_many", "SpokenSentence", "load_sentences", "speak", "rearticulate",
            "generate_corpus", "demo_corpus", "cache_dir", "DEFAULT_MINUTES"]
 
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2  # 2: a mix of eSpeak NG and flite voices, audio at CORPUS_SR
 FPS = 60.0
 DEFAULT_MINUTES = 8.0
 NOISE_MM = 0.03  # measurement noise, standard deviation per coordinate
@@ -166,13 +167,61 @@ def face_model() -> FaceModel:
     return _FACE
 
 
-def _draw_voice(rng: np.random.Generator, voice: str) -> dict:
-    return {"voice": voice, "rate": int(rng.integers(120, 201)), "pitch": int(rng.integers(30, 71)),
+DEFAULT_VOICES = ("espeak:en", "flite:slt", "flite:rms", "flite:kal16")
+"""The default mix: each training sentence is spoken by one of these, drawn with the sentence's seed."""
+UNSEEN_VOICE = "flite:awb"
+"""Kept out of every training corpus: the voice of the unseen-voice evaluation (a Scottish male)."""
+CORPUS_SR = 22050  # every corpus sentence's audio is resampled to this rate
+_FLITE_F0_HZ = {"slt": 170.0, "rms": 100.0, "awb": 115.0, "kal16": 105.0, "kal": 105.0}
+
+
+def parse_voices(spec) -> tuple[str, ...]:
+    """A voice mix from ``"espeak:en,flite:slt,..."`` (or a sequence of such names), checked.
+
+    Raises
+    ------
+    ParameterError
+        An engine other than ``espeak`` / ``flite``, an empty name, or an unknown flite voice.
+    """
+    items = [v.strip() for v in (spec.split(",") if isinstance(spec, str) else spec) if v.strip()]
+    if not items:
+        raise ParameterError("the voice mix is empty; give e.g. espeak:en,flite:slt")
+    out = []
+    for v in items:
+        engine, sep, name = v.partition(":")
+        if engine not in ("espeak", "flite") or not sep or not name:
+            raise ParameterError(f"voice {v!r} must be espeak:NAME or flite:NAME (e.g. espeak:en, flite:slt)")
+        if engine == "flite" and name not in flite.installed_voices():
+            raise ParameterError(f"flite has no voice {name!r}; it has: {', '.join(flite.installed_voices())}")
+        out.append(f"{engine}:{name}")
+    return tuple(out)
+
+
+def _draw_voice(rng: np.random.Generator, voice) -> dict:
+    """One sentence's voice: drawn from the mix ``voice`` (a name or a tuple of names), with its
+    rate and pitch drawn too."""
+    mix = (voice,) if isinstance(voice, str) else tuple(voice)
+    name = mix[int(rng.integers(len(mix)))] if len(mix) > 1 else mix[0]
+    engine, _, v = name.partition(":") if ":" in name else ("espeak", "", name)
+    if engine == "flite":
+        f0 = _FLITE_F0_HZ.get(v, 120.0)
+        return {"engine": "flite", "voice": v, "duration_stretch": round(float(rng.uniform(0.85, 1.2)), 3),
+                "f0_mean_hz": round(float(f0 * rng.uniform(0.88, 1.12)), 1),
+                "f0_stddev_hz": round(float(f0 * rng.uniform(0.08, 0.2)), 1)}
+    return {"engine": "espeak", "voice": v, "rate": int(rng.integers(120, 201)), "pitch": int(rng.integers(30, 71)),
             "range": int(rng.integers(35, 76))}
 
 
+def _say_flite(text: str, voice: dict):
+    utt = flite.synthesize(text, voice=voice["voice"], duration_stretch=voice.get("duration_stretch", 1.0),
+                           f0_mean_hz=voice.get("f0_mean_hz"), f0_stddev_hz=voice.get("f0_stddev_hz"))
+    audio = resample(utt.audio, orig_sr=utt.sr, target_sr=CORPUS_SR).astype(np.float32)
+    segments, stress = flite.flite_segments(utt.phones, utt.ends_s, len(audio) / CORPUS_SR)
+    return audio, segments, stress
+
+
 def speak(text: str, *, rng: np.random.Generator, voice: dict | None = None, fps: float = FPS,
-          variation: float = 1.0, noise_mm: float = NOISE_MM) -> SpokenSentence:
+          variation: float = 1.0, noise_mm: float = NOISE_MM, voices=DEFAULT_VOICES) -> SpokenSentence:
     """Say ``text`` with the virtual speaker.
 
     Parameters
@@ -181,25 +230,49 @@ def speak(text: str, *, rng: np.random.Generator, voice: dict | None = None, fps
     rng : numpy.random.Generator
         Draws the voice (when ``voice`` is None), the articulatory variation and the noise.
     voice : dict, optional
-        ``{"voice", "rate", "pitch", "range"}`` for eSpeak NG; drawn from ``rng`` when None
-        (British English, 120-200 words/min).
+        One voice with its settings (``{"engine": "espeak", "voice", "rate", "pitch", "range"}`` or
+        ``{"engine": "flite", "voice", "duration_stretch", "f0_mean_hz", "f0_stddev_hz"}``); drawn
+        from ``rng`` and ``voices`` when None.
+    voices : sequence of str
+        The mix to draw from (``espeak:en``, ``flite:slt``, ...).
     """
-    return speak_many([text], rngs=[rng], voices=[voice], fps=fps, variation=variation, noise_mm=noise_mm)[0]
+    return speak_many([text], rngs=[rng], voices=[voice], fps=fps, variation=variation, noise_mm=noise_mm,
+                      mix=voices)[0]
 
 
 def speak_many(texts, *, rngs, voices=None, fps: float = FPS, variation: float = 1.0,
-               noise_mm: float = NOISE_MM) -> list[SpokenSentence]:
-    """Say several sentences; eSpeak NG runs once, in a fresh process, for the whole batch
-    (see :func:`~vsynth.speaker.espeak.synthesize_fresh`), so the result is reproducible."""
+               noise_mm: float = NOISE_MM, mix=DEFAULT_VOICES) -> list[SpokenSentence]:
+    """Say several sentences, each with its own voice (given, or drawn from ``mix`` with its rng).
+
+    eSpeak NG runs once, in a fresh process, for all its sentences of the batch (see
+    :func:`~vsynth.speaker.espeak.synthesize_fresh`); flite runs once per sentence.  The audio
+    is resampled to ``CORPUS_SR`` and the articulation follows each voice's own phone timing.
+    """
+    mix = parse_voices(mix)
     voices = list(voices) if voices is not None else [None] * len(texts)
-    voices = [dict(v) if v else _draw_voice(r, espeak.DEFAULT_VOICE) for v, r in zip(voices, rngs)]
-    utts = espeak.synthesize_fresh([{"text": t, "voice": v["voice"], "rate": v["rate"], "pitch": v["pitch"],
-                                     "pitch_range": v["range"]} for t, v in zip(texts, voices)])
-    out = []
-    for text, utt, rng, voice in zip(texts, utts, rngs, voices):
+    voices = [dict(v) if v else _draw_voice(r, mix) for v, r in zip(voices, rngs)]
+    for v in voices:
+        v.setdefault("engine", "espeak")
+    idx_e = [i for i, v in enumerate(voices) if v["engine"] == "espeak"]
+    utts = espeak.synthesize_fresh([{"text": texts[i], "voice": voices[i]["voice"], "rate": voices[i]["rate"],
+                                     "pitch": voices[i]["pitch"], "pitch_range": voices[i]["range"]} for i in idx_e])
+    said = {}
+    for i, utt in zip(idx_e, utts):
         segments, stress = espeak_segments(utt.onsets, utt.names, len(utt.audio), utt.sr)
-        n_frames = int(round(len(utt.audio) / utt.sr * fps))
-        out.append(_articulate(text, utt.audio, utt.sr, segments, stress, n_frames, fps, rng, variation,
+        audio = utt.audio if utt.sr == CORPUS_SR else resample(utt.audio, orig_sr=utt.sr, target_sr=CORPUS_SR)
+        said[i] = (np.asarray(audio, np.float32), segments, stress)
+    idx_f = [i for i, v in enumerate(voices) if v["engine"] == "flite"]
+    if idx_f:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=min(4, len(idx_f))) as pool:  # each call is its own process
+            for i, r in zip(idx_f, pool.map(lambda i: _say_flite(texts[i], voices[i]), idx_f)):
+                said[i] = r
+    out = []
+    for i, (text, rng, voice) in enumerate(zip(texts, rngs, voices)):
+        audio, segments, stress = said[i]
+        n_frames = int(round(len(audio) / CORPUS_SR * fps))
+        out.append(_articulate(text, audio, CORPUS_SR, segments, stress, n_frames, fps, rng, variation,
                                noise_mm, voice))
     return out
 
@@ -253,7 +326,7 @@ def _sentence_rng(seed: int, index: int, repetition: int) -> np.random.Generator
 
 
 def generate_corpus(path, *, seed: int = 0, n_sentences: int | None = None, minutes: float | None = None,
-                    split: str = "train", force: bool = False, fps: float = FPS):
+                    split: str = "train", force: bool = False, fps: float = FPS, voices=DEFAULT_VOICES):
     """Generate a virtual-speaker corpus at ``path`` (a job: yields Progress, returns the path).
 
     Parameters
@@ -268,7 +341,14 @@ def generate_corpus(path, *, seed: int = 0, n_sentences: int | None = None, minu
         ``DEFAULT_MINUTES`` minutes when neither option is given.
     split : str
         ``train`` (default) or ``heldout``.
+    voices : str or sequence of str
+        The voice mix (``espeak:en,flite:slt,...``); each sentence gets one, drawn with its seed.
+        ``UNSEEN_VOICE`` is refused for a training corpus.
     """
+    voices = parse_voices(voices)
+    if split == "train" and UNSEEN_VOICE in voices:
+        raise ParameterError(f"{UNSEEN_VOICE} is the unseen evaluation voice and is kept out of every training "
+                             "corpus; choose other voices")
     texts = load_sentences(split)
     if n_sentences is not None:
         if not 1 <= n_sentences <= len(texts) * 1000:
@@ -283,8 +363,9 @@ def generate_corpus(path, *, seed: int = 0, n_sentences: int | None = None, minu
     target_s = None if minutes is None else minutes * 60.0
     limit = n_sentences if n_sentences is not None else None
     provenance = {"generator": "vsynth virtual speaker", "generator_version": GENERATOR_VERSION, "seed": seed,
-                  "split": split, "tts": "eSpeak NG (espeakng-loader)", "parameters": list(PARAMETERS)}
-    speaker = {"name": "virtual speaker", "accent": "British English (eSpeak NG voice en)", "sentences": {}}
+                  "split": split, "tts": "eSpeak NG (espeakng-loader) and flite", "voices": list(voices),
+                  "audio_sr": CORPUS_SR, "parameters": list(PARAMETERS)}
+    speaker = {"name": "virtual speaker", "accent": "mixed: " + ", ".join(voices), "sentences": {}}
     writer = CorpusWriter(path, fps=fps, n_vertices=face.n_vertices, faces=face.faces(), speaker=speaker,
                           provenance=provenance, name=f"virtual speaker (seed {seed})",
                           licence="Synthetic data generated by vsynth; CC0.", force=force)
@@ -306,7 +387,7 @@ def generate_corpus(path, *, seed: int = 0, n_sentences: int | None = None, minu
                 break
             yield Progress("speak", fraction(), f"speaking sentences {count + 1}-{count + len(chunk)}")
             rngs = [_sentence_rng(seed, idx, rep) for idx, rep in chunk]
-            spoken_all = speak_many([texts[idx].text for idx, _ in chunk], rngs=rngs, fps=fps)
+            spoken_all = speak_many([texts[idx].text for idx, _ in chunk], rngs=rngs, fps=fps, mix=voices)
             for (idx, rep), spoken in zip(chunk, spoken_all):
                 if enough():
                     break
@@ -349,8 +430,12 @@ def cache_dir() -> Path:
     return Path(platformdirs.user_cache_dir("vsynth", appauthor=False))
 
 
-def demo_corpus_path(*, seed: int = 0, n_sentences: int | None = None, minutes: float | None = None) -> Path:
+def demo_corpus_path(*, seed: int = 0, n_sentences: int | None = None, minutes: float | None = None,
+                     voices=DEFAULT_VOICES) -> Path:
     key = f"speaker-g{GENERATOR_VERSION}-seed{seed}"
+    voices = parse_voices(voices)
+    if voices != DEFAULT_VOICES:
+        key += "-v" + "+".join(v.replace(":", "_") for v in voices)
     if n_sentences is not None:
         key += f"-n{n_sentences}"
     if minutes is not None:
@@ -358,9 +443,12 @@ def demo_corpus_path(*, seed: int = 0, n_sentences: int | None = None, minutes: 
     return cache_dir() / key
 
 
-def demo_corpus(*, seed: int = 0, n_sentences: int | None = None, minutes: float | None = None, refresh: bool = False):
-    """The cached virtual-speaker corpus for these settings, generating it if needed (a job)."""
-    path = demo_corpus_path(seed=seed, n_sentences=n_sentences, minutes=minutes)
+def demo_corpus(*, seed: int = 0, n_sentences: int | None = None, minutes: float | None = None, refresh: bool = False,
+                voices=DEFAULT_VOICES):
+    """The cached virtual-speaker corpus for these settings, generating it if needed (a job).
+
+    ``voices`` is the voice mix (see :func:`generate_corpus`)."""
+    path = demo_corpus_path(seed=seed, n_sentences=n_sentences, minutes=minutes, voices=voices)
     if path.exists() and not refresh:
         try:
             load_corpus(path, check_values=False)
@@ -368,4 +456,5 @@ def demo_corpus(*, seed: int = 0, n_sentences: int | None = None, minutes: float
             return path
         except CorpusError:
             pass  # damaged cache: regenerate
-    return (yield from generate_corpus(path, seed=seed, n_sentences=n_sentences, minutes=minutes, force=True))
+    return (yield from generate_corpus(path, seed=seed, n_sentences=n_sentences, minutes=minutes, force=True,
+                                       voices=voices))
