@@ -163,9 +163,7 @@ def make_parser() -> argparse.ArgumentParser:
     d.add_argument("--minutes", type=float, help="this many minutes of speech (sentences recur)")
     d.add_argument("--force", action="store_true", help="overwrite / regenerate")
     d.add_argument("--no-pca", action="store_true", help="skip the PCA variance line of the summary")
-    from .speaker.generate import DEFAULT_VOICES
-
-    d.add_argument("--voices", default=",".join(DEFAULT_VOICES),
+    d.add_argument("--voices", default="espeak:en,flite:slt,flite:rms,flite:kal16",
                    help="voice mix, one drawn per sentence (default %(default)s; flite:awb is kept for evaluation)")
     _add_common(d)
     d.set_defaults(func=cmd_corpus_demo)
