@@ -84,7 +84,8 @@ def cmd_corpus_import(a) -> int:
 
     path = _run(import_corpus(a.kind, a.source, a.output, force=a.force, fps=a.fps, licence=a.licence,
                               trust_pickle=a.trust_pickle, labels=a.labels, channel_map=a.channel_map,
-                              lip_index=a.lip_index, subject=a.subject, landmarks=a.landmarks), a.quiet)
+                              lip_index=a.lip_index, subject=a.subject, landmarks=a.landmarks,
+                              trim_audio=a.trim_audio, phone_map=a.phone_map), a.quiet)
     from .corpus import load_corpus
     from .report import corpus_summary
 
@@ -134,7 +135,8 @@ def cmd_synth(a) -> int:
         raise VSynthError("already exists; pass --force to overwrite it", path=out)
     model = load_model(a.model)
     cfg = SynthesisConfig(**({"n_units": a.units} if a.units else {}), repair=not a.no_repair)
-    result = synthesise_file(model, a.audio, phones=a.phones, text=a.text, config=cfg, alphabet=a.alphabet)
+    result = synthesise_file(model, a.audio, phones=a.phones, text=a.text, config=cfg, alphabet=a.alphabet,
+                             phone_map=a.phone_map)
     result.save(out)
     if a.obj:
         from .animation.export import export_obj_sequence
@@ -183,6 +185,9 @@ def make_parser() -> argparse.ArgumentParser:
     im.add_argument("--lip-index", help="file of lip vertex indices (and optional upper/lower regions, JSON)")
     im.add_argument("--landmarks", help="comma-separated landmark vertex indices to derive the lip region from")
     im.add_argument("--subject", help="VOCASET subject name")
+    im.add_argument("--trim-audio", action="store_true",
+                    help="EMA: cut audio and labels to a shorter track (recorded in the manifest)")
+    im.add_argument("--phone-map", help="two-column file: label -> project phone, overriding the label mapping")
     im.add_argument("--force", action="store_true")
     _add_common(im)
     im.set_defaults(func=cmd_corpus_import)
@@ -210,6 +215,7 @@ def make_parser() -> argparse.ArgumentParser:
     g.add_argument("--phones", help="phone label file (TextGrid, .lab, MOCHA, CSV, JSON)")
     g.add_argument("--text", help="transcript: phones by eSpeak NG, aligned to the audio")
     s.add_argument("--alphabet", default="auto", help="phone alphabet of --phones (auto)")
+    s.add_argument("--phone-map", help="two-column file: label -> project phone, overriding the label mapping")
     s.add_argument("-o", "--output", required=True, help="result file (.npz)")
     s.add_argument("--obj", help="also write an OBJ sequence to this folder")
     s.add_argument("--units", type=int, default=None, help="units selected per phone (K)")
@@ -226,9 +232,30 @@ def make_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _one_line_warnings() -> None:
+    """vsynth's own warnings (a mapped label slip...) as one line on stderr."""
+    import warnings
+
+    from .phones import LabelWarning
+
+    default = warnings.showwarning
+    if getattr(default, "_vsynth", False):
+        return
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, LabelWarning):
+            print(f"vsynth: warning: {message}", file=sys.stderr)
+        else:
+            default(message, category, filename, lineno, file, line)
+
+    show._vsynth = True
+    warnings.showwarning = show
+
+
 def main(argv=None) -> int:
     parser = make_parser()
     a = parser.parse_args(argv)
+    _one_line_warnings()
     try:
         return int(a.func(a) or 0)
     except Cancelled:

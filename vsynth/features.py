@@ -1,7 +1,10 @@
 """Audio features at the mesh frame rate (method §4, step 1).
 
-One function, :func:`mfcc`, is used by model building and by synthesis, so both see the same
-front end.  Audio is resampled to a rate divisible by the frame rate, so the hop is a whole
+One function, :func:`mfcc`, is used by model building, synthesis, evaluation and the app, with
+the :class:`FeatureConfig` stored in the model, so all of them see the same front end.  Besides
+plain MFCCs it offers what makes the features survive a new voice and a new microphone:
+per-utterance cepstral mean (and variance) normalisation, dropping c0 (the level), liftering
+and deltas (the choice is measured in ``docs/evaluation.md``, section "Front end").  Audio is resampled to a rate divisible by the frame rate, so the hop is a whole
 number of samples and MFCC frame ``i`` is centred on mesh frame ``i`` (time ``i / fps``).
 """
 
@@ -14,7 +17,13 @@ import numpy as np
 from .audio import resample
 from .errors import ParameterError
 
-__all__ = ["FeatureConfig", "feature_rate", "mfcc", "Normaliser"]
+__all__ = ["FeatureConfig", "CMVN_MODES", "cmvn", "feature_rate", "mfcc", "Normaliser"]
+
+
+CMVN_MODES = ("none", "mean", "meanvar")
+
+LEGACY = {"cmvn": "none", "drop_c0": False, "lifter": 0}
+"""Values of options a model saved before they existed was built with."""
 
 
 @dataclass(frozen=True)
@@ -24,7 +33,7 @@ class FeatureConfig:
     Attributes
     ----------
     n_mfcc : int
-        Cepstral coefficients (13 by default, c0 included).
+        Cepstral coefficients computed (13 by default, c0 included).
     deltas : bool
         Append first-order deltas.
     n_mels : int
@@ -32,6 +41,13 @@ class FeatureConfig:
         Analysis window in seconds (25 ms).
     fmin, fmax : float
         Mel filterbank range in Hz.
+    cmvn : {'none', 'mean', 'meanvar'}
+        Per-utterance cepstral normalisation: subtract each coefficient's mean over the
+        utterance (``mean``), and also divide by its standard deviation (``meanvar``).
+    drop_c0 : bool
+        Leave out c0 (the log energy: level, microphone gain and distance).
+    lifter : int
+        Sinusoidal liftering of the cepstrum (librosa's ``lifter``); 0 is none.
     """
 
     n_mfcc: int = 13
@@ -40,19 +56,33 @@ class FeatureConfig:
     window_s: float = 0.025
     fmin: float = 60.0
     fmax: float = 7600.0
+    cmvn: str = "meanvar"
+    drop_c0: bool = True
+    lifter: int = 0
 
     def __post_init__(self):
         if not 1 <= self.n_mfcc <= 40:
             raise ParameterError(f"n_mfcc={self.n_mfcc} is outside the allowed range 1-40")
+        if self.drop_c0 and self.n_mfcc < 2:
+            raise ParameterError("drop_c0 needs n_mfcc of at least 2")
         if not 0.005 <= self.window_s <= 0.1:
             raise ParameterError(f"window_s={self.window_s} is outside the allowed range 0.005-0.1 s")
+        if self.cmvn not in CMVN_MODES:
+            raise ParameterError(f"cmvn={self.cmvn!r} must be one of {', '.join(CMVN_MODES)}")
+        if not 0 <= self.lifter <= 100:
+            raise ParameterError(f"lifter={self.lifter} is outside the allowed range 0-100")
 
     @property
     def n_features(self) -> int:
-        return self.n_mfcc * (2 if self.deltas else 1)
+        return (self.n_mfcc - int(self.drop_c0)) * (2 if self.deltas else 1)
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "FeatureConfig":
+        """The config saved in a model; options it predates take their :data:`LEGACY` values."""
+        return cls(**{**LEGACY, **dict(d)})
 
 
 def feature_rate(fps: float, *, preferred: tuple[int, ...] = (16000, 24000, 48000, 22050, 44100)) -> int:
@@ -94,19 +124,33 @@ def mfcc(y: np.ndarray, *, sr: int, fps: float, n_frames: int | None = None,
     win = int(round(config.window_s * target))
     n_fft = int(2 ** np.ceil(np.log2(win)))
     m = librosa.feature.mfcc(y=y, sr=target, n_mfcc=config.n_mfcc, n_fft=n_fft, hop_length=hop, win_length=win,
-                             n_mels=config.n_mels, fmin=config.fmin, fmax=min(config.fmax, target / 2), center=True)
+                             n_mels=config.n_mels, fmin=config.fmin, fmax=min(config.fmax, target / 2), center=True,
+                             lifter=config.lifter)
+    if config.drop_c0:
+        m = m[1:]
     if config.deltas:
         n = m.shape[1]
         width = min(9, n if n % 2 else n - 1)
         d = librosa.feature.delta(m, width=width, mode="nearest") if width >= 3 else np.zeros_like(m)
         m = np.vstack([m, d])
-    m = m.T.astype(np.float32)
+    m = m.T
+    if config.cmvn != "none":
+        m = cmvn(m, variance=config.cmvn == "meanvar")
+    m = m.astype(np.float32)
     if n_frames is not None:
         if len(m) >= n_frames:
             m = m[:n_frames]
         else:
             m = np.concatenate([m, np.repeat(m[-1:], n_frames - len(m), axis=0)])
     return m
+
+
+def cmvn(features: np.ndarray, *, variance: bool = True) -> np.ndarray:
+    """Per-utterance cepstral mean (and variance) normalisation of ``features`` [shape=(T, d)]."""
+    out = features - features.mean(axis=0)
+    if variance:
+        out = out / np.maximum(features.std(axis=0), 1e-6)
+    return out
 
 
 @dataclass

@@ -53,9 +53,9 @@ from typing import Any
 import numpy as np
 
 from vsynth.errors import LabelError, ParameterError
-from vsynth.phones import SILENCE, PhoneTable, _map_labels, load_phone_table
+from vsynth.phones import SILENCE, LabelWarning, PhoneTable, _map_labels, load_phone_table, read_phone_map
 
-__all__ = ["Segments", "read_labels", "write_labels", "READ_FORMATS", "WRITE_FORMATS", "TIER_NAMES"]
+__all__ = ["Segments", "read_labels", "write_labels", "LabelWarning", "read_phone_map", "READ_FORMATS", "WRITE_FORMATS", "TIER_NAMES"]
 
 READ_FORMATS = ("auto", "textgrid", "lab", "htk", "mocha", "timit", "csv", "json")
 """Values accepted for ``read_labels(format=...)``."""
@@ -384,6 +384,7 @@ def read_labels(
     alphabet: str = "auto",
     tier: str | None = None,
     sr: float | None = None,
+    phone_map: str | os.PathLike | dict | None = None,
 ) -> Segments:
     """Read a label file and map its labels to project phones.
 
@@ -400,6 +401,9 @@ def read_labels(
         TextGrid tier to read (default: the phone tier, see :data:`TIER_NAMES`).
     sr : float, optional
         Sample rate of TIMIT ``.phn`` sample indices (default 16000).
+    phone_map : path-like or dict, optional
+        Label -> project phone overrides (a ``--phone-map`` file, see
+        :func:`vsynth.phones.read_phone_map`), consulted before the alphabet.
 
     Returns
     -------
@@ -442,7 +446,9 @@ def read_labels(
     rownos = [r[0] for r in rows]
     raw = Segments(np.array([r[1] for r in rows]), np.array([r[2] for r in rows]), tuple(r[3] for r in rows))
     _check_times(raw, path=spath, audio_duration=None, tolerance=0.05, allow_zero_length=True, rows=rownos)
-    _, mapped = _map_labels(list(raw.labels), alphabet=alphabet, path=spath, rows=rownos)
+    if phone_map is not None and not isinstance(phone_map, dict):
+        phone_map = read_phone_map(phone_map)
+    _, mapped = _map_labels(list(raw.labels), alphabet=alphabet, path=spath, rows=rownos, phone_map=phone_map)
     if fmt == "timit":
         raw, mapped = _merge_closures(raw, mapped)
     starts: list[float] = []

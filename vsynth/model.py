@@ -74,7 +74,7 @@ class BuildConfig:
     @classmethod
     def from_dict(cls, d: dict) -> "BuildConfig":
         d = dict(d)
-        feats = FeatureConfig(**d.pop("features", {}))
+        feats = FeatureConfig.from_dict(d.pop("features", {}))
         return cls(features=feats, **d)
 
 

@@ -56,6 +56,8 @@ __all__ = [
     "load_phone_table",
     "map_phones",
     "detect_alphabet",
+    "read_phone_map",
+    "LabelWarning",
     "phone_class",
     "fallback_phone",
     "phone_counts_table",
@@ -421,6 +423,27 @@ def detect_alphabet(labels: Iterable[str], *, table: PhoneTable | None = None) -
     return next(a for a, score in scores if score == best)
 
 
+class LabelWarning(UserWarning):
+    """A label was mapped through another alphabet than the file's (a slip); the line names the
+    file, the row and the mapping."""
+
+
+def _slip(label: str, used: str, tab: PhoneTable) -> tuple[str, tuple[str, ...]] | None:
+    """(alphabet, phones) when ``label``, unknown in ``used``, maps the same way in every other
+    alphabet that knows it; None when no alphabet knows it or they disagree."""
+    hits: dict[tuple[str, ...], list[str]] = {}
+    for a in ALPHABET_ORDER:
+        if a == used or (a != "vsynth" and a not in tab.alphabets):
+            continue
+        hit = tab.lookup(label, a)
+        if hit:
+            hits.setdefault(hit, []).append(a)
+    if len(hits) != 1:
+        return None
+    phones, alphabets = next(iter(hits.items()))
+    return "/".join(alphabets), phones
+
+
 def _map_labels(
     labels: Sequence[str],
     *,
@@ -428,8 +451,17 @@ def _map_labels(
     table: PhoneTable | None = None,
     path: str | os.PathLike | None = None,
     rows: Sequence[int] | None = None,
+    phone_map: dict[str, tuple[str, ...]] | None = None,
 ) -> tuple[str, list[tuple[str, ...]]]:
-    """Map labels one by one: (alphabet used, one tuple of phones per label)."""
+    """Map labels one by one: (alphabet used, one tuple of phones per label).
+
+    ``phone_map`` (label -> project phones, see :func:`read_phone_map`) is consulted first.
+    With ``alphabet="auto"``, a label foreign to the detected alphabet but mapped the same way by
+    every other alphabet that knows it (an ARPAbet ``iy`` in an MRPA file) is mapped, with one
+    :class:`LabelWarning` per distinct label naming the file, the row and the mapping.
+    """
+    import warnings
+
     tab = _table(table)
     if alphabet not in ALPHABETS:
         raise LabelError(f"alphabet {alphabet!r} is not known; allowed: {', '.join(ALPHABETS)}",
@@ -437,17 +469,34 @@ def _map_labels(
     labels = list(labels)
     if rows is not None and len(rows) != len(labels):
         raise ValueError("rows must have one entry per label")
-    used = detect_alphabet(labels, table=tab) if alphabet == "auto" else alphabet
+    phone_map = phone_map or {}
+    rest = [lab for lab in labels if not (isinstance(lab, str) and lab.strip() in phone_map)]
+    used = (detect_alphabet(rest, table=tab) if rest else "vsynth") if alphabet == "auto" else alphabet
     out: list[tuple[str, ...]] = []
     unknown: dict[str, int] = {}
+    slips: dict[str, tuple[str, tuple[str, ...]] | None] = {}
+    where = "row" if rows is not None else "label"
     for i, label in enumerate(labels):
-        hit = tab.lookup(label, used) if isinstance(label, str) else ()
+        key = label.strip() if isinstance(label, str) else repr(label)
+        hit = phone_map.get(key, ()) if isinstance(label, str) else ()
         if not hit:
-            key = label.strip() if isinstance(label, str) else repr(label)
+            hit = tab.lookup(label, used) if isinstance(label, str) else ()
+        if not hit and alphabet == "auto" and isinstance(label, str):
+            if key not in slips:
+                slips[key] = _slip(key, used, tab)
+                if slips[key] is not None:
+                    a, phones = slips[key]
+                    n = rows[i] if rows is not None else i + 1
+                    src = f"{os.fspath(path)}, " if path is not None else ""
+                    warnings.warn(LabelWarning(
+                        f"{src}{where} {n}: label {key!r} is not {used} (the file's alphabet); read as {a} "
+                        f"{key!r} -> {' '.join(phones)}"), stacklevel=3)
+            if slips[key] is not None:
+                hit = slips[key][1]
+        if not hit:
             unknown.setdefault(key, rows[i] if rows is not None else i + 1)
         out.append(hit)
     if unknown:
-        where = "row" if rows is not None else "label"
         listed = ", ".join(f"{lab!r} ({where} {n})" for lab, n in unknown.items())
         tried = f"alphabet {used!r}" + (" (detected)" if alphabet == "auto" else "")
         known = " ".join(tab.labels(used))
@@ -458,12 +507,53 @@ def _map_labels(
     return used, out
 
 
+def read_phone_map(path: str | os.PathLike, *, table: PhoneTable | None = None) -> dict[str, tuple[str, ...]]:
+    """Read a ``--phone-map`` file: per line a label, then the project phone(s) it stands for.
+
+    Columns are separated by tabs or spaces; blank lines and lines starting with ``#`` are
+    skipped.  E.g. ``iy  iy`` or ``@@r  er``.
+
+    Raises
+    ------
+    LabelError
+        The file is missing, a row has fewer than two columns, a target is not a project phone
+        (naming the row), or a label is given twice.
+    """
+    tab = _table(table)
+    spath = os.fspath(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise LabelError("phone map file not found", path=spath) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise LabelError(f"cannot read the phone map ({exc})", path=spath) from None
+    out: dict[str, tuple[str, ...]] = {}
+    for n, line in enumerate(text.splitlines(), start=1):
+        s = line.strip()
+        if not s or s.startswith("#"):
+            continue
+        toks = s.split()
+        if len(toks) < 2:
+            raise LabelError(f"{s!r} needs two columns: a label and the project phone it maps to", path=spath, row=n)
+        bad = [t for t in toks[1:] if t not in tab.phones]
+        if bad:
+            raise LabelError(f"{' '.join(bad)} is not a project phone; allowed: {' '.join(tab.phones)}",
+                             path=spath, row=n)
+        if toks[0] in out:
+            raise LabelError(f"label {toks[0]!r} is mapped twice", path=spath, row=n)
+        out[toks[0]] = tuple(toks[1:])
+    if not out:
+        raise LabelError("the phone map has no rows", path=spath)
+    return out
+
+
 def map_phones(
     labels: Iterable[str],
     *,
     alphabet: str = "auto",
     table: PhoneTable | None = None,
     path: str | os.PathLike | None = None,
+    phone_map: dict[str, tuple[str, ...]] | None = None,
 ) -> list[str]:
     """Map labels of some alphabet to project phones.
 
@@ -478,6 +568,8 @@ def map_phones(
         The phone table; the bundled one by default.
     path : str or os.PathLike, optional
         The file the labels came from, named in errors.
+    phone_map : dict, optional
+        Label -> project phones, consulted before the table (:func:`read_phone_map`).
 
     Returns
     -------
@@ -492,7 +584,7 @@ def map_phones(
         every unknown label once, with the 1-based index of its first occurrence,
         and names the alphabet tried.
     """
-    _, mapped = _map_labels(list(labels), alphabet=alphabet, table=table, path=path)
+    _, mapped = _map_labels(list(labels), alphabet=alphabet, table=table, path=path, phone_map=phone_map)
     return [p for phones in mapped for p in phones]
 
 

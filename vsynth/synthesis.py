@@ -305,7 +305,7 @@ def resynthesise(model, result: Result, *, segment: int, unit: int) -> Result:
 
 
 def synthesise_file(model, audio_path, *, phones=None, text=None, config: SynthesisConfig | None = None,
-                    alphabet: str = "auto") -> Result:
+                    alphabet: str = "auto", phone_map=None) -> Result:
     """Synthesise from files: audio plus a label file (``phones``) or a transcript (``text``).
 
     Without either, phones are recognised from the audio (pocketsphinx all-phone decoding).
@@ -318,7 +318,8 @@ def synthesise_file(model, audio_path, *, phones=None, text=None, config: Synthe
         from .labels import read_labels
 
         # checked here too, so a label error names the label file
-        segments = target_segments(read_labels(phones, alphabet=alphabet), len(y) / sr, path=phones)
+        segments = target_segments(read_labels(phones, alphabet=alphabet, phone_map=phone_map), len(y) / sr,
+                                   path=phones)
         meta["phones"] = str(phones)
     elif text is not None:
         from .align import align_text

@@ -148,3 +148,80 @@ def test_ema_corpus_builds(tmp_path):
     c = load_corpus(_import(src, tmp_path / "out"))
     model = build(c, n_states=10, n_components=5)
     assert model.n_frames == c.n_frames == 480
+
+
+# ----------------------------------------------------------------------------- MOCHA files as distributed
+FIXTURES = __import__("pathlib").Path(__file__).parent / "fixtures" / "mocha"
+
+
+def _mocha_as_distributed(tmp_path):
+    """The fixture track (EST ascii, tab after time and flag, spaces between coordinates, 0.71 s),
+    its MRPA labels with one ARPAbet slip (``iy``), and 1.00 s of audio: 0.29 s longer."""
+    import shutil
+
+    src = tmp_path / "mocha"
+    src.mkdir()
+    for name in ("msak0_001.ema", "msak0_001.lab"):
+        shutil.copy(FIXTURES / name, src / name)
+    write_wav(src / "msak0_001.wav", buzz(1.0, 16000, np.random.default_rng(0)), 16000)
+    return src
+
+
+def test_mixed_whitespace_ascii_track_reads():
+    track = read_track(FIXTURES / "msak0_001.ema")
+    assert track.data.shape == (71, 6) and track.names[:2] == ["ul_x", "ul_y"]
+    assert track.valid.all() and np.isclose(track.times[-1], 0.70)
+    assert np.allclose(track.data[1], [0.5, 12.002, 1.0, 1.86, -3.0, -8.07])
+
+
+def test_mixed_whitespace_plain_table(tmp_path):
+    p = tmp_path / "x.ema.txt"
+    p.write_text("time\tul_x  ul_y\tll_x ll_y\n0.00\t1.0  2.0\t3.0 4.0\n0.01 \t 1.5 2.5 \t3.5\t\t4.5\n")
+    track = read_track(p)
+    assert track.names == ["ul_x", "ul_y", "ll_x", "ll_y"]
+    assert np.allclose(track.data, [[1, 2, 3, 4], [1.5, 2.5, 3.5, 4.5]])
+
+
+def test_short_track_refused_with_the_gap_and_the_option(tmp_path):
+    src = _mocha_as_distributed(tmp_path)
+    with pytest.raises(CorpusError, match=r"msak0_001.ema: .*lasts 0.710 s .* 1.000 s: 0.290 s shorter .*--trim-audio"):
+        _import(src, tmp_path / "out")
+    assert _no_leftovers(tmp_path / "out")
+
+
+def test_trim_audio_cuts_audio_and_labels_and_records_it(tmp_path):
+    src = _mocha_as_distributed(tmp_path)
+    with pytest.warns(UserWarning, match=r"msak0_001.lab, row 5: label 'iy' .* -> iy"):
+        c = load_corpus(_import(src, tmp_path / "out", trim_audio=True))
+    y, sr = c.audio(0)
+    assert abs(len(y) / sr - 0.71) < 1e-3 and c.sentences[0].n_frames == round(0.71 * 60)
+    seg = c.segments[0]
+    assert seg.ends[-1] <= 0.71 + 1e-9 and seg.labels == ("sil", "m", "ah", "p", "iy", "s", "er", "ow")
+    assert seg.starts[-1] == pytest.approx(0.66)  # the last vowel is cut at 0.71 s, the silence after it gone
+    assert c.manifest["speaker"]["trimmed_audio_s"] == {"msak0_001": pytest.approx(0.29, abs=1e-3)}
+    assert c.manifest["provenance"]["options"]["trim_audio"] is True
+
+
+def test_phone_map_overrides_and_trim_only_for_ema(tmp_path):
+    src = _mocha_as_distributed(tmp_path)
+    c = load_corpus(_import(src, tmp_path / "out", trim_audio=True, phone_map=FIXTURES / "phone_map.txt"))
+    assert c.segments[0].labels[4] == "ih"
+    with pytest.raises(ParameterError, match="--trim-audio applies to the ema"):
+        import_corpus("meshes", src, tmp_path / "o2", trim_audio=True, fps=60)
+    bad = tmp_path / "bad_map.txt"
+    bad.write_text("iy\tqq\n")
+    with pytest.raises(LabelError, match=r"bad_map.txt, row 1: qq is not a project phone"):
+        import_corpus("ema", src, tmp_path / "o3", phone_map=bad)
+
+
+def test_cli_trim_audio(tmp_path, capsys):
+    from vsynth.cli import main
+
+    src = _mocha_as_distributed(tmp_path)
+    assert main(["corpus", "import", "ema", str(src), "-o", str(tmp_path / "o"), "-q"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--trim-audio" in err[0] and "0.290 s shorter" in err[0]
+    assert main(["corpus", "import", "ema", str(src), "-o", str(tmp_path / "o"), "-q", "--trim-audio"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"vsynth: warning: {src / 'msak0_001.lab'}, row 5: label 'iy' is not mrpa (the file's alphabet); "
+                   "read as vsynth/arpabet/timit 'iy' -> iy"]

@@ -29,11 +29,11 @@ IMPORTERS = {"meshes": import_meshes, "vocaset": import_vocaset, "ema": import_e
 """Importer of each kind: ``f(source, output, **options) -> job``."""
 
 _APPLIES = {"trust_pickle": ("vocaset",), "channel_map": ("ema",), "subject": ("vocaset",),
-            "landmarks": ("meshes", "vocaset")}
+            "landmarks": ("meshes", "vocaset"), "trim_audio": ("ema",)}
 
 
 def import_corpus(kind, source, output, *, force=False, fps=None, licence=None, trust_pickle=False, labels=None,
-                  channel_map=None, lip_index=None, subject=None, landmarks=None):
+                  channel_map=None, lip_index=None, subject=None, landmarks=None, trim_audio=False, phone_map=None):
     """Import a capture as a vsynth corpus.
 
     The options and the source are checked when this is called (a bad one raises at once); the
@@ -66,6 +66,11 @@ def import_corpus(kind, source, output, *, force=False, fps=None, licence=None, 
         ``vocaset``: the subject to import.
     landmarks : str, optional
         ``"i,j,k[;radius=R]"``: landmark vertices to derive the lip region from.
+    trim_audio : bool
+        ``ema``: cut the audio and labels to a shorter track (recorded in the manifest).
+    phone_map : path-like, optional
+        A two-column label -> project phone file overriding the label mapping
+        (:func:`vsynth.phones.read_phone_map`), checked now.
 
     Raises
     ------
@@ -76,7 +81,8 @@ def import_corpus(kind, source, output, *, force=False, fps=None, licence=None, 
     """
     if kind not in IMPORTERS:
         raise ParameterError(f"unknown importer kind {kind!r}; known kinds: {', '.join(IMPORTERS)}")
-    given = {"trust_pickle": trust_pickle, "channel_map": channel_map, "subject": subject, "landmarks": landmarks}
+    given = {"trust_pickle": trust_pickle, "channel_map": channel_map, "subject": subject, "landmarks": landmarks,
+             "trim_audio": trim_audio}
     for name, value in given.items():
         if value and kind not in _APPLIES[name]:
             flag = "--" + name.replace("_", "-")
@@ -95,5 +101,12 @@ def import_corpus(kind, source, output, *, force=False, fps=None, licence=None, 
     except OSError:
         pass
     options = {"force": bool(force), "fps": fps, "licence": licence, "trust_pickle": bool(trust_pickle), "labels": labels,
-                   "channel_map": channel_map, "lip_index": lip_index, "subject": subject, "landmarks": landmarks}
+                   "channel_map": channel_map, "lip_index": lip_index, "subject": subject, "landmarks": landmarks,
+               "phone_map": phone_map}
+    if trim_audio:
+        options["trim_audio"] = True
+    if phone_map is not None:
+        from ...phones import read_phone_map
+
+        read_phone_map(phone_map)  # a bad map fails now, not at the first sentence
     return IMPORTERS[kind](src, out, **options)

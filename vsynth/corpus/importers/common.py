@@ -152,17 +152,18 @@ def _align(audio: np.ndarray, sr: int, text: str, *, sentence: str, path) -> Seg
 
 
 def sentence_segments(sentence: str, audio: np.ndarray, sr: int, *, label_path: Path | None, text: str | None,
-                      where) -> Segments:
+                      where, phone_map=None, cut: bool = False) -> Segments:
     """Phone segments of one sentence, covering its audio without gaps.
 
     From ``label_path`` when there is one (any format :func:`vsynth.labels.read_labels` reads),
     else by forced alignment of ``text``.  Labels may run at most :data:`LABEL_TOLERANCE_S` past
-    the end of the audio (the overhang is cut); gaps (and the stretch before the first and after
-    the last label) become ``sil``.
+    the end of the audio (the overhang is cut), or any amount when ``cut`` (the audio was trimmed
+    to the motion); gaps (and the stretch before the first and after the last label) become
+    ``sil``.  ``phone_map`` (a ``--phone-map`` file or dict) overrides the label mapping.
     """
     duration = len(audio) / sr
     if label_path is not None:
-        segs = read_labels(label_path)
+        segs = read_labels(label_path, phone_map=phone_map)
         lpath = label_path
     elif text:
         segs = _align(audio, sr, text, sentence=sentence, path=where)
@@ -170,7 +171,7 @@ def sentence_segments(sentence: str, audio: np.ndarray, sr: int, *, label_path: 
     else:
         raise LabelError(f"sentence {sentence!r} has no phone label file (looked for "
                          f"{sentence}{{{','.join(LABEL_SUFFIXES)}}}) and no text to align", path=where)
-    segs = segs.validate(path=lpath, audio_duration=duration, tolerance=LABEL_TOLERANCE_S)
+    segs = segs.validate(path=lpath, audio_duration=None if cut else duration, tolerance=LABEL_TOLERANCE_S)
     keep = segs.starts < duration - 1e-6
     if not keep.all():
         segs = Segments(segs.starts[keep], segs.ends[keep], tuple(l for l, k in zip(segs.labels, keep) if k))

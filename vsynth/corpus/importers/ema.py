@@ -6,8 +6,8 @@ Each sentence is a track file with the audio (``<id>.wav``) and MOCHA labels (``
 * ``<id>.ema``: an Edinburgh Speech Tools track (``EST_File Track`` header, then per frame
   float32 time, float32 break flag, the channel float32s; ``ByteOrder 01`` little-endian, ``10``
   big-endian; ``DataType ascii`` tracks hold the same numbers as text), or a plain-text table;
-* ``<id>.ema.txt`` / ``<id>.ema.csv`` / ``<id>.ema.tsv``: a plain table, comma, tab or space
-  separated, optionally with a header row of column names: first column time in seconds, then
+* ``<id>.ema.txt`` / ``<id>.ema.csv`` / ``<id>.ema.tsv``: a plain table, comma separated or
+  split on any run of whitespace (tabs and spaces mixed, as MOCHA's text dumps are), optionally with a header row of column names: first column time in seconds, then
   the coil coordinates.
 
 A channel map says which data columns (0 = the first column after time) or channel names make
@@ -22,6 +22,11 @@ filled by linear interpolation, a track sampled faster than 1.5 x the output rat
 at 0.4 x the output rate (4th-order Butterworth, zero phase), then sampled by linear
 interpolation at ``i / fps``.  Coordinates keep the file's units.  The corpus is point data: one
 vertex per coil, no faces.
+
+A track shorter than its audio (MOCHA's are, by up to a few tenths of a second) is refused with
+the difference, unless ``trim_audio`` (``--trim-audio``): then the audio and the labels are cut
+to the motion and the manifest records, per sentence, how many seconds were cut
+(``speaker["trimmed_audio_s"]``).
 """
 
 from __future__ import annotations
@@ -136,10 +141,9 @@ def _read_est(raw: bytes, path: Path) -> Track:
 
 
 def _split(line: str) -> list[str]:
+    """Comma-separated cells, else any run of whitespace (MOCHA text mixes tabs and spaces)."""
     if "," in line:
         return [t.strip() for t in line.split(",")]
-    if "\t" in line:
-        return [t.strip() for t in line.split("\t")]
     return line.split()
 
 
@@ -350,7 +354,7 @@ def discover(src: Path) -> list[tuple[str, Path]]:
 
 
 def import_ema(source, output, *, fps=None, labels=None, channel_map=None, lip_index=None, licence=None,
-               force=False, **_ignored):
+               force=False, trim_audio=False, phone_map=None, **_ignored):
     """Import EMA tracks (checks now, returns the job: a generator yielding Progress, returning the path)."""
     src = Path(source)
     fps = DEFAULT_FPS if fps is None else positive_fps(fps)
@@ -397,17 +401,24 @@ def import_ema(source, output, *, fps=None, labels=None, channel_map=None, lip_i
             step = float(np.median(np.diff(track.times))) if len(track.times) > 1 else 0.0
             track_s = float(track.times[-1]) + step
             tol = max(frame_tolerance_s(fps), 2 * step)
+            if trim_audio and audio_s - track_s > tol:
+                keep = int(round(track_s * sr))
+                speaker.setdefault("trimmed_audio_s", {})[sid] = round(audio_s - keep / sr, 4)
+                audio = audio[:keep]
+                audio_s = keep / sr
             if abs(track_s - audio_s) > tol:
                 more = "longer" if track_s > audio_s else "shorter"
+                hint = "; pass --trim-audio to cut the audio and labels to the motion" if more == "shorter" else ""
                 raise CorpusError(f"sentence {sid!r}: the track lasts {track_s:.3f} s but its audio "
                                   f"({audio_path.name}) lasts {audio_s:.3f} s: {abs(track_s - audio_s):.3f} s "
-                                  f"{more} (tolerance {tol:.3f} s)", path=tpath)
+                                  f"{more} (tolerance {tol:.3f} s){hint}", path=tpath)
             n_out = max(2, round(audio_s * fps))
             frames = _resample(track, pts, n_out, fps)
             lab = (find_by_stem(sid, [labels_dir], LABEL_SUFFIXES) if labels_dir is not None else
                    find_by_stem(sid, [tpath.parent, src / "lab", src / "labels"], LABEL_SUFFIXES))
             info = texts.get(sid, {})
-            segs = sentence_segments(sid, audio, sr, label_path=lab, text=info.get("text"), where=tpath)
+            segs = sentence_segments(sid, audio, sr, label_path=lab, text=info.get("text"), where=tpath,
+                                     phone_map=phone_map, cut=trim_audio)
             yield SentenceData(sid, info.get("text", ""), frames, audio, sr, segs, info.get("split", "train"),
                                str(tpath))
 
@@ -435,7 +446,7 @@ def import_ema(source, output, *, fps=None, labels=None, channel_map=None, lip_i
         return reg
 
     opts = {"fps": fps, "labels": labels, "channel_map": channel_map if not isinstance(channel_map, dict)
-            else json.dumps(channel_map), "lip_index": lip_index}
+            else json.dumps(channel_map), "lip_index": lip_index, "trim_audio": trim_audio, "phone_map": phone_map}
     prov = provenance("ema", src, opts)
     speaker = {"name": src.resolve().name, "capture": "electromagnetic articulograph point tracks"}
 

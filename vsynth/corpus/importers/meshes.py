@@ -224,7 +224,7 @@ def capture_fps(src: Path, fps) -> float:
 
 
 def import_meshes(source, output, *, fps=None, labels=None, lip_index=None, landmarks=None, licence=None,
-                  force=False, **_ignored):
+                  force=False, phone_map=None, **_ignored):
     """Import a meshes capture folder.
 
     Checks the options and finds the sentences now (raising at once), and returns the job that
@@ -264,7 +264,7 @@ def import_meshes(source, output, *, fps=None, labels=None, lip_index=None, land
             check_duration(len(frames), fps, len(audio) / sr, sentence=s.id, path=s.path, audio_path=audio_path)
             info = texts.get(s.id, {})
             segs = sentence_segments(s.id, audio, sr, label_path=_find_labels(s, src, labels_dir),
-                                     text=info.get("text"), where=s.path)
+                                     text=info.get("text"), where=s.path, phone_map=phone_map)
             yield SentenceData(s.id, info.get("text", ""), frames, audio, sr, segs, info.get("split", "train"),
                                str(s.path))
 

@@ -123,7 +123,7 @@ def _faces(src: Path, n_vertices: int):
 
 
 def import_vocaset(source, output, *, subject=None, trust_pickle=False, fps=None, labels=None, lip_index=None,
-                   landmarks=None, licence=None, force=False, **_ignored):
+                   landmarks=None, licence=None, force=False, phone_map=None, **_ignored):
     """Import one VOCASET subject (checks now, returns the job: yields Progress, returns the path)."""
     src = Path(source)
     if not subject:
@@ -204,7 +204,8 @@ def import_vocaset(source, output, *, subject=None, trust_pickle=False, fps=None
             audio, sr = _audio(audio_table[seq], f"{subject}/{seq}", audio_path)
             check_duration(len(frames), fps, len(audio) / sr, sentence=seq, path=where, audio_path=audio_path)
             info = texts.get(seq) or texts.get(f"{subject}_{seq}") or {}
-            segs = sentence_segments(seq, audio, sr, label_path=label_file(seq), text=info.get("text"), where=where)
+            segs = sentence_segments(seq, audio, sr, label_path=label_file(seq), text=info.get("text"), where=where,
+                                     phone_map=phone_map)
             yield SentenceData(seq, info.get("text", ""), frames, audio, sr, segs, info.get("split", "train"), where)
 
     opts = {"subject": subject, "fps": fps, "labels": labels, "lip_index": lip_index, "landmarks": landmarks,
