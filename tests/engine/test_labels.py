@@ -471,3 +471,95 @@ def test_json_shapes(tmp_path):
     path.write_text(json.dumps({"words": []}))
     with pytest.raises(LabelError):
         read_labels(path)
+
+
+# ------------------------------------------------------------------ slips and --phone-map
+MOCHA_LAB = os.path.join(os.path.dirname(__file__), "fixtures", "mocha", "msak0_001.lab")
+PHONE_MAP = os.path.join(os.path.dirname(__file__), "fixtures", "mocha", "phone_map.txt")
+
+
+def test_arpabet_slip_in_mrpa_file_is_mapped_with_one_warning():
+    from vsynth.labels import LabelWarning
+
+    with pytest.warns(LabelWarning) as rec:
+        s = read_labels(MOCHA_LAB)
+    assert s.labels == ("sil", "m", "ah", "p", "iy", "s", "er", "ow", "sil")
+    assert len(rec) == 1
+    msg = str(rec[0].message)
+    assert "\n" not in msg and msg.startswith(MOCHA_LAB + ", row 5: label 'iy' is not mrpa")
+    assert msg.endswith("'iy' -> iy")
+
+
+def test_each_distinct_slip_warns_once(tmp_path):
+    from vsynth.labels import LabelWarning
+
+    p = tmp_path / "m.lab"
+    p.write_text("0 0.1 sil\n0.1 0.2 @@\n0.2 0.3 iy\n0.3 0.4 ou\n0.4 0.5 iy\n0.5 0.6 e\n0.6 0.7 ii\n0.7 0.8 uw\n")
+    with pytest.warns(LabelWarning) as rec:
+        s = read_labels(p)
+    assert s.labels[2] == s.labels[4] == s.labels[6] == "iy" and s.labels[7] == "uw"
+    assert [str(r.message).split(": ")[0] for r in rec] == [f"{p}, row 3", f"{p}, row 8"]
+
+
+def test_labels_unknown_everywhere_stay_an_error_listing_all(tmp_path):
+    p = tmp_path / "m.lab"
+    p.write_text("0 0.1 sil\n0.1 0.2 @@\n0.2 0.3 qq\n0.3 0.4 ou\n0.4 0.5 iy\n0.5 0.6 xx\n")
+    with pytest.raises(LabelError) as err, pytest.warns(UserWarning):
+        read_labels(p)
+    msg = str(err.value)
+    assert msg.startswith(f"{p}, row 3: 2 unknown label(s) for alphabet 'mrpa'")
+    assert "'qq' (row 3)" in msg and "'xx' (row 6)" in msg and "'iy'" not in msg
+
+
+def test_explicit_alphabet_is_strict():
+    with pytest.raises(LabelError, match=r"row 5: 1 unknown label\(s\) for alphabet 'mrpa': 'iy'"):
+        read_labels(MOCHA_LAB, alphabet="mrpa")
+
+
+def test_phone_map_overrides_the_table(tmp_path):
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the map covers the slip: no warning
+        s = read_labels(MOCHA_LAB, phone_map=PHONE_MAP)
+    assert s.labels[4] == "ih" and s.labels[2] == "ah"
+    assert read_labels(MOCHA_LAB, phone_map={"uh": ("aa",), "iy": ("iy",)}).labels[2] == "aa"
+
+
+@pytest.mark.parametrize("text,match", [
+    ("iy\n", r"row 1: 'iy' needs two columns"),
+    ("# c\n\niy ih\nuh zz\n", r"row 4: zz is not a project phone"),
+    ("iy ih\niy iy\n", r"row 2: label 'iy' is mapped twice"),
+    ("# only a comment\n", "the phone map has no rows"),
+])
+def test_phone_map_errors_name_file_and_row(tmp_path, text, match):
+    from vsynth.phones import read_phone_map
+
+    p = tmp_path / "map.txt"
+    p.write_text(text)
+    with pytest.raises(LabelError, match=match) as err:
+        read_phone_map(p)
+    assert str(err.value).startswith(str(p))
+    with pytest.raises(LabelError, match="phone map file not found"):
+        read_phone_map(tmp_path / "none.txt")
+
+
+def test_synth_cli_phone_map_and_slip_warning(small_model_path, tmp_path, capsys):
+    from vsynth.audio import write_wav
+    from vsynth.cli import main
+    from vsynth.corpus.importers.synthetic import buzz
+
+    wav = tmp_path / "a.wav"
+    write_wav(wav, buzz(1.0, 16000, np.random.default_rng(0)), 16000)
+    assert main(["synth", str(small_model_path), str(wav), "--phones", MOCHA_LAB, "-o", str(tmp_path / "r"), "-q"]) == 0
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert len(err) == 1 and err[0].startswith(f"vsynth: warning: {MOCHA_LAB}, row 5: label 'iy'")
+    assert main(["synth", str(small_model_path), str(wav), "--phones", MOCHA_LAB, "--phone-map", PHONE_MAP,
+                 "-o", str(tmp_path / "r2"), "-q"]) == 0
+    assert not [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    bad = tmp_path / "bad.txt"
+    bad.write_text("iy\n")
+    assert main(["synth", str(small_model_path), str(wav), "--phones", MOCHA_LAB, "--phone-map", str(bad),
+                 "-o", str(tmp_path / "r3"), "-q"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"vsynth: error: {bad}, row 1:")
