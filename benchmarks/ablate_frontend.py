@@ -1,10 +1,13 @@
 """Front-end ablation: which FeatureConfig survives a voice the model never heard?
 
-    flock /tmp/vsynth-heavy.lock python benchmarks/ablate_frontend.py [N_SENTENCES] [EVERY]
+    flock /tmp/vsynth-heavy.lock python benchmarks/ablate_frontend.py [N_SENTENCES] [EVERY] [VARIANTS] [K,K,...]
 
-A multi-voice virtual-speaker corpus of the first N training sentences (default mix, flite:awb
-never in it) is split by sentence: every EVERY-th sentence is held back for validation, the
-rest train one model per front end.  The validation sentences are synthesised twice: from the
+VARIANTS is a ';'-separated list of the names below (default: all); with a list of K, each
+variant's model is scored with every K (units selected per phone) as well.
+
+A multi-voice virtual-speaker corpus (the default one when N is 0 or absent; else the first N
+training sentences; default mix, flite:awb never in it) is split by text: every EVERY-th
+training text is held back (with all its takes), the rest train one model per front end.  The validation sentences are synthesised twice: from the
 corpus's own take (a training voice) and spoken again by the unseen voice flite:awb (its own
 timing, so the truth is exact).  Only training sentences are used: the 22 held-out test
 sentences are never looked at.  Prints hybrid and interpolation LVE (mm^2) per variant.
@@ -29,6 +32,7 @@ VARIANTS = {
     "CMVN, no c0": dict(cmvn="meanvar", drop_c0=True),
     "CMVN, no c0, deltas": dict(cmvn="meanvar", drop_c0=True, deltas=True),
     "CMVN, no c0, lifter 22": dict(cmvn="meanvar", drop_c0=True, lifter=22),
+    "CMVN, c0, lifter 22": dict(cmvn="meanvar", drop_c0=False, lifter=22),
 }
 
 
@@ -40,13 +44,20 @@ def main() -> None:
     from vsynth.jobs import run
     from vsynth.model import BuildConfig, build
     from vsynth.speaker.generate import UNSEEN_VOICE, demo_corpus, speak_many
+    from vsynth.synthesis import SynthesisConfig
 
-    n = int(sys.argv[1]) if len(sys.argv) > 1 else 90
+    n = int(sys.argv[1]) if len(sys.argv) > 1 else 0
     every = int(sys.argv[2]) if len(sys.argv) > 2 else 6
-    only = sys.argv[3].split(";") if len(sys.argv) > 3 else list(VARIANTS)
-    corpus = load_corpus(run(demo_corpus(seed=0, n_sentences=n)))
-    val = np.arange(corpus.n_sentences)[every - 1::every]
-    train = np.setdiff1d(np.arange(corpus.n_sentences), val)
+    only = sys.argv[3].split(";") if len(sys.argv) > 3 and sys.argv[3] else list(VARIANTS)
+    ks = [int(k) for k in sys.argv[4].split(",")] if len(sys.argv) > 4 else [None]
+    corpus = load_corpus(run(demo_corpus(seed=0, n_sentences=n or None)))
+    # hold back every EVERY-th training text with all its takes (sentences recur as '<id>-r2'...)
+    base = [s.id.split("-r")[0] for s in corpus.sentences]
+    texts_in_order = list(dict.fromkeys(base))
+    held = set(texts_in_order[every - 1::every])
+    first = {b: i for i, b in reversed(list(enumerate(base)))}
+    val = np.array(sorted(first[b] for b in held))  # validate on each held-back text's first take
+    train = np.array([i for i, b in enumerate(base) if b not in held])
     sub = corpus.subset(train)
     lip = np.asarray(corpus.regions["lip"])
     same = [(corpus.audio(int(i)), corpus.segments[int(i)], np.asarray(corpus.sentence_frames(int(i)))) for i in val]
@@ -62,18 +73,21 @@ def main() -> None:
         t = time.perf_counter()
         model = build(sub, replace(BuildConfig(), features=feats))
         bt = time.perf_counter() - t
-        res = {}
-        for key, takes in (("same", same), ("unseen", unseen)):
-            for method in ("hybrid", "interpolation"):
-                vals = []
-                for (y, sr), seg, truth in takes:
-                    p = predict(method, model, y, sr, seg)
-                    m = min(len(p), len(truth))
-                    vals.append(lve(p[:m], truth[:m], lip))
-                res[key, method] = float(np.mean(vals))
-        print(f"{name:<26} {res['same', 'hybrid']:9.3f} {res['unseen', 'hybrid']:10.3f} "
-              f"{res['unseen', 'hybrid'] / res['same', 'hybrid']:6.2f} {res['same', 'interpolation']:11.3f} "
-              f"{res['unseen', 'interpolation']:13.3f} {bt:7.1f}", flush=True)
+        for k in ks:
+            cfg = SynthesisConfig() if k is None else SynthesisConfig(n_units=k)
+            res = {}
+            for key, takes in (("same", same), ("unseen", unseen)):
+                for method in ("hybrid", "interpolation"):
+                    vals = []
+                    for (y, sr), seg, truth in takes:
+                        p = predict(method, model, y, sr, seg, config=cfg)
+                        m = min(len(p), len(truth))
+                        vals.append(lve(p[:m], truth[:m], lip))
+                    res[key, method] = float(np.mean(vals))
+            label = name if k is None else f"{name}, K={k}"
+            print(f"{label:<26} {res['same', 'hybrid']:9.3f} {res['unseen', 'hybrid']:10.3f} "
+                  f"{res['unseen', 'hybrid'] / res['same', 'hybrid']:6.2f} {res['same', 'interpolation']:11.3f} "
+                  f"{res['unseen', 'interpolation']:13.3f} {bt:7.1f}", flush=True)
 
 
 if __name__ == "__main__":

@@ -116,7 +116,8 @@ def cmd_build(a) -> int:
     corpus = _load_corpus_arg(a.corpus)
     config = BuildConfig(n_components=a.components, pca_solver=a.solver, n_dims=a.dims, manifold_mode=a.mode,
                          n_landmarks=a.landmarks, n_states=a.states, random_state=a.seed,
-                         features=FeatureConfig(n_mfcc=a.mfcc, deltas=a.deltas))
+                         features=FeatureConfig(n_mfcc=a.mfcc, deltas=a.deltas, cmvn=a.cmvn, drop_c0=a.c0 == "drop",
+                                                lifter=a.lifter))
     model = _run(build_job(corpus, config), a.quiet)
     model.save(out)
     print(model.summary())
@@ -152,6 +153,9 @@ def _add_common(p):
 
 
 def make_parser() -> argparse.ArgumentParser:
+    from .features import FeatureConfig
+
+    FEATURE_DEFAULTS = FeatureConfig().to_dict()
     p = argparse.ArgumentParser(prog="vsynth", description="Visual speech synthesis: hybrid unit selection / state model.")
     p.add_argument("--version", action="version", version=f"vsynth {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -165,7 +169,7 @@ def make_parser() -> argparse.ArgumentParser:
     d.add_argument("--minutes", type=float, help="this many minutes of speech (sentences recur)")
     d.add_argument("--force", action="store_true", help="overwrite / regenerate")
     d.add_argument("--no-pca", action="store_true", help="skip the PCA variance line of the summary")
-    d.add_argument("--voices", default="espeak:en,flite:slt,flite:rms,flite:kal16",
+    d.add_argument("--voices", default="espeak:en,flite:slt,flite:rms",
                    help="voice mix, one drawn per sentence (default %(default)s; flite:awb is kept for evaluation)")
     _add_common(d)
     d.set_defaults(func=cmd_corpus_demo)
@@ -203,6 +207,11 @@ def make_parser() -> argparse.ArgumentParser:
     b.add_argument("--landmarks", type=int, default=2000)
     b.add_argument("--mfcc", type=int, default=13)
     b.add_argument("--deltas", action="store_true")
+    b.add_argument("--cmvn", choices=["none", "mean", "meanvar"], default=FEATURE_DEFAULTS["cmvn"],
+                   help="per-utterance cepstral mean (and variance) normalisation (%(default)s)")
+    b.add_argument("--c0", choices=["keep", "drop"], default="drop" if FEATURE_DEFAULTS["drop_c0"] else "keep",
+                   help="keep or drop c0, the level (%(default)s)")
+    b.add_argument("--lifter", type=int, default=FEATURE_DEFAULTS["lifter"], help="cepstral liftering (%(default)s)")
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--force", action="store_true")
     _add_common(b)

@@ -57,7 +57,7 @@ class FeatureConfig:
     fmin: float = 60.0
     fmax: float = 7600.0
     cmvn: str = "meanvar"
-    drop_c0: bool = True
+    drop_c0: bool = False
     lifter: int = 0
 
     def __post_init__(self):

@@ -133,13 +133,22 @@ def test_corpus_demo_cli_records_each_voice(tmp_path, capsys):
     from vsynth.corpus import load_corpus
 
     out = tmp_path / "c"
-    assert main(["corpus", "demo", "-o", str(out), "--sentences", "4", "--voices", "flite:slt,flite:kal16",
+    assert main(["corpus", "demo", "-o", str(out), "--sentences", "4", "--voices", "flite:slt,flite:rms",
                  "--no-pca", "-q"]) == 0
     c = load_corpus(out)
     voices = c.manifest["speaker"]["sentences"]
-    assert len(voices) == 4 and {v["voice"] for v in voices.values()} <= {"slt", "kal16"}
+    assert len(voices) == 4 and {v["voice"] for v in voices.values()} <= {"slt", "rms"}
     assert all(v["engine"] == "flite" and 0.85 <= v["duration_stretch"] <= 1.2 for v in voices.values())
-    assert c.manifest["provenance"]["voices"] == ["flite:slt", "flite:kal16"]
+    assert c.manifest["provenance"]["voices"] == ["flite:slt", "flite:rms"]
     assert main(["corpus", "demo", "-o", str(tmp_path / "d"), "--voices", "flite:awb", "-q"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "unseen evaluation voice" in err[0]
+
+
+def test_mixed_voices_timings_cover_their_audio():
+    # the truth is articulated from flite's phone times: they must end where the audio ends
+    for name in [v.split(":")[1] for v in DEFAULT_VOICES if v.startswith("flite:")] + ["awb"]:
+        for stretch in (0.85, 1.2):
+            u = flite.synthesize("Judge the young azure thing, who bought a boy.", voice=name,
+                                 duration_stretch=stretch)
+            assert abs(u.ends_s[-1] - len(u.audio) / u.sr) < 0.01, (name, stretch)

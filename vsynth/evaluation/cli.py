@@ -21,8 +21,20 @@ def cmd_evaluate(a) -> int:
         for r in ev.ablations:
             print(f"  {r['ablation']:>10} = {str(r['value']):<9} LVE {r['lve_mm']:.3f} mm  vel {r['vel_rmse_mm_s']:.1f} mm/s"
                   f"  closure {r['closure_rate']:.2f}  repairs {r['repairs']:.1f}")
-    if a.out:
-        paths = write_report(ev, Path(a.out))
+    paths = write_report(ev, Path(a.out)) if a.out else []
+    if a.unseen_voice and not a.folds:
+        print(f"\nunseen voice {a.unseen_voice} (never in a training corpus)")
+        ev2 = _run(evaluate_job(model, methods=a.methods or METHODS, n_sentences=a.sentences, seed=a.seed,
+                                config=cfg, voice=a.unseen_voice), a.quiet)
+        print(ev2.table())
+        same = ev.summary.get("hybrid", {}).get("lve_mm2", {}).get("mean")
+        other = ev2.summary.get("hybrid", {}).get("lve_mm2", {}).get("mean")
+        if same and other:
+            print(f"hybrid LVE {other:.2f} mm^2 on the unseen voice vs {same:.2f} mm^2 on the training voices "
+                  f"({100 * (other / same - 1):+.0f} %)")
+        if a.out:
+            paths += write_report(ev2, Path(a.out) / "unseen_voice")
+    if paths:
         print("\nwrote " + ", ".join(str(p) for p in paths))
     return 0
 
@@ -37,5 +49,7 @@ def register(sub) -> None:
     e.add_argument("--units", type=int, help="K units per phone for the hybrid")
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--ablations", action="store_true", help="also run the ablations (rebuilds models)")
+    e.add_argument("--unseen-voice", default="flite:awb",
+                   help="also evaluate the held-out sentences spoken by this voice (default %(default)s; '' for none)")
     e.add_argument("-q", "--quiet", action="store_true")
     e.set_defaults(func=cmd_evaluate)

@@ -66,15 +66,18 @@ class Evaluation:
         return "\n".join(lines)
 
 
-def heldout_takes(*, seed: int = 0, n_sentences: int | None = None):
-    """The virtual speaker's held-out sentences, twice: (take1, take2) SpokenSentence pairs."""
-    from ..speaker.generate import load_sentences, rearticulate, speak_many
+def heldout_takes(*, seed: int = 0, n_sentences: int | None = None, voice=None):
+    """The virtual speaker's held-out sentences, twice: (take1, take2) SpokenSentence pairs.
+
+    ``voice`` is the voice mix the takes are spoken with (e.g. ``"flite:awb"``, the unseen voice);
+    the training mix when None.  The motion follows each voice's own timing."""
+    from ..speaker.generate import DEFAULT_VOICES, load_sentences, rearticulate, speak_many
 
     texts = [s.text for s in load_sentences("heldout")]
     if n_sentences is not None:
         texts = texts[:n_sentences]
     rngs = [np.random.default_rng(np.random.SeedSequence([seed, 7777, i])) for i in range(len(texts))]
-    first = speak_many(texts, rngs=rngs)
+    first = speak_many(texts, rngs=rngs, mix=DEFAULT_VOICES if voice is None else voice)
     second = [rearticulate(sp, rng=np.random.default_rng(np.random.SeedSequence([seed, 8888, i])))
               for i, sp in enumerate(first)]
     return list(zip(first, second))
@@ -110,7 +113,7 @@ def _is_virtual(model) -> bool:
 
 
 def evaluate_job(model, *, methods=METHODS, n_sentences: int | None = None, seed: int = 0, folds: int | None = None,
-                 config=None, ablations: bool = False, corpus=None):
+                 config=None, ablations: bool = False, corpus=None, voice=None):
     """Evaluate ``model`` (a job returning an :class:`Evaluation`).
 
     Parameters
@@ -128,6 +131,9 @@ def evaluate_job(model, *, methods=METHODS, n_sentences: int | None = None, seed
         The hybrid's settings.
     ablations : bool
         Also run the ablations (state count, manifold dims, repair, K, DTW vs duration).
+    voice : str, optional
+        Speak the held-out sentences with this voice (mix), e.g. the unseen ``flite:awb``; the
+        training voices when None.
     """
     from .baselines import BASELINES, predict
     from ..synthesis import SynthesisConfig
@@ -143,8 +149,9 @@ def evaluate_job(model, *, methods=METHODS, n_sentences: int | None = None, seed
     if not _is_virtual(model):
         raise VSynthError("held-out evaluation needs a virtual-speaker model; for an imported corpus pass "
                           "--folds K (k-fold cross-validation by sentence)")
-    yield Progress("takes", 0.02, "speaking the held-out sentences (two takes)")
-    takes = heldout_takes(seed=seed, n_sentences=n_sentences)
+    yield Progress("takes", 0.02, "speaking the held-out sentences (two takes)"
+                   + (f" with {voice}" if voice else ""))
+    takes = heldout_takes(seed=seed, n_sentences=n_sentences, voice=voice)
     regions = model.regions
     rows, curves = [], {}
     total = len(takes) * (len(methods) + 1)
@@ -170,6 +177,7 @@ def evaluate_job(model, *, methods=METHODS, n_sentences: int | None = None, seed
     summary = _summarise(rows, [*methods, "ceiling"])
     ev = Evaluation(rows=rows, summary=summary, curves=curves,
                     meta={"seed": seed, "sentences": len(takes), "model": model.meta.get("path"),
+                          "voice": voice or "training voices",
                           "config": config.__dict__, "seconds": 0.0, "fps": model.fps})
     if ablations:
         ev.ablations = yield from _ablations(model, takes, config)

@@ -167,8 +167,10 @@ def face_model() -> FaceModel:
     return _FACE
 
 
-DEFAULT_VOICES = ("espeak:en", "flite:slt", "flite:rms", "flite:kal16")
-"""The default mix: each training sentence is spoken by one of these, drawn with the sentence's seed."""
+DEFAULT_VOICES = ("espeak:en", "flite:slt", "flite:rms")
+"""The default mix: each training sentence is spoken by one of these, drawn with the sentence's seed.
+(flite's diphone voice ``kal16`` is left out: its ``-psdur`` times run up to 4 % past its audio,
+so motion articulated from them would not match the speech.)"""
 UNSEEN_VOICE = "flite:awb"
 """Kept out of every training corpus: the voice of the unseen-voice evaluation (a Scottish male)."""
 CORPUS_SR = 22050  # every corpus sentence's audio is resampled to this rate

@@ -1,0 +1,58 @@
+"""Cross-voice synthesis: a model that never heard a voice, given that voice's speech, still opens
+the lips on open vowels and closes them on bilabials.
+
+The session's small model is trained on the default voice mix, which never holds the unseen
+voice (flite:awb, a Scottish male); the test speech is awb's, with its own phone timing.
+Thresholds are relative (to the same sentence's predicted opening and to the ground truth), so
+they hold whatever the scale of the face.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vsynth.evaluation.metrics import opening
+from vsynth.speaker.generate import UNSEEN_VOICE, speak
+from vsynth.synthesis import synthesise
+
+OPEN = ("aa", "ae", "ah", "ao", "ay", "aw")
+BILABIAL = ("p", "b", "m")
+TEXTS = ("A man, a plan, a car park.", "Barb saw the harp and the palm.", "Pa, ma, bah, ah, pa, ma.")
+
+
+@pytest.fixture(scope="module")
+def unseen_takes():
+    voice = {"engine": "flite", "voice": UNSEEN_VOICE.split(":")[1], "duration_stretch": 1.1, "f0_mean_hz": 115.0,
+             "f0_stddev_hz": 15.0}
+    return [speak(t, rng=np.random.default_rng(1), voice=voice) for t in TEXTS]
+
+
+def _at_centres(gap, segments, labels):
+    c = [min(int(round((a + b) / 2 * 60)), len(gap) - 1) for a, b, lab in segments if lab in labels]
+    return gap[c]
+
+
+def test_model_never_heard_the_voice(small_corpus):
+    voices = {f"{v['engine']}:{v['voice']}" for v in small_corpus.manifest["speaker"]["sentences"].values()}
+    assert UNSEEN_VOICE not in voices and len(voices) >= 2
+
+
+def test_unseen_voice_opens_on_open_vowels_and_closes_on_bilabials(small_model, unseen_takes):
+    reg = small_model.regions
+    up, lo = int(reg["landmark_upper_lip"][0]), int(reg["landmark_lower_lip"][0])
+    pv, pb, tv = [], [], []
+    for sp in unseen_takes:
+        r = synthesise(small_model, sp.audio, sp.sr, sp.segments)
+        pred = opening(r.meshes, up, lo, vertical=True)
+        truth = opening(sp.frames, up, lo, vertical=True)
+        pv += list(_at_centres(pred, sp.segments, OPEN))
+        pb += list(_at_centres(pred, sp.segments, BILABIAL))
+        tv += list(_at_centres(truth, sp.segments, OPEN))
+    pv, pb, tv = map(np.asarray, (pv, pb, tv))
+    assert len(pv) >= 10 and len(pb) >= 10
+    # open vowels open: well above the bilabials, and a good part of the true opening
+    assert pv.mean() > 3.0 * pb.mean()
+    assert pv.mean() > 0.4 * tv.mean()
+    # bilabials close: most of them nearer shut than the typical open vowel
+    assert np.mean(pb < 0.5 * np.median(pv)) >= 0.7

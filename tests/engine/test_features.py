@@ -1,0 +1,106 @@
+"""The speaker-robust front end: FeatureConfig options, one config stored in the model and used
+identically by build and synthesis."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vsynth.errors import ParameterError
+from vsynth.features import LEGACY, FeatureConfig, mfcc
+
+
+@pytest.fixture(scope="module")
+def speech():
+    from vsynth.speaker import flite
+
+    u = flite.synthesize("Papa bought a map and a palm.", voice="slt")
+    return u.audio, u.sr
+
+
+def test_cmvn_normalises_each_utterance(speech):
+    y, sr = speech
+    f = mfcc(y, sr=sr, fps=60, config=FeatureConfig(cmvn="meanvar", drop_c0=False))
+    np.testing.assert_allclose(f.mean(0), 0, atol=1e-4)
+    np.testing.assert_allclose(f.std(0), 1, atol=1e-3)
+    m = mfcc(y, sr=sr, fps=60, config=FeatureConfig(cmvn="mean", drop_c0=False))
+    np.testing.assert_allclose(m.mean(0), 0, atol=1e-3)
+    assert m.std(0)[0] > 2.0  # mean only: the scale stays
+    plain = mfcc(y, sr=sr, fps=60, config=FeatureConfig(cmvn="none", drop_c0=False))
+    assert abs(plain.mean(0)[0]) > 50  # c0 of plain MFCCs is far from zero
+
+
+def test_gain_and_channel_leave_normalised_features_unchanged(speech):
+    from scipy.signal import lfilter
+
+    y, sr = speech
+    cfg = FeatureConfig(cmvn="meanvar", drop_c0=True)
+    a = mfcc(y, sr=sr, fps=60, config=cfg)
+    quiet = mfcc(0.05 * y, sr=sr, fps=60, config=cfg)
+    np.testing.assert_allclose(a, quiet, atol=2e-2)  # a level change is gone
+    tilted = lfilter([1.0, -0.6], [1.0], y)  # a different microphone: a spectral tilt
+
+    def change(cmvn):  # mean absolute change of the features, in the same (cepstral) units
+        c = FeatureConfig(cmvn=cmvn, drop_c0=False)
+        return np.abs(mfcc(tilted, sr=sr, fps=60, config=c) - mfcc(y, sr=sr, fps=60, config=c)).mean()
+
+    assert change("mean") < 0.5 * change("none")  # mean removal takes out most of a fixed channel
+
+
+def test_shapes_of_the_options(speech):
+    y, sr = speech
+    n = round(len(y) / sr * 60)
+    assert FeatureConfig().n_features == 13 and FeatureConfig(drop_c0=True).n_features == 12
+    assert FeatureConfig(deltas=True).n_features == 26
+    for cfg in (FeatureConfig(), FeatureConfig(deltas=True), FeatureConfig(lifter=22), FeatureConfig(cmvn="none")):
+        f = mfcc(y, sr=sr, fps=60, n_frames=n, config=cfg)
+        assert f.shape == (n, cfg.n_features) and f.dtype == np.float32 and np.isfinite(f).all()
+    assert not np.allclose(mfcc(y, sr=sr, fps=60, config=FeatureConfig(lifter=22)),
+                           mfcc(y, sr=sr, fps=60, config=FeatureConfig()))
+
+
+@pytest.mark.parametrize("kw,match", [
+    (dict(cmvn="global"), "cmvn='global' must be one of none, mean, meanvar"),
+    (dict(n_mfcc=1, drop_c0=True), "drop_c0 needs n_mfcc of at least 2"),
+    (dict(lifter=-1), "lifter=-1 is outside"),
+])
+def test_bad_options(kw, match):
+    with pytest.raises(ParameterError, match=match):
+        FeatureConfig(**kw)
+
+
+def test_models_saved_before_the_options_keep_their_front_end():
+    from vsynth.model import BuildConfig
+
+    old = {"n_mfcc": 13, "deltas": False, "n_mels": 40, "window_s": 0.025, "fmin": 60.0, "fmax": 7600.0}
+    cfg = BuildConfig.from_dict({"features": old}).features
+    assert (cfg.cmvn, cfg.drop_c0, cfg.lifter) == (LEGACY["cmvn"], LEGACY["drop_c0"], LEGACY["lifter"])
+    assert BuildConfig.from_dict(BuildConfig().to_dict()).features == FeatureConfig()
+
+
+def test_one_config_in_the_model_used_by_synthesis(small_model, small_model_path, speech):
+    from vsynth.model import load_model
+    from vsynth.speaker.flite import flite_segments, synthesize
+    from vsynth.synthesis import synthesise
+
+    assert small_model.config.features == FeatureConfig()
+    loaded = load_model(small_model_path)
+    assert loaded.config.features == small_model.config.features
+    u = synthesize("Papa bought a map and a palm.", voice="slt")
+    seg, _ = flite_segments(u.phones, u.ends_s, len(u.audio) / u.sr)
+    r = synthesise(loaded, u.audio, u.sr, seg)
+    want = loaded.normaliser(mfcc(u.audio, sr=u.sr, fps=loaded.fps, n_frames=r.n_frames,
+                                  config=loaded.config.features))
+    np.testing.assert_allclose(r.trace.mfcc, want, atol=1e-5)
+    assert r.trace.mfcc.shape[1] == loaded.mfcc.shape[1] == loaded.config.features.n_features
+
+
+def test_build_cli_front_end_options(small_corpus_path, tmp_path):
+    from vsynth.cli import main
+    from vsynth.model import load_model
+
+    out = tmp_path / "m.npz"
+    assert main(["build", str(small_corpus_path), "-o", str(out), "--states", "20", "--components", "10",
+                 "--cmvn", "mean", "--c0", "keep", "--lifter", "22", "-q"]) == 0
+    f = load_model(out).config.features
+    assert (f.cmvn, f.drop_c0, f.lifter) == ("mean", False, 22)
