@@ -53,7 +53,7 @@ def test_unseen_voice_opens_on_open_vowels_and_closes_on_bilabials(small_model, 
     assert len(pv) >= 10 and len(pb) >= 10
     # measured on the 24-sentence model (CMVN front end): open vowels 4.0 mm, bilabials 2.0 mm, truth at
     # the open vowels 7.9 mm; 12 of 13 bilabials below the median open vowel.  With plain MFCCs the
-    # lips barely move on "Pa, ma, bah, ..." (0.1 mm at the vowels and at the bilabials).
+    # lips barely moved on "Pa, ma, bah, ..." (0.1 mm at the vowels and at the bilabials, with an earlier mix).
     # open vowels open: clearly above the bilabials, and a fair part of the true opening
     assert pv.mean() > 1.5 * pb.mean()
     assert pv.mean() > 0.3 * tv.mean()
