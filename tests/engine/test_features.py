@@ -95,12 +95,15 @@ def test_one_config_in_the_model_used_by_synthesis(small_model, small_model_path
     assert r.trace.mfcc.shape[1] == loaded.mfcc.shape[1] == loaded.config.features.n_features
 
 
-def test_build_cli_front_end_options(small_corpus_path, tmp_path):
+def test_build_cli_front_end_options(tmp_path):
     from vsynth.cli import main
     from vsynth.model import load_model
 
+    corpus = tmp_path / "c"
+    assert main(["corpus", "demo", "-o", str(corpus), "--sentences", "3", "--voices", "espeak:en", "--no-pca",
+                 "-q"]) == 0
     out = tmp_path / "m.npz"
-    assert main(["build", str(small_corpus_path), "-o", str(out), "--states", "20", "--components", "10",
+    assert main(["build", str(corpus), "-o", str(out), "--states", "10", "--components", "5", "--dims", "3",
                  "--cmvn", "mean", "--c0", "keep", "--lifter", "22", "-q"]) == 0
     f = load_model(out).config.features
     assert (f.cmvn, f.drop_c0, f.lifter) == ("mean", False, 22)
