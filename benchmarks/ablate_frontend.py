@@ -28,6 +28,7 @@ VARIANTS = {
     "plain (c0, no CMVN)": dict(cmvn="none", drop_c0=False),
     "plain, no c0": dict(cmvn="none", drop_c0=True),
     "CMN, no c0": dict(cmvn="mean", drop_c0=True),
+    "CMN, c0": dict(cmvn="mean", drop_c0=False),
     "CMVN, c0": dict(cmvn="meanvar", drop_c0=False),
     "CMVN, no c0": dict(cmvn="meanvar", drop_c0=True),
     "CMVN, no c0, deltas": dict(cmvn="meanvar", drop_c0=True, deltas=True),

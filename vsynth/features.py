@@ -56,7 +56,7 @@ class FeatureConfig:
     window_s: float = 0.025
     fmin: float = 60.0
     fmax: float = 7600.0
-    cmvn: str = "meanvar"
+    cmvn: str = "mean"
     drop_c0: bool = False
     lifter: int = 0
 
