@@ -71,9 +71,10 @@ def cmd_corpus_demo(a) -> int:
 
     if a.output:
         path = _run(generate_corpus(a.output, seed=a.seed, n_sentences=a.sentences, minutes=a.minutes,
-                                    force=a.force), a.quiet)
+                                    force=a.force, voices=a.voices), a.quiet)
     else:
-        path = _run(demo_corpus(seed=a.seed, n_sentences=a.sentences, minutes=a.minutes, refresh=a.force), a.quiet)
+        path = _run(demo_corpus(seed=a.seed, n_sentences=a.sentences, minutes=a.minutes, refresh=a.force,
+                                voices=a.voices), a.quiet)
     corpus = load_corpus(path)
     print(corpus_summary(corpus, pca=not a.no_pca))
     return 0
@@ -91,9 +92,9 @@ def cmd_corpus_import(a) -> int:
     from .corpus.importers import import_corpus
 
     kind_only = {k: getattr(a, k, None) for k in ("trust_pickle", "channel_map", "subject", "landmarks", "ipd_mm",
-                                                  "max_gap_s", "smooth_s")}
+                                                  "max_gap_s", "smooth_s", "trim_audio")}
     path = _run(import_corpus(a.kind, a.source, a.output, force=a.force, fps=a.fps, licence=a.licence,
-                              labels=a.labels, lip_index=a.lip_index, **kind_only), a.quiet)
+                              labels=a.labels, lip_index=a.lip_index, phone_map=a.phone_map, **kind_only), a.quiet)
     from .corpus import load_corpus
     from .report import corpus_summary
 
@@ -126,7 +127,8 @@ def cmd_build(a) -> int:
     base = BuildConfig.PAPER if a.paper else {}
     config = BuildConfig(n_components=a.components, pca_solver=a.solver, n_dims=a.dims, manifold_mode=a.mode,
                          n_landmarks=a.landmarks, random_state=a.seed,
-                         features=FeatureConfig(n_mfcc=a.mfcc, deltas=a.deltas), **{**base, **levers})
+                         features=FeatureConfig(n_mfcc=a.mfcc, deltas=a.deltas, cmvn=a.cmvn, drop_c0=a.c0 == "drop",
+                                                lifter=a.lifter), **{**base, **levers})
     model = _run(build_job(corpus, config), a.quiet)
     model.save(out, force=a.force)
     print(model.summary())
@@ -148,7 +150,8 @@ def cmd_synth(a) -> int:
     params = {"repair": not a.no_repair, **({"n_units": a.units} if a.units is not None else {}),
               **({"contact": False} if a.no_contact else {})}
     cfg = SynthesisConfig.paper(**params) if a.paper else SynthesisConfig(**params)
-    result = synthesise_file(model, a.audio, phones=a.phones, text=a.text, config=cfg, alphabet=a.alphabet)
+    result = synthesise_file(model, a.audio, phones=a.phones, text=a.text, config=cfg, alphabet=a.alphabet,
+                             phone_map=a.phone_map)
     from ._io import atomic_file
 
     obj_existed = bool(a.obj) and Path(a.obj).exists()
@@ -230,6 +233,7 @@ def _import_kind(isub, kind: str):
     k.add_argument("--labels", help="folder of phone label files (default: beside the data)")
     k.add_argument("--licence", default="", help="licence / usage note stored in the manifest")
     k.add_argument("--lip-index", help="file of lip vertex indices (and optional upper/lower regions, JSON)")
+    k.add_argument("--phone-map", help="two-column file: label -> project phone, overriding the label mapping")
     k.add_argument("--force", action="store_true", help="replace an existing corpus (once the import succeeded)")
     _add_common(k)
     k.set_defaults(func=cmd_corpus_import, kind=kind)
@@ -246,6 +250,8 @@ def _add_corpus(sub) -> None:
     d.add_argument("--minutes", type=float, help="this many minutes of speech (sentences recur)")
     d.add_argument("--force", action="store_true", help="overwrite / regenerate")
     d.add_argument("--no-pca", action="store_true", help="skip the PCA variance line of the summary")
+    d.add_argument("--voices", default="espeak:en,flite:slt,flite:rms",
+                   help="voice mix, one drawn per sentence (default %(default)s; flite:awb is kept for evaluation)")
     _add_common(d)
     d.set_defaults(func=cmd_corpus_demo)
     i = csub.add_parser("info", help="summarise a corpus")
@@ -264,6 +270,8 @@ def _add_corpus(sub) -> None:
     v.add_argument("--landmarks", help="comma-separated landmark vertex indices to derive the lip region from")
     e = _import_kind(isub, "ema")
     e.add_argument("--channel-map", help="JSON file or 'name=col,col,col;...' mapping coils to columns")
+    e.add_argument("--trim-audio", action="store_true",
+                   help="cut audio and labels to a shorter motion track (recorded in the manifest)")
     w = _import_kind(isub, "video")
     w.add_argument("--ipd", dest="ipd_mm", type=float, metavar="MM", help="inter-pupillary distance in mm (63)")
     w.add_argument("--max-gap", dest="max_gap_s", type=float, metavar="S",
@@ -273,6 +281,9 @@ def _add_corpus(sub) -> None:
 
 
 def make_parser() -> argparse.ArgumentParser:
+    from .features import FeatureConfig
+
+    FEATURE_DEFAULTS = FeatureConfig().to_dict()
     p = argparse.ArgumentParser(prog="vsynth",
                                 description="Visual speech synthesis: hybrid unit selection / state model.",
                                 epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -296,6 +307,11 @@ def make_parser() -> argparse.ArgumentParser:
     b.add_argument("--landmarks", type=int, default=2000)
     b.add_argument("--mfcc", type=int, default=13)
     b.add_argument("--deltas", action="store_true")
+    b.add_argument("--cmvn", choices=["none", "mean", "meanvar"], default=FEATURE_DEFAULTS["cmvn"],
+                   help="per-utterance cepstral mean (and variance) normalisation (%(default)s)")
+    b.add_argument("--c0", choices=["keep", "drop"], default="drop" if FEATURE_DEFAULTS["drop_c0"] else "keep",
+                   help="keep or drop c0, the level (%(default)s)")
+    b.add_argument("--lifter", type=int, default=FEATURE_DEFAULTS["lifter"], help="cepstral liftering (%(default)s)")
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--force", action="store_true")
     _add_common(b)
@@ -308,6 +324,7 @@ def make_parser() -> argparse.ArgumentParser:
     g.add_argument("--phones", help="phone label file (TextGrid, .lab, MOCHA, CSV, JSON)")
     g.add_argument("--text", help="transcript: phones by eSpeak NG, aligned to the audio")
     s.add_argument("--alphabet", default="auto", help="phone alphabet of --phones (auto)")
+    s.add_argument("--phone-map", help="two-column file: label -> project phone, overriding the label mapping")
     s.add_argument("-o", "--output", required=True, help="result file (.npz appended when missing)")
     s.add_argument("--obj", help="also write an OBJ sequence to this folder")
     s.add_argument("--units", type=int, default=None, help="units selected per phone (K)")
@@ -384,6 +401,24 @@ def _install_signal_handlers() -> dict:
             sig = getattr(signal, name)
             old[sig] = signal.signal(sig, _on_signal)
     return old
+def _one_line_warnings() -> None:
+    """vsynth's own warnings (a mapped label slip...) as one line on stderr."""
+    import warnings
+
+    from .phones import LabelWarning
+
+    default = warnings.showwarning
+    if getattr(default, "_vsynth", False):
+        return
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, LabelWarning):
+            print(f"vsynth: warning: {message}", file=sys.stderr)
+        else:
+            default(message, category, filename, lineno, file, line)
+
+    show._vsynth = True
+    warnings.showwarning = show
 
 
 def main(argv=None) -> int:
@@ -405,6 +440,7 @@ def main(argv=None) -> int:
 def _main(argv) -> int:
     parser = make_parser()
     a = parser.parse_args(argv)
+    _one_line_warnings()
     try:
         return int(a.func(a) or 0)
     except Terminated as exc:

@@ -109,7 +109,7 @@ class BuildConfig:
     @classmethod
     def from_dict(cls, d: dict) -> "BuildConfig":
         d = {**{k: v for k, v in cls.PAPER.items() if k not in ("n_states", "shrinkage")}, **dict(d)}
-        feats = FeatureConfig(**d.pop("features", {}))
+        feats = FeatureConfig.from_dict(d.pop("features", {}))
         return cls(features=feats, **d)
 
 
