@@ -20,7 +20,7 @@ from .validate import check_finite, check_index, check_kind, check_shapes
 __all__ = ["MODEL_SCHEMA", "check_model_headers", "check_model_arrays"]
 
 # symbols: D = 3 V (vertex coordinates), k shape components, k2 = 2 k, f MFCC features, F frames,
-# d manifold dimensions, m landmarks, q fast-transform states, N states, S1 sentences + 1,
+# d manifold dimensions, c clustering-space dimensions (d, or more with lip-gap features), m landmarks, q fast-transform states, N states, S1 sentences + 1,
 # u units, nf faces
 MODEL_SCHEMA = {
     "pca_mean": ("D",), "pca_components": ("k", "D"), "pca_explained_variance": ("k",),
@@ -32,7 +32,7 @@ MODEL_SCHEMA = {
     "manifold_col_mean": ("m",), "manifold_landmark_states": ("m", "k2"), "manifold_evr": ("d",),
     "manifold_singular_values": ("d",),
     "manifold_fast_states": ("q", "k2"), "manifold_fast_mean": ("q",), "manifold_fast_W": ("q", "d"),
-    "state_labels": ("F",), "state_centroids": ("N", "d"), "state_counts": ("N",),
+    "state_labels": ("F",), "state_centroids": ("N", "c"), "state_counts": ("N",),
     "state_transitions": ("N", "N"), "state_means": ("N", "k2"), "state_covariances": ("N", "k2", "k2"),
     "offsets": ("S1",), "frame_phone": ("F",), "faces": ("nf", 3),
     "unit_phone": ("u",), "unit_sentence": ("u",), "unit_start": ("u",), "unit_stop": ("u",),
