@@ -1,10 +1,14 @@
 """The speech manifold (pyvistaqt): every corpus frame as a point in 3 chosen manifold dimensions.
 
-Colour by density (as in the paper's Fig. 2b: blue least dense -> red most dense), by opening /
-closing velocity, by phone, or by state (the same palette as the timeline's state track).  State
-centroids and transition edges can be shown; the playhead is a marker; the current utterance's
-trajectory (a synthesis's, or a corpus sentence's own) and its state path are drawn over the
-cloud.  A click on a point seeks to that corpus frame; a click on a centroid selects the state.
+Colour by opening vs closing (the sign of the lip velocity, the default, as in the paper: the two
+halves of every cycle lie on either side of a plane of symmetry, drawn translucent with its
+separation accuracy), by the velocity itself, by density (the paper's Fig. 2b), by phone or by state
+(see :mod:`app.views.manifold_colours`).  Continuous colourings get exactly one scalar bar,
+categorical ones exactly one legend.  The axes name the shown dims.  State centroids, transition
+edges, the current utterance's trajectory and its state path can be drawn over the cloud; "this
+sentence only" shows one sentence's cycles alone, coloured by phone.  A click (press and release
+without a drag, through the real interactor) on a point seeks to that corpus frame; on a centroid it
+selects the state.
 """
 
 from __future__ import annotations
@@ -16,26 +20,16 @@ import pyvista as pv
 from PySide6.QtCore import QTimer
 from PySide6.QtWidgets import QCheckBox, QComboBox, QHBoxLayout, QLabel, QSpinBox, QVBoxLayout, QWidget
 
-from vsynth.phones import PHONES
-from vsynth.views_data import (
-    categorical_index,
-    opening_velocity,
-    path_runs_to_centroids,
-    point_density,
-    transition_edges,
-)
+from vsynth.views_data import opening_velocity, path_runs_to_centroids, transition_edges
 
 from ._vtk import make_interactor
+from .manifold_colours import COLOUR_MODES, colouring, symmetry_plane
 from .timeline import state_colours
 
 __all__ = ["COLOUR_MODES", "ManifoldView"]
 
-COLOUR_MODES = {"density": "density", "velocity": "opening / closing velocity", "phone": "phone", "state": "state"}
+_TEXT = "#c8ccd4"
 _MARKER_PERIOD_PLAYING = 1 / 6  # s: during playback the marker re-renders at most 6 times a second
-
-
-def _hex(rgba) -> str:
-    return "#%02x%02x%02x" % tuple(int(x) for x in rgba[:3])
 
 
 def _polyline(points: np.ndarray) -> pv.PolyData:
@@ -71,17 +65,24 @@ class ManifoldView(QWidget):
             sb.setRange(1, 10)
             sb.setValue(d + 1)
             sb.setToolTip(f"Manifold dimension on axis {'xyz'[d]} (1-based)")
-            sb.valueChanged.connect(lambda _v: self.rebuild())
+            sb.valueChanged.connect(lambda _v: self.rebuild(reset_camera=True))
             bar.addWidget(sb)
             self.dim_boxes.append(sb)
         self.centroid_box = QCheckBox("centroids")
-        self.centroid_box.setChecked(True)
         self.edge_box = QCheckBox("transitions")
         self.path_box = QCheckBox("trajectory")
         self.path_box.setChecked(True)
-        for b in (self.centroid_box, self.edge_box, self.path_box):
+        self.state_path_box = QCheckBox("state path")
+        self.plane_box = QCheckBox("plane")
+        self.plane_box.setChecked(True)
+        self.plane_box.setToolTip("The plane of symmetry separating opening from closing frames")
+        for b in (self.centroid_box, self.edge_box, self.path_box, self.state_path_box, self.plane_box):
             b.toggled.connect(lambda _on: self._update_visibility())
             bar.addWidget(b)
+        self.sentence_box = QCheckBox("this sentence only")
+        self.sentence_box.setToolTip("Show the current sentence's cycles alone, coloured by phone")
+        self.sentence_box.toggled.connect(lambda _on: self._rebuild_points())
+        bar.addWidget(self.sentence_box)
         bar.addStretch(1)
         lay.addLayout(bar)
         self.plotter = make_interactor(self)
@@ -107,11 +108,15 @@ class ManifoldView(QWidget):
         self._pending_marker.timeout.connect(self._move_marker)
         self.renders = 0
         self._press = None
+        self._plane = None
+        self.separation: float | None = None  # accuracy of the plane of symmetry in the shown dims
+        # the press observer sits on the interactor; pyvista puts the release observer on the interactor
+        # style (the interactor swallows it), so both read the position from the interactor itself
         iren = self.plotter.iren
         iren.add_observer("LeftButtonPressEvent", self._on_press)
         iren.add_observer("LeftButtonReleaseEvent", self._on_release)
         session.events.model.connect(lambda _m: self.rebuild(reset_camera=True))
-        session.events.utterance.connect(lambda _u: self._rebuild_overlays())
+        session.events.utterance.connect(lambda _u: self._on_utterance())
         session.events.time.connect(self._on_time)
         session.events.selected_state.connect(lambda _s: self._rebuild_highlight())
         session.events.selected_phone.connect(lambda _s: self._rebuild_highlight())
@@ -177,13 +182,17 @@ class ManifoldView(QWidget):
         if m is None:
             for name in list(self.actors):
                 self._remove(name)
+            self._clear_keys()
             self.plotter.add_text("no model yet: the manifold appears when the model is built", position="upper_left",
-                                  font_size=9, color="#c8ccd4", name="hint", render=False)
+                                  font_size=9, color=_TEXT, name="hint", render=False)
             self.render()
             return
         self.plotter.remove_actor("hint", render=False)
         if self._velocity is None or self._velocity[0] is not m:
             self._velocity = (m, opening_velocity(m))
+        Y3 = self._Y3(m.manifold.Y_)
+        self._plane = symmetry_plane(Y3, self._velocity[1])
+        self.separation = None if self._plane is None else self._plane.accuracy
         self._rebuild_points(render=False)
         Y3c = self._Y3(m.states.centroids_)
         self._add("centroids", pv.PolyData(Y3c), overlay=True, color="#c8c8c8", point_size=6,
@@ -196,15 +205,24 @@ class ManifoldView(QWidget):
             self.meshes["edges"] = em
             self.actors["edges"] = self.plotter.add_mesh(em, color="#b0b0b0", opacity=1.0, line_width=1,
                                                          name="edges", render=False, pickable=False)
-        span = float(np.ptp(self._Y3(m.manifold.Y_), axis=0).max()) or 1.0
+        span = float(np.ptp(Y3, axis=0).max()) or 1.0
+        self._remove("plane")
+        self.plotter.remove_actor("separation", render=False)
+        if self._plane is not None:
+            pl = pv.Plane(center=self._plane.centre, direction=self._plane.normal, i_size=1.1 * span,
+                          j_size=1.1 * span)
+            self._add("plane", pl, color="#e0e0e0", opacity=0.18, pickable=False, show_edges=False)
+            self.plotter.add_text(f"opening | closing plane: {100 * self._plane.accuracy:.0f}% of frames separated",
+                                  position="upper_left", font_size=8, color=_TEXT, name="separation", render=False)
         self._marker_radius = 0.018 * span
         self._add("marker", pv.Sphere(radius=self._marker_radius, theta_resolution=16, phi_resolution=12),
                   overlay=True, color="#ffcc33", pickable=False)
         self._rebuild_overlays(render=False)
         self._rebuild_highlight(render=False)
         self._update_visibility(render=False)
-        self.plotter.add_text(f"dims {', '.join(str(d + 1) for d in self.dims)}", position="lower_left", font_size=8,
-                              color="#9aa0aa", name="dims", render=False)
+        labels = [f"dim {d + 1}" for d in self.dims]
+        self.plotter.add_axes(xlabel=labels[0], ylabel=labels[1], zlabel=labels[2], color=_TEXT, line_width=2,
+                              viewport=(0.0, 0.06, 0.2, 0.3))
         if reset_camera:
             self.plotter.reset_camera()
             self.plotter.camera.azimuth = 30
@@ -214,42 +232,84 @@ class ManifoldView(QWidget):
         self._move_marker(render=False)
         self.render()
 
-    def _colours(self, m):
-        mode = self.colour_mode
-        if mode == "density":
-            key = (id(m), self.dims)
-            if key not in self._density_cache:
-                self._density_cache = {key: point_density(self._Y3(m.manifold.Y_))}
-            return self._density_cache[key], dict(cmap="jet", clim=(0.0, 1.0), scalar_bar_args={"title": "density"})
-        if mode == "velocity":
-            v = self._velocity[1]
-            lim = float(np.percentile(np.abs(v), 98)) or 1.0
-            return v, dict(cmap="coolwarm", clim=(-lim, lim), scalar_bar_args={"title": "opening (+) / closing (-)"})
-        if mode == "phone":
-            codes, _ = categorical_index(m.frame_phone, order=PHONES)
-            pal = [_hex(c) for c in state_colours(len(PHONES) + 1)]
-            return codes.astype(np.float32), dict(cmap=pal, clim=(-0.5, len(pal) - 0.5), n_colors=len(pal),
-                                                  show_scalar_bar=False)
-        n = int(m.states.n_states)
-        pal = [_hex(c) for c in state_colours(n)]
-        return np.asarray(m.states.labels_, np.float32), dict(cmap=pal, clim=(-0.5, n - 0.5), n_colors=n,
-                                                              show_scalar_bar=False)
+    def separation_text(self) -> str:
+        """The separation note shown over the view ('' without a plane)."""
+        a = self.plotter.actors.get("separation")
+        return a.GetText(2) if a is not None and self._plane is not None else ""
+
+    def axis_labels(self) -> tuple[str, str, str]:
+        """The orientation axes' labels (``dim 1`` ...)."""
+        ax = self.plotter.renderer.axes_actor
+        return ax.GetXAxisLabelText(), ax.GetYAxisLabelText(), ax.GetZAxisLabelText()
+
+    # ---- colour keys: exactly one scalar bar or one legend --------------------------------
+    def _clear_keys(self) -> None:
+        for title in list(self.plotter.scalar_bars.keys()):
+            self.plotter.remove_scalar_bar(title, render=False)
+        if self.plotter.legend is not None:
+            self.plotter.remove_legend(render=False)
+
+    def scalar_bar_titles(self) -> list[str]:
+        return list(self.plotter.scalar_bars.keys())
+
+    def legend_labels(self) -> list[str]:
+        lg = self.plotter.legend
+        if lg is None:
+            return []
+        return [lg.GetEntryString(i) for i in range(lg.GetNumberOfEntries())]
+
+    def _sentence_colouring(self, u):
+        """Per-frame phone codes of utterance ``u`` and its legend (phones in order of appearance)."""
+        labels = list(dict.fromkeys(str(x) for x in u.segments.labels))
+        pal = ["#%02x%02x%02x" % tuple(int(x) for x in c[:3]) for c in state_colours(max(len(labels), 1))]
+        t = (np.arange(len(u.manifold)) + 0.5) / u.fps
+        k = np.clip(np.searchsorted(u.segments.ends, t, side="right"), 0, len(u.segments) - 1)
+        codes = np.array([labels.index(str(u.segments.labels[j])) for j in k], np.float32)
+        return codes, pal, list(zip(labels, pal))
 
     def _rebuild_points(self, render: bool = True) -> None:
         m = self.session.model
         if m is None:
             return
         self._remove("points")
-        pts = pv.PolyData(self._Y3(m.manifold.Y_))
-        scal, kw = self._colours(m)
-        pts.point_data["c"] = scal
-        kw.setdefault("show_scalar_bar", True)
-        if kw["show_scalar_bar"]:
-            kw["scalar_bar_args"].update(vertical=False, position_x=0.55, position_y=0.02, height=0.07, width=0.42,
-                                         title_font_size=10, label_font_size=9, n_labels=3, fmt="%.2g")
-        self.meshes["points"] = pts
-        self.actors["points"] = self.plotter.add_mesh(pts, scalars="c", point_size=3 if pts.n_points < 12_000 else 2,
-                                                      name="points", render=False, pickable=True, **kw)
+        self._remove("cycles")
+        self._clear_keys()
+        u = self.session.utterance
+        only = self.sentence_box.isChecked() and u is not None and u.manifold is not None and len(u.manifold) > 1 \
+            and u.segments is not None and len(u.segments)
+        if only:
+            codes, pal, legend = self._sentence_colouring(u)
+            cyc = _polyline(self._Y3(u.manifold))
+            cyc.point_data["c"] = codes
+            self._add("cycles", cyc, scalars="c", cmap=pal, clim=(-0.5, len(pal) - 0.5), n_colors=len(pal),
+                      show_scalar_bar=False, line_width=3, point_size=6, render_points_as_spheres=True,
+                      pickable=False)
+            title = "phones of this sentence"
+        else:
+            col = colouring(self.colour_mode, model=m, Y3=self._Y3(m.manifold.Y_), velocity=self._velocity[1],
+                            state_palette=state_colours)
+            pts = pv.PolyData(self._Y3(m.manifold.Y_))
+            pts.point_data["c"] = col.scalars
+            kw = dict(cmap=col.cmap, clim=col.clim, show_scalar_bar=col.scalar_bar)
+            if col.n_colors:
+                kw["n_colors"] = col.n_colors
+            if col.scalar_bar:
+                kw["scalar_bar_args"] = dict(title=col.title, vertical=True, position_x=0.86, position_y=0.12,
+                                             height=0.6, width=0.07, title_font_size=11, label_font_size=10,
+                                             n_labels=3, fmt="%.2g", color=_TEXT)
+            self.meshes["points"] = pts
+            self.actors["points"] = self.plotter.add_mesh(pts, scalars="c", name="points", render=False,
+                                                          point_size=3 if pts.n_points < 12_000 else 2,
+                                                          pickable=True, **kw)
+            legend, title = col.legend, col.title
+        if legend:
+            self.plotter.add_legend(labels=[[lab, c] for lab, c in legend], bcolor="#262a31", face="rectangle",
+                                    loc="upper right", size=(0.2, min(0.045 * len(legend) + 0.03, 0.85)),
+                                    background_opacity=0.85)
+            self.legend_title = title
+        else:
+            self.legend_title = None
+        self._update_visibility(render=False)
         if render:
             self.render()
 
@@ -296,12 +356,17 @@ class ManifoldView(QWidget):
             self.render()
 
     def _update_visibility(self, render: bool = True) -> None:
-        vis = {"centroids": self.centroid_box.isChecked(), "edges": self.edge_box.isChecked(),
-               "trajectory": self.path_box.isChecked(), "state_path": self.path_box.isChecked()}
+        only = "cycles" in self.actors
+        vis = {"centroids": self.centroid_box.isChecked() and not only, "edges": self.edge_box.isChecked() and not only,
+               "trajectory": self.path_box.isChecked() and not only, "state_path": self.state_path_box.isChecked(),
+               "plane": self.plane_box.isChecked() and not only}
         for name, on in vis.items():
             a = self.actors.get(name)
             if a is not None:
                 a.SetVisibility(on)
+        sep = self.plotter.actors.get("separation")
+        if sep is not None:
+            sep.SetVisibility(vis["plane"])
         if render:
             self.render()
 
@@ -340,13 +405,22 @@ class ManifoldView(QWidget):
         self._move_marker()
 
     # ---- picking -------------------------------------------------------------------
-    def _on_press(self, obj, _ev) -> None:
-        self._press = obj.GetEventPosition()
+    def _on_utterance(self) -> None:
+        if self.sentence_box.isChecked():
+            self._rebuild_points(render=False)
+        self._rebuild_overlays()
 
-    def _on_release(self, obj, _ev) -> None:
+    def _event_position(self) -> tuple[int, int]:
+        x, y = self.plotter.iren.interactor.GetEventPosition()
+        return int(x), int(y)
+
+    def _on_press(self, _obj, _ev) -> None:
+        self._press = self._event_position()
+
+    def _on_release(self, _obj, _ev) -> None:
         if self._press is None:
             return
-        x, y = obj.GetEventPosition()
+        x, y = self._event_position()
         px, py = self._press
         self._press = None
         if abs(x - px) + abs(y - py) <= 3:

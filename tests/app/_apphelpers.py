@@ -24,3 +24,26 @@ def qimage_array(qimg) -> np.ndarray:
     ptr = qimg.constBits()
     arr = np.frombuffer(ptr, np.uint8, count=qimg.sizeInBytes()).reshape(h, qimg.bytesPerLine())
     return arr[:, : w * 3].reshape(h, w, 3).copy()
+
+
+def vtk_click(qtbot, plotter, x: int, y: int) -> None:
+    """A real left click on a pyvistaqt ``plotter`` at VTK display pixel ``(x, y)``: Qt press and
+    release events on the widget, which reach VTK through its render window interactor."""
+    from PySide6.QtCore import QPoint, Qt
+    from PySide6.QtTest import QTest
+
+    ratio = plotter.devicePixelRatioF() or 1.0
+    _, h = plotter.ren_win.GetSize()
+    pos = QPoint(int(round(x / ratio)), int(round((h - 1 - y) / ratio)))
+    QTest.mouseMove(plotter, pos)
+    QTest.mousePress(plotter, Qt.LeftButton, Qt.NoModifier, pos)
+    QTest.mouseRelease(plotter, Qt.LeftButton, Qt.NoModifier, pos)
+    qtbot.wait(10)
+
+
+def assert_fits_screen(window) -> None:
+    """The window (frame included) is no larger than its screen's available area."""
+    scr = window.screen().availableGeometry()
+    fg = window.frameGeometry()
+    assert fg.width() <= scr.width() and fg.height() <= scr.height(), (fg, scr)
+    assert window.minimumSizeHint().width() <= scr.width()

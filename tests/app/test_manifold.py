@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _apphelpers import non_background_fraction
+from _apphelpers import non_background_fraction, vtk_click
 
 
 def test_points_and_colour_modes(loaded, small_model, qtbot):
@@ -12,7 +12,9 @@ def test_points_and_colour_modes(loaded, small_model, qtbot):
     pts = mv.meshes["points"]
     assert pts.n_points == small_model.n_frames
     np.testing.assert_allclose(pts.points, small_model.manifold.Y_[:, :3], rtol=1e-5, atol=1e-6)
-    c = np.asarray(pts.point_data["c"])
+    assert mv.colour_mode == "opening"  # the default: opening vs closing, as in the paper
+    mv.set_colour_mode("density")
+    c = np.asarray(mv.meshes["points"].point_data["c"])
     assert c.min() >= 0 and c.max() <= 1 and c.std() > 0.05  # density in [0, 1]
     for mode in ("velocity", "phone", "state"):
         mv.set_colour_mode(mode)
@@ -63,9 +65,8 @@ def test_click_on_a_point_seeks_to_that_frame(loaded, small_model, small_corpus,
     frame = int(np.argmax(d.min(axis=1)))
     x, y = mv.display_position(frame)
     w, h = mv.plotter.ren_win.GetSize()
-    if not (0 <= x < w and 0 <= y < h):
-        pytest.skip("point outside the view")
-    assert mv.pick_display(x, y)
+    assert 0 <= x < w and 0 <= y < h
+    vtk_click(qtbot, mv.plotter, x, y)  # a real press + release through the interactor
     s = loaded.session
     assert s.corpus_frame is not None
     picked = s.corpus_frame
@@ -82,8 +83,10 @@ def test_click_on_a_centroid_selects_the_state(loaded, small_model, qtbot):
     d = np.linalg.norm(C[:, None] - C[None], axis=2)
     d[d == 0] = np.inf
     k = int(np.argmax(d.min(axis=1)))  # the most isolated centroid
+    mv.centroid_box.setChecked(True)
+    qtbot.wait(20)
     x, y = mv.display_position(k, "centroids")
-    assert mv.pick_display(x, y)
+    vtk_click(qtbot, mv.plotter, x, y)
     assert loaded.session.selected_state == k
     assert mv.meshes["state_members"].n_points == int(small_model.states.counts_[k])
 
@@ -96,3 +99,75 @@ def test_pick_frame_switches_sentence(loaded, small_corpus):
 
 def test_without_a_model_shows_a_hint(window):
     assert "points" not in window.manifold.meshes
+
+
+def test_a_drag_rotates_and_selects_nothing(loaded, qtbot):
+    from PySide6.QtCore import QPoint, Qt
+    from PySide6.QtTest import QTest
+
+    mv = loaded.manifold
+    cam0 = mv.plotter.camera.position
+    w = mv.plotter
+    QTest.mousePress(w, Qt.LeftButton, Qt.NoModifier, QPoint(100, 100))
+    for x in range(105, 200, 10):
+        QTest.mouseMove(w, QPoint(x, 110))
+    QTest.mouseRelease(w, Qt.LeftButton, Qt.NoModifier, QPoint(200, 110))
+    qtbot.wait(10)
+    assert loaded.session.selected_state == -1
+    assert mv.plotter.camera.position != cam0
+
+
+def test_exactly_one_colour_key_with_the_right_title(loaded):
+    mv = loaded.manifold
+    expected = {"density": "density (relative)", "velocity": "opening velocity (mm/frame)", "state": "state index"}
+    for mode in ("density", "velocity", "state", "density", "opening", "phone", "velocity"):
+        mv.set_colour_mode(mode)
+        if mode in expected:
+            assert mv.scalar_bar_titles() == [expected[mode]]
+            assert mv.legend_labels() == []
+        else:
+            assert mv.scalar_bar_titles() == []
+            labels = mv.legend_labels()
+            if mode == "opening":
+                assert labels == ["opening (v > 0)", "closing (v <= 0)"]
+            else:
+                phones = set(loaded.session.model.frame_phone.tolist())
+                assert 2 <= len(labels) <= 17 and set(labels) - {"other"} <= phones
+
+
+def test_plane_of_symmetry_and_its_accuracy(loaded, small_model):
+    mv = loaded.manifold
+    assert mv.actors["plane"].GetVisibility()
+    assert 0.5 < mv.separation <= 1.0
+    assert mv.separation_text() == f"opening | closing plane: {100 * mv.separation:.0f}% of frames separated"
+    mv.plane_box.setChecked(False)
+    assert not mv.actors["plane"].GetVisibility()
+
+
+def test_axes_name_the_dims_and_the_camera_refits(loaded, small_model):
+    mv = loaded.manifold
+    assert mv.axis_labels() == ("dim 1", "dim 2", "dim 3")
+    mv.plotter.camera.zoom(8.0)
+    far = mv.plotter.camera.parallel_scale, mv.plotter.camera.view_angle
+    before = np.array(mv.plotter.camera.position)
+    mv.dim_boxes[2].setValue(6)
+    assert mv.axis_labels() == ("dim 1", "dim 2", "dim 6")
+    # the camera is re-fitted to the new cloud: every point is in view again
+    w, h = mv.plotter.ren_win.GetSize()
+    xy = np.array([mv.display_position(i) for i in range(0, small_model.n_frames, 97)])
+    assert ((xy[:, 0] >= 0) & (xy[:, 0] < w) & (xy[:, 1] >= 0) & (xy[:, 1] < h)).mean() > 0.98
+    assert not np.allclose(before, mv.plotter.camera.position) or far is None
+
+
+def test_one_sentences_cycles_coloured_by_phone(loaded, small_corpus):
+    mv = loaded.manifold
+    loaded.session.show_sentence(2)
+    mv.sentence_box.setChecked(True)
+    assert "points" not in mv.actors and mv.meshes["cycles"].n_points == small_corpus.sentences[2].n_frames
+    labels = mv.legend_labels()
+    assert labels == list(dict.fromkeys(small_corpus.segments[2].labels))
+    assert mv.scalar_bar_titles() == []
+    loaded.session.show_sentence(5)
+    assert mv.meshes["cycles"].n_points == small_corpus.sentences[5].n_frames
+    mv.sentence_box.setChecked(False)
+    assert "cycles" not in mv.actors and mv.meshes["points"].n_points == loaded.session.model.n_frames

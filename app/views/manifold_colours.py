@@ -1,0 +1,137 @@
+"""What the manifold's points are coloured by, and the opening/closing plane of symmetry.
+
+Qt-free and VTK-free: plain arrays, palettes and legend entries that
+:class:`app.views.manifold.ManifoldView` turns into one scalar bar (continuous colourings) or one
+legend (categorical colourings) -- never both, never a stale one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vsynth.phones import PHONES
+from vsynth.views_data import categorical_index, point_density
+
+__all__ = ["COLOUR_MODES", "Colouring", "SymmetryPlane", "colouring", "symmetry_plane"]
+
+COLOUR_MODES = {"opening": "opening / closing", "velocity": "opening velocity", "density": "density",
+                "phone": "phone", "state": "state"}
+OPENING_COLOURS = ("#e8743b", "#3b8de8")  # opening (+), closing (-)
+OTHER_COLOUR = "#5a5f68"
+MAX_PHONES = 16  # the most frequent phones get a colour (and a legend row); the rest are grey
+
+
+@dataclass
+class Colouring:
+    """Per-point scalars plus how to draw them.
+
+    Attributes
+    ----------
+    scalars : np.ndarray [shape=(n,)], float32
+    cmap : str or list of str
+    clim : tuple of float
+    title : str
+        Title of the scalar bar, or of the legend.
+    legend : list of (str, str)
+        ``(label, colour)`` rows for categorical colourings; empty for a scalar bar.
+    n_colors : int or None
+        Discrete colours of the map (categorical colourings).
+    """
+
+    scalars: np.ndarray
+    cmap: object
+    clim: tuple
+    title: str
+    legend: list = field(default_factory=list)
+    n_colors: int | None = None
+
+    @property
+    def scalar_bar(self) -> bool:
+        return not self.legend
+
+
+def _hex(rgba) -> str:
+    return "#%02x%02x%02x" % tuple(int(x) for x in rgba[:3])
+
+
+def colouring(mode: str, *, model, Y3: np.ndarray, velocity: np.ndarray, state_palette) -> Colouring:
+    """The colouring ``mode`` (a key of :data:`COLOUR_MODES`) of ``model``'s corpus frames.
+
+    Parameters
+    ----------
+    mode : str
+    model : Model
+    Y3 : np.ndarray [shape=(n, 3)]
+        The shown manifold dimensions of every corpus frame (density is computed in them).
+    velocity : np.ndarray [shape=(n,)]
+        Opening (+) / closing (-) lip velocity per frame.
+    state_palette : callable
+        ``n -> [n, 4]`` uint8 RGBA colours (the timeline's state palette).
+    """
+    if mode == "density":
+        return Colouring(point_density(Y3), "jet", (0.0, 1.0), "density (relative)")
+    if mode == "velocity":
+        lim = float(np.percentile(np.abs(velocity), 98)) or 1.0
+        return Colouring(np.asarray(velocity, np.float32), "coolwarm", (-lim, lim), "opening velocity (mm/frame)")
+    if mode == "opening":
+        up = (np.asarray(velocity) > 0).astype(np.float32)
+        pal = [OPENING_COLOURS[1], OPENING_COLOURS[0]]
+        return Colouring(up, pal, (-0.5, 1.5), "lips", legend=[("opening (v > 0)", OPENING_COLOURS[0]),
+                                                              ("closing (v <= 0)", OPENING_COLOURS[1])], n_colors=2)
+    if mode == "phone":
+        codes, names = categorical_index(model.frame_phone, order=PHONES)
+        counts = np.bincount(codes, minlength=len(names))
+        top = [int(c) for c in np.argsort(-counts, kind="stable")[:MAX_PHONES] if counts[c] > 0]
+        remap = np.full(len(names), len(top), np.int64)
+        remap[top] = np.arange(len(top))
+        pal = [_hex(c) for c in state_palette(len(top))] + [OTHER_COLOUR]
+        legend = [(str(names[c]), pal[i]) for i, c in enumerate(top)]
+        if len(top) < int((counts > 0).sum()):
+            legend.append(("other", OTHER_COLOUR))
+        return Colouring(remap[codes].astype(np.float32), pal, (-0.5, len(pal) - 0.5), "phone", legend=legend,
+                         n_colors=len(pal))
+    if mode == "state":
+        n = int(model.states.n_states)
+        pal = [_hex(c) for c in state_palette(n)]
+        return Colouring(np.asarray(model.states.labels_, np.float32), pal, (-0.5, n - 0.5), "state index",
+                         n_colors=n)
+    raise ValueError(f"unknown colour mode {mode!r}")
+
+
+@dataclass(frozen=True)
+class SymmetryPlane:
+    """The plane (in the shown dims) that best separates opening from closing frames.
+
+    Attributes
+    ----------
+    centre, normal : np.ndarray [shape=(3,)]
+    accuracy : float
+        Share of frames on their side of the plane (opening on the ``normal`` side).
+    """
+
+    centre: np.ndarray
+    normal: np.ndarray
+    accuracy: float
+
+
+def symmetry_plane(Y3: np.ndarray, velocity: np.ndarray) -> SymmetryPlane | None:
+    """Fit the plane of symmetry (linear discriminant of opening vs closing) in ``Y3``.
+
+    Returns None when one side is (almost) empty.
+    """
+    from sklearn.discriminant_analysis import LinearDiscriminantAnalysis
+
+    X = np.asarray(Y3, np.float64)
+    y = np.asarray(velocity) > 0
+    if y.sum() < 3 or (~y).sum() < 3:
+        return None
+    lda = LinearDiscriminantAnalysis().fit(X, y)
+    w = lda.coef_[0].astype(np.float64)
+    b = float(lda.intercept_[0])
+    nw = float(np.linalg.norm(w)) or 1.0
+    mean = X.mean(0)
+    centre = mean - (w @ mean + b) / nw ** 2 * w
+    acc = float(np.mean((X @ w + b > 0) == y))
+    return SymmetryPlane(centre=centre.astype(np.float32), normal=(w / nw).astype(np.float32), accuracy=acc)
