@@ -76,6 +76,10 @@ class ManifoldView(QWidget):
         self.plane_box = QCheckBox("plane")
         self.plane_box.setChecked(True)
         self.plane_box.setToolTip("The plane of symmetry separating opening from closing frames")
+        bar.addStretch(1)
+        lay.addLayout(bar)
+        bar = QHBoxLayout()  # a second row: the panel stays narrow (the window must fit the screen)
+        bar.setContentsMargins(4, 0, 4, 2)
         for b in (self.centroid_box, self.edge_box, self.path_box, self.state_path_box, self.plane_box):
             b.toggled.connect(lambda _on: self._update_visibility())
             bar.addWidget(b)

@@ -20,6 +20,7 @@ from PySide6.QtWidgets import (
     QHeaderView,
     QLabel,
     QPushButton,
+    QSizePolicy,
     QSplitter,
     QTableWidget,
     QTableWidgetItem,
@@ -102,6 +103,8 @@ class UnitsView(QWidget):
                                         symbolBrush="#00e5ff", symbolPen=None)
         self.dtw_plot.addItem(self.dtw_path)
         self.dtw_title = QLabel("DTW alignment")
+        self.dtw_title.setWordWrap(True)  # a long title must never widen the dock (and the window)
+        self.dtw_title.setSizePolicy(QSizePolicy.Ignored, QSizePolicy.Preferred)
         ll.addWidget(self.dtw_title)
         ll.addWidget(self.dtw_plot, 1)
         buttons = QHBoxLayout()
