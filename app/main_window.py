@@ -142,7 +142,7 @@ class MainWindow(QMainWindow):
         s.events.corpus.connect(self._on_corpus)
         s.events.model.connect(self._on_model)
         s.events.result.connect(self._on_result)
-        s.events.previous.connect(lambda _p: self._update_actions())
+        s.events.previous.connect(lambda _p: (self._update_actions(), self._update_info()))
         s.events.utterance.connect(self._on_utterance)
         self._restore_settings()
         self._update_status()
@@ -357,7 +357,15 @@ class MainWindow(QMainWindow):
         elif s.corpus is not None:
             parts.append("model: " + ("building in the background…" if self.jobs.is_running("build") else "none"))
         if s.result is not None:
-            parts.append(s.result.summary())
+            from .quantities import scores_line
+            from .session import result_quantities
+
+            regions = s.model.regions if s.model is not None else None
+            lines = [s.result.summary(), "vs truth    " + scores_line(result_quantities(s.result, regions)["scores"])]
+            if s.previous is not None:
+                lines.append("previous    " + scores_line(result_quantities(s.previous, regions)["scores"])
+                             + "   (Ctrl+B compares)")
+            parts.append("\n".join(lines))
         self.info.setPlainText(("\n\n" + "─" * 60 + "\n\n").join(parts) if parts else "Nothing loaded yet.")
 
     # ------------------------------------------------------------------ session reactions

@@ -61,6 +61,12 @@ class Utterance:
     manifold : np.ndarray [shape=(L, n_dims)] or None
     units : list of UnitSpan
     result : Result or None
+    error_mm : np.ndarray [shape=(L,)] or None
+        Mean vertex error of the synthesis against ``real`` per frame.
+    aperture_real, aperture_synth : np.ndarray [shape=(L,)] or None
+        Lip aperture (mm) of the recording / truth and of the synthesis.
+    scores : dict or None
+        The evaluation metrics of the result against its truth.
     """
 
     kind: str
@@ -80,6 +86,10 @@ class Utterance:
     manifold: Any = None
     units: list = field(default_factory=list)
     result: Any = None
+    error_mm: Any = None
+    aperture_real: Any = None
+    aperture_synth: Any = None
+    scores: Any = None
 
     @property
     def duration(self) -> float:
@@ -107,9 +117,14 @@ class Utterance:
             states = np.asarray(model.states.labels_[a:b])
             mfcc = np.asarray(model.mfcc[a:b])
             man = np.asarray(model.manifold.Y_[a:b])
+        from .quantities import aperture_mm
+
+        real = corpus.frames[a:b]
+        regions = model.regions if model is not None else getattr(corpus, "regions", None)
         return cls(kind="sentence", title=f"sentence {s.id}: {s.text}", fps=corpus.fps, n_frames=s.n_frames,
-                   audio=y, sr=sr, segments=corpus.segments[i], real=corpus.frames[a:b], synth=None,
-                   faces=np.asarray(corpus.faces), frame0=a, sentence=i, states=states, mfcc=mfcc, manifold=man)
+                   audio=y, sr=sr, segments=corpus.segments[i], real=real, synth=None,
+                   faces=np.asarray(corpus.faces), frame0=a, sentence=i, states=states, mfcc=mfcc, manifold=man,
+                   aperture_real=aperture_mm(real, regions))
 
     @classmethod
     def from_result(cls, result, model=None, corpus=None) -> Utterance:
@@ -134,7 +149,24 @@ class Utterance:
                    n_frames=result.n_frames, audio=np.asarray(result.audio), sr=int(result.sr),
                    segments=result.segments, real=result.truth, synth=result.meshes, faces=np.asarray(result.faces),
                    frame0=None, sentence=None, states=np.asarray(tr.state_path), mfcc=np.asarray(tr.mfcc),
-                   manifold=np.asarray(tr.manifold), units=units, result=result)
+                   manifold=np.asarray(tr.manifold), units=units, result=result,
+                   **result_quantities(result, model.regions if model is not None else None))
+
+
+def result_quantities(result, regions) -> dict:
+    """The per-frame tracks and scores of ``result`` (kept on the result: computed once)."""
+    cached = getattr(result, "_app_quantities", None)
+    if cached is not None:
+        return cached
+    from .quantities import aperture_mm, frame_error_mm, result_scores
+
+    q = dict(error_mm=frame_error_mm(result.truth, result.meshes), aperture_real=aperture_mm(result.truth, regions),
+             aperture_synth=aperture_mm(result.meshes, regions), scores=result_scores(result, regions))
+    try:
+        result._app_quantities = q
+    except AttributeError:  # a slotted result: compute again next time
+        pass
+    return q
 
 
 @evented
@@ -162,6 +194,9 @@ class Session:
         A state index (-1: none).
     paths : dict
         Files the loaded things came from (``corpus``, ``model``, ``result``).
+    error_scale_mm : float
+        The error colour scale's maximum (mm), fixed for the session: set from the first result with a
+        truth (0 until then), shared by every result shown (Compare), settable by the user.
     """
 
     __eq_operators__: ClassVar[dict] = {"corpus": operator.is_, "model": operator.is_, "result": operator.is_,
@@ -180,6 +215,7 @@ class Session:
     selected_phone: int = -1
     selected_state: int = -1
     paths: dict = field(default_factory=dict)
+    error_scale_mm: float = 0.0
 
     # ---- derived facts ------------------------------------------------------------
     @property
@@ -217,6 +253,10 @@ class Session:
             self.result = result
         if self.result is None:
             return
+        if self.error_scale_mm <= 0 and self.result.truth is not None:
+            from .quantities import error_scale_mm
+
+            self.error_scale_mm = error_scale_mm(self.result.truth, self.result.meshes)
         self.playing = False
         t = self.time if self.utterance is not None and self.utterance.kind == "result" else 0.0
         self.utterance = Utterance.from_result(self.result, self.model, self.corpus)

@@ -12,6 +12,7 @@ from PySide6.QtCore import Qt, Signal
 from PySide6.QtWidgets import (
     QCheckBox,
     QComboBox,
+    QDoubleSpinBox,
     QHBoxLayout,
     QLabel,
     QSlider,
@@ -25,7 +26,10 @@ from vsynth.views_data import vertex_error
 
 from ._vtk import GHOST_COLOUR, REAL_COLOUR, SYNTH_COLOUR, is_points, make_interactor, surface
 
-__all__ = ["MeshPair", "MeshView", "TransportBar"]
+__all__ = ["ERROR_BAR_TITLE", "MeshPair", "MeshView", "TransportBar"]
+
+ERROR_BAR_TITLE = "vertex error (mm)"
+NO_SYNTHESIS = "no synthesis yet: Synthesis > Synthesise this sentence (Ctrl+T)"
 
 SPEEDS = (0.25, 0.5, 1.0, 1.5, 2.0)
 
@@ -142,11 +146,12 @@ class MeshPair(QWidget):
             actor.mapper.scalar_visibility = False
             self.meshes[k], self.actors[k] = mesh, actor
         p.subplot(0, 1)
-        if self._bars[1] is not None:
-            p.remove_scalar_bar("mm", render=False)
-        bar = p.add_scalar_bar("mm", mapper=self.actors[1].mapper, vertical=True, n_labels=3, fmt="%.1f",
-                               position_x=0.9, position_y=0.25, height=0.5, width=0.045, title_font_size=10,
-                               label_font_size=9)
+        for title in list(p.scalar_bars.keys()):
+            p.remove_scalar_bar(title, render=False)
+        # horizontal along the bottom of the synthetic face's viewport: never over the face
+        bar = p.add_scalar_bar(ERROR_BAR_TITLE, mapper=self.actors[1].mapper, vertical=False, n_labels=4,
+                               fmt="%.1f", position_x=0.2, position_y=0.015, height=0.07, width=0.6,
+                               title_font_size=11, label_font_size=10, color="#c8ccd4")
         bar.SetVisibility(self.error_visible)
         self._bars[1] = bar
         p.subplot(0, 0)
@@ -157,9 +162,10 @@ class MeshPair(QWidget):
 
     def set_labels(self, left: str, right: str) -> None:
         p = self.plotter
+        self.labels = (left, right)
         for k, text in enumerate((left, right)):
             p.subplot(0, k)
-            p.add_text(text, position="upper_left", font_size=9, color="#c8ccd4", name=f"label{k}", render=False)
+            p.add_text(text, position="upper_left", font_size=11, color="#c8ccd4", name=f"label{k}", render=False)
         p.subplot(0, 0)
 
     def set_points(self, k: int, points, *, ghost: bool = False) -> None:
@@ -179,7 +185,7 @@ class MeshPair(QWidget):
         show = err is not None
         if show:
             self.meshes[1].point_data["error"][:] = err
-            if clim is not None:
+            if clim is not None and tuple(a.mapper.scalar_range) != (0.0, float(clim)):
                 a.mapper.scalar_range = (0.0, float(clim))
         a.mapper.scalar_visibility = show
         if self._bars[1] is not None:
@@ -210,11 +216,20 @@ class MeshView(QWidget):
         self.error_box.setToolTip("Colour the synthetic face by its distance to the recording (mm)")
         self.error_box.toggled.connect(self._on_error_toggled)
         self.transport.controls.addWidget(self.error_box)
+        self.scale_box = QDoubleSpinBox()
+        self.scale_box.setRange(0.1, 50.0)
+        self.scale_box.setSingleStep(0.5)
+        self.scale_box.setDecimals(1)
+        self.scale_box.setSuffix(" mm")
+        self.scale_box.setToolTip("The error colour scale's maximum, fixed for the session and shared by every "
+                                  "result (set from the first result with a ground truth)")
+        self.scale_box.valueChanged.connect(self._scale_set)
+        self.transport.controls.addWidget(self.scale_box)
         lay.addWidget(self.pair, 1)
         lay.addWidget(self.transport)
         self._frame = -1
-        self._clim = 3.0
         session.events.utterance.connect(self._on_utterance)
+        session.events.error_scale_mm.connect(lambda _v: (self._sync_scale(), self._show(self._frame, force=True)))
         session.events.time.connect(self._on_time)
         session.events.mean_shape.connect(self._on_mean_shape)
         session.events.corpus.connect(self._on_mean_shape)
@@ -250,7 +265,7 @@ class MeshView(QWidget):
                 self.pair.build(ghost, self.session.corpus.faces)
                 self.pair.set_points(0, ghost)
                 self.pair.set_points(1, ghost, ghost=True)
-                self.pair.set_labels("mean face", "no synthesis yet")
+                self.pair.set_labels("mean face", NO_SYNTHESIS)
                 self.pair.set_error(None)
                 self.pair.render()
             return
@@ -259,19 +274,29 @@ class MeshView(QWidget):
             return
         self.pair.build(np.asarray(first[0]), u.faces)
         left = "recording" if u.kind == "sentence" else ("ground truth" if u.real is not None else "no recording")
-        right = "synthesis" if u.synth is not None else "no synthesis (Synthesis ▸ Synthesise this sentence)"
+        right = "synthesis" if u.synth is not None else NO_SYNTHESIS
         self.pair.set_labels(left, right)
-        self._clim = self._error_clim(u)
-        self.error_box.setEnabled(u.real is not None and u.synth is not None)
+        self._sync_scale()
+        ok = u.real is not None and u.synth is not None
+        self.error_box.setEnabled(ok)
+        self.scale_box.setEnabled(ok)
         self._show(u.frame_at(self.session.time), force=True)
 
-    @staticmethod
-    def _error_clim(u) -> float:
-        if u.real is None or u.synth is None:
-            return 3.0
-        idx = np.linspace(0, u.n_frames - 1, min(u.n_frames, 12)).astype(int)
-        d = np.linalg.norm(np.asarray(u.real[idx], np.float32) - np.asarray(u.synth[idx], np.float32), axis=2)
-        return float(max(np.percentile(d, 98), 0.1))
+    @property
+    def error_scale_mm(self) -> float:
+        """The error colour scale's maximum (mm): the session's, fixed across results."""
+        return self.session.error_scale_mm if self.session.error_scale_mm > 0 else 3.0
+
+    def error_bar_range(self) -> tuple[float, float]:
+        return tuple(float(x) for x in self.pair.actors[1].mapper.scalar_range)
+
+    def _sync_scale(self) -> None:
+        self.scale_box.blockSignals(True)
+        self.scale_box.setValue(self.error_scale_mm)
+        self.scale_box.blockSignals(False)
+
+    def _scale_set(self, v: float) -> None:
+        self.session.error_scale_mm = float(v)
 
     def _on_time(self, t: float) -> None:
         u = self.session.utterance
@@ -300,7 +325,7 @@ class MeshView(QWidget):
             if ghost is not None:
                 self.pair.set_points(1, ghost, ghost=True)
         if self.error_box.isChecked() and u.real is not None and u.synth is not None:
-            self.pair.set_error(vertex_error(u.real[f], u.synth[f]), self._clim)
+            self.pair.set_error(vertex_error(u.real[f], u.synth[f]), self.error_scale_mm)
         else:
             self.pair.set_error(None)
         self.pair.render()

@@ -76,3 +76,49 @@ def test_point_data_corpus_shows_points(window, qtbot):
     m = window.mesh_view.pair.meshes[0]
     assert m.n_points == 12 and m.n_cells in (0, 12)  # vertices only
     assert window.mesh_view.pair.actors[0].prop.style == "Points"
+
+
+def test_one_fixed_error_scale_shared_by_compare(loaded, small_result, small_model, qtbot):
+    from app.quantities import error_scale_mm
+    from app.views.mesh import ERROR_BAR_TITLE
+    from vsynth.synthesis import resynthesise
+
+    s, view = loaded.session, loaded.mesh_view
+    s.show_result(small_result)
+    view.error_box.setChecked(True)
+    scale = s.error_scale_mm
+    assert scale == error_scale_mm(small_result.truth, small_result.meshes) > 0
+    assert view.error_bar_range() == (0.0, scale) and view.scale_box.value() == scale
+    bars = list(view.pair.plotter.scalar_bars.keys())
+    assert bars == [ERROR_BAR_TITLE]
+    bar = view.pair.plotter.scalar_bars[ERROR_BAR_TITLE]
+    assert bar.GetPosition()[1] < 0.1 and bar.GetOrientation() == 0  # along the bottom, off the face
+    sel = small_result.trace.selections[2]
+    other = int(sel.candidates[min(3, len(sel.candidates) - 1)])
+    second = resynthesise(small_model, small_result, segment=2, unit=other)
+    s.show_result(second, keep_previous=True)
+    assert s.error_scale_mm == scale and view.error_bar_range() == (0.0, scale)
+    s.swap_results()
+    assert s.result is small_result and view.error_bar_range() == (0.0, scale)
+    view.scale_box.setValue(7.5)  # the user sets the scale: every result uses it
+    assert s.error_scale_mm == 7.5 and view.error_bar_range() == (0.0, 7.5)
+    s.swap_results()
+    assert view.error_bar_range() == (0.0, 7.5)
+    assert list(view.pair.plotter.scalar_bars.keys()) == [ERROR_BAR_TITLE]
+
+
+def test_summary_shows_the_error_numbers(loaded, small_result, small_model):
+    from app.quantities import result_scores
+
+    loaded.session.show_result(small_result)
+    sc = result_scores(small_result, small_model.regions)
+    text = loaded.info.toPlainText()
+    assert f"LVE {sc['lve_mm2']:.2f} mm², MVE {sc['mve_mm']:.2f} mm, velocity RMSE {sc['vel_rmse_mm_s']:.1f} mm/s" in text
+    assert "closure" in text
+
+
+def test_no_synthesis_label_is_readable(window, small_corpus):
+    window.session.mean_shape = small_corpus.mean_shape()
+    window.session.corpus = small_corpus
+    right = window.mesh_view.pair.labels[1]
+    assert right.startswith("no synthesis yet") and all(ord(c) < 128 for c in right)  # no glyph the font lacks
