@@ -18,8 +18,12 @@ from vsynth.views_data import runs
 
 __all__ = ["TimelineView", "phone_brush", "state_colours"]
 
-ROWS = ("wave", "MFCC", "phones", "units", "states")
-_STRETCH = {"wave": 3, "MFCC": 3, "phones": 2, "units": 2, "states": 2}
+ROWS = ("wave", "MFCC", "aperture", "error", "phones", "units", "states")
+_STRETCH = {"wave": 3, "MFCC": 3, "aperture": 3, "error": 2, "phones": 2, "units": 2, "states": 2}
+_LEFT_LABELS = {"wave": "wave", "MFCC": "MFCC #", "aperture": "lips mm", "error": "err mm"}
+REAL_PEN = pg.mkPen("#d9a38c", width=2)
+SYNTH_PEN = pg.mkPen("#8fb8de", width=2)
+ERROR_PEN = pg.mkPen("#ff7070", width=2)
 PLAYHEAD_PEN = pg.mkPen("#ffcc33", width=2)
 _KIND_COLOURS = {"vowel": (214, 120, 90), "consonant": (90, 140, 200), "silence": (90, 90, 90)}
 
@@ -73,10 +77,13 @@ class TimelineView(QWidget):
             p.hideButtons()
             p.setMouseEnabled(x=True, y=False)
             ax = p.getAxis("left")
-            ax.setWidth(58)
+            ax.setWidth(64)
             ax.enableAutoSIPrefix(False)
-            p.setLabel("left", name)
-            ax.setTicks([[]])
+            p.setLabel("left", _LEFT_LABELS.get(name, name))
+            if name not in _LEFT_LABELS:
+                ax.setTicks([[]])  # categorical rows: the labels are in the bars
+            else:
+                ax.setStyle(tickFont=pg.QtGui.QFont("", 7), maxTickLevel=0)
             if name != "states":
                 p.getAxis("bottom").setStyle(showValues=False)
                 p.getAxis("bottom").setHeight(2)
@@ -99,6 +106,17 @@ class TimelineView(QWidget):
         # waveform path for it (~20 ms for 30 s of audio in software), with it a pixmap is blitted
         self.wave.curve.setCacheMode(QGraphicsItem.DeviceCoordinateCache)
         self.plots["wave"].addItem(self.wave)
+        self.aperture_real = pg.PlotDataItem(pen=REAL_PEN, name="recording")
+        self.aperture_synth = pg.PlotDataItem(pen=SYNTH_PEN, name="synthesis")
+        self.plots["aperture"].addItem(self.aperture_real)
+        self.plots["aperture"].addItem(self.aperture_synth)
+        self.aperture_legend = self.plots["aperture"].addLegend(offset=(4, 2), labelTextSize="7pt", verSpacing=-8)
+        self.aperture_legend.addItem(self.aperture_real, "recording")
+        self.aperture_legend.addItem(self.aperture_synth, "synthesis")
+        self.error_curve = pg.PlotDataItem(pen=ERROR_PEN, fillLevel=0.0, brush=pg.mkBrush(255, 112, 112, 60))
+        self.plots["error"].addItem(self.error_curve)
+        for c in (self.aperture_real, self.aperture_synth, self.error_curve):
+            c.curve.setCacheMode(QGraphicsItem.DeviceCoordinateCache)  # the playhead must not redraw them
         self.mfcc = pg.ImageItem()
         self.mfcc.setColorMap(pg.colormap.get("viridis"))
         self.plots["MFCC"].addItem(self.mfcc)
@@ -156,6 +174,8 @@ class TimelineView(QWidget):
             reg.hide()
         if u is None:
             self.wave.setData([], [])
+            for c in (self.aperture_real, self.aperture_synth, self.error_curve):
+                c.setData([], [])
             self.mfcc.clear()
             self.state_image.clear()
             self.phone_bars.setOpts(x0=[], x1=[], y0=[], y1=[])
@@ -177,6 +197,7 @@ class TimelineView(QWidget):
             self.plots["MFCC"].setYRange(0, m.shape[1], padding=0)
         else:
             self.mfcc.clear()
+        self._set_tracks(u)
         seg = u.segments
         if seg is not None and len(seg):
             self.phone_bars.setOpts(x0=seg.starts, x1=seg.ends, y0=np.zeros(len(seg)), y1=np.ones(len(seg)),
@@ -221,6 +242,26 @@ class TimelineView(QWidget):
         self._on_selected_state(self.session.selected_state)
         self._on_time(self.session.time)
         self._update_label_visibility()
+
+    def _set_tracks(self, u) -> None:
+        """Lip aperture of the recording and the synthesis; the per-frame error against the truth."""
+        t = (np.arange(u.n_frames) + 0.5) / u.fps
+        ys = []
+        for curve, y in ((self.aperture_real, u.aperture_real), (self.aperture_synth, u.aperture_synth)):
+            if y is not None and len(y) == len(t):
+                curve.setData(t, np.asarray(y, float))
+                ys.append(np.asarray(y, float))
+            else:
+                curve.setData([], [])
+        if ys:
+            lo, hi = min(float(y.min()) for y in ys), max(float(y.max()) for y in ys)
+            self.plots["aperture"].setYRange(lo, hi if hi > lo else lo + 1.0, padding=0.08)
+        err = u.error_mm
+        if err is not None and len(err) == len(t):
+            self.error_curve.setData(t, np.asarray(err, float))
+            self.plots["error"].setYRange(0.0, max(float(np.max(err)), 0.1), padding=0.05)
+        else:
+            self.error_curve.setData([], [])
 
     # ---- per frame ---------------------------------------------------------------------
     def _on_time(self, t: float) -> None:

@@ -47,3 +47,15 @@ def assert_fits_screen(window) -> None:
     fg = window.frameGeometry()
     assert fg.width() <= scr.width() and fg.height() <= scr.height(), (fg, scr)
     assert window.minimumSizeHint().width() <= scr.width()
+
+
+def pg_click(qtbot, view_widget, plot, x: float, y: float) -> None:
+    """A real left click on pyqtgraph ``plot`` (inside ``view_widget``, a GraphicsView) at data
+    coordinates ``(x, y)``: QTest press/release on the view's viewport at that scene position."""
+    from PySide6.QtCore import QPointF, Qt
+    from PySide6.QtTest import QTest
+
+    scene_pt = plot.vb.mapViewToScene(QPointF(float(x), float(y)))
+    pos = view_widget.mapFromScene(scene_pt)
+    QTest.mouseClick(view_widget.viewport(), Qt.LeftButton, Qt.NoModifier, pos)
+    qtbot.wait(10)

@@ -75,7 +75,9 @@ def test_smooth_for_a_30_second_utterance(qtbot):
     units = [UnitSpan(segment=i, start=int(edges[i] * fps), stop=int(edges[i + 1] * fps) + 3, phone="aa", unit=i,
                       sentence=i % 7, sentence_id=f"s{i % 7:03d}") for i in range(n_seg)]
     u = Utterance(kind="result", title="30 s", fps=fps, n_frames=L, audio=rng.normal(size=30 * sr).astype(np.float32),
-                  sr=sr, segments=seg, states=states, mfcc=rng.normal(size=(L, 13)).astype(np.float32), units=units)
+                  sr=sr, segments=seg, states=states, mfcc=rng.normal(size=(L, 13)).astype(np.float32), units=units,
+                  aperture_real=rng.normal(size=L).astype(np.float32),
+                  aperture_synth=rng.normal(size=L).astype(np.float32), error_mm=rng.random(L).astype(np.float32))
     session = Session()
     tl = TimelineView(session)
     qtbot.addWidget(tl)
@@ -95,4 +97,44 @@ def test_smooth_for_a_30_second_utterance(qtbot):
         app.processEvents()  # the repaint of the moved playheads
     per_frame = (time.perf_counter() - t0) / n
     assert build < 3.0, build
-    assert per_frame < 0.012, per_frame  # > 80 playhead updates per second, repaints included
+    # 7 rows (with the aperture and error tracks): > 66 playhead updates per second, repaints included
+    assert per_frame < 0.015, per_frame
+
+
+def test_error_and_lip_aperture_tracks(loaded, small_result, small_model):
+    from app.quantities import aperture_mm, frame_error_mm
+
+    tl, s = loaded.timeline, loaded.session
+    x, y = tl.aperture_real.getData()
+    assert len(x) == s.utterance.n_frames and tl.aperture_synth.getData()[0] is None or \
+        len(tl.aperture_synth.getData()[0]) == 0  # a sentence: the recording's aperture only
+    s.show_result(small_result)
+    _, real = tl.aperture_real.getData()
+    _, synth = tl.aperture_synth.getData()
+    np.testing.assert_allclose(real, aperture_mm(small_result.truth, small_model.regions), atol=1e-4)
+    np.testing.assert_allclose(synth, aperture_mm(small_result.meshes, small_model.regions), atol=1e-4)
+    _, err = tl.error_curve.getData()
+    np.testing.assert_allclose(err, frame_error_mm(small_result.truth, small_result.meshes), atol=1e-4)
+    assert [lab.text for _, lab in tl.aperture_legend.items] == ["recording", "synthesis"]
+
+
+def test_measured_rows_have_scales(loaded):
+    tl = loaded.timeline
+    for name in ("wave", "MFCC", "aperture", "error"):
+        ax = tl.plots[name].getAxis("left")
+        assert ax.labelText and ax.style["showValues"] and ax._tickLevels is None  # automatic ticks
+    for name in ("phones", "units", "states"):
+        assert tl.plots[name].getAxis("left")._tickLevels == [[]]
+
+
+def test_a_real_click_on_a_phone_selects_it(loaded, small_corpus, qtbot):
+    from _apphelpers import pg_click
+
+    tl, s = loaded.timeline, loaded.session
+    loaded.docks["timeline"].raise_()
+    qtbot.wait(20)
+    seg = small_corpus.segments[0]
+    k = int(np.argmax(seg.ends - seg.starts))  # the longest phone: an easy target
+    pg_click(qtbot, tl.glw, tl.plots["phones"], float(seg.centres[k]), 0.5)
+    assert s.selected_phone == k
+    assert abs(s.time - seg.centres[k]) < 0.05
