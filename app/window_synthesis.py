@@ -1,0 +1,211 @@
+"""The synthesis actions: a corpus sentence, a held-out sentence, audio with phones from a label
+file, a transcript (forced alignment) or recognition, a unit swap.  Every synthesis runs as a job;
+the result shown before is kept to compare (Ctrl+B)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["SynthesisMixin"]
+
+
+class SynthesisMixin:
+    """Synthesis actions of :class:`app.main_window.MainWindow`."""
+
+    def _need_model(self) -> bool:
+        if self.session.model is None:
+            self.show_error("Synthesis", "no model yet: open a corpus and let the model build, or open a model")
+            return False
+        return True
+
+    def synthesise(self, audio, sr, segments=None, *, text=None, truth=None, meta=None, n_units: int = 3,
+                   labels_path=None) -> None:
+        """Synthesise in the background; phones from ``segments``, a label file or ``text`` (forced alignment)."""
+        if not self._need_model():
+            return
+        model = self.session.model
+
+        def job():
+            from vsynth.synthesis import SynthesisConfig, synthesis_job, target_segments
+
+            yield from ()
+            seg = segments
+            if seg is None and labels_path is not None:
+                from vsynth.labels import read_labels
+
+                seg = target_segments(read_labels(labels_path), len(audio) / sr, path=labels_path)
+            elif seg is None and text:
+                from vsynth.align import align_text
+                from vsynth.jobs import Progress
+
+                yield Progress("align", 0.02, "forced alignment of the transcript")
+                seg = align_text(audio, sr, text)
+            elif seg is None:
+                from vsynth.align import recognise_phones
+
+                seg = recognise_phones(audio, sr)
+            return (yield from synthesis_job(model, audio, sr, seg, config=SynthesisConfig(n_units=n_units),
+                                             truth=truth, meta=meta))
+
+        def done(result):
+            self.session.show_result(result)
+            self.status_message("synthesis done: " + result.summary().splitlines()[0])
+            self.loaded.emit("result")
+
+        self.jobs.run(job(), name="synthesise", title="Synthesising", on_result=done, dialog=True)
+
+    def synthesise_sentence(self, i: int, n_units: int = 3) -> None:
+        """Synthesise corpus sentence ``i`` from its audio and phones; truth = its recorded frames."""
+        s = self.session
+        if s.corpus is None or not self._need_model():
+            return
+        corpus = s.corpus
+        sen = corpus.sentences[i]
+
+        def job():
+            from vsynth.synthesis import SynthesisConfig, synthesis_job
+
+            y, sr = corpus.audio(i)
+            truth = np.asarray(corpus.sentence_frames(i), np.float32)
+            return (yield from synthesis_job(s.model, y, sr, corpus.segments[i], config=SynthesisConfig(n_units=n_units),
+                                             truth=truth, meta={"sentence_id": sen.id, "text": sen.text,
+                                                                "sentence": int(i)}))
+
+        def done(result):
+            self.session.show_result(result)
+            self.status_message(f"synthesised sentence {sen.id}")
+            self.loaded.emit("result")
+
+        self.jobs.run(job(), name="synthesise", title=f"Synthesising sentence {sen.id}", on_result=done, dialog=True)
+
+    def synthesise_current_sentence(self) -> None:
+        u = self.session.utterance
+        if u is not None and u.kind == "sentence":
+            self.synthesise_sentence(u.sentence)
+        elif self.session.corpus is not None:
+            self.synthesise_sentence(0)
+
+    def synthesise_heldout(self, index: int, n_units: int = 3) -> None:
+        """The virtual speaker says held-out sentence ``index``; synthesise it and keep its true motion."""
+        if not self._need_model():
+            return
+        model = self.session.model
+
+        def job():
+            from vsynth.jobs import Progress
+            from vsynth.speaker.generate import load_sentences, speak
+            from vsynth.synthesis import SynthesisConfig, synthesis_job
+
+            texts = load_sentences("heldout")
+            st = texts[index % len(texts)]
+            yield Progress("speak", 0.02, f"the virtual speaker says: {st.text}")
+            spoken = speak(st.text, rng=np.random.default_rng([7, index]), fps=model.fps)
+            truth = spoken.frames if spoken.frames.shape[1] == model.n_vertices else None
+            return (yield from synthesis_job(model, spoken.audio, spoken.sr, spoken.segments,
+                                             config=SynthesisConfig(n_units=n_units), truth=truth,
+                                             meta={"text": st.text, "heldout": st.id}))
+
+        def done(result):
+            self.session.show_result(result)
+            self.status_message("synthesised held-out sentence" + ("" if result.truth is not None else
+                                                                 " (no truth: the model is not of the virtual speaker)"))
+            self.loaded.emit("result")
+
+        self.jobs.run(job(), name="synthesise", title="Synthesising a held-out sentence", on_result=done, dialog=True)
+
+    def resynthesise(self, segment: int, unit: int) -> None:
+        """Force ``unit`` for target ``segment`` of the current result and re-synthesise (the old one is kept)."""
+        s = self.session
+        if s.result is None or not self._need_model():
+            return
+        from vsynth.synthesis import resynthesis_job
+
+        result = s.result
+
+        def done(new):
+            self.session.show_result(new, keep_previous=True)
+            self.session.select_phone(segment, seek=False)
+            self.status_message(f"re-synthesised with unit {unit} for phone {segment} "
+                                "(Ctrl+B compares with the previous result)")
+            self.loaded.emit("result")
+
+        self.jobs.run(resynthesis_job(s.model, result, segment=segment, unit=unit), name="synthesise",
+                      title="Re-synthesising", on_result=done, dialog=True)
+
+    def _synth_from_files(self, audio_path, labels_path=None, text_path=None) -> None:
+        if labels_path is None and text_path is None:
+            self.ask_synthesise(audio_path=audio_path)
+            return
+        if not self._need_model():
+            return
+        from vsynth.audio import load_audio
+
+        def job():
+            from vsynth.jobs import Progress
+
+            yield Progress("audio", 0.0, f"reading {Path(audio_path).name}")
+            y, sr = load_audio(audio_path, min_duration=0.1)
+            text = Path(text_path).read_text(encoding="utf-8").strip() if text_path is not None else None
+            return y, sr, text
+
+        def done(value):
+            y, sr, text = value
+            meta = {"audio": str(audio_path)}
+            if labels_path is not None:
+                meta["phones"] = str(labels_path)
+            if text:
+                meta["text"] = text
+            self.synthesise(y, sr, labels_path=labels_path, text=text, meta=meta)
+
+        self.jobs.run(job(), name="read_audio", title="Reading audio", on_result=done, dialog=False)
+
+    def ask_synthesise(self, *_a, audio_path=None) -> None:
+        if not self._need_model():
+            return
+        from .dialogs import SynthesisDialog
+
+        dlg = SynthesisDialog(self.session, self.audio, self, audio_path=audio_path)
+        dlg.accepted.connect(lambda: self._run_synthesis_dialog(dlg))
+        dlg.open()
+        self._synth_dialog = dlg
+
+    def _run_synthesis_dialog(self, dlg) -> None:
+        spec = dlg.spec()
+        if spec["source"] == "sentence":
+            self.synthesise_sentence(spec["sentence"], n_units=spec["n_units"])
+        elif spec["source"] == "heldout":
+            self.synthesise_heldout(spec["heldout"], n_units=spec["n_units"])
+        elif spec["source"] == "recording":
+            self.synthesise(spec["audio"], spec["sr"], text=spec.get("text"), labels_path=spec.get("labels"),
+                            meta={"audio": "microphone", "text": spec.get("text") or ""}, n_units=spec["n_units"])
+        else:
+            def job():
+                from vsynth.audio import load_audio
+
+                yield from ()
+                return load_audio(spec["audio_path"], min_duration=0.1)
+
+            def done(v):
+                y, sr = v
+                meta = {"audio": str(spec["audio_path"])}
+                if spec.get("text"):
+                    meta["text"] = spec["text"]
+                if spec.get("labels"):
+                    meta["phones"] = str(spec["labels"])
+                self.synthesise(y, sr, text=spec.get("text"), labels_path=spec.get("labels"), meta=meta,
+                                n_units=spec["n_units"])
+
+            self.jobs.run(job(), name="read_audio", title="Reading audio", on_result=done, dialog=False)
+
+    def ask_synthesise_heldout(self) -> None:
+        from PySide6.QtWidgets import QInputDialog
+
+        from vsynth.speaker.generate import load_sentences
+
+        texts = load_sentences("heldout")
+        items = [f"{t.id}  {t.text}" for t in texts]
+        item, ok = QInputDialog.getItem(self, "Held-out sentence", "The virtual speaker says:", items, 0, False)
+        if ok and item:
+            self.synthesise_heldout(items.index(item))
