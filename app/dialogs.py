@@ -121,7 +121,8 @@ class SynthesisDialog(QDialog):
         self.labels_edit = QLineEdit()
         self.labels_edit.setPlaceholderText("TextGrid, lab, phn, csv or json (optional)")
         pf.addRow("label file", _path_row(self.labels_edit, self._browse_labels))
-        pf.addRow(QLabel("With neither, phones are recognised from the audio."))
+        pf.addRow(QLabel("With neither, phones are recognised from the audio alone (often wrong: give a "
+                         "transcript or a label file if you can)."))
         lay.addWidget(ph)
         opt = QFormLayout()
         self.k_spin = QSpinBox()

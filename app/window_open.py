@@ -21,7 +21,8 @@ MAX_RECENT = 10
 
 
 def classify_path(path) -> str:
-    """``corpus``, ``model``, ``result``, ``audio``, ``labels``, ``text`` or ``unknown``."""
+    """``corpus``, ``model``, ``result``, ``audio``, ``labels``, ``text``, ``damaged`` (an ``.npz`` that
+    cannot be read, e.g. a truncated model) or ``unknown``."""
     p = Path(path)
     if p.is_dir():
         return "corpus" if (p / "manifest.json").exists() else "unknown"
@@ -31,7 +32,7 @@ def classify_path(path) -> str:
             with np.load(p, allow_pickle=False) as z:
                 fmt = json.loads(str(z["header"][()])).get("format")
         except Exception:
-            return "unknown"
+            return "damaged"
         return {"vsynth-model": "model", "vsynth-result": "result"}.get(fmt, "unknown")
     if p.name == "manifest.json":
         return "corpus"
@@ -108,6 +109,8 @@ class OpeningMixin:
             if p.name == "manifest.json":
                 p = p.parent
             kinds.setdefault(k, []).append(p)
+        for bad in kinds.get("damaged", []):
+            self.show_error("Open", f"{bad}: cannot read this .npz (truncated or damaged); rebuild or copy it again")
         if "unknown" in kinds:
             self.show_error("Open", f"{kinds['unknown'][0]}: not a vsynth corpus folder, model, result, audio or "
                                     "label file")

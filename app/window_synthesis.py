@@ -20,6 +20,22 @@ class SynthesisMixin:
             return False
         return True
 
+    def _run_synthesis(self, job, *, title: str, message, then=None) -> None:
+        """Run synthesis ``job``; its result is shown with the one before kept to compare (Ctrl+B),
+        the unit-selection panel comes to the front and the status says what happened
+        (``message(result) -> str``), also when cancelled."""
+        def done(result):
+            kept = self.session.result is not None
+            self.session.show_result(result, keep_previous=True)
+            if then is not None:
+                then(result)
+            self.docks["units"].raise_()
+            self.status_message(message(result) + ("; the previous result is kept (Ctrl+B compares)" if kept else ""))
+            self.loaded.emit("result")
+
+        self.jobs.run(job, name="synthesise", title=title, on_result=done, dialog=True,
+                      on_cancel=lambda: self.status_message("synthesis cancelled; nothing changed"))
+
     def synthesise(self, audio, sr, segments=None, *, text=None, truth=None, meta=None, n_units: int = 3,
                    labels_path=None) -> None:
         """Synthesise in the background; phones from ``segments``, a label file or ``text`` (forced alignment)."""
@@ -44,17 +60,23 @@ class SynthesisMixin:
                 seg = align_text(audio, sr, text)
             elif seg is None:
                 from vsynth.align import recognise_phones
+                from vsynth.jobs import Progress
 
+                yield Progress("recognise", 0.02, "recognising phones from the audio alone")
                 seg = recognise_phones(audio, sr)
+                meta_all["phones"] = "recognised from the audio (no transcript)"
             return (yield from synthesis_job(model, audio, sr, seg, config=SynthesisConfig(n_units=n_units),
-                                             truth=truth, meta=meta))
+                                             truth=truth, meta=meta_all))
 
-        def done(result):
-            self.session.show_result(result)
-            self.status_message("synthesis done: " + result.summary().splitlines()[0])
-            self.loaded.emit("result")
+        meta_all = dict(meta or {})
 
-        self.jobs.run(job(), name="synthesise", title="Synthesising", on_result=done, dialog=True)
+        def message(result):
+            if str(result.meta.get("phones", "")).startswith("recognised"):
+                return ("warning: phones were recognised from the audio alone and are often wrong; give a "
+                        "transcript or a label file for a faithful synthesis")
+            return "synthesis done: " + result.summary().splitlines()[0]
+
+        self._run_synthesis(job(), title="Synthesising", message=message)
 
     def synthesise_sentence(self, i: int, n_units: int = 3) -> None:
         """Synthesise corpus sentence ``i`` from its audio and phones; truth = its recorded frames."""
@@ -73,12 +95,8 @@ class SynthesisMixin:
                                              truth=truth, meta={"sentence_id": sen.id, "text": sen.text,
                                                                 "sentence": int(i)}))
 
-        def done(result):
-            self.session.show_result(result)
-            self.status_message(f"synthesised sentence {sen.id}")
-            self.loaded.emit("result")
-
-        self.jobs.run(job(), name="synthesise", title=f"Synthesising sentence {sen.id}", on_result=done, dialog=True)
+        self._run_synthesis(job(), title=f"Synthesising sentence {sen.id}",
+                            message=lambda _r: f"synthesised sentence {sen.id}")
 
     def synthesise_current_sentence(self) -> None:
         u = self.session.utterance
@@ -107,13 +125,9 @@ class SynthesisMixin:
                                              config=SynthesisConfig(n_units=n_units), truth=truth,
                                              meta={"text": st.text, "heldout": st.id}))
 
-        def done(result):
-            self.session.show_result(result)
-            self.status_message("synthesised held-out sentence" + ("" if result.truth is not None else
-                                                                 " (no truth: the model is not of the virtual speaker)"))
-            self.loaded.emit("result")
-
-        self.jobs.run(job(), name="synthesise", title="Synthesising a held-out sentence", on_result=done, dialog=True)
+        self._run_synthesis(job(), title="Synthesising a held-out sentence",
+                            message=lambda r: "synthesised held-out sentence" + (
+                                "" if r.truth is not None else " (no truth: the model is not of the virtual speaker)"))
 
     def resynthesise(self, segment: int, unit: int) -> None:
         """Force ``unit`` for target ``segment`` of the current result and re-synthesise (the old one is kept)."""
@@ -124,15 +138,9 @@ class SynthesisMixin:
 
         result = s.result
 
-        def done(new):
-            self.session.show_result(new, keep_previous=True)
-            self.session.select_phone(segment, seek=False)
-            self.status_message(f"re-synthesised with unit {unit} for phone {segment} "
-                                "(Ctrl+B compares with the previous result)")
-            self.loaded.emit("result")
-
-        self.jobs.run(resynthesis_job(s.model, result, segment=segment, unit=unit), name="synthesise",
-                      title="Re-synthesising", on_result=done, dialog=True)
+        self._run_synthesis(resynthesis_job(s.model, result, segment=segment, unit=unit), title="Re-synthesising",
+                            message=lambda _r: f"re-synthesised with unit {unit} for phone {segment}",
+                            then=lambda _r: self.session.select_phone(segment, seek=False))
 
     def _synth_from_files(self, audio_path, labels_path=None, text_path=None) -> None:
         if labels_path is None and text_path is None:
