@@ -1,8 +1,7 @@
 """State / Viterbi debugger: S^d and S^D heatmaps with the chosen path and repairs, and one state.
 
-Heatmaps (pyqtgraph ``ImageItem``, x = time in seconds, y = state): finite distances on a colour
-map, ``inf`` (no relevant example / unreachable) in a distinct grey; the Viterbi path drawn over
-both; repairs as red dashed lines.  A click selects the state under the cursor and seeks there.
+The heatmaps are :class:`app.views.viterbi.ViterbiHeatmaps` (rows near the path, log colour bars,
+repair list, contact frames).  A click selects the state under the cursor and seeks there.
 The state panel shows the selected state's mean shape on a mesh, member count, covariance summary
 and its in/out transitions (click one to go to that state).
 """
@@ -10,8 +9,7 @@ and its in/out transitions (click one to go to that state).
 from __future__ import annotations
 
 import numpy as np
-import pyqtgraph as pg
-from PySide6.QtCore import QRectF, Qt
+from PySide6.QtCore import Qt
 from PySide6.QtWidgets import (
     QGridLayout,
     QGroupBox,
@@ -27,20 +25,12 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from vsynth.views_data import covariance_summary, heatmap_image
+from vsynth.views_data import covariance_summary
 
 from ._vtk import REAL_COLOUR, is_points, make_interactor, surface
+from .viterbi import INF_COLOUR, ViterbiHeatmaps, heatmap_lut
 
 __all__ = ["INF_COLOUR", "StatesView", "heatmap_lut"]
-
-INF_COLOUR = (128, 128, 128, 255)
-_LEVELS = 254
-
-
-def heatmap_lut() -> np.ndarray:
-    """254 viridis colours for finite values + the ``inf`` colour at index 254."""
-    lut = pg.colormap.get("viridis").getLookupTable(0.0, 1.0, _LEVELS, alpha=True)
-    return np.vstack([lut, np.array([INF_COLOUR], np.uint8)]).astype(np.uint8)
 
 
 class StatesView(QWidget):
@@ -53,38 +43,11 @@ class StatesView(QWidget):
         lay.setContentsMargins(2, 2, 2, 2)
         split = QSplitter(Qt.Vertical)
         lay.addWidget(split)
-        self.glw = pg.GraphicsLayoutWidget()
-        self.glw.setBackground("#1e2127")
-        split.addWidget(self.glw)
-        self.heat: dict[str, dict] = {}
-        lut = heatmap_lut()
-        for r, name in enumerate(("S^d  (state distances)", "S^D  (accumulated)")):
-            p = self.glw.addPlot(row=r, col=0)
-            p.setMenuEnabled(False)
-            p.hideButtons()
-            p.setLabel("left", "state")
-            p.setTitle(name, size="9pt")
-            img = pg.ImageItem()
-            img.setLookupTable(lut)
-            img.setLevels((0, 255))
-            p.addItem(img)
-            path = pg.PlotDataItem(pen=pg.mkPen("#ff44cc", width=2))
-            p.addItem(path)
-            playhead = pg.InfiniteLine(0.0, angle=90, pen=pg.mkPen("#ffcc33", width=2), movable=False)
-            p.addItem(playhead, ignoreBounds=True)
-            sel = pg.InfiniteLine(-10.0, angle=0, pen=pg.mkPen("w", width=1, style=Qt.DashLine), movable=False)
-            p.addItem(sel, ignoreBounds=True)
-            self.heat[("d", "D")[r]] = {"plot": p, "image": img, "path": path, "playhead": playhead, "sel": sel,
-                                        "repairs": []}
-            if r:
-                p.setXLink(self.heat["d"]["plot"])
-                p.setYLink(self.heat["d"]["plot"])
-                p.setLabel("bottom", "time (s)")
-        self.glw.scene().sigMouseClicked.connect(self._clicked)
-        self.legend = QLabel("grey = inf (no relevant example / unreachable);  magenta = Viterbi path;  "
-                             "red dashes = repairs")
-        self.legend.setWordWrap(True)
-        lay.addWidget(self.legend)
+        self.viterbi = ViterbiHeatmaps(self)
+        self.viterbi.clicked.connect(self.click)
+        self.viterbi.repair_chosen.connect(self.go_to_frame)
+        self.heat = self.viterbi.heat
+        split.addWidget(self.viterbi)
         # --- the state panel
         box = QGroupBox("State")
         grid = QGridLayout(box)
@@ -122,7 +85,7 @@ class StatesView(QWidget):
         grid.setColumnStretch(2, 1)
         self._mean_mesh = None
         split.addWidget(box)
-        split.setSizes([380, 300])
+        split.setSizes([560, 240])
         session.events.result.connect(lambda _r: self._fill_heatmaps())
         session.events.utterance.connect(lambda _u: self._fill_heatmaps())
         session.events.model.connect(lambda _m: self._on_model())
@@ -140,56 +103,29 @@ class StatesView(QWidget):
 
     def _fill_heatmaps(self) -> None:
         r = self._result()
-        for key, h in self.heat.items():
-            for line in h["repairs"]:
-                h["plot"].removeItem(line)
-            h["repairs"] = []
-            if r is None:
-                h["image"].clear()
-                h["path"].setData([], [])
-                h["plot"].setTitle(h["plot"].titleLabel.text.split(" —")[0] + " — no synthesis shown", size="9pt")
-                continue
-            S = r.trace.Sd if key == "d" else r.trace.SD
-            img, lo, hi = heatmap_image(S, levels=_LEVELS)
-            L, N = S.shape
-            h["image"].setImage(img, autoLevels=False, levels=(0, 255))
-            h["image"].setRect(QRectF(0.0, -0.5, L / r.fps, N))
-            t = (np.arange(L) + 0.5) / r.fps
-            h["path"].setData(t, np.asarray(r.trace.state_path, float))
-            n_inf = int((~np.isfinite(S)).sum())
-            base = "S^d  (state distances)" if key == "d" else "S^D  (accumulated)"
-            h["plot"].setTitle(f"{base} — finite {lo:.3g}…{hi:.3g}, {100 * n_inf / S.size:.0f}% inf", size="9pt")
-            for rep in r.trace.repairs:
-                line = pg.InfiniteLine((rep.frame + 0.5) / r.fps, angle=90, movable=False,
-                                       pen=pg.mkPen("#ff4040", width=1.5, style=Qt.DashLine),
-                                       label=f"repair ({rep.method}, +{rep.added})" if key == "d" else None,
-                                       labelOpts={"position": 0.92, "color": "#ff8080"})
-                h["plot"].addItem(line, ignoreBounds=True)
-                h["repairs"].append(line)
-            h["plot"].setLimits(xMin=0, xMax=L / r.fps, yMin=-0.5, yMax=N - 0.5)
-            h["plot"].setRange(xRange=(0, L / r.fps), yRange=(-0.5, N - 0.5), padding=0)
+        m = self.session.model
+        pos = None
+        if m is not None and r is not None and m.states.n_states == r.trace.Sd.shape[1]:
+            pos = np.asarray(m.states.centroids_)[:, 0]
+        self.viterbi.set_trace(None if r is None else r.trace, r.fps if r is not None else 60.0, pos)
         self._on_time(self.session.time)
         self._on_state(self.session.selected_state)
 
     def _on_time(self, t: float) -> None:
-        for h in self.heat.values():
-            h["playhead"].setValue(t)
-
-    def _clicked(self, ev) -> None:
-        if ev.button() != Qt.LeftButton:
-            return
-        for h in self.heat.values():
-            vb = h["plot"].vb
-            if vb.sceneBoundingRect().contains(ev.scenePos()):
-                pt = vb.mapSceneToView(ev.scenePos())
-                self.click(pt.x(), pt.y())
-                ev.accept()
-                return
+        self.viterbi.set_time(t)
 
     def click(self, t: float, state: float) -> None:
-        """Select the state at heatmap row ``state`` and seek to ``t`` seconds."""
+        """Select state ``state`` and seek to ``t`` seconds (a heatmap click)."""
         self.session.select_state(int(round(state)))
         self.session.seek(t)
+
+    def go_to_frame(self, frame: int) -> None:
+        """Seek to utterance frame ``frame`` and select the path's state there (a repair-list click)."""
+        r = self._result()
+        if r is None:
+            return
+        self.session.seek_frame(frame)
+        self.session.select_state(int(r.trace.state_path[min(frame, len(r.trace.state_path) - 1)]))
 
     # ---- state panel -----------------------------------------------------------------
     def _on_model(self) -> None:
@@ -216,8 +152,7 @@ class StatesView(QWidget):
         self.state_spin.blockSignals(True)
         self.state_spin.setValue(s)
         self.state_spin.blockSignals(False)
-        for h in self.heat.values():
-            h["sel"].setValue(s if s >= 0 else -10)
+        self.viterbi.set_selected(s)
         self.incoming.clear()
         self.outgoing.clear()
         if m is None or not 0 <= s < m.states.n_states:

@@ -49,6 +49,7 @@ def test_heatmaps_mark_inf_path_and_repairs(loaded, small_result):
     s = loaded.session
     s.show_result(small_result)
     sv = loaded.states
+    sv.viterbi.rows_box.setCurrentIndex(sv.viterbi.rows_box.findData("all"))
     img = sv.heat["d"]["image"].image
     L, N = small_result.trace.Sd.shape
     assert img.shape == (L, N)
@@ -63,6 +64,71 @@ def test_heatmaps_mark_inf_path_and_repairs(loaded, small_result):
     sv.click(1.0, float(small_result.trace.state_path[60]))
     assert s.selected_state == int(small_result.trace.state_path[60])
     assert abs(s.time - 1.0) < 1e-9
+
+
+def test_heatmaps_zoom_to_the_states_near_the_path(loaded, small_result, qtbot):
+    from _apphelpers import pg_click
+
+    s, sv = loaded.session, loaded.states
+    s.show_result(small_result)
+    tr = small_result.trace
+    vt = sv.viterbi
+    assert vt.row_mode == "near"
+    rows = vt.rows
+    assert set(np.unique(tr.state_path)) <= set(rows.tolist()) and len(rows) < tr.Sd.shape[1]
+    img = sv.heat["d"]["image"].image
+    assert img.shape == (tr.Sd.shape[0], len(rows))
+    _, y = sv.heat["d"]["path"].getData()
+    np.testing.assert_array_equal(rows[y.astype(int)], tr.state_path)  # the path follows the real state ids
+    ticks = sv.heat["d"]["plot"].getAxis("left")._tickLevels[0]
+    assert all(label == str(int(rows[i])) for i, label in ticks)
+    # one colour bar per heatmap, levels = the finite log10 range
+    for key, S in (("d", tr.Sd), ("D", tr.SD)):
+        sub = np.asarray(S)[:, rows]
+        fin = np.isfinite(sub) & (sub > 0)
+        lo, hi = sv.heat[key]["bar"].levels()
+        assert abs(lo - np.log10(sub[fin].min())) < 1e-6 and abs(hi - np.log10(sub[fin].max())) < 1e-6
+    bars = [it for it in vt.glw.ci.items if type(it).__name__ == "ColorBarItem"]
+    assert len(bars) == 2
+    # ordered by manifold position: the same rows, sorted by the centroids' first dim
+    vt.rows_box.setCurrentIndex(vt.rows_box.findData("manifold"))
+    pos = loaded.session.model.states.centroids_[:, 0]
+    assert sorted(vt.rows.tolist()) == sorted(rows.tolist()) and np.all(np.diff(pos[vt.rows]) >= 0)
+    # a real click on the path selects that state and seeks there
+    vt.rows_box.setCurrentIndex(vt.rows_box.findData("near"))
+    loaded.docks["states"].raise_()
+    qtbot.wait(30)
+    f = len(tr.state_path) // 2
+    t = (f + 0.5) / small_result.fps
+    r = vt.row_of(int(tr.state_path[f]))
+    pg_click(qtbot, vt.glw, sv.heat["d"]["plot"], t, r)
+    assert s.selected_state == int(tr.state_path[f]) and abs(s.time - t) < 0.05
+
+
+def test_repair_list_jumps_and_contact_frames_are_marked(loaded, small_result):
+    import copy
+
+    s, sv = loaded.session, loaded.states
+    r = copy.copy(small_result)
+    r.trace = copy.copy(small_result.trace)
+    L = r.n_frames
+    contact = np.zeros(L, np.int8)
+    contact[10:14] = 1
+    contact[40:43] = 2
+    contact[80:85] = 1
+    r.trace.contact = contact
+    from vsynth.result import Repair
+
+    r.trace.repairs = list(r.trace.repairs) + [Repair(frame=57, segments=[3], added=1, method="units")]
+    s.show_result(r)
+    vt = sv.viterbi
+    assert vt.contact_runs() == 3
+    np.testing.assert_allclose(vt.contact_bars.opts["x0"], np.array([10, 40, 80]) / r.fps)
+    assert vt.repair_list.count() == len(r.trace.repairs)
+    item = vt.repair_list.item(vt.repair_list.count() - 1)
+    assert item.text().startswith("frame 57 (")
+    vt.repair_list.itemClicked.emit(item)
+    assert s.frame == 57 and s.selected_state == int(r.trace.state_path[57])
 
 
 def test_state_panel(loaded, small_model):
