@@ -1,0 +1,77 @@
+"""Live synthesis from a fake input stream: chunked features, fixed-lag Viterbi, incremental MLPG."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vsynth.errors import ParameterError
+from vsynth.live import LiveSynthesiser, PhoneStream
+
+
+def _stream(model, y, sr, segments, *, chunk_s=0.02, lag=4):
+    live = LiveSynthesiser(model, sr=sr, phones=PhoneStream(segments), lag_frames=lag)
+    step = max(int(chunk_s * sr), 1)
+    frames = []
+    for i in range(0, len(y), step):
+        frames += live.push(y[i:i + step], final=i + step >= len(y))
+    return live, frames
+
+
+def test_a_streamed_sentence_matches_the_offline_synthesis(small_model, small_corpus):
+    from vsynth.synthesis import synthesise
+
+    y, sr = small_corpus.audio(5)
+    seg = small_corpus.segments[5]
+    live, frames = _stream(small_model, y, sr, seg)
+    off = synthesise(small_model, y, sr, seg)
+    assert [f.index for f in frames] == list(range(off.n_frames))
+    states = np.array([f.state for f in frames])
+    assert (states == off.trace.state_path).mean() > 0.8
+    truth = np.asarray(small_corpus.sentence_frames(5))
+    V = np.stack([f.vertices for f in frames])
+    live_err = np.linalg.norm(V - truth, axis=2).mean()
+    off_err = np.linalg.norm(off.meshes - truth, axis=2).mean()
+    assert live_err < 1.5 * off_err + 0.1  # close to the offline quality
+    np.testing.assert_allclose(V, small_model.meshes(live.positions), atol=1e-3)
+
+
+def test_output_does_not_depend_on_the_chunking(small_model, small_corpus):
+    y, sr = small_corpus.audio(2)
+    seg = small_corpus.segments[2]
+    a, fa = _stream(small_model, y, sr, seg, chunk_s=0.01)
+    b, fb = _stream(small_model, y, sr, seg, chunk_s=0.137)
+    assert [f.state for f in fa] == [f.state for f in fb]
+    np.testing.assert_allclose(a.positions, b.positions, atol=1e-4)
+
+
+def test_frames_come_out_a_fixed_lag_behind_the_audio(small_model, small_corpus):
+    y, sr = small_corpus.audio(1)
+    lag = 3
+    live = LiveSynthesiser(small_model, sr=sr, phones=PhoneStream(small_corpus.segments[1]), lag_frames=lag)
+    step = int(0.05 * sr)
+    for i in range(0, len(y) - step, step):
+        live.push(y[i:i + step])
+        received = live.received_s
+        # every frame whose inputs are complete is decided, and none earlier than that
+        expect = int(np.floor((received - live.algorithmic_latency_s) * live.fps)) + 1
+        assert abs(live.n_frames - max(expect, 0)) <= 1
+    assert live.algorithmic_latency_s < 0.15
+
+
+def test_a_longer_lag_agrees_with_a_short_one_mostly(small_model, small_corpus):
+    y, sr = small_corpus.audio(4)
+    seg = small_corpus.segments[4]
+    _, short = _stream(small_model, y, sr, seg, lag=2)
+    _, long_ = _stream(small_model, y, sr, seg, lag=40)
+    agree = np.mean([a.state == b.state for a, b in zip(short, long_)])
+    assert len(short) == len(long_) and agree > 0.7
+
+
+def test_no_phones_yet_still_moves_and_bad_settings_are_refused(small_model, small_corpus):
+    y, sr = small_corpus.audio(0)
+    live = LiveSynthesiser(small_model, sr=sr, lag_frames=2)  # no phone source: every frame is 'sil'
+    frames = live.push(y[: sr // 2], final=True)
+    assert len(frames) == int(round(0.5 * small_model.fps)) and np.isfinite(live.positions).all()
+    with pytest.raises(ParameterError, match="lag_frames=99"):
+        LiveSynthesiser(small_model, sr=sr, lag_frames=99)
