@@ -183,6 +183,7 @@ class MainWindow(LayoutMixin, OpeningMixin, SynthesisMixin, IOMixin, QMainWindow
         idx = 0 if u.kind == "result" else (u.sentence + (1 if self.session.result is not None else 0))
         self.utterance_box.blockSignals(True)
         self.utterance_box.setCurrentIndex(idx)
+        self.utterance_box.setToolTip(self.utterance_box.currentText())
         self.utterance_box.blockSignals(False)
 
     def _fill_utterance_box(self) -> None:
@@ -196,6 +197,11 @@ class MainWindow(LayoutMixin, OpeningMixin, SynthesisMixin, IOMixin, QMainWindow
         if s.corpus is not None:
             for i, sen in enumerate(s.corpus.sentences):
                 box.addItem(f"{sen.id}  {sen.text}", ("sentence", i))
+        # the drop-down shows whole sentences even though the box itself stays narrow
+        view = box.view()
+        view.setTextElideMode(Qt.ElideNone)
+        scr = self.screen().availableGeometry().width() if self.screen() is not None else 1600
+        view.setMinimumWidth(min(view.sizeHintForColumn(0) + 24, int(0.9 * scr)) if box.count() else 0)
         box.blockSignals(False)
         self._on_utterance(s.utterance)
 

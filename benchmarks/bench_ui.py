@@ -1,5 +1,9 @@
-"""vsynth-studio responsiveness (issue 6, item 8).
+"""vsynth-studio responsiveness (issue 6, item 8; issue 16, item 2).
 
+0. **The longest event-loop gap during every user action** (open corpus, open model, show
+   sentence, synthesise, show result, swap unit, compare, colour mode, dims, seek, play): a 5 ms
+   QTimer records the gaps between its ticks while the action runs (actions are started from the
+   event loop, so their own main-thread time counts) until its workers are done.  Goal: <= 50 ms.
 1. **Event-loop stall during a background build**: the main window shows the corpus while
    ``vsynth.model.build_job`` runs in a worker thread; a 5 ms QTimer records the gaps between its
    ticks.  Target: no gap over 50 ms.
@@ -132,11 +136,93 @@ def playback_fps(app, corpus, model, *, seconds: float = 6.0, docks: bool = True
     return out
 
 
+class GapMeter:
+    """Records the gaps between the ticks of a 5 ms QTimer."""
+
+    def __init__(self, interval_ms: int = 5):
+        from PySide6.QtCore import QTimer
+
+        self.timer = QTimer()
+        self.timer.setInterval(interval_ms)
+        self.timer.timeout.connect(self._tick)
+        self.gaps: list[float] = []
+        self.last = time.perf_counter()
+
+    def _tick(self):
+        now = time.perf_counter()
+        self.gaps.append(now - self.last)
+        self.last = now
+
+    def measure(self, app, action, done, *, settle_s: float = 0.3, timeout_s: float = 120.0) -> float:
+        """Run ``action`` from the event loop; pump until ``done()`` and ``settle_s`` more; the longest gap (ms)."""
+        from PySide6.QtCore import QTimer
+
+        self.gaps = []
+        self.last = time.perf_counter()
+        self.timer.start()
+        QTimer.singleShot(0, action)
+        _pump(app, 0.02)
+        t = time.perf_counter()
+        while not done() and time.perf_counter() - t < timeout_s:
+            app.processEvents()
+            time.sleep(0.0005)
+        _pump(app, settle_s)
+        self.timer.stop()
+        return round(1000 * max(self.gaps), 1) if self.gaps else float("nan")
+
+
+def action_gaps(app, corpus_path, model_path) -> dict:
+    """The worst event-loop gap of every user action, in a fresh main window (default size)."""
+    from app.main_window import MainWindow
+
+    w = MainWindow(audio=False, auto_build=False)
+    w.resize(1500, 950)
+    w.show()
+    w.warm_up()
+    _pump(app, 0.2)
+    while w.jobs.active:
+        app.processEvents()
+        time.sleep(0.001)
+    s = w.session
+    g = GapMeter()
+    idle = lambda: not w.jobs.active  # noqa: E731
+    out = {}
+    out["open corpus"] = g.measure(app, lambda: w.open_corpus(corpus_path, build=False),
+                                   lambda: s.corpus is not None and idle())
+    out["open model"] = g.measure(app, lambda: w.open_model(model_path), lambda: s.model is not None and idle())
+    out["show sentence"] = g.measure(app, lambda: s.show_sentence(5), idle)
+    before = s.result
+    out["synthesise"] = g.measure(app, lambda: w.synthesise_sentence(3),
+                                  lambda: s.result is not before and idle(), settle_s=0.5)
+    out["show sentence (after a result)"] = g.measure(app, lambda: s.show_sentence(7), idle)
+    out["show result"] = g.measure(app, lambda: s.show_result(), idle)
+    r = s.result
+    k = next(i for i, x in enumerate(r.trace.selections) if len(x.candidates) > 3)
+    out["select phone (DTW view)"] = g.measure(app, lambda: s.select_phone(k), idle)
+    out["swap unit"] = g.measure(app, lambda: w.resynthesise(k, int(r.trace.selections[k].candidates[3])),
+                                 lambda: s.result is not r and idle(), settle_s=0.5)
+    out["compare"] = g.measure(app, s.swap_results, idle)
+    for mode in ("density", "phone", "state", "opening"):
+        out[f"colour mode: {mode}"] = g.measure(app, lambda m=mode: w.manifold.set_colour_mode(m), idle)
+    out["dims (1, 2, 5)"] = g.measure(app, lambda: w.manifold.dim_boxes[2].setValue(5), idle)
+    out["seek"] = g.measure(app, lambda: [s.seek(t) for t in (0.3, 0.9, 1.4)], idle)
+    out["select state"] = g.measure(app, lambda: s.select_state(7), idle)
+
+    def play():
+        w.clock.play()
+
+    out["play (2 s)"] = g.measure(app, play, lambda: False, timeout_s=2.0, settle_s=0.0)
+    w.clock.pause()
+    w.close()
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sentences", type=int, help="small virtual speaker of N sentences (default: 8 minutes)")
     ap.add_argument("--seconds", type=float, default=6.0, help="playback measurement length")
-    ap.add_argument("--skip-build", action="store_true", help="only measure playback (uses a cached model)")
+    ap.add_argument("--skip-build", action="store_true", help="no stall-during-build measurement (uses a cached model)")
+    ap.add_argument("--skip-actions", action="store_true", help="no per-action gap table")
     ap.add_argument("--json", help="write the numbers here")
     args = ap.parse_args(argv)
     if not os.environ.get("DISPLAY"):
@@ -159,6 +245,15 @@ def main(argv=None) -> int:
               "config": f"{config.n_states} states, {config.n_components} components",
               "load_average": os.getloadavg()[0], "cpus": os.cpu_count()}
     model = None
+    if not args.skip_actions:
+        model = run(cached_build_job(corpus, config))
+        model_path = model.save(Path(tempfile.mkdtemp(prefix="bench-ui-model-")) / "model.npz")
+        gaps = action_gaps(app, corpus.path, model_path)
+        report["worst_gap_ms_by_action"] = gaps
+        print(f"{'action':<34} {'worst gap (ms)':>15}")
+        for name, v in gaps.items():
+            print(f"{name:<34} {v:>15.1f}" + ("" if v <= 50 else "   > 50"))
+        model = None
     if not args.skip_build:
         st = stall_during_build(app, corpus, config)
         model = st.pop("model")
@@ -168,6 +263,10 @@ def main(argv=None) -> int:
     report["playback_all_docks"] = playback_fps(app, corpus, model, seconds=args.seconds, docks=True)
     report["playback_pair_timeline"] = playback_fps(app, corpus, model, seconds=args.seconds, docks=False)
     report["load_average_end"] = os.getloadavg()[0]
+    for key in ("playback_all_docks", "playback_pair_timeline"):
+        p = report[key]
+        print(f"playback ({p['docks']}, {p['window']}): {p['mesh_fps']} frames/s drawn, "
+              f"{p['frames_skipped_per_s']} skipped/s")
     print(json.dumps(report, indent=2))
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=2) + "\n")

@@ -33,3 +33,11 @@ def test_window_stays_within_the_screen_through_a_session(make_window, small_cor
     s.select_state(3)
     qtbot.wait(20)
     assert_fits_screen(w)
+
+
+def test_the_play_box_shows_whole_sentences(loaded, small_corpus):
+    box = loaded.utterance_box
+    longest = max((f"{s.id}  {s.text}" for s in small_corpus.sentences), key=len)
+    fm = box.view().fontMetrics()
+    assert box.view().minimumWidth() >= fm.horizontalAdvance(longest)
+    assert box.toolTip() == box.currentText() and box.currentText().startswith(small_corpus.sentences[0].id)

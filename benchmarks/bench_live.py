@@ -1,0 +1,103 @@
+"""Live synthesis latency: audio in -> mesh shown (issue 16, item 6; goal <= 250 ms).
+
+A corpus sentence is fed to :class:`vsynth.live.LiveSynthesiser` as a microphone would deliver it:
+one chunk every ``--chunk-ms`` of wall time.  Every decided frame is drawn at once (a pyvista
+window updated in place and rendered).  The latency of frame ``f`` is the wall time at which its
+mesh has been rendered minus the wall time at which the audio at the frame's centre was "spoken"
+(``t0 + (f + 0.5) / fps``): the whole path, chunking, features, distances, fixed-lag Viterbi,
+incremental MLPG and the render included.
+
+Run under an X server: ``xvfb-run -a -s "-screen 0 1600x1000x24" python benchmarks/bench_live.py``;
+``--sentences N`` picks the virtual speaker's size (default 24), ``--lag`` the Viterbi lag in frames.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def measure(model, y, sr, segments, *, chunk_ms: float, lag: int, render: bool = True) -> dict:
+    from vsynth.live import LiveSynthesiser, PhoneStream
+
+    plotter = mesh = None
+    if render:
+        import pyvista as pv
+
+        from app.views._vtk import surface
+
+        plotter = pv.Plotter(off_screen=False, window_size=(640, 480))
+        mesh = surface(model.meshes(np.zeros((1, model.pca.components_.shape[0]), np.float32))[0], model.faces)
+        plotter.add_mesh(mesh, color="#8fb8de")
+        plotter.view_xy()
+        plotter.show(auto_close=False, interactive_update=True)
+    live = LiveSynthesiser(model, sr=sr, phones=PhoneStream(segments), lag_frames=lag)
+    step = max(int(round(chunk_ms / 1000 * sr)), 1)
+    lat, compute = [], []
+    t0 = time.perf_counter()
+    for k, i in enumerate(range(0, len(y), step)):
+        arrive = t0 + min(i + step, len(y)) / sr  # the chunk is complete when its last sample is spoken
+        wait = arrive - time.perf_counter()
+        if wait > 0:
+            time.sleep(wait)
+        c0 = time.perf_counter()
+        frames = live.push(y[i:i + step], final=i + step >= len(y))
+        if frames:
+            if mesh is not None:
+                mesh.points[:] = frames[-1].vertices  # frames dropped by the wall clock: show the newest
+                plotter.render()
+            shown = time.perf_counter()
+            compute.append(shown - c0)
+            lat += [shown - (t0 + (f.index + 0.5) / live.fps) for f in frames]
+    if plotter is not None:
+        plotter.close()
+    lat = np.asarray(lat)
+    return {"frames": int(live.n_frames), "lag_frames": lag, "chunk_ms": chunk_ms,
+            "algorithmic_ms": 1000 * live.algorithmic_latency_s,
+            "latency_median_ms": 1000 * float(np.median(lat)), "latency_p95_ms": 1000 * float(np.percentile(lat, 95)),
+            "latency_max_ms": 1000 * float(lat.max()), "compute_per_push_ms": 1000 * float(np.median(compute)),
+            "timings_s": live.timings}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sentences", type=int, default=24)
+    ap.add_argument("--sentence", type=int, default=3)
+    ap.add_argument("--chunk-ms", type=float, default=20.0)
+    ap.add_argument("--lag", type=int, nargs="+", default=[2, 4, 8])
+    ap.add_argument("--no-render", action="store_true")
+    ap.add_argument("--json", type=Path)
+    a = ap.parse_args(argv)
+    from app.window_open import build_config_for
+    from vsynth.corpus import load_corpus
+    from vsynth.jobs import run
+    from vsynth.model import cached_build_job
+    from vsynth.speaker.generate import demo_corpus
+
+    corpus = load_corpus(run(demo_corpus(seed=0, n_sentences=a.sentences)))
+    model = run(cached_build_job(corpus, build_config_for(corpus)))
+    y, sr = corpus.audio(a.sentence)
+    seg = corpus.segments[a.sentence]
+    measure(model, y[: sr // 2], sr, seg, chunk_ms=a.chunk_ms, lag=2, render=False)  # warm-up (imports, numba)
+    rows = [measure(model, y, sr, seg, chunk_ms=a.chunk_ms, lag=lag, render=not a.no_render) for lag in a.lag]
+    print(f"live synthesis, {a.sentences}-sentence virtual speaker, sentence {a.sentence} "
+          f"({len(y) / sr:.1f} s), chunks of {a.chunk_ms:g} ms, {model.fps:g} fps")
+    print(f"{'lag':>4} {'algorithmic':>12} {'median':>8} {'p95':>8} {'max':>8} {'compute/push':>13}   (ms)")
+    for r in rows:
+        print(f"{r['lag_frames']:>4} {r['algorithmic_ms']:>12.0f} {r['latency_median_ms']:>8.0f} "
+              f"{r['latency_p95_ms']:>8.0f} {r['latency_max_ms']:>8.0f} {r['compute_per_push_ms']:>13.1f}")
+    print("goal: audio in -> mesh shown <= 250 ms")
+    if a.json:
+        a.json.write_text(json.dumps(rows, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
