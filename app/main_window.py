@@ -137,6 +137,9 @@ class MainWindow(LayoutMixin, OpeningMixin, SynthesisMixin, IOMixin, QMainWindow
         self.act["show_result"].setEnabled(has_result)
         self.act["build"].setEnabled(s.corpus is not None)
         self.act["evaluate"].setEnabled(has_model)
+        self.act["live"].setEnabled(has_model)
+        live = getattr(self, "live", None)
+        self.act["live_stop"].setEnabled(live is not None and live.running)
 
     def _update_info(self) -> None:
         from vsynth.report import corpus_summary
@@ -234,6 +237,7 @@ class MainWindow(LayoutMixin, OpeningMixin, SynthesisMixin, IOMixin, QMainWindow
             return
         self._shut = True
         self.clock.pause()
+        self.stop_live()
         self.audio.stop()
         if not self.jobs.close(20000):
             log.warning("jobs still running at shutdown: %s", ", ".join(

@@ -110,6 +110,9 @@ class LayoutMixin:
                                 "Synthesise the corpus sentence on the timeline and compare with the recording"),
             "synth_heldout": A("Synthesise a &held-out sentence…", self.ask_synthesise_heldout, None,
                                "Let the virtual speaker say a held-out sentence (with its true motion) and synthesise it"),
+            "live": A("&Live from a file…", self.ask_live, None,
+                      "Stream an audio file as if from the microphone: the face follows a few frames behind"),
+            "live_stop": A("S&top live", self.stop_live, None, "Stop the live synthesis"),
             "compare": A("&Compare with previous result", self.session.swap_results, "Ctrl+B",
                          "Toggle between this result and the one before the last re-synthesis"),
             "show_result": A("Show the &result", lambda: self.session.show_result(), "Ctrl+1"),
@@ -140,7 +143,8 @@ class LayoutMixin:
         f.addSeparator()
         f.addAction(self.act["quit"])
         m = mb.addMenu("&Synthesis")
-        for k in ("build", "synthesise", "synth_sentence", "synth_heldout", "show_result", "compare", "evaluate"):
+        for k in ("build", "synthesise", "synth_sentence", "synth_heldout", "live", "live_stop", "show_result", "compare",
+                  "evaluate"):
             m.addAction(self.act[k])
         p = mb.addMenu("&Playback")
         for k in ("play", "step_back", "step_fwd", "home", "loop", "prev_sentence", "next_sentence"):

@@ -217,3 +217,52 @@ class SynthesisMixin:
         item, ok = QInputDialog.getItem(self, "Held-out sentence", "The virtual speaker says:", items, 0, False)
         if ok and item:
             self.synthesise_heldout(items.index(item))
+
+    # ---- live mode (app.live_mode)
+    def start_live(self, audio, sr, *, segments=None, speed: float = 1.0, lag_frames: int = 4):
+        """Stream ``audio`` at ``speed`` x real time through the live synthesiser into the synthetic face."""
+        if not self._need_model():
+            return None
+        from .live_mode import LiveController, StreamSource
+
+        self.stop_live()
+        self.clock.pause()
+        self.live = LiveController(self.session.model, self.mesh_view, notify=self.status_message,
+                                   lag_frames=lag_frames, parent=self)
+        self.live.finished.connect(lambda: self.act["live_stop"].setEnabled(False))
+        self.act["live_stop"].setEnabled(True)
+        self.live.start(StreamSource(audio, sr, speed=speed), segments=segments)
+        return self.live
+
+    def stop_live(self) -> None:
+        live = getattr(self, "live", None)
+        if live is not None and live.running:
+            live.stop()
+            self.status_message("live synthesis stopped")
+        self.act["live_stop"].setEnabled(False)
+
+    def ask_live(self) -> None:
+        if not self._need_model():
+            return
+        from .window_open import AUDIO_SUFFIXES, LABEL_SUFFIXES
+
+        audio = self._ask_path("Live: audio file", "audio (" + " ".join(f"*{s}" for s in AUDIO_SUFFIXES) + ")")
+        if not audio:
+            return
+        labels = self._ask_path("Live: phones (optional; Cancel = recognise)",
+                                "labels (" + " ".join(f"*{s}" for s in LABEL_SUFFIXES) + ")")
+        from vsynth.audio import load_audio
+        from vsynth.errors import VSynthError
+
+        try:
+            y, sr = load_audio(audio, min_duration=0.1)
+            seg = None
+            if labels:
+                from vsynth.labels import read_labels
+                from vsynth.synthesis import target_segments
+
+                seg = target_segments(read_labels(labels), len(y) / sr, path=labels)
+        except VSynthError as e:
+            self.show_error("Live", str(e))
+            return
+        self.start_live(y, sr, segments=seg)

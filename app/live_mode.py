@@ -1,0 +1,160 @@
+"""Live mode: audio streams in, the synthetic face follows a few frames behind.
+
+A :class:`LiveController` runs :class:`vsynth.live.LiveSynthesiser` in a Python thread fed by an
+audio *source* (:class:`StreamSource`: an array delivered at the wall-clock rate, i.e. a file played
+as if it were the microphone, or a test's fake stream; anything with ``sr`` and
+``read() -> np.ndarray | None`` works, e.g. a microphone reader).  Decided frames go through a
+queue; a 60 Hz timer on the GUI thread shows only the newest one (frames are dropped by the wall
+clock, the synthesis never waits for the screen).  Phones come from a label file (known
+segments) or, without one, from phone recognition re-run on the audio so far every half second
+(poor phones: the status bar says so).
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+
+import numpy as np
+from PySide6.QtCore import QObject, QTimer, Signal
+
+__all__ = ["LiveController", "StreamSource"]
+
+
+class StreamSource:
+    """``audio`` delivered at ``speed`` x real time in the chunks that have "arrived" so far."""
+
+    def __init__(self, audio: np.ndarray, sr: int, *, speed: float = 1.0):
+        self.audio = np.asarray(audio, np.float32)
+        self.sr = int(sr)
+        self.speed = float(speed)
+        self._pos = 0
+        self._t0 = None
+
+    def read(self) -> np.ndarray | None:
+        """The samples arrived since the last call (empty: none yet; None: the stream ended)."""
+        if self._t0 is None:
+            self._t0 = time.perf_counter()
+        if self._pos >= len(self.audio):
+            return None
+        upto = min(int((time.perf_counter() - self._t0) * self.speed * self.sr), len(self.audio))
+        out = self.audio[self._pos:upto]
+        self._pos = max(self._pos, upto)
+        return out
+
+    def arrival_time(self, t: float) -> float:
+        """Wall time (perf_counter) at which the audio at ``t`` seconds arrived."""
+        return (self._t0 or time.perf_counter()) + t / self.speed
+
+
+class LiveController(QObject):
+    """Live synthesis into ``mesh_view``'s synthetic face (see module doc)."""
+
+    frame_shown = Signal(int)
+    finished = Signal()
+
+    def __init__(self, model, mesh_view, *, notify=None, lag_frames: int = 4, parent=None):
+        super().__init__(parent)
+        self.model, self.mesh_view = model, mesh_view
+        self.notify = notify or (lambda _m: None)
+        self.lag_frames = int(lag_frames)
+        self._queue: queue.Queue = queue.Queue()
+        self._thread = None
+        self._stop = threading.Event()
+        self._timer = QTimer(self)
+        self._timer.setInterval(16)
+        self._timer.timeout.connect(self._show_newest)
+        self.shown = 0
+        self.latencies_s: list[float] = []
+        self.error: str | None = None
+        self.synth = None
+        self.source = None
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def start(self, source, *, segments=None) -> None:
+        """Stream ``source`` (with known phone ``segments``, or recognised ones)."""
+        from vsynth.live import LiveSynthesiser, PhoneStream
+
+        self.stop()
+        self.source = source
+        self.synth = LiveSynthesiser(self.model, sr=source.sr, phones=PhoneStream(segments), lag_frames=self.lag_frames)
+        self._recognise = segments is None
+        self._stop.clear()
+        self.shown = 0
+        self.latencies_s = []
+        self.error = None
+        pair = self.mesh_view.pair
+        first = self.model.meshes(np.zeros((1, self.model.pca.components_.shape[0]), np.float32))[0]
+        pair.build(first, self.model.faces)
+        pair.set_labels("mean face", f"live synthesis (lag {self.lag_frames} frames)")
+        self._thread = threading.Thread(target=self._run, name="vsynth-live", daemon=True)
+        self._thread.start()
+        self._timer.start()
+        self.notify("live: streaming" + ("; phones recognised on the fly (often wrong: a label file is better)"
+                                         if self._recognise else ""))
+
+    def stop(self) -> None:
+        """Stop streaming (idempotent)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(5.0)
+        self._thread = None
+
+    def _run(self) -> None:
+        try:
+            last_rec = 0.0
+            while not self._stop.is_set():
+                chunk = self.source.read()
+                final = chunk is None
+                frames = self.synth.push(np.zeros(0, np.float32) if final else chunk, final=final)
+                for f in frames:
+                    self._queue.put(f)
+                if final:
+                    break
+                if self._recognise and self.synth.received_s - last_rec >= 0.5:
+                    last_rec = self.synth.received_s
+                    self._recognise_so_far()
+                time.sleep(0.005)
+        except Exception as e:  # shown on the GUI thread by _show_newest
+            self.error = f"live synthesis stopped: {e}"
+        self._queue.put(None)
+
+    def _recognise_so_far(self) -> None:
+        from vsynth.align import recognise_phones
+        from vsynth.errors import VSynthError
+
+        try:
+            self.synth.phones.extend(recognise_phones(self.synth._audio, self.synth.sr))
+        except VSynthError:
+            pass  # nothing recognised yet: frames stay 'sil'
+
+    def _show_newest(self) -> None:
+        newest, ended = None, False
+        while True:
+            try:
+                item = self._queue.get_nowait()
+            except queue.Empty:
+                break
+            if item is None:
+                ended = True
+                break
+            newest = item
+        if newest is not None:
+            pair = self.mesh_view.pair
+            pair.set_points(1, newest.vertices)
+            pair.render()
+            self.shown += 1
+            self.latencies_s.append(time.perf_counter() - self.source.arrival_time((newest.index + 0.5) / self.synth.fps))
+            self.frame_shown.emit(newest.index)
+        if ended:
+            self._timer.stop()
+            if self.error:
+                self.notify(self.error)
+            elif self.latencies_s:
+                self.notify(f"live: {self.synth.n_frames} frames, median latency audio -> face "
+                            f"{1000 * float(np.median(self.latencies_s)):.0f} ms")
+            self.finished.emit()
