@@ -33,7 +33,17 @@ class SynthesisMixin:
             self.status_message(message(result) + ("; the previous result is kept (Ctrl+B compares)" if kept else ""))
             self.loaded.emit("result")
 
-        self.jobs.run(job, name="synthesise", title=title, on_result=done, dialog=True,
+        regions = self.session.model.regions if self.session.model is not None else None
+
+        def with_quantities():
+            """The job, then (still in the worker) the numbers and tracks the views show."""
+            from .session import result_quantities
+
+            result = yield from job
+            result_quantities(result, regions)
+            return result
+
+        self.jobs.run(with_quantities(), name="synthesise", title=title, on_result=done, dialog=True,
                       on_cancel=lambda: self.status_message("synthesis cancelled; nothing changed"))
 
     def synthesise(self, audio, sr, segments=None, *, text=None, truth=None, meta=None, n_units: int = 3,

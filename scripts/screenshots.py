@@ -21,7 +21,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-PANELS = ("main_window", "mesh", "manifold", "timeline", "units", "states")
+PANELS = ("main_window", "mesh", "manifold", "manifold_density", "manifold_phone", "manifold_cycles", "timeline",
+          "units", "states")
 
 
 def _pump(app, seconds: float) -> None:
@@ -73,7 +74,15 @@ def take_screenshots(window, app, out_dir) -> list[Path]:
     window.docks["units"].raise_()
     save(window, "main_window")
     save(window.mesh_view, "mesh")
-    save(window.docks["manifold"], "manifold")
+    save(window.docks["manifold"], "manifold")  # opening / closing with the plane of symmetry
+    mv = window.manifold
+    for mode in ("density", "phone"):
+        mv.set_colour_mode(mode)
+        save(window.docks["manifold"], f"manifold_{mode}")
+    mv.set_colour_mode("opening")
+    mv.sentence_box.setChecked(True)
+    save(window.docks["manifold"], "manifold_cycles")
+    mv.sentence_box.setChecked(False)
     save(window.docks["timeline"], "timeline")
     window.docks["units"].raise_()
     save(window.docks["units"], "units")

@@ -216,7 +216,7 @@ class ManifoldView(QWidget):
             pl = pv.Plane(center=self._plane.centre, direction=self._plane.normal, i_size=1.1 * span,
                           j_size=1.1 * span)
             self._add("plane", pl, color="#e0e0e0", opacity=0.18, pickable=False, show_edges=False)
-            self.plotter.add_text(f"opening | closing plane: {100 * self._plane.accuracy:.0f}% of frames separated",
+            self.plotter.add_text(f"opening / closing plane: {100 * self._plane.accuracy:.0f}% of frames separated",
                                   position="upper_left", font_size=8, color=_TEXT, name="separation", render=False)
         self._marker_radius = 0.018 * span
         self._add("marker", pv.Sphere(radius=self._marker_radius, theta_resolution=16, phi_resolution=12),
@@ -307,9 +307,11 @@ class ManifoldView(QWidget):
                                                           pickable=True, **kw)
             legend, title = col.legend, col.title
         if legend:
-            self.plotter.add_legend(labels=[[lab, c] for lab, c in legend], bcolor="#262a31", face="rectangle",
-                                    loc="upper right", size=(0.2, min(0.045 * len(legend) + 0.03, 0.85)),
-                                    background_opacity=0.85)
+            h = min(0.045 * len(legend) + 0.03, 0.85)
+            lg = self.plotter.add_legend(labels=[[lab, c] for lab, c in legend], bcolor="#262a31", face="rectangle",
+                                         loc="upper right", size=(0.3, h), background_opacity=0.85)
+            lg.GetPositionCoordinate().SetValue(0.68, 0.93 - h)  # inside the view, under the separation note
+            lg.GetPosition2Coordinate().SetValue(0.3, h)
             self.legend_title = title
         else:
             self.legend_title = None

@@ -76,7 +76,7 @@ class ViterbiHeatmaps(QWidget):
         lay.addLayout(bar)
         self.glw = pg.GraphicsLayoutWidget()
         self.glw.setBackground("#1e2127")
-        self.glw.setMinimumHeight(300)
+        self.glw.setMinimumHeight(170)
         lay.addWidget(self.glw, 1)
         self.heat: dict[str, dict] = {}
         lut = heatmap_lut()
@@ -116,7 +116,7 @@ class ViterbiHeatmaps(QWidget):
         lay.addWidget(self.legend)
         lay.addWidget(QLabel("repairs (click to go there)"))
         self.repair_list = QListWidget()
-        self.repair_list.setMaximumHeight(80)
+        self.repair_list.setMaximumHeight(56)
         self.repair_list.itemClicked.connect(lambda it: self.repair_chosen.emit(int(it.data(Qt.UserRole))))
         lay.addWidget(self.repair_list)
         self.rows = np.zeros(0, np.int64)

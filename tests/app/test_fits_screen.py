@@ -41,3 +41,8 @@ def test_the_play_box_shows_whole_sentences(loaded, small_corpus):
     fm = box.view().fontMetrics()
     assert box.view().minimumWidth() >= fm.horizontalAdvance(longest)
     assert box.toolTip() == box.currentText() and box.currentText().startswith(small_corpus.sentences[0].id)
+
+
+def test_the_default_layout_fits_a_1600_by_1000_screen(window):
+    hint = window.minimumSizeHint()
+    assert hint.width() <= 1600 and hint.height() <= 1000 - 40, hint  # room for a title bar

@@ -139,7 +139,7 @@ def test_plane_of_symmetry_and_its_accuracy(loaded, small_model):
     mv = loaded.manifold
     assert mv.actors["plane"].GetVisibility()
     assert 0.5 < mv.separation <= 1.0
-    assert mv.separation_text() == f"opening | closing plane: {100 * mv.separation:.0f}% of frames separated"
+    assert mv.separation_text() == f"opening / closing plane: {100 * mv.separation:.0f}% of frames separated"
     mv.plane_box.setChecked(False)
     assert not mv.actors["plane"].GetVisibility()
 
