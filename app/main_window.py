@@ -204,7 +204,9 @@ class MainWindow(LayoutMixin, OpeningMixin, SynthesisMixin, IOMixin, QMainWindow
         view = box.view()
         view.setTextElideMode(Qt.ElideNone)
         scr = self.screen().availableGeometry().width() if self.screen() is not None else 1600
-        view.setMinimumWidth(min(view.sizeHintForColumn(0) + 24, int(0.9 * scr)) if box.count() else 0)
+        fm = view.fontMetrics()
+        widest = max((fm.horizontalAdvance(box.itemText(i)) for i in range(box.count())), default=0)
+        view.setMinimumWidth(min(widest + 32, int(0.9 * scr)))
         box.blockSignals(False)
         self._on_utterance(s.utterance)
 

@@ -13,6 +13,7 @@ engine objects themselves.
 from __future__ import annotations
 
 import operator
+import weakref
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -153,19 +154,21 @@ class Utterance:
                    **result_quantities(result, model.regions if model is not None else None))
 
 
+_QUANTITIES: dict[int, tuple] = {}  # id(result) -> (weak reference, quantities)
+
+
 def result_quantities(result, regions) -> dict:
-    """The per-frame tracks and scores of ``result`` (kept on the result: computed once)."""
-    cached = getattr(result, "_app_quantities", None)
-    if cached is not None:
-        return cached
+    """The per-frame tracks and scores of ``result``, computed once per result (thread-safe enough:
+    at worst computed twice) and forgotten with it."""
+    hit = _QUANTITIES.get(id(result))
+    if hit is not None and hit[0]() is result:
+        return hit[1]
     from .quantities import aperture_mm, frame_error_mm, result_scores
 
     q = dict(error_mm=frame_error_mm(result.truth, result.meshes), aperture_real=aperture_mm(result.truth, regions),
              aperture_synth=aperture_mm(result.meshes, regions), scores=result_scores(result, regions))
-    try:
-        result._app_quantities = q
-    except AttributeError:  # a slotted result: compute again next time
-        pass
+    key = id(result)
+    _QUANTITIES[key] = (weakref.ref(result, lambda _r, k=key: _QUANTITIES.pop(k, None)), q)
     return q
 
 

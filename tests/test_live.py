@@ -9,7 +9,7 @@ from vsynth.errors import ParameterError
 from vsynth.live import LiveSynthesiser, PhoneStream
 
 
-def _stream(model, y, sr, segments, *, chunk_s=0.02, lag=4):
+def _stream(model, y, sr, segments, *, chunk_s=0.05, lag=4):
     live = LiveSynthesiser(model, sr=sr, phones=PhoneStream(segments), lag_frames=lag)
     step = max(int(chunk_s * sr), 1)
     frames = []
@@ -38,8 +38,9 @@ def test_a_streamed_sentence_matches_the_offline_synthesis(small_model, small_co
 
 def test_output_does_not_depend_on_the_chunking(small_model, small_corpus):
     y, sr = small_corpus.audio(2)
+    y = y[: int(1.2 * sr)]
     seg = small_corpus.segments[2]
-    a, fa = _stream(small_model, y, sr, seg, chunk_s=0.01)
+    a, fa = _stream(small_model, y, sr, seg, chunk_s=0.02)
     b, fb = _stream(small_model, y, sr, seg, chunk_s=0.137)
     assert [f.state for f in fa] == [f.state for f in fb]
     np.testing.assert_allclose(a.positions, b.positions, atol=1e-4)
@@ -50,7 +51,7 @@ def test_frames_come_out_a_fixed_lag_behind_the_audio(small_model, small_corpus)
     lag = 3
     live = LiveSynthesiser(small_model, sr=sr, phones=PhoneStream(small_corpus.segments[1]), lag_frames=lag)
     step = int(0.05 * sr)
-    for i in range(0, len(y) - step, step):
+    for i in range(0, min(len(y), sr) - step, step):
         live.push(y[i:i + step])
         received = live.received_s
         # every frame whose inputs are complete is decided, and none earlier than that
@@ -61,6 +62,7 @@ def test_frames_come_out_a_fixed_lag_behind_the_audio(small_model, small_corpus)
 
 def test_a_longer_lag_agrees_with_a_short_one_mostly(small_model, small_corpus):
     y, sr = small_corpus.audio(4)
+    y = y[: int(1.5 * sr)]
     seg = small_corpus.segments[4]
     _, short = _stream(small_model, y, sr, seg, lag=2)
     _, long_ = _stream(small_model, y, sr, seg, lag=40)

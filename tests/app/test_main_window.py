@@ -69,7 +69,7 @@ def test_bad_input_shows_one_line_dialogs(window, qtbot, tmp_path, small_model_p
     junk = tmp_path / "junk.npz"
     junk.write_bytes(b"not a zip file")
     w.open_paths([junk])
-    assert "not a vsynth corpus folder, model, result" in w.errors[-1]
+    assert w.errors[-1] == f"{junk}: cannot read this .npz (truncated or damaged); rebuild or copy it again"
     bad = tmp_path / "badcorpus"
     bad.mkdir()
     (bad / "manifest.json").write_text("{not json")
