@@ -96,8 +96,11 @@ def test_heatmaps_zoom_to_the_states_near_the_path(loaded, small_result, qtbot):
     assert sorted(vt.rows.tolist()) == sorted(rows.tolist()) and np.all(np.diff(pos[vt.rows]) >= 0)
     # a real click on the path selects that state and seeks there
     vt.rows_box.setCurrentIndex(vt.rows_box.findData("near"))
-    loaded.docks["states"].raise_()
-    qtbot.wait(30)
+    dock = loaded.docks["states"]
+    dock.setFloating(True)  # a tall panel, so each row is several pixels
+    dock.resize(700, 980)
+    dock.raise_()
+    qtbot.wait(200)
     f = len(tr.state_path) // 2
     t = (f + 0.5) / small_result.fps
     r = vt.row_of(int(tr.state_path[f]))
