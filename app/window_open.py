@@ -63,6 +63,15 @@ def _load_corpus(path):
     return corpus, corpus.mean_shape()
 
 
+def _with_view_data(job):
+    """Run ``job`` (returning a model), then, still in the worker, what the manifold view draws from."""
+    from .views.manifold_colours import prepared
+
+    model = yield from job
+    prepared(model, (0, 1, 2))
+    return model
+
+
 class OpeningMixin:
     """Opening, building and recent files of :class:`app.main_window.MainWindow`."""
 
@@ -200,7 +209,7 @@ class OpeningMixin:
             self.status_message(f"model ready: {model.states.n_states} states")
             self.loaded.emit("model")
 
-        self.jobs.run(cached_build_job(corpus, cfg), name="build", title="Building the model", on_result=done,
+        self.jobs.run(_with_view_data(cached_build_job(corpus, cfg)), name="build", title="Building the model", on_result=done,
                       dialog=False, on_cancel=lambda: (self.status_message("model build cancelled"),
                                                        self._update_status(), self._update_info()))
         self._update_status()
@@ -232,7 +241,8 @@ class OpeningMixin:
             if then is not None:
                 then()
 
-        self.jobs.run(as_job(load_model, path, corpus=corpus, message=f"reading {path.name}"), name="load_model",
+        self.jobs.run(_with_view_data(as_job(load_model, path, corpus=corpus, message=f"reading {path.name}")),
+                      name="load_model",
                       title=f"Opening model {path.name}", on_result=done, dialog=True)
 
     def open_result(self, path) -> None:

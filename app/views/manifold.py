@@ -20,10 +20,10 @@ import pyvista as pv
 from PySide6.QtCore import QTimer
 from PySide6.QtWidgets import QCheckBox, QComboBox, QHBoxLayout, QLabel, QSpinBox, QVBoxLayout, QWidget
 
-from vsynth.views_data import opening_velocity, path_runs_to_centroids, transition_edges
+from vsynth.views_data import path_runs_to_centroids, transition_edges
 
 from ._vtk import make_interactor
-from .manifold_colours import COLOUR_MODES, colouring, symmetry_plane
+from .manifold_colours import COLOUR_MODES, colouring, prepared
 from .timeline import state_colours
 
 __all__ = ["COLOUR_MODES", "ManifoldView"]
@@ -104,7 +104,6 @@ class ManifoldView(QWidget):
         rw.AddRenderer(self.overlay)
         self.actors: dict[str, object] = {}
         self.meshes: dict[str, pv.PolyData] = {}
-        self._density_cache: dict = {}
         self._velocity = None
         self._last_marker = 0.0
         self._pending_marker = QTimer(self)
@@ -192,10 +191,10 @@ class ManifoldView(QWidget):
             self.render()
             return
         self.plotter.remove_actor("hint", render=False)
-        if self._velocity is None or self._velocity[0] is not m:
-            self._velocity = (m, opening_velocity(m))
-        Y3 = self._Y3(m.manifold.Y_)
-        self._plane = symmetry_plane(Y3, self._velocity[1])
+        facts = prepared(m, self.dims)
+        self._velocity = (m, facts["velocity"])
+        Y3 = facts["Y3"]
+        self._plane = facts["plane"]
         self.separation = None if self._plane is None else self._plane.accuracy
         self._rebuild_points(render=False)
         Y3c = self._Y3(m.states.centroids_)
@@ -290,8 +289,9 @@ class ManifoldView(QWidget):
                       pickable=False)
             title = "phones of this sentence"
         else:
-            col = colouring(self.colour_mode, model=m, Y3=self._Y3(m.manifold.Y_), velocity=self._velocity[1],
-                            state_palette=state_colours)
+            facts = prepared(m, self.dims)
+            col = colouring(self.colour_mode, model=m, Y3=facts["Y3"], velocity=facts["velocity"],
+                            state_palette=state_colours, density=facts["density"])
             pts = pv.PolyData(self._Y3(m.manifold.Y_))
             pts.point_data["c"] = col.scalars
             kw = dict(cmap=col.cmap, clim=col.clim, show_scalar_bar=col.scalar_bar)

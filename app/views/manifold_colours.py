@@ -14,7 +14,7 @@ import numpy as np
 from vsynth.phones import PHONES
 from vsynth.views_data import categorical_index, point_density
 
-__all__ = ["COLOUR_MODES", "Colouring", "SymmetryPlane", "colouring", "symmetry_plane"]
+__all__ = ["COLOUR_MODES", "Colouring", "SymmetryPlane", "colouring", "prepared", "symmetry_plane"]
 
 COLOUR_MODES = {"opening": "opening / closing", "velocity": "opening velocity", "density": "density",
                 "phone": "phone", "state": "state"}
@@ -56,7 +56,41 @@ def _hex(rgba) -> str:
     return "#%02x%02x%02x" % tuple(int(x) for x in rgba[:3])
 
 
-def colouring(mode: str, *, model, Y3: np.ndarray, velocity: np.ndarray, state_palette) -> Colouring:
+_PREPARED: dict = {}  # (id(model), dims) -> (weak reference to the model, facts)
+
+
+def prepared(model, dims) -> dict:
+    """Per-(model, dims) facts the view draws from -- ``Y3``, ``velocity``, ``plane``, ``density`` --
+    computed once (call it in a worker after loading or building a model so the GUI thread finds them
+    ready) and forgotten with the model."""
+    import weakref
+
+    from vsynth.views_data import opening_velocity
+
+    dims = tuple(int(d) for d in dims)
+    key = (id(model), dims)
+    hit = _PREPARED.get(key)
+    if hit is not None and hit[0]() is model:
+        return hit[1]
+    Y = np.asarray(model.manifold.Y_)
+    Y3 = np.ascontiguousarray(Y[:, [min(d, Y.shape[1] - 1) for d in dims]], np.float32)
+    vkey = (id(model), "velocity")
+    vhit = _PREPARED.get(vkey)
+    v = vhit[1] if vhit is not None and vhit[0]() is model else opening_velocity(model)
+    facts = {"Y3": Y3, "velocity": v, "plane": symmetry_plane(Y3, v), "density": point_density(Y3)}
+
+    def forget(_ref, k=key, kv=vkey):
+        _PREPARED.pop(k, None)
+        _PREPARED.pop(kv, None)
+
+    ref = weakref.ref(model, forget)
+    _PREPARED[vkey] = (ref, v)
+    _PREPARED[key] = (ref, facts)
+    return facts
+
+
+def colouring(mode: str, *, model, Y3: np.ndarray, velocity: np.ndarray, state_palette,
+              density: np.ndarray | None = None) -> Colouring:
     """The colouring ``mode`` (a key of :data:`COLOUR_MODES`) of ``model``'s corpus frames.
 
     Parameters
@@ -71,7 +105,7 @@ def colouring(mode: str, *, model, Y3: np.ndarray, velocity: np.ndarray, state_p
         ``n -> [n, 4]`` uint8 RGBA colours (the timeline's state palette).
     """
     if mode == "density":
-        return Colouring(point_density(Y3), "jet", (0.0, 1.0), "density (relative)")
+        return Colouring(point_density(Y3) if density is None else density, "jet", (0.0, 1.0), "density (relative)")
     if mode == "velocity":
         lim = float(np.percentile(np.abs(velocity), 98)) or 1.0
         return Colouring(np.asarray(velocity, np.float32), "coolwarm", (-lim, lim), "opening velocity (mm/frame)")
