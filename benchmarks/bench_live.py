@@ -5,7 +5,8 @@ one chunk every ``--chunk-ms`` of wall time.  Every decided frame is drawn at on
 window updated in place and rendered).  The latency of frame ``f`` is the wall time at which its
 mesh has been rendered minus the wall time at which the audio at the frame's centre was "spoken"
 (``t0 + (f + 0.5) / fps``): the whole path, chunking, features, distances, fixed-lag Viterbi,
-incremental MLPG and the render included.
+incremental MLPG and the render included.  As in the app, frames are dropped by the wall clock: the newest
+is drawn at most 30 times a second.  ``busy/audio s`` > 1 means the machine cannot keep up (latency grows).
 
 Run under an X server: ``xvfb-run -a -s "-screen 0 1600x1000x24" python benchmarks/bench_live.py``;
 ``--sentences N`` picks the virtual speaker's size (default 24), ``--lag`` the Viterbi lag in frames.
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -40,30 +42,35 @@ def measure(model, y, sr, segments, *, chunk_ms: float, lag: int, render: bool =
         plotter.show(auto_close=False, interactive_update=True)
     live = LiveSynthesiser(model, sr=sr, phones=PhoneStream(segments), lag_frames=lag)
     step = max(int(round(chunk_ms / 1000 * sr)), 1)
-    lat, compute = [], []
+    shown_lat, decided_lat, busy = [], [], 0.0
+    last_render = -1.0
     t0 = time.perf_counter()
-    for k, i in enumerate(range(0, len(y), step)):
+    for i in range(0, len(y), step):
         arrive = t0 + min(i + step, len(y)) / sr  # the chunk is complete when its last sample is spoken
         wait = arrive - time.perf_counter()
         if wait > 0:
             time.sleep(wait)
         c0 = time.perf_counter()
         frames = live.push(y[i:i + step], final=i + step >= len(y))
-        if frames:
+        decided_lat += [f.ready_at - (t0 + (f.index + 0.5) / live.fps) for f in frames]
+        # frames are dropped by the wall clock: draw the newest at most 30 times a second
+        if frames and time.perf_counter() - last_render >= 1 / 30:
+            f = frames[-1]
             if mesh is not None:
-                mesh.points[:] = frames[-1].vertices  # frames dropped by the wall clock: show the newest
+                mesh.points[:] = f.vertices
                 plotter.render()
-            shown = time.perf_counter()
-            compute.append(shown - c0)
-            lat += [shown - (t0 + (f.index + 0.5) / live.fps) for f in frames]
+            last_render = time.perf_counter()
+            shown_lat.append(last_render - (t0 + (f.index + 0.5) / live.fps))
+        busy += time.perf_counter() - c0
     if plotter is not None:
         plotter.close()
-    lat = np.asarray(lat)
+    shown, decided = np.asarray(shown_lat), np.asarray(decided_lat)
     return {"frames": int(live.n_frames), "lag_frames": lag, "chunk_ms": chunk_ms,
             "algorithmic_ms": 1000 * live.algorithmic_latency_s,
-            "latency_median_ms": 1000 * float(np.median(lat)), "latency_p95_ms": 1000 * float(np.percentile(lat, 95)),
-            "latency_max_ms": 1000 * float(lat.max()), "compute_per_push_ms": 1000 * float(np.median(compute)),
-            "timings_s": live.timings}
+            "decided_median_ms": 1000 * float(np.median(decided)),
+            "latency_median_ms": 1000 * float(np.median(shown)), "latency_p95_ms": 1000 * float(np.percentile(shown, 95)),
+            "latency_max_ms": 1000 * float(shown.max()), "frames_drawn": int(len(shown)),
+            "busy_per_audio_s": busy / (len(y) / sr), "timings_s": live.timings}
 
 
 def main(argv=None) -> int:
@@ -89,10 +96,13 @@ def main(argv=None) -> int:
     rows = [measure(model, y, sr, seg, chunk_ms=a.chunk_ms, lag=lag, render=not a.no_render) for lag in a.lag]
     print(f"live synthesis, {a.sentences}-sentence virtual speaker, sentence {a.sentence} "
           f"({len(y) / sr:.1f} s), chunks of {a.chunk_ms:g} ms, {model.fps:g} fps")
-    print(f"{'lag':>4} {'algorithmic':>12} {'median':>8} {'p95':>8} {'max':>8} {'compute/push':>13}   (ms)")
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cpus")
+    print(f"{'lag':>4} {'algorithmic':>12} {'decided':>8} {'shown median':>13} {'p95':>7} {'max':>7} "
+          f"{'drawn':>6} {'busy/audio s':>13}   (ms unless noted)")
     for r in rows:
-        print(f"{r['lag_frames']:>4} {r['algorithmic_ms']:>12.0f} {r['latency_median_ms']:>8.0f} "
-              f"{r['latency_p95_ms']:>8.0f} {r['latency_max_ms']:>8.0f} {r['compute_per_push_ms']:>13.1f}")
+        print(f"{r['lag_frames']:>4} {r['algorithmic_ms']:>12.0f} {r['decided_median_ms']:>8.0f} "
+              f"{r['latency_median_ms']:>13.0f} {r['latency_p95_ms']:>7.0f} {r['latency_max_ms']:>7.0f} "
+              f"{r['frames_drawn']:>6} {r['busy_per_audio_s']:>13.2f}")
     print("goal: audio in -> mesh shown <= 250 ms")
     if a.json:
         a.json.write_text(json.dumps(rows, indent=2))
