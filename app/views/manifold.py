@@ -109,6 +109,9 @@ class ManifoldView(QWidget):
         self._pending_marker = QTimer(self)
         self._pending_marker.setSingleShot(True)
         self._pending_marker.timeout.connect(self._move_marker)
+        self._render_timer = QTimer(self)
+        self._render_timer.setSingleShot(True)
+        self._render_timer.timeout.connect(self._render_now)
         self.renders = 0
         self._press = None
         self._plane = None
@@ -148,9 +151,15 @@ class ManifoldView(QWidget):
 
     def close_plotters(self) -> None:
         self._pending_marker.stop()
+        self._render_timer.stop()
         self.plotter.close()
 
     def render(self) -> None:
+        """Render on the next turn of the event loop (coalesced): the mesh pair, which renders at once,
+        and this view never add up to one long stall."""
+        self._render_timer.start(0)
+
+    def _render_now(self) -> None:
         self.renders += 1
         self.plotter.render()
 
