@@ -4,7 +4,7 @@ A :class:`LiveController` runs :class:`vsynth.live.LiveSynthesiser` in a Python 
 audio *source* (:class:`StreamSource`: an array delivered at the wall-clock rate, i.e. a file played
 as if it were the microphone, or a test's fake stream; anything with ``sr`` and
 ``read() -> np.ndarray | None`` works, e.g. a microphone reader).  Decided frames go through a
-queue; a 60 Hz timer on the GUI thread shows only the newest one (frames are dropped by the wall
+queue; a 30 Hz timer on the GUI thread shows only the newest one (frames are dropped by the wall
 clock, the synthesis never waits for the screen).  Phones come from a label file (known
 segments) or, without one, from phone recognition re-run on the audio so far every half second
 (poor phones: the status bar says so).
@@ -63,7 +63,7 @@ class LiveController(QObject):
         self._thread = None
         self._stop = threading.Event()
         self._timer = QTimer(self)
-        self._timer.setInterval(16)
+        self._timer.setInterval(33)  # 30 Hz: a software-GL render holds the GIL the synthesis thread needs
         self._timer.timeout.connect(self._show_newest)
         self.shown = 0
         self.latencies_s: list[float] = []

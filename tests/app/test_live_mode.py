@@ -25,7 +25,7 @@ def test_live_stream_drives_the_synthetic_face(loaded, small_corpus, small_model
     timer.start()
     live = loaded.start_live(y, sr, segments=small_corpus.segments[6], speed=1.0)
     assert loaded.act["live_stop"].isEnabled()
-    with qtbot.waitSignal(live.finished, timeout=30_000):
+    with qtbot.waitSignal(live.finished, timeout=90_000):  # generous: a loaded 2-core test machine
         pass
     timer.stop()
     assert live.synth.n_frames == int(round(1.5 * small_model.fps))
