@@ -23,7 +23,8 @@ from PySide6.QtWidgets import QCheckBox, QComboBox, QHBoxLayout, QLabel, QSpinBo
 from vsynth.views_data import path_runs_to_centroids, transition_edges
 
 from ._vtk import make_interactor
-from .manifold_colours import COLOUR_MODES, colouring, prepared
+from .manifold_colours import COLOUR_MODES, colouring, prepared, sentence_colouring
+from .manifold_pick import PickingMixin
 from .timeline import state_colours
 
 __all__ = ["COLOUR_MODES", "ManifoldView"]
@@ -40,7 +41,7 @@ def _polyline(points: np.ndarray) -> pv.PolyData:
     return pv.PolyData(pts, lines=np.concatenate([[n], np.arange(n)]))
 
 
-class ManifoldView(QWidget):
+class ManifoldView(PickingMixin, QWidget):
     """The manifold panel over ``session``."""
 
     def __init__(self, session, parent=None):
@@ -270,15 +271,6 @@ class ManifoldView(QWidget):
             return []
         return [lg.GetEntryString(i) for i in range(lg.GetNumberOfEntries())]
 
-    def _sentence_colouring(self, u):
-        """Per-frame phone codes of utterance ``u`` and its legend (phones in order of appearance)."""
-        labels = list(dict.fromkeys(str(x) for x in u.segments.labels))
-        pal = ["#%02x%02x%02x" % tuple(int(x) for x in c[:3]) for c in state_colours(max(len(labels), 1))]
-        t = (np.arange(len(u.manifold)) + 0.5) / u.fps
-        k = np.clip(np.searchsorted(u.segments.ends, t, side="right"), 0, len(u.segments) - 1)
-        codes = np.array([labels.index(str(u.segments.labels[j])) for j in k], np.float32)
-        return codes, pal, list(zip(labels, pal))
-
     def _rebuild_points(self, render: bool = True) -> None:
         m = self.session.model
         if m is None:
@@ -290,7 +282,7 @@ class ManifoldView(QWidget):
         only = self.sentence_box.isChecked() and u is not None and u.manifold is not None and len(u.manifold) > 1 \
             and u.segments is not None and len(u.segments)
         if only:
-            codes, pal, legend = self._sentence_colouring(u)
+            codes, pal, legend = sentence_colouring(u, state_colours)
             cyc = _polyline(self._Y3(u.manifold))
             cyc.point_data["c"] = codes
             self._add("cycles", cyc, scalars="c", cmap=pal, clim=(-0.5, len(pal) - 0.5), n_colors=len(pal),
@@ -419,68 +411,7 @@ class ManifoldView(QWidget):
                 return
         self._move_marker()
 
-    # ---- picking -------------------------------------------------------------------
     def _on_utterance(self) -> None:
         if self.sentence_box.isChecked():
             self._rebuild_points(render=False)
         self._rebuild_overlays()
-
-    def _event_position(self) -> tuple[int, int]:
-        x, y = self.plotter.iren.interactor.GetEventPosition()
-        return int(x), int(y)
-
-    def _on_press(self, _obj, _ev) -> None:
-        self._press = self._event_position()
-
-    def _on_release(self, _obj, _ev) -> None:
-        if self._press is None:
-            return
-        x, y = self._event_position()
-        px, py = self._press
-        self._press = None
-        if abs(x - px) + abs(y - py) <= 3:
-            self.pick_display(x, y)
-
-    def pick_display(self, x: int, y: int) -> bool:
-        """Pick at display (VTK) pixel ``(x, y)``: a centroid selects its state, a point seeks its frame."""
-        import vtk
-
-        if self.session.model is None:
-            return False
-        for name, renderer in (("centroids", self.overlay), ("points", self.plotter.renderer)):
-            a = self.actors.get(name)
-            if a is None or not a.GetVisibility():
-                continue
-            picker = vtk.vtkPointPicker()
-            picker.SetTolerance(0.006 if name == "centroids" else 0.008)
-            picker.PickFromListOn()
-            picker.AddPickList(a)
-            if picker.Pick(x, y, 0, renderer) and picker.GetPointId() >= 0:
-                pid = int(picker.GetPointId())
-                if name == "centroids":
-                    self.session.select_state(pid)
-                else:
-                    self.pick_frame(pid)
-                return True
-        return False
-
-    def pick_frame(self, frame: int) -> None:
-        """What picking corpus frame ``frame`` does: seek there and select its state."""
-        s = self.session
-        if s.model is None:
-            return
-        s.select_state(int(s.model.states.labels_[frame]))
-        if s.corpus is not None and s.corpus.n_frames == s.model.n_frames:
-            s.seek_corpus_frame(frame)
-        else:
-            s.selected_frame = int(frame)
-
-    def display_position(self, index: int, name: str = "points") -> tuple[int, int]:
-        """Display pixel of point ``index`` of ``points`` (corpus frames) or ``centroids`` (states), for
-        tests and scripted clicks."""
-        r = self.plotter.renderer
-        p = self.meshes[name].points[index]
-        r.SetWorldPoint(float(p[0]), float(p[1]), float(p[2]), 1.0)
-        r.WorldToDisplay()
-        x, y, _ = r.GetDisplayPoint()
-        return int(round(x)), int(round(y))

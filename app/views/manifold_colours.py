@@ -14,7 +14,7 @@ import numpy as np
 from vsynth.phones import PHONES
 from vsynth.views_data import categorical_index, point_density
 
-__all__ = ["COLOUR_MODES", "Colouring", "SymmetryPlane", "colouring", "prepared", "symmetry_plane"]
+__all__ = ["COLOUR_MODES", "Colouring", "SymmetryPlane", "colouring", "prepared", "sentence_colouring", "symmetry_plane"]
 
 COLOUR_MODES = {"opening": "opening / closing", "velocity": "opening velocity", "density": "density",
                 "phone": "phone", "state": "state"}
@@ -169,3 +169,13 @@ def symmetry_plane(Y3: np.ndarray, velocity: np.ndarray) -> SymmetryPlane | None
     centre = mean - (w @ mean + b) / nw ** 2 * w
     acc = float(np.mean((X @ w + b > 0) == y))
     return SymmetryPlane(centre=centre.astype(np.float32), normal=(w / nw).astype(np.float32), accuracy=acc)
+
+
+def sentence_colouring(u, state_palette):
+    """Per-frame phone codes of utterance ``u``, its palette and legend (phones in order of appearance)."""
+    labels = list(dict.fromkeys(str(x) for x in u.segments.labels))
+    pal = [_hex(c) for c in state_palette(max(len(labels), 1))]
+    t = (np.arange(len(u.manifold)) + 0.5) / u.fps
+    k = np.clip(np.searchsorted(u.segments.ends, t, side="right"), 0, len(u.segments) - 1)
+    codes = np.array([labels.index(str(u.segments.labels[j])) for j in k], np.float32)
+    return codes, pal, list(zip(labels, pal))
