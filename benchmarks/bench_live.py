@@ -77,7 +77,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sentences", type=int, default=24)
     ap.add_argument("--sentence", type=int, default=3)
-    ap.add_argument("--chunk-ms", type=float, default=20.0)
+    ap.add_argument("--chunk-ms", type=float, default=50.0)
     ap.add_argument("--lag", type=int, nargs="+", default=[2, 4, 8])
     ap.add_argument("--no-render", action="store_true")
     ap.add_argument("--json", type=Path)
