@@ -49,6 +49,33 @@ class IOMixin:
                       on_result=lambda p: self.open_corpus(p),
                       on_cancel=lambda: self.status_message("import cancelled; nothing was written"))
 
+    camera_factory = None
+    """Makes the webcam for "Record a session" (None: OpenCV's first camera); tests inject fakes."""
+    microphone_factory = None
+
+    def _update_record_action(self) -> None:
+        """Enable "Record a session" only when a camera opens (checked once, when the File menu first shows)."""
+        if getattr(self, "_camera_checked", None) is None:
+            from .recording import OpenCVCamera, camera_status
+
+            self._camera_checked = camera_status(self.camera_factory or OpenCVCamera)
+        ok, why = self._camera_checked
+        a = self.act["record"]
+        a.setEnabled(ok)
+        a.setToolTip(why)
+        a.setStatusTip(why)
+
+    def ask_record(self) -> None:
+        from .recording import OpenCVCamera, RecordDialog, SoundDeviceMicrophone
+
+        dlg = RecordDialog(self, camera_factory=self.camera_factory or OpenCVCamera,
+                           microphone_factory=self.microphone_factory or SoundDeviceMicrophone)
+        dlg.finished.connect(lambda _: self.status_message(
+            f"{len(dlg.saved)} take(s) saved in {dlg.folder}; import them with File > Import capture… (video)"
+            if dlg.saved else "no takes recorded"))
+        dlg.open()
+        self._record_dialog = dlg
+
     def ask_export(self) -> None:
         if self.session.result is None:
             return

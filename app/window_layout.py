@@ -100,6 +100,8 @@ class LayoutMixin:
                       "The built-in virtual speaker (generated once, then cached)"),
             "save_result": A("&Save result…", self.ask_save_result, "Ctrl+S", "Save the synthesis result (.npz)"),
             "import": A("&Import capture…", self.ask_import, None, "Import a capture as a vsynth corpus"),
+            "record": A("&Record a session…", self.ask_record, None,
+                        "Record webcam + microphone takes of prompt sentences for the video importer"),
             "export": A("&Export result…", self.ask_export, "Ctrl+E", "Export the result (OBJ, glTF, MP4, ...)"),
             "quit": A("&Quit", self.close, "Ctrl+Q"),
             "build": A("&Build model", lambda: self.start_build(force=True), "Ctrl+Shift+B",
@@ -138,8 +140,10 @@ class LayoutMixin:
             f.addAction(self.act[k])
         self.recent_menu = f.addMenu("Open &recent")
         f.addSeparator()
-        for k in ("save_result", "export", "import"):
+        for k in ("save_result", "export", "import", "record"):
             f.addAction(self.act[k])
+        f.aboutToShow.connect(self._update_record_action)
+        self.file_menu = f
         f.addSeparator()
         f.addAction(self.act["quit"])
         m = mb.addMenu("&Synthesis")

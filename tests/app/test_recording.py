@@ -114,3 +114,43 @@ def qtbot_button():
     from PySide6.QtCore import Qt
 
     return Qt.LeftButton
+
+
+def _open_file_menu(window, qtbot):
+    """Click "File" on the menu bar like a user; returns the open menu."""
+    from PySide6.QtCore import Qt
+    from PySide6.QtTest import QTest
+
+    bar = window.menuBar()
+    QTest.mouseClick(bar, Qt.LeftButton, pos=bar.actionGeometry(window.file_menu.menuAction()).center())
+    qtbot.waitUntil(window.file_menu.isVisible, timeout=3000)
+    return window.file_menu
+
+
+def test_record_menu_item_is_disabled_without_a_camera(window, qtbot):
+    def no_camera():
+        raise OSError("no video device")
+
+    window.camera_factory = no_camera
+    menu = _open_file_menu(window, qtbot)
+    action = window.act["record"]
+    assert not action.isEnabled()
+    assert "No camera found" in action.toolTip() and "no video device" in action.toolTip()
+    menu.hide()
+
+
+def test_record_menu_item_opens_the_dialog_with_a_camera(window, qtbot, tmp_path):
+    from PySide6.QtCore import Qt
+    from PySide6.QtTest import QTest
+
+    window.camera_factory = FakeCamera
+    menu = _open_file_menu(window, qtbot)
+    action = window.act["record"]
+    assert action.isEnabled()
+    QTest.mouseClick(menu, Qt.LeftButton, pos=menu.actionGeometry(action).center())
+    qtbot.waitUntil(lambda: getattr(window, "_record_dialog", None) is not None
+                    and window._record_dialog.isVisible(), timeout=3000)
+    dlg = window._record_dialog
+    assert dlg.windowTitle() == "Record a session" and dlg.record_button.isEnabled()
+    dlg.reject()
+    qtbot.waitUntil(lambda: "no takes recorded" in window.statusBar().currentMessage(), timeout=3000)
