@@ -20,17 +20,20 @@ from .._resources import resource_path
 from ..corpus.format import CorpusWriter, load_corpus
 from ..errors import CorpusError, ParameterError
 from ..jobs import Progress
+from ..audio import resample
 from ..labels import Segments
 from ..phones import map_phones
 from . import espeak
 from .articulation import PARAMETERS, articulate, is_vowel
 from .face import FaceModel
 from .prosody import articulation_gain, syllable_prosody
+from .voices import CORPUS_SR, DEFAULT_VOICES, UNSEEN_VOICE, draw_voice, parse_voices, say_flite
 
-__all__ = ["GENERATOR_VERSION", "SpokenSentence", "load_sentences", "speak", "rearticulate",
+__all__ = ["GENERATOR_VERSION", "DEFAULT_VOICES", "UNSEEN_VOICE", "CORPUS_SR", "parse_voices", "speak_many", "SpokenSentence", "load_sentences", "speak", "rearticulate",
            "generate_corpus", "demo_corpus", "cache_dir", "DEFAULT_MINUTES"]
 
-GENERATOR_VERSION = 2  # 2: real-face mesh with inner mouth, measured kinematics, audio coupling
+GENERATOR_VERSION = 3  # 2: a mix of eSpeak NG and flite voices, audio at CORPUS_SR; 3: real-face mesh with
+#                        inner mouth, measured kinematics, audio-driven articulation
 FPS = 60.0
 DEFAULT_MINUTES = 8.0
 NOISE_MM = 0.03  # measurement noise, standard deviation per coordinate
@@ -167,13 +170,8 @@ def face_model() -> FaceModel:
     return _FACE
 
 
-def _draw_voice(rng: np.random.Generator, voice: str) -> dict:
-    return {"voice": voice, "rate": int(rng.integers(120, 201)), "pitch": int(rng.integers(30, 71)),
-            "range": int(rng.integers(35, 76))}
-
-
 def speak(text: str, *, rng: np.random.Generator, voice: dict | None = None, fps: float = FPS,
-          variation: float = 1.0, noise_mm: float = NOISE_MM) -> SpokenSentence:
+          variation: float = 1.0, noise_mm: float = NOISE_MM, voices=DEFAULT_VOICES) -> SpokenSentence:
     """Say ``text`` with the virtual speaker.
 
     Parameters
@@ -182,25 +180,49 @@ def speak(text: str, *, rng: np.random.Generator, voice: dict | None = None, fps
     rng : numpy.random.Generator
         Draws the voice (when ``voice`` is None), the articulatory variation and the noise.
     voice : dict, optional
-        ``{"voice", "rate", "pitch", "range"}`` for eSpeak NG; drawn from ``rng`` when None
-        (British English, 120-200 words/min).
+        One voice with its settings (``{"engine": "espeak", "voice", "rate", "pitch", "range"}`` or
+        ``{"engine": "flite", "voice", "duration_stretch", "f0_mean_hz", "f0_stddev_hz"}``); drawn
+        from ``rng`` and ``voices`` when None.
+    voices : sequence of str
+        The mix to draw from (``espeak:en``, ``flite:slt``, ...).
     """
-    return speak_many([text], rngs=[rng], voices=[voice], fps=fps, variation=variation, noise_mm=noise_mm)[0]
+    return speak_many([text], rngs=[rng], voices=[voice], fps=fps, variation=variation, noise_mm=noise_mm,
+                      mix=voices)[0]
 
 
 def speak_many(texts, *, rngs, voices=None, fps: float = FPS, variation: float = 1.0,
-               noise_mm: float = NOISE_MM) -> list[SpokenSentence]:
-    """Say several sentences; eSpeak NG runs once, in a fresh process, for the whole batch
-    (see :func:`~vsynth.speaker.espeak.synthesize_fresh`), so the result is reproducible."""
+               noise_mm: float = NOISE_MM, mix=DEFAULT_VOICES) -> list[SpokenSentence]:
+    """Say several sentences, each with its own voice (given, or drawn from ``mix`` with its rng).
+
+    eSpeak NG runs once, in a fresh process, for all its sentences of the batch (see
+    :func:`~vsynth.speaker.espeak.synthesize_fresh`); flite runs once per sentence.  The audio
+    is resampled to ``CORPUS_SR`` and the articulation follows each voice's own phone timing.
+    """
+    mix = parse_voices(mix)
     voices = list(voices) if voices is not None else [None] * len(texts)
-    voices = [dict(v) if v else _draw_voice(r, espeak.DEFAULT_VOICE) for v, r in zip(voices, rngs)]
-    utts = espeak.synthesize_fresh([{"text": t, "voice": v["voice"], "rate": v["rate"], "pitch": v["pitch"],
-                                     "pitch_range": v["range"]} for t, v in zip(texts, voices)])
-    out = []
-    for text, utt, rng, voice in zip(texts, utts, rngs, voices):
+    voices = [dict(v) if v else draw_voice(r, mix) for v, r in zip(voices, rngs)]
+    for v in voices:
+        v.setdefault("engine", "espeak")
+    idx_e = [i for i, v in enumerate(voices) if v["engine"] == "espeak"]
+    utts = espeak.synthesize_fresh([{"text": texts[i], "voice": voices[i]["voice"], "rate": voices[i]["rate"],
+                                     "pitch": voices[i]["pitch"], "pitch_range": voices[i]["range"]} for i in idx_e])
+    said = {}
+    for i, utt in zip(idx_e, utts):
         segments, stress = espeak_segments(utt.onsets, utt.names, len(utt.audio), utt.sr)
-        n_frames = int(round(len(utt.audio) / utt.sr * fps))
-        out.append(_articulate(text, utt.audio, utt.sr, segments, stress, n_frames, fps, rng, variation,
+        audio = utt.audio if utt.sr == CORPUS_SR else resample(utt.audio, orig_sr=utt.sr, target_sr=CORPUS_SR)
+        said[i] = (np.asarray(audio, np.float32), segments, stress)
+    idx_f = [i for i, v in enumerate(voices) if v["engine"] == "flite"]
+    if idx_f:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=min(4, len(idx_f))) as pool:  # each call is its own process
+            for i, r in zip(idx_f, pool.map(lambda i: say_flite(texts[i], voices[i]), idx_f)):
+                said[i] = r
+    out = []
+    for i, (text, rng, voice) in enumerate(zip(texts, rngs, voices)):
+        audio, segments, stress = said[i]
+        n_frames = int(round(len(audio) / CORPUS_SR * fps))
+        out.append(_articulate(text, audio, CORPUS_SR, segments, stress, n_frames, fps, rng, variation,
                                noise_mm, voice))
     return out
 
@@ -259,7 +281,7 @@ def _sentence_rng(seed: int, index: int, repetition: int) -> np.random.Generator
 
 
 def generate_corpus(path, *, seed: int = 0, n_sentences: int | None = None, minutes: float | None = None,
-                    split: str = "train", force: bool = False, fps: float = FPS):
+                    split: str = "train", force: bool = False, fps: float = FPS, voices=DEFAULT_VOICES):
     """Generate a virtual-speaker corpus at ``path`` (a job: yields Progress, returns the path).
 
     Parameters
@@ -274,8 +296,15 @@ def generate_corpus(path, *, seed: int = 0, n_sentences: int | None = None, minu
         ``DEFAULT_MINUTES`` minutes when neither option is given.
     split : str
         ``train`` (default) or ``heldout``.
+    voices : str or sequence of str
+        The voice mix (``espeak:en,flite:slt,...``); each sentence gets one, drawn with its seed.
+        ``UNSEEN_VOICE`` is refused for a training corpus.
     """
     _check_seed(seed)
+    voices = parse_voices(voices)
+    if split == "train" and UNSEEN_VOICE in voices:
+        raise ParameterError(f"{UNSEEN_VOICE} is the unseen evaluation voice and is kept out of every training "
+                             "corpus; choose other voices")
     texts = load_sentences(split)
     if n_sentences is not None:
         if not 1 <= n_sentences <= len(texts) * 1000:
@@ -290,8 +319,9 @@ def generate_corpus(path, *, seed: int = 0, n_sentences: int | None = None, minu
     target_s = None if minutes is None else minutes * 60.0
     limit = n_sentences if n_sentences is not None else None
     provenance = {"generator": "vsynth virtual speaker", "generator_version": GENERATOR_VERSION, "seed": seed,
-                  "split": split, "tts": "eSpeak NG (espeakng-loader)", "parameters": list(PARAMETERS)}
-    speaker = {"name": "virtual speaker", "accent": "British English (eSpeak NG voice en)", "sentences": {}}
+                  "split": split, "tts": "eSpeak NG (espeakng-loader) and flite", "voices": list(voices),
+                  "audio_sr": CORPUS_SR, "parameters": list(PARAMETERS)}
+    speaker = {"name": "virtual speaker", "accent": "mixed: " + ", ".join(voices), "sentences": {}}
     writer = CorpusWriter(path, fps=fps, n_vertices=face.n_vertices, faces=face.faces(), speaker=speaker,
                           provenance=provenance, name=f"virtual speaker (seed {seed})",
                           licence="Synthetic data generated by vsynth; CC0.", force=force)
@@ -313,7 +343,7 @@ def generate_corpus(path, *, seed: int = 0, n_sentences: int | None = None, minu
                 break
             yield Progress("speak", fraction(), f"speaking sentences {count + 1}-{count + len(chunk)}")
             rngs = [_sentence_rng(seed, idx, rep) for idx, rep in chunk]
-            spoken_all = speak_many([texts[idx].text for idx, _ in chunk], rngs=rngs, fps=fps)
+            spoken_all = speak_many([texts[idx].text for idx, _ in chunk], rngs=rngs, fps=fps, mix=voices)
             for (idx, rep), spoken in zip(chunk, spoken_all):
                 if enough():
                     break
@@ -365,9 +395,13 @@ def _check_seed(seed) -> None:
         raise ParameterError(f"seed={seed!r} must be a whole number in 0-{2 ** 32 - 1}")
 
 
-def demo_corpus_path(*, seed: int = 0, n_sentences: int | None = None, minutes: float | None = None) -> Path:
+def demo_corpus_path(*, seed: int = 0, n_sentences: int | None = None, minutes: float | None = None,
+                     voices=DEFAULT_VOICES) -> Path:
     _check_seed(seed)
     key = f"speaker-g{GENERATOR_VERSION}-seed{seed}"
+    voices = parse_voices(voices)
+    if voices != DEFAULT_VOICES:
+        key += "-v" + "+".join(v.replace(":", "_") for v in voices)
     if n_sentences is not None:
         key += f"-n{n_sentences}"
     if minutes is not None:
@@ -375,11 +409,14 @@ def demo_corpus_path(*, seed: int = 0, n_sentences: int | None = None, minutes: 
     return cache_dir() / key
 
 
-def demo_corpus(*, seed: int = 0, n_sentences: int | None = None, minutes: float | None = None, refresh: bool = False):
-    """The cached virtual-speaker corpus for these settings, generating it if needed (a job)."""
+def demo_corpus(*, seed: int = 0, n_sentences: int | None = None, minutes: float | None = None, refresh: bool = False,
+                voices=DEFAULT_VOICES):
+    """The cached virtual-speaker corpus for these settings, generating it if needed (a job).
+
+    ``voices`` is the voice mix (see :func:`generate_corpus`)."""
     from .._io import file_lock
 
-    path = demo_corpus_path(seed=seed, n_sentences=n_sentences, minutes=minutes)
+    path = demo_corpus_path(seed=seed, n_sentences=n_sentences, minutes=minutes, voices=voices)
     # one lock per cache key: a second process waits, then finds the first one's corpus
     with file_lock(path.with_name(f".{path.name}.lock")):
         if path.exists() and not refresh:
@@ -389,4 +426,5 @@ def demo_corpus(*, seed: int = 0, n_sentences: int | None = None, minutes: float
                 return path
             except CorpusError:
                 pass  # damaged cache: regenerate
-        return (yield from generate_corpus(path, seed=seed, n_sentences=n_sentences, minutes=minutes, force=True))
+        return (yield from generate_corpus(path, seed=seed, n_sentences=n_sentences, minutes=minutes, force=True,
+                                           voices=voices))

@@ -33,12 +33,12 @@ IMPORTERS = {"meshes": import_meshes, "vocaset": import_vocaset, "ema": import_e
 
 _APPLIES = {"trust_pickle": ("vocaset",), "channel_map": ("ema",), "subject": ("vocaset",),
             "landmarks": ("meshes", "vocaset"), "ipd_mm": ("video",), "max_gap_s": ("video",),
-            "smooth_s": ("video",)}
+            "smooth_s": ("video",), "trim_audio": ("ema",)}
 
 
 def import_corpus(kind, source, output, *, force=False, fps=None, licence=None, trust_pickle=False, labels=None,
                   channel_map=None, lip_index=None, subject=None, landmarks=None,
-                  ipd_mm=None, max_gap_s=None, smooth_s=None):
+                  ipd_mm=None, max_gap_s=None, smooth_s=None, trim_audio=False, phone_map=None):
     """Import a capture as a vsynth corpus.
 
     The options and the source are checked when this is called (a bad one raises at once); the
@@ -74,6 +74,11 @@ def import_corpus(kind, source, output, *, force=False, fps=None, licence=None, 
     ipd_mm, max_gap_s, smooth_s : float, optional
         ``video``: inter-pupillary distance (mm, default 63), longest interpolated face-lost gap
         (s, default 0.25), Savitzky-Golay window (s, default 0.2; 0 = off).
+    trim_audio : bool
+        ``ema``: cut the audio and labels to a shorter track (recorded in the manifest).
+    phone_map : path-like, optional
+        A two-column label -> project phone file overriding the label mapping
+        (:func:`vsynth.phones.read_phone_map`), checked now.
 
     Raises
     ------
@@ -85,7 +90,7 @@ def import_corpus(kind, source, output, *, force=False, fps=None, licence=None, 
     if kind not in IMPORTERS:
         raise ParameterError(f"unknown importer kind {kind!r}; known kinds: {', '.join(IMPORTERS)}")
     given = {"trust_pickle": trust_pickle, "channel_map": channel_map, "subject": subject, "landmarks": landmarks,
-             "ipd_mm": ipd_mm, "max_gap_s": max_gap_s, "smooth_s": smooth_s}
+             "ipd_mm": ipd_mm, "max_gap_s": max_gap_s, "smooth_s": smooth_s, "trim_audio": trim_audio}
     for name, value in given.items():
         if value is not None and value is not False and value != "" and kind not in _APPLIES[name]:
             flag = "--" + name.replace("_s", "").replace("_mm", "").replace("_", "-")
@@ -104,8 +109,15 @@ def import_corpus(kind, source, output, *, force=False, fps=None, licence=None, 
     except OSError:
         pass
     options = {"force": bool(force), "fps": fps, "licence": licence, "trust_pickle": bool(trust_pickle), "labels": labels,
-                   "channel_map": channel_map, "lip_index": lip_index, "subject": subject, "landmarks": landmarks}
+                   "channel_map": channel_map, "lip_index": lip_index, "subject": subject, "landmarks": landmarks,
+               "phone_map": phone_map}
     if kind == "video":
         options.update({k: v for k, v in (("ipd_mm", ipd_mm), ("max_gap_s", max_gap_s), ("smooth_s", smooth_s))
                         if v is not None})
+    if trim_audio:
+        options["trim_audio"] = True
+    if phone_map is not None:
+        from ...phones import read_phone_map
+
+        read_phone_map(phone_map)  # a bad map fails now, not at the first sentence
     return IMPORTERS[kind](src, out, **options)
