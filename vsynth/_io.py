@@ -176,6 +176,18 @@ def _check_target(path: Path, error) -> None:
         raise error("is a directory; give a file name (a directory is never replaced by a file)", path=path)
 
 
+def move_into_place(tmp, path, *, force: bool, error=VSynthError) -> None:
+    """Rename the finished ``tmp`` to ``path``: over it with ``force``, else only while ``path``
+    does not exist (another writer got there first: ``error``, and ``path`` is left untouched)."""
+    if force:
+        os.replace(tmp, path)
+        return
+    try:
+        rename_noreplace(tmp, path)
+    except FileExistsError:
+        raise _exists_error(error, path) from None
+
+
 @contextlib.contextmanager
 def atomic_file(path, *, suffix: str = "", force: bool = True, error=VSynthError):
     """Yield a temporary path beside ``path``; rename it over ``path`` when the block succeeds,
@@ -192,13 +204,7 @@ def atomic_file(path, *, suffix: str = "", force: bool = True, error=VSynthError
     try:
         _check_target(path, error)
         yield tmp
-        if force:
-            os.replace(tmp, path)
-        else:
-            try:
-                rename_noreplace(tmp, path)
-            except FileExistsError:
-                raise _exists_error(error, path) from None
+        move_into_place(tmp, path, force=force, error=error)
     except OSError as exc:
         raise os_error(exc, path, error=error) from None
     except VSynthError as exc:

@@ -513,7 +513,7 @@ def write_mp4_job(frames: Iterable[np.ndarray], n_frames: int, path, *, fps: flo
         raise VSynthError("already exists; pass force=True (--force) to overwrite it", path=path)
     if not fps > 0:
         raise ParameterError(f"fps={fps} must be positive")
-    from .._io import make_parent, os_error, rename_noreplace
+    from .._io import make_parent, move_into_place, os_error
 
     make_parent(path)
     tmp = _tmp_for(path)
@@ -554,14 +554,7 @@ def write_mp4_job(frames: Iterable[np.ndarray], n_frames: int, path, *, fps: flo
             raise VSynthError("no frames to write")
         writer.close()
         writer = None
-        if force:
-            os.replace(tmp, path)
-        else:
-            try:
-                rename_noreplace(tmp, path)
-            except FileExistsError:
-                raise VSynthError("already exists (it appeared while this command ran); pass --force to "
-                                  "overwrite it", path=path) from None
+        move_into_place(tmp, path, force=force)
         ok = True
     except OSError as exc:  # disk full, read-only, permissions: one line naming the video
         raise os_error(exc, path) from None

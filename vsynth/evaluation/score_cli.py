@@ -22,23 +22,9 @@ HEADLINE = ("lve", "lve_mm2", "lve_mm", "mve_mm", "fdd", "vel_rmse_mm_s", "lip_o
 
 def _upper_indices(path, n_vertices: int) -> np.ndarray:
     """``--upper-index``: a plain list (text or JSON), or a JSON object's ``upper`` list."""
-    import json
+    from ..corpus.importers.regions import read_lip_index
 
-    from ..corpus.importers.regions import _check_indices, read_lip_index
-
-    p = Path(path)
-    if not p.is_file():
-        raise VSynthError("upper-face index file not found", path=p)
-    text = p.read_text(encoding="utf-8-sig", errors="replace")
-    if text.lstrip().startswith("{"):
-        try:
-            raw = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise VSynthError(f"not valid JSON ({exc.msg})", path=p, row=exc.lineno) from None
-        if "upper" not in raw:
-            raise VSynthError(f"no 'upper' list (keys: {', '.join(map(repr, raw)) or 'none'})", path=p)
-        return _check_indices("upper", raw["upper"], n_vertices, p)
-    return read_lip_index(p, n_vertices)["lip"]
+    return read_lip_index(path, n_vertices, key="upper", what="upper-face index")["upper"]
 
 
 def load_regions(source, mean_shape: np.ndarray) -> dict:

@@ -59,33 +59,36 @@ def _check_indices(name: str, values, n_vertices: int, path, row=None) -> np.nda
     return np.unique(arr)
 
 
-def read_lip_index(path, n_vertices: int) -> dict[str, np.ndarray]:
-    """Read a lip index file (JSON object of index lists, or a plain list of indices = ``lip``).
+def read_lip_index(path, n_vertices: int, *, key: str = "lip", what: str = "lip index") -> dict[str, np.ndarray]:
+    """Read a lip index file (JSON object of index lists, or a plain list of indices = ``key``).
+
+    ``key`` is the list a JSON object must hold (``upper`` for an upper-face index file); ``what``
+    names the file in errors.
 
     Raises
     ------
     CorpusError
-        Missing or malformed file, no ``lip`` list, or an index outside ``0..n_vertices-1``
+        Missing or malformed file, no ``key`` list, or an index outside ``0..n_vertices-1``
         (naming the region, and the line for plain lists).
     """
     path = Path(path)
     if not path.is_file():
-        raise CorpusError("lip index file not found", path=path)
+        raise CorpusError(f"{what} file not found", path=path)
     text = path.read_text(encoding="utf-8-sig", errors="replace")
     if text.lstrip().startswith("{"):
         try:
             raw = json.loads(text)
         except json.JSONDecodeError as exc:
             raise CorpusError(f"not valid JSON ({exc.msg})", path=path, row=exc.lineno) from None
-        if "lip" not in raw:
-            raise CorpusError(f"no 'lip' list (keys: {', '.join(map(repr, raw)) or 'none'})", path=path)
+        if key not in raw:
+            raise CorpusError(f"no {key!r} list (keys: {', '.join(map(repr, raw)) or 'none'})", path=path)
         return {str(k): _check_indices(str(k), v, n_vertices, path) for k, v in raw.items()}
     if text.lstrip().startswith("["):
         try:
             raw = json.loads(text)
         except json.JSONDecodeError as exc:
             raise CorpusError(f"not valid JSON ({exc.msg})", path=path, row=exc.lineno) from None
-        return {"lip": _check_indices("lip", raw, n_vertices, path)}
+        return {key: _check_indices(key, raw, n_vertices, path)}
     values = []
     for no, line in enumerate(text.splitlines(), start=1):
         line = line.split("#", 1)[0].strip()
@@ -96,11 +99,11 @@ def read_lip_index(path, n_vertices: int) -> dict[str, np.ndarray]:
                 continue
             if not re.fullmatch(r"\d+", tok):
                 raise CorpusError(f"{tok!r} is not a vertex index (a non-negative integer)", path=path, row=no)
-            _check_indices("lip", [int(tok)], n_vertices, path, row=no)
+            _check_indices(key, [int(tok)], n_vertices, path, row=no)
             values.append(int(tok))
     if not values:
-        raise CorpusError("the lip index file lists no vertices", path=path)
-    return {"lip": np.unique(np.asarray(values, np.int64))}
+        raise CorpusError(f"the {what} file lists no vertices", path=path)
+    return {key: np.unique(np.asarray(values, np.int64))}
 
 
 def parse_landmarks(spec: str | list | tuple) -> tuple[list[int], float | None]:
