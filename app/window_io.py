@@ -140,7 +140,7 @@ class IOMixin:
             head = (f"evaluation on {ev.meta.get('sentences', n)} held-out sentences" if virtual
                     else f"{max(2, n)}-fold cross-validation")
             self.info.setPlainText(f"{head} (mean ± sd; position: 0 % = viseme interpolation, 100 % = the "
-                                   f"second-take ceiling)\n\n{ev.table()}")
+                                   f"second take, natural variability)\n\n{ev.table()}")
             self.docks["info"].raise_()
             self.status_message("evaluation done")
 

@@ -402,9 +402,10 @@ def _install_signal_handlers() -> dict:
             old[sig] = signal.signal(sig, _on_signal)
     return old
 def _one_line_warnings() -> None:
-    """vsynth's own warnings (a mapped label slip...) as one line on stderr."""
+    """vsynth's own warnings (a mapped label slip, a build that adapted...) as one line on stderr."""
     import warnings
 
+    from .build_check import BuildWarning
     from .phones import LabelWarning
 
     default = warnings.showwarning
@@ -412,7 +413,7 @@ def _one_line_warnings() -> None:
         return
 
     def show(message, category, filename, lineno, file=None, line=None):
-        if issubclass(category, LabelWarning):
+        if issubclass(category, (LabelWarning, BuildWarning)):
             print(f"vsynth: warning: {message}", file=sys.stderr)
         else:
             default(message, category, filename, lineno, file, line)

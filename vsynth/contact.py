@@ -25,15 +25,39 @@ LABIODENTALS = ("f", "v")
 CLOSURE_MM = 1.0  # the lips count as closed where every central pair's gap is at most this (mm)
 
 
+def _contour_order(P: np.ndarray) -> np.ndarray:
+    """Cyclic order [shape=(n,)] of the contour points ``P`` [shape=(n, 2)]: their own order when it
+    traces the contour (as the virtual speaker's ``inner_contour`` does), else by angle about the
+    centre of the contour (axes scaled to the mouth's width and height)."""
+    n = len(P)
+    own = np.arange(n)
+    c = 0.5 * (P.max(0) + P.min(0))
+    r = np.maximum(0.5 * (P.max(0) - P.min(0)), 1e-9)
+    by_angle = np.argsort(np.arctan2((P[:, 1] - c[1]) / r[1], (P[:, 0] - c[0]) / r[0]), kind="stable")
+
+    def length(order):
+        return np.linalg.norm(P[np.roll(order, -1)] - P[order], axis=1).sum()
+
+    # a scrambled index list has a path far longer than the contour's perimeter
+    return own if length(own) <= 1.25 * length(by_angle) else by_angle
+
+
 def contour_pairs(reference: np.ndarray, inner: np.ndarray, *, central_fraction: float = 0.5) -> np.ndarray:
     """Upper/lower vertex pairs across the central inner-lip contour.
+
+    The contour is followed around the mouth (:func:`_contour_order`) and cut at the two mouth
+    corners (its extreme vertices in x) into two arcs; the upper lip is the arc lying higher on
+    average.  This does not compare heights with the corners: in a mean shape the middle of the
+    upper inner lip may well sit below the corners (it comes down to meet the lower lip in every
+    closure).  Each upper vertex of the central part is paired with the lower vertex nearest to it
+    in x.
 
     Parameters
     ----------
     reference : np.ndarray [shape=(V, 3)]
         A reference shape with the mouth open (e.g. the mean shape), y up.
     inner : np.ndarray [shape=(n,)], int
-        Vertex indices of the inner-lip contour.
+        Vertex indices of the inner-lip contour (preferably in order around the mouth).
     central_fraction : float
         Share of the mouth width (centred) whose pairs are kept.
 
@@ -45,18 +69,31 @@ def contour_pairs(reference: np.ndarray, inner: np.ndarray, *, central_fraction:
     inner = np.asarray(inner, np.int64).ravel()
     if len(inner) < 4:
         return np.zeros((0, 2), np.int64)
-    P = np.asarray(reference, np.float64)[inner]
-    x, y = P[:, 0], P[:, 1]
+    P = np.asarray(reference, np.float64)[inner][:, :2]
+    if not np.isfinite(P).all():
+        return np.zeros((0, 2), np.int64)
+    order = _contour_order(P)
+    x, y = P[order, 0], P[order, 1]
+    a, b = sorted((int(np.argmin(x)), int(np.argmax(x))))
+    if a == b:
+        return np.zeros((0, 2), np.int64)
+    arcs = [np.arange(a + 1, b), np.r_[np.arange(b + 1, len(x)), np.arange(0, a)]]   # corners excluded
+    if min(len(arcs[0]), len(arcs[1])) == 0:
+        return np.zeros((0, 2), np.int64)
     cx, half = 0.5 * (x.max() + x.min()), 0.5 * (x.max() - x.min())
-    # the mouth's mid-line at each x: split the contour by the line through the corners
-    ymid = np.interp(x, [x.min(), x.max()], [y[np.argmin(x)], y[np.argmax(x)]])
     central = np.abs(x - cx) <= central_fraction * half
-    up = np.flatnonzero(central & (y > ymid))
-    lo = np.flatnonzero((y < ymid) & (np.abs(x - cx) <= min(1.0, central_fraction * 1.2) * half))
-    if len(up) == 0 or len(lo) == 0:
+    near = np.abs(x - cx) <= min(1.0, central_fraction * 1.2) * half
+
+    def height(arc):   # mean height of the arc, over its central part where it has one
+        m = central[arc]
+        return y[arc[m]].mean() if m.any() else y[arc].mean()
+
+    up_arc, lo_arc = sorted(arcs, key=height, reverse=True)
+    up, lo = up_arc[central[up_arc]], lo_arc[near[lo_arc]]
+    if len(up) == 0 or len(lo) == 0 or height(up_arc) <= height(lo_arc):
         return np.zeros((0, 2), np.int64)
     partner = lo[np.argmin(np.abs(x[up][:, None] - x[lo][None, :]), axis=1)]
-    return np.stack([inner[up], inner[partner]], axis=1)
+    return np.stack([inner[order[up]], inner[order[partner]]], axis=1)
 
 
 def pair_gaps(vertices: np.ndarray, pairs: np.ndarray) -> np.ndarray:

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import ParameterError
-from .features import feature_rate, mfcc
+from .features import feature_rate
 from .labels import Segments
 from .mlpg import _one_blas_thread, mlpg
 from .phones import fallback_phone
@@ -40,6 +40,27 @@ from .synthesis import SynthesisConfig, _cache
 from .viterbi import accumulate, gaussian_window, segment_state_distances
 
 __all__ = ["LiveFrame", "LiveSynthesiser", "PhoneStream"]
+
+TOP_DB = 80.0
+"""librosa's ``power_to_db`` floor below the peak, which :func:`vsynth.features.mfcc` uses."""
+
+
+def _log_mel(y: np.ndarray, *, sr: int, fps: float, config) -> np.ndarray:
+    """The log-mel spectrogram [shape=(n, n_mels)] of :func:`vsynth.features.mfcc` without its
+    utterance-relative floor (dB, ref 1)."""
+    import librosa
+
+    from .audio import resample
+
+    target = feature_rate(fps)
+    y = resample(y, orig_sr=sr, target_sr=target)
+    hop = int(round(target / fps))
+    win = int(round(config.window_s * target))
+    n_fft = int(2 ** np.ceil(np.log2(win)))
+    S = librosa.feature.melspectrogram(y=y, sr=target, n_fft=n_fft, hop_length=hop, win_length=win,
+                                       n_mels=config.n_mels, fmin=config.fmin, fmax=min(config.fmax, target / 2),
+                                       center=True)
+    return librosa.power_to_db(S, top_db=None).T
 
 
 class PhoneStream:
@@ -146,6 +167,11 @@ class LiveSynthesiser:
         self._half = self.config.window // 2
         self._alpha = gaussian_window(self.config.window, self.config.window_sigma).astype(np.float32)
         self._audio = np.zeros(0, np.float32)
+        self._fcfg = fcfg
+        self._peak = -np.inf  # running maximum of the log-mel spectrogram (dB)
+        d_raw = fcfg.n_mfcc - int(fcfg.drop_c0)
+        self._sum, self._sumsq, self._n_stat = np.zeros(fcfg.n_features), np.zeros(fcfg.n_features), 0  # running statistics
+        self._raw = np.zeros((0, d_raw), np.float32)  # last raw cepstra (for deltas)
         self._feats = np.zeros((0, model.mfcc.shape[1]), np.float32)
         self._SD_last = None  # accumulated distances of the last advanced frame
         self._bp: list[np.ndarray] = []  # back-pointers per frame
@@ -194,12 +220,52 @@ class LiveSynthesiser:
         s1 = min(len(self._audio), int(round((n_ready + self._context) * self.sr / self.fps)))
         with warnings.catch_warnings():  # the first snippets are shorter than an FFT window
             warnings.simplefilter("ignore", UserWarning)
-            m = mfcc(self._audio[s0:s1], sr=self.sr, fps=self.fps, config=self.model.config.features)
-        if len(m) < n:
-            m = np.concatenate([m, np.repeat(m[-1:], n - len(m), axis=0)])
-        new = self.model.normaliser(m[n_have - a:n])
-        self._feats = np.concatenate([self._feats, new])
+            S = _log_mel(self._audio[s0:s1], sr=self.sr, fps=self.fps, config=self._fcfg)
+        if len(S) < n:
+            S = np.concatenate([S, np.repeat(S[-1:], n - len(S), axis=0)])
+        self._feats = np.concatenate([self._feats, self._front_end(S[n_have - a:n])])
         self.timings["features"] += time.perf_counter() - t0
+
+    def _front_end(self, S: np.ndarray) -> np.ndarray:
+        """Log-mel frames [shape=(n, n_mels)] -> the model's normalised features, causally.
+
+        The offline front end (:func:`vsynth.features.mfcc`) floors the log-mel spectrogram at
+        ``TOP_DB`` below its maximum over the whole utterance and subtracts the utterance's cepstral
+        mean (``cmvn``).  Neither is known while streaming, so frame ``i`` uses the maximum and the
+        mean (and deviation) of frames ``0 .. i`` instead - a function of the frames alone, so the
+        result does not depend on how the stream was chunked.  Until ``cmvn_prior_frames`` frames
+        have arrived the running statistics are blended with the model's prior (zero mean: the
+        corpus features are themselves normalised per utterance)."""
+        import librosa
+
+        cfg = self._fcfg
+        out = np.empty_like(S)
+        for i, row in enumerate(S):  # the running peak, per frame
+            self._peak = max(self._peak, float(row.max()))
+            out[i] = np.maximum(row, self._peak - TOP_DB)
+        m = librosa.feature.mfcc(S=out.T, n_mfcc=cfg.n_mfcc, lifter=cfg.lifter).T
+        if cfg.drop_c0:
+            m = m[:, 1:]
+        if cfg.deltas:  # not causal: deltas over what has arrived (the newest frames see no future)
+            hist = np.concatenate([self._raw, m])
+            self._raw = hist[-8:]
+            w = min(9, len(hist) if len(hist) % 2 else len(hist) - 1)
+            d = librosa.feature.delta(hist.T, width=w, mode="nearest").T if w >= 3 else np.zeros_like(hist)
+            m = np.hstack([m, d[-len(m):]])
+        m = m.astype(np.float64)
+        if cfg.cmvn != "none":
+            k0 = self._n_stat
+            csum = self._sum + np.cumsum(m, axis=0)
+            csq = self._sumsq + np.cumsum(m * m, axis=0)
+            cnt = k0 + np.arange(1, len(m) + 1)[:, None]
+            mean = csum / cnt
+            out_m = m - mean
+            if cfg.cmvn == "meanvar":
+                var = np.maximum(csq / cnt - mean * mean, 0.0)
+                out_m = out_m / np.maximum(np.sqrt(var), 1e-6)
+            self._sum, self._sumsq, self._n_stat = csum[-1], csq[-1], k0 + len(m)
+            m = out_m
+        return self.model.normaliser(m.astype(np.float32))
 
     # ---- 2. state distances ------------------------------------------------------------------
     def _relevant(self, phone: str) -> tuple[np.ndarray, np.ndarray]:

@@ -187,7 +187,7 @@ def test_import_export_and_evaluate_run_in_workers(loaded, qtbot, tmp_path, smal
     w.evaluate(1, methods=("interpolation", "hybrid"))
     wait_jobs(qtbot, w, timeout=120_000)
     assert not w.errors, w.errors
-    assert "hybrid" in w.info.toPlainText() and "ceiling" in w.info.toPlainText()
+    assert "hybrid" in w.info.toPlainText() and "natural variability" in w.info.toPlainText()
     # import a small capture: it becomes the open corpus
     src = write_meshes_capture(tmp_path / "capture", n_sentences=2, duration=1.0, fps=30.0)
     dest = tmp_path / "imported"

@@ -68,8 +68,10 @@ def run_cli(*args, timeout: float = 60, env=None) -> subprocess.CompletedProcess
 
 
 def assert_clean_failure(rc: int, err: str, *, needle: str | None = None) -> str:
-    """rc 2, exactly one line on stderr (``vsynth: error: ...``), no traceback; returns the line."""
-    lines = [ln for ln in err.strip().splitlines() if ln.strip() and not ln.startswith("[")]
+    """rc 2, exactly one error line on stderr (``vsynth: error: ...``; one-line ``vsynth: warning:``
+    notes from before the failure may precede it), no traceback; returns the line."""
+    lines = [ln for ln in err.strip().splitlines() if ln.strip() and not ln.startswith("[")
+             and not ln.startswith("vsynth: warning:")]
     assert "Traceback" not in err, err
     assert rc == 2 and len(lines) == 1 and lines[0].startswith("vsynth: error:"), (rc, err)
     if needle is not None:

@@ -325,7 +325,8 @@ def test_cli_export_formats(result_file, tmp_path, capsys):
     (["-o", "{tmp}/out.xyz"], "cannot tell the format"),
     (["--format", "npy", "--labels", "-o", "{tmp}/x.npy"], "--labels"),
     (["--format", "gltf", "--side-by-side", "-o", "{tmp}/x.glb"], "--side-by-side"),
-    (["--format", "photo", "--photo", "p.png", "-o", "{tmp}/x.mp4"], "--points"),
+    (["--format", "photo", "--photo", "p.png", "-o", "{tmp}/x.mp4"], "no such photo"),
+    (["--format", "photo", "--points", "pts.json", "-o", "{tmp}/x.mp4"], "--photo"),
     (["--format", "mp4", "--size", "12x-4", "-o", "{tmp}/x.mp4"], "--size"),
 ])
 def test_cli_bad_input_is_one_line_and_exit_2(result_file, tmp_path, capsys, args, message):
