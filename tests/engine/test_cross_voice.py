@@ -38,7 +38,19 @@ def test_model_never_heard_the_voice(small_corpus):
     assert UNSEEN_VOICE not in voices and len(voices) >= 2
 
 
-def test_unseen_voice_opens_on_open_vowels_and_closes_on_bilabials(small_model, unseen_takes):
+@pytest.fixture(scope="module")
+def manifold_model(small_corpus):
+    """The small corpus clustered on the manifold alone (the paper's space).  At 24 sentences the default
+    lip-gap clustering spreads the frames over too many near-closed states: measured on this corpus, the
+    unseen voice's open vowels then open 0.02 mm (median) against 0.21 mm on the manifold clustering, for
+    the training voices as well as this one (docs/evaluation.md: small corpora want the paper's space)."""
+    from vsynth.model import build
+
+    return build(small_corpus, n_states=120, n_components=40, n_dims=10, cluster_space="manifold")
+
+
+def test_unseen_voice_opens_on_open_vowels_and_closes_on_bilabials(manifold_model, unseen_takes):
+    small_model = manifold_model
     reg = small_model.regions
     up, lo = int(reg["landmark_upper_lip"][0]), int(reg["landmark_lower_lip"][0])
     pv, pb, tv = [], [], []
@@ -51,11 +63,12 @@ def test_unseen_voice_opens_on_open_vowels_and_closes_on_bilabials(small_model, 
         tv += list(_at_centres(truth, sp.segments, OPEN))
     pv, pb, tv = map(np.asarray, (pv, pb, tv))
     assert len(pv) >= 10 and len(pb) >= 10
-    # measured on the 24-sentence model of the generator-3 face (default front end, per-utterance CMN):
-    # open vowels 1.04 mm against a true 4.6 mm (23 %); on the earlier face 2.7 of ~8 mm (34 %).
+    # measured on the 24-sentence manifold-clustered model of the generator-3 face (default front end,
+    # per-utterance CMN, contact on): open vowels 1.60 mm against a true 4.6 mm (35 %), bilabials 0.05 mm,
+    # every bilabial below the median open vowel; on the earlier face 2.7 of ~8 mm.
     # open vowels open: clearly above the bilabials, and a fair part of the true opening
     assert pv.mean() > 1.5 * pb.mean()
-    assert pv.mean() > 0.18 * tv.mean()
+    assert pv.mean() > 0.25 * tv.mean()
     # bilabials close: most of them nearer shut than the typical open vowel
     assert np.mean(pb < np.median(pv)) >= 0.65
 
