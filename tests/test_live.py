@@ -27,7 +27,10 @@ def test_a_streamed_sentence_matches_the_offline_synthesis(small_model, small_co
     off = synthesise(small_model, y, sr, seg)
     assert [f.index for f in frames] == list(range(off.n_frames))
     states = np.array([f.state for f in frames])
+    # not 1: streaming floors the log-mel spectrogram below the running peak and subtracts the running
+    # cepstral mean (the offline front end uses the whole utterance's); with those the paths are equal
     assert (states == off.trace.state_path).mean() > 0.8
+    np.testing.assert_array_equal(live.contact, off.trace.contact)  # the same contact term
     truth = np.asarray(small_corpus.sentence_frames(5))
     V = np.stack([f.vertices for f in frames])
     live_err = np.linalg.norm(V - truth, axis=2).mean()

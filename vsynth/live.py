@@ -4,9 +4,12 @@ The offline pipeline (:func:`vsynth.synthesis.synthesis_job`) sees the whole utt
 step is made causal with a small, fixed look-ahead:
 
 1. **Chunked features.**  MFCC frame ``i`` is centred on sample ``i / fps``; it is computed (with
-   :func:`vsynth.features.mfcc`, so the front end is the model's) once the audio has reached half
-   an FFT window past its centre, from a snippet with enough left context that the result does not
-   depend on how the stream was chunked.
+   the model's :class:`~vsynth.features.FeatureConfig`, the same resampling, mel spectrogram, DCT,
+   lifter and c0 handling as :func:`vsynth.features.mfcc`) once the audio has reached half an FFT
+   window past its centre, from a snippet with enough left context that the result does not depend
+   on how the stream was chunked.  The two utterance-wide steps of the offline front end - the
+   log-mel floor 80 dB below the utterance's peak and the per-utterance cepstral mean (variance)
+   normalisation - use running estimates over the frames so far (see ``_front_end``).
 2. **State distances** for frame ``t`` need the Gaussian window of frames ``t - 2 .. t + 2``
    (:func:`vsynth.viterbi.windowed`); the relevant examples are every corpus frame of the units of
    the frame's phone (the offline default ranks units by DTW over the *whole* phone, which a stream
@@ -15,8 +18,9 @@ step is made causal with a small, fixed look-ahead:
    :func:`vsynth.viterbi.accumulate` (seeded with the previous row); the state of frame ``t - lag``
    is decided by backtracking from the best state at ``t``.  A row with no finite entry lifts the
    transition constraint for that row (the offline "all-states" repair).
-4. **Incremental MLPG.**  :func:`vsynth.mlpg.mlpg` over the last ``mlpg_window`` decided states;
-   the newly decided frames are taken from the end of that window.
+4. **Incremental MLPG.**  :func:`vsynth.mlpg.mlpg` over the last ``mlpg_window`` decided states,
+   with the offline contact term (:func:`vsynth.synthesis.contact_constraints`, from the phones
+   known so far); the newly decided frames are taken from the end of that window.
 
 Phones come from a :class:`PhoneStream` (known segments revealed as time passes, e.g. a label
 file or a live aligner); frames with no phone yet use ``sil``.  :class:`LiveSynthesiser` is
@@ -34,9 +38,9 @@ import numpy as np
 from .errors import ParameterError
 from .features import feature_rate
 from .labels import Segments
-from .mlpg import _one_blas_thread, mlpg
+from .mlpg import Contact, _one_blas_thread, mlpg
 from .phones import fallback_phone
-from .synthesis import SynthesisConfig, _cache
+from .synthesis import SynthesisConfig, _cache, contact_constraints
 from .viterbi import accumulate, gaussian_window, segment_state_distances
 
 __all__ = ["LiveFrame", "LiveSynthesiser", "PhoneStream"]
@@ -90,6 +94,13 @@ class PhoneStream:
         self.starts = [self.starts[i] for i in keep] + [float(x) for x in segments.starts]
         self.ends = [self.ends[i] for i in keep] + [float(x) for x in segments.ends]
         self.labels = [self.labels[i] for i in keep] + [str(x) for x in segments.labels]
+
+    def known(self, received_s: float, *, since: float = -np.inf) -> Segments:
+        """The segments already known when ``received_s`` of audio arrived (ending after ``since``)."""
+        keep = [i for i, (a, b) in enumerate(zip(self.starts, self.ends))
+                if a <= received_s + self.lead_s and b > since]
+        return Segments([self.starts[i] for i in keep], [self.ends[i] for i in keep],
+                        tuple(self.labels[i] for i in keep))
 
     def label_at(self, t: float, received_s: float) -> str:
         """The phone at time ``t`` seconds if already known when ``received_s`` of audio arrived."""
@@ -170,7 +181,8 @@ class LiveSynthesiser:
         self._fcfg = fcfg
         self._peak = -np.inf  # running maximum of the log-mel spectrogram (dB)
         d_raw = fcfg.n_mfcc - int(fcfg.drop_c0)
-        self._sum, self._sumsq, self._n_stat = np.zeros(fcfg.n_features), np.zeros(fcfg.n_features), 0  # running statistics
+        # running cepstral statistics (sum, sum of squares, frames)
+        self._sum, self._sumsq, self._n_stat = np.zeros(fcfg.n_features), np.zeros(fcfg.n_features), 0
         self._raw = np.zeros((0, d_raw), np.float32)  # last raw cepstra (for deltas)
         self._feats = np.zeros((0, model.mfcc.shape[1]), np.float32)
         self._SD_last = None  # accumulated distances of the last advanced frame
@@ -178,6 +190,7 @@ class LiveSynthesiser:
         self._SD_rows: list[np.ndarray] = []
         self.states: list[int] = []  # decided states
         self.positions = np.zeros((0, model.pca.components_.shape[0]), np.float32)
+        self.contact = np.zeros(0, np.int8)  # contact kind of each decided frame (as ``trace.contact``)
         self._examples: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         self.free_rows = 0  # rows where the transition constraint had to be lifted
         self.timings = {"features": 0.0, "distances": 0.0, "viterbi": 0.0, "mlpg": 0.0}
@@ -233,9 +246,9 @@ class LiveSynthesiser:
         ``TOP_DB`` below its maximum over the whole utterance and subtracts the utterance's cepstral
         mean (``cmvn``).  Neither is known while streaming, so frame ``i`` uses the maximum and the
         mean (and deviation) of frames ``0 .. i`` instead - a function of the frames alone, so the
-        result does not depend on how the stream was chunked.  Until ``cmvn_prior_frames`` frames
-        have arrived the running statistics are blended with the model's prior (zero mean: the
-        corpus features are themselves normalised per utterance)."""
+        result does not depend on how the stream was chunked.  This is the only inherent difference
+        from the offline features: with the whole utterance's peak and mean the streamed state path
+        equals the offline one (measured on the small virtual-speaker model)."""
         import librosa
 
         cfg = self._fcfg
@@ -246,7 +259,7 @@ class LiveSynthesiser:
         m = librosa.feature.mfcc(S=out.T, n_mfcc=cfg.n_mfcc, lifter=cfg.lifter).T
         if cfg.drop_c0:
             m = m[:, 1:]
-        if cfg.deltas:  # not causal: deltas over what has arrived (the newest frames see no future)
+        if cfg.deltas:  # deltas want 4 future frames the stream does not wait for: over what has arrived
             hist = np.concatenate([self._raw, m])
             self._raw = hist[-8:]
             w = min(9, len(hist) if len(hist) % 2 else len(hist) - 1)
@@ -348,11 +361,24 @@ class LiveSynthesiser:
             return []
         t = time.perf_counter()
         n0 = len(self.states) - len(new)
+        first = max(n0 + 1 - self.mlpg_window, 0)
+        # the contact term of the offline synthesis: every segment that reaches a frame in these
+        # windows has begun (the decided frames lag the audio), so this does not depend on the chunking
+        kinds, cons = contact_constraints(self._cache["contact"], self.phones.known(self.received_s,
+                                          since=first / self.fps - 1.0), config=self.config, fps=self.fps,
+                                          n_frames=len(self.states))
+        self.contact = np.concatenate([self.contact, kinds[n0:]])
         pos = np.empty((len(new), self.positions.shape[1]), np.float32)
         for i in range(len(new)):
             end = n0 + i + 1
             a = max(end - self.mlpg_window, 0)
-            pos[i] = mlpg(np.asarray(self.states[a:end], np.int64), self._cache["prec"])[-1]
+            sub = None
+            if cons is not None:
+                sel = (cons.frames >= a) & (cons.frames < end)
+                if sel.any():
+                    sub = Contact(frames=cons.frames[sel] - a, rows=cons.rows, offset=cons.offset,
+                                  targets=cons.targets[sel], weights=cons.weights[sel])
+            pos[i] = mlpg(np.asarray(self.states[a:end], np.int64), self._cache["prec"], contact=sub)[-1]
         self.positions = np.concatenate([self.positions, pos])
         pca = self.model.pca
         with _one_blas_thread():  # a tiny product: BLAS threads would only contend on a small machine
