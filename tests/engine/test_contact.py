@@ -29,6 +29,21 @@ def test_contour_pairs_split_the_inner_lip_into_upper_and_lower(small_corpus):
     assert contour_pairs(ref, np.array([0, 1])).shape == (0, 2)               # too few vertices: none
 
 
+def test_contour_pairs_do_not_depend_on_the_corners_height_or_the_index_order():
+    # a lens-shaped mouth whose upper inner lip sits below the corners (as in a mean shape, where
+    # the upper lip comes down in every closure), listed in contour order and then scrambled
+    th = np.linspace(0, 2 * np.pi, 64, endpoint=False)
+    up = np.sin(th) > 0
+    y = np.where(up, 1.5, 3.0) * np.sin(th) - np.where(np.abs(np.cos(th)) < 0.99, 2.0, 0.0)
+    ref = np.stack([24 * np.cos(th), y, np.zeros_like(th)], 1)
+    inner = np.arange(64)
+    pairs = contour_pairs(ref, inner)
+    assert len(pairs) >= 10 and up[pairs[:, 0]].all() and (~up[pairs[:, 1]]).all()
+    assert np.abs(ref[pairs[:, 0], 0] - ref[pairs[:, 1], 0]).max() < 2.0
+    scrambled = np.random.default_rng(0).permutation(inner)
+    assert {tuple(p) for p in contour_pairs(ref, scrambled).tolist()} == {tuple(p) for p in pairs.tolist()}
+
+
 def test_contact_frames_mark_the_central_part_of_p_b_m_and_f_v():
     seg = Segments(starts=np.array([0.0, 0.1, 0.3, 0.5]), ends=np.array([0.1, 0.3, 0.5, 0.6]),
                    labels=("aa", "m", "f", "iy"))
