@@ -37,7 +37,10 @@ def test_generate_build_synthesise_inspect_swap(make_window, qtbot):
     assert r1.truth is not None and w.session.utterance.kind == "result"
     # all panels filled in
     assert len(w.timeline.unit_bars.opts["x0"]) == len(r1.trace.selections)
-    assert w.states.heat["d"]["image"].image.shape == r1.trace.Sd.shape
+    # S^d shown for every frame, on the rows (states) near the path, which includes every path state
+    heat = w.states.heat["d"]["image"].image
+    shown = w.states.viterbi.rows
+    assert heat.shape == (r1.trace.Sd.shape[0], len(shown)) and set(r1.trace.state_path) <= set(shown.tolist())
     assert w.manifold.meshes["trajectory"].n_points == r1.n_frames
     assert w.units.targets.rowCount() == len(r1.trace.selections)
 
