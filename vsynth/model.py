@@ -22,7 +22,6 @@ from .jobs import Progress, run
 from .manifold import Manifold, StateScaling, velocities
 from .pca import ShapePCA
 from .phones import PHONES
-from .contact import central_rows
 from .states import StateModel, fit_cluster_space as cluster_space
 from .units import UnitDatabase
 
@@ -348,17 +347,11 @@ def build_job(corpus, config: BuildConfig | None = None):
 
         config = replace(config, n_states=n_states)
     yield Progress("states", 0.85, f"{config.n_states} states, transitions and Gaussians")
-    if config.cluster_space == "manifold+gap" and central_rows(pca.mean_, pca.components_,
-                                                                dict(corpus.regions)) is None:
-        import warnings
+    space = cluster_space(config, manifold.Y_, positions, pca, dict(corpus.regions))
+    if space.space != config.cluster_space:  # fell back (no inner-lip contour): the model records what it used
         from dataclasses import replace
 
-        from .build_check import BuildWarning
-
-        warnings.warn("the corpus has no inner-lip contour (region 'inner_contour'), so the states are "
-                      "clustered on the manifold alone (cluster_space='manifold')", BuildWarning, stacklevel=2)
-        config = replace(config, cluster_space="manifold")
-    space = cluster_space(config, manifold.Y_, positions, pca, dict(corpus.regions))
+        config = replace(config, cluster_space=space.space)
     X = space.transform(manifold.Y_, M, positions)
     del M
     states = StateModel(config.n_states, shrinkage=config.shrinkage, random_state=config.random_state).fit(

@@ -73,12 +73,23 @@ class ClusterSpace:
 
 def fit_cluster_space(config, Y, positions, pca, regions) -> ClusterSpace:
     """The fitted :class:`ClusterSpace` of a build with ``config`` (a ``BuildConfig``); a loaded
-    model's is refitted exactly from its own arrays (``Y_``, positions, PCA, regions)."""
+    model's is refitted exactly from its own arrays (``Y_``, positions, PCA, regions).
+
+    ``manifold+gap`` on a corpus without an inner-lip contour falls back to ``manifold`` with a
+    :class:`~vsynth.build_check.BuildWarning` (the returned space's ``space`` says which was used)."""
     from .contact import central_rows
 
-    space = ClusterSpace(config.cluster_space, gap_weight=config.gap_weight)
     rows = central_rows(pca.mean_, pca.components_, regions) if config.cluster_space == "manifold+gap" else None
-    return space.fit(Y, positions, rows)
+    name = config.cluster_space
+    if name == "manifold+gap" and rows is None:
+        import warnings
+
+        from .build_check import BuildWarning
+
+        warnings.warn("the corpus has no inner-lip contour (region 'inner_contour'), so the states are "
+                      "clustered on the manifold alone (cluster_space='manifold')", BuildWarning, stacklevel=2)
+        name = "manifold"
+    return ClusterSpace(name, gap_weight=config.gap_weight).fit(Y, positions, rows)
 
 
 class StateModel:
