@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import copy
 import json
-import time
 import zipfile
 
 import numpy as np
@@ -88,9 +87,15 @@ def test_a_huge_declared_member_is_refused_from_its_header(small_model_path, tmp
         with zf.open("mfcc_extra.npy", "w") as f:
             np.lib.format.write_array_header_1_0(f, hdr)
             f.write(b"\0" * 64)
-    t = time.perf_counter()
-    _refused(p, "mfcc_extra", "declares")
-    assert time.perf_counter() - t < 5
+    import tracemalloc
+
+    tracemalloc.start()
+    try:
+        _refused(p, "mfcc_extra", "declares")
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 200e6  # the model itself is a few MB; the 10 GB member was never allocated
     # and a member really above the cap (lowered here) is refused by its zip entry size
     monkeypatch.setenv("VSYNTH_MAX_MEMBER_BYTES", "100000")
     _refused(small_model_path, "limit")
@@ -135,10 +140,8 @@ def test_non_finite_features_are_an_error_not_a_hang(small_model, small_corpus):
     m.normaliser = copy.copy(small_model.normaliser)
     m.normaliser.std = np.zeros_like(small_model.normaliser.std)  # what a hostile mfcc_std used to do
     y, sr = small_corpus.audio(1)
-    t = time.perf_counter()
-    with pytest.raises(VSynthError, match="not finite"):
+    with pytest.raises(VSynthError, match="not finite"):  # raised before the repair loop: no hang
         synthesise(m, y, sr, small_corpus.segments[1])
-    assert time.perf_counter() - t < 20
 
 
 def test_repair_is_bounded_when_no_transition_exists(small_model, small_corpus):
@@ -148,10 +151,9 @@ def test_repair_is_bounded_when_no_transition_exists(small_model, small_corpus):
     m.states = copy.copy(small_model.states)
     m.states.transitions_ = np.zeros_like(small_model.states.transitions_)
     y, sr = small_corpus.audio(0)
-    t = time.perf_counter()
     r = synthesise(m, y, sr, small_corpus.segments[0], max_repairs=3)
-    assert time.perf_counter() - t < 60
     assert np.isfinite(r.meshes).all() and r.trace.repairs
+    assert len(r.trace.repairs) <= 3 + r.n_frames  # the bound by construction: max_repairs + L rounds
 
 
 def test_loud_float_audio_is_refused(tmp_path):
