@@ -44,7 +44,8 @@ def main() -> None:
     from vsynth.features import FeatureConfig
     from vsynth.jobs import run
     from vsynth.model import BuildConfig, build
-    from vsynth.speaker.generate import UNSEEN_VOICE, demo_corpus, speak_many
+    from vsynth.evaluation.validation import split_by_text
+    from vsynth.speaker.generate import demo_corpus
     from vsynth.synthesis import SynthesisConfig
 
     n = int(sys.argv[1]) if len(sys.argv) > 1 else 0
@@ -52,19 +53,11 @@ def main() -> None:
     only = sys.argv[3].split(";") if len(sys.argv) > 3 and sys.argv[3] else list(VARIANTS)
     ks = [int(k) for k in sys.argv[4].split(",")] if len(sys.argv) > 4 else [None]
     corpus = load_corpus(run(demo_corpus(seed=0, n_sentences=n or None)))
-    # hold back every EVERY-th training text with all its takes (sentences recur as '<id>-r2'...)
-    base = [s.id.split("-r")[0] for s in corpus.sentences]
-    texts_in_order = list(dict.fromkeys(base))
-    held = set(texts_in_order[every - 1::every])
-    first = {b: i for i, b in reversed(list(enumerate(base)))}
-    val = np.array(sorted(first[b] for b in held))  # validate on each held-back text's first take
-    train = np.array([i for i, b in enumerate(base) if b not in held])
+    split = split_by_text(corpus, every=every)   # held-back texts, with their unseen-voice takes
+    train, val = split.train, split.validation
     sub = corpus.subset(train)
     lip = np.asarray(corpus.regions["lip"])
-    same = [(corpus.audio(int(i)), corpus.segments[int(i)], np.asarray(corpus.sentence_frames(int(i)))) for i in val]
-    texts = [corpus.sentences[int(i)].text for i in val]
-    rngs = [np.random.default_rng(np.random.SeedSequence([0, 4242, int(i)])) for i in val]
-    unseen = [((sp.audio, sp.sr), sp.segments, sp.frames) for sp in speak_many(texts, rngs=rngs, mix=(UNSEEN_VOICE,))]
+    same, unseen = split.sets["same"], split.sets["unseen"]
     print(f"corpus: {corpus.n_sentences} sentences ({corpus.n_frames / corpus.fps / 60:.1f} min); "
           f"train {len(train)}, validation {len(val)} (every {every}th training sentence)")
     print(f"{'front end':<26} {'same LVE':>9} {'unseen LVE':>10} {'ratio':>6} {'interp same':>11} "

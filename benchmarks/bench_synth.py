@@ -36,8 +36,10 @@ def main() -> None:
     print(f"model {path.name}: {model.n_frames} frames, {model.states.n_states} states; sentence {dur:.2f} s, "
           f"{len(sp.segments)} phones")
     rtf = {}
-    for coupled, contact in ((30, True), (30, False), (100, True)):
-        cfg = SynthesisConfig(coupled_dims=coupled, contact=contact)
+    configs = {"default": SynthesisConfig(), "contact off": SynthesisConfig(contact=False),
+               "no context cost, no closure guard": SynthesisConfig(context_weight=0.0, closure_guard=False),
+               "coupled_dims 100": SynthesisConfig(coupled_dims=100)}
+    for name, cfg in configs.items():
         synthesise(model, sp.audio, sp.sr, sp.segments, config=cfg)  # warm-up: numba, caches
         times, stages = [], []
         for _ in range(10):
@@ -47,10 +49,12 @@ def main() -> None:
             stages.append(r.trace.timings)
         med = float(np.median(times))
         st = {k: 1000 * float(np.median([s[k] for s in stages])) for k in stages[0]}
-        rtf[coupled, contact] = dur / med
-        print(f"synthesis (coupled_dims={coupled}, contact={contact}): median {1000 * med:.0f} ms -> real-time factor "
+        rtf[name] = dur / med
+        print(f"synthesis ({name}): median {1000 * med:.0f} ms -> real-time factor "
               f"{dur / med:.0f}x  (" + ", ".join(f"{k} {v:.0f} ms" for k, v in st.items()) + ")")
-    print(f"contact term: real-time factor with / without = {rtf[30, True] / rtf[30, False]:.2f} (this run)")
+    print(f"contact term: real-time factor with / without = {rtf['default'] / rtf['contact off']:.2f} (this run)")
+    print(f"context cost + closure guard: real-time factor with / without = "
+          f"{rtf['default'] / rtf['no context cost, no closure guard']:.2f} (this run)")
     t = time.perf_counter()
     for _ in range(3):
         align_text(sp.audio, sp.sr, text)

@@ -136,6 +136,25 @@ def cmd_build(a) -> int:
     return 0
 
 
+def add_synthesis_options(p) -> None:
+    """The synthesis levers shared by ``synth`` and ``evaluate`` (unset: the defaults, or ``--paper``'s)."""
+    p.add_argument("--units", type=int, default=None, help="units selected per phone (K)")
+    p.add_argument("--context-weight", type=float, default=None,
+                   help="weight of the phonetic-context cost in the unit ranking (0: DTW alone, as in the paper)")
+    p.add_argument("--closure-guard", dest="closure_guard", action="store_true", default=None,
+                   help="keep the state path out of closed-lip states away from p, b, m")
+    p.add_argument("--no-closure-guard", dest="closure_guard", action="store_false")
+    p.add_argument("--no-contact", action="store_true", help="no lip-contact term in MLPG")
+
+
+def synthesis_overrides(a) -> dict:
+    """The :class:`~vsynth.synthesis.SynthesisConfig` fields set on the command line."""
+    return {**({"n_units": a.units} if a.units is not None else {}),
+            **({"context_weight": a.context_weight} if a.context_weight is not None else {}),
+            **({"closure_guard": a.closure_guard} if a.closure_guard is not None else {}),
+            **({"contact": False} if a.no_contact else {})}
+
+
 def cmd_synth(a) -> int:
     from .model import load_model
     from .synthesis import SynthesisConfig, synthesise_file
@@ -147,8 +166,7 @@ def cmd_synth(a) -> int:
     if a.obj:
         check_output_path(a.obj, directory=True)
     model = load_model(a.model)
-    params = {"repair": not a.no_repair, **({"n_units": a.units} if a.units is not None else {}),
-              **({"contact": False} if a.no_contact else {})}
+    params = {"repair": not a.no_repair, **synthesis_overrides(a)}
     cfg = SynthesisConfig.paper(**params) if a.paper else SynthesisConfig(**params)
     result = synthesise_file(model, a.audio, phones=a.phones, text=a.text, config=cfg, alphabet=a.alphabet,
                              phone_map=a.phone_map)
@@ -327,10 +345,9 @@ def make_parser() -> argparse.ArgumentParser:
     s.add_argument("--phone-map", help="two-column file: label -> project phone, overriding the label mapping")
     s.add_argument("-o", "--output", required=True, help="result file (.npz appended when missing)")
     s.add_argument("--obj", help="also write an OBJ sequence to this folder")
-    s.add_argument("--units", type=int, default=None, help="units selected per phone (K)")
+    add_synthesis_options(s)
     s.add_argument("--no-repair", action="store_true")
-    s.add_argument("--no-contact", action="store_true", help="no lip-contact term in MLPG")
-    s.add_argument("--paper", action="store_true", help="the paper's synthesis settings (K = 3, no contact term)")
+    s.add_argument("--paper", action="store_true", help="the paper's synthesis settings (K = 3, DTW ranking alone, no contact term, no closure guard)")
     s.add_argument("--force", action="store_true")
     _add_common(s)
     s.set_defaults(func=cmd_synth)

@@ -179,12 +179,16 @@ class ContactModel:
     g0 : np.ndarray [shape=(2p,)]
     targets : dict of int to np.ndarray [shape=(2p,)]
         Target value per row for :data:`BILABIAL` and :data:`LABIODENTAL` (missing kinds absent).
+    closing_phones : tuple of str
+        The phones whose central inner-lip contour is closed at the centre of at least half of
+        their corpus occurrences (p, b, m on the virtual speaker; learnt, so a real capture's own).
     masks : dict of int to np.ndarray [shape=(2p,)], bool
         The rows each kind constrains.
     """
 
-    def __init__(self, pairs, G, g0, targets):
+    def __init__(self, pairs, G, g0, targets, closing_phones=()):
         self.pairs, self.G, self.g0, self.targets = pairs, G, g0, targets
+        self.closing_phones = tuple(closing_phones)
         p = len(pairs)
         gap = np.r_[np.ones(p, bool), np.zeros(p, bool)]
         self.masks = {BILABIAL: gap, LABIODENTAL: ~gap}
@@ -212,6 +216,8 @@ class ContactModel:
                 w = max(int(round(0.5 * fraction * (u.seg_stop[j] - u.seg_start[j]))), 0)
                 kinds[max(c - w, 0):c + w + 1] = kind
         targets = {}
+        shut_centres = values[u.centre, :p].max(1) <= CLOSURE_MM
+        closing = [str(ph) for ph in have if shut_centres[u.of_phone(ph)].mean() >= 0.5]
         bil = values[kinds == BILABIAL]
         if len(bil):
             gaps = bil[:, :p].max(1)
@@ -222,4 +228,21 @@ class ContactModel:
         lab = values[kinds == LABIODENTAL]
         if len(lab):
             targets[LABIODENTAL] = np.median(lab, axis=0)
-        return cls(pairs, G, g0, targets)
+        return cls(pairs, G, g0, targets, closing)
+
+    def closed(self, positions: np.ndarray) -> np.ndarray:
+        """Whether each shape [shape=(n, k)] has its central inner-lip contour closed [shape=(n,)]."""
+        p = len(self.pairs)
+        if not p:
+            return np.zeros(len(positions), bool)
+        return (np.asarray(positions, np.float64) @ self.G[:p].T + self.g0[:p]).max(1) <= CLOSURE_MM
+
+    def open_frames(self, segments, *, fps: float, n_frames: int, margin: int = 3) -> np.ndarray:
+        """Frames [shape=(L,)], bool, farther than ``margin`` frames from every segment of a phone
+        that closes the lips in this corpus (:attr:`closing_phones`: closed at the centre of at least
+        half its occurrences, p, b, m on the virtual speaker)."""
+        out = np.ones(n_frames, bool)
+        for ph, a, b in zip(segments.labels, segments.starts, segments.ends):
+            if ph in self.closing_phones:
+                out[max(int(np.floor(a * fps)) - margin, 0):int(np.ceil(b * fps)) + margin] = False
+        return out

@@ -64,8 +64,10 @@ class BuildConfig:
     -----
     :meth:`paper` is the original method's configuration.  The defaults of ``n_states``,
     ``shrinkage``, ``cluster_space`` and ``velocity_scale`` were chosen by validation on
-    held-back training sentences, never the test sentences (``scripts/choose_defaults.py``,
-    docs/evaluation.md): only ``cluster_space`` differs from the paper.
+    held-back training sentences, never the test sentences (``scripts/choose_defaults.py`` on the
+    first generator, ``scripts/choose_synthesis.py`` on the current one, docs/evaluation.md): with the
+    context cost and the closure guard of :class:`~vsynth.synthesis.SynthesisConfig`, the paper's
+    clustering on the manifold is as good as the lip-gap features, so the build is the paper's.
     """
 
     n_components: int = 100
@@ -76,7 +78,7 @@ class BuildConfig:
     n_landmarks: int = 2000
     n_states: int = 200
     shrinkage: float = 20.0
-    cluster_space: str = "manifold+gap"
+    cluster_space: str = "manifold"
     gap_weight: float = 1.0
     velocity_scale: float = 1.0
     features: FeatureConfig = field(default_factory=FeatureConfig)

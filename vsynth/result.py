@@ -110,6 +110,9 @@ class Trace:
     contact : np.ndarray [shape=(L,)], int8
         Frames the contact term of MLPG acted on: 0 none, 1 bilabial (p, b, m),
         2 labiodental (f, v); all 0 when contact was off.
+    guarded : np.ndarray [shape=(L,)], bool
+        Frames where the closure guard kept the path out of closed-lip states
+        (``SynthesisConfig.closure_guard``); all False when it was off.
     """
 
     selections: list
@@ -123,11 +126,15 @@ class Trace:
     mfcc: np.ndarray
     timings: dict = field(default_factory=dict)
     contact: np.ndarray | None = None
+    guarded: np.ndarray | None = None
 
     def __post_init__(self):
         if self.contact is None:
             self.contact = np.zeros(len(self.state_path), np.int8)
         self.contact = np.asarray(self.contact, np.int8)
+        if self.guarded is None:
+            self.guarded = np.zeros(len(self.state_path), bool)
+        self.guarded = np.asarray(self.guarded, bool)
 
 
 @dataclass
@@ -214,7 +221,7 @@ class Result:
                   "audio": self.audio, "seg_starts": self.segments.starts, "seg_ends": self.segments.ends,
                   "Sd": tr.Sd, "SD": tr.SD, "state_path": tr.state_path, "positions": tr.positions,
                   "velocities": tr.velocities, "manifold": tr.manifold, "mfcc": tr.mfcc, "contact": tr.contact,
-                  "basis_mean": self.basis_mean, "basis": self.basis}
+                  "guarded": tr.guarded, "basis_mean": self.basis_mean, "basis": self.basis}
         for i, s in enumerate(tr.selections):
             arrays[f"sel{i}_candidates"] = s.candidates
             arrays[f"sel{i}_costs"] = s.costs
@@ -234,7 +241,8 @@ class Result:
             trace = Trace(selections=sels, Sd=z["Sd"], SD=z["SD"], state_path=z["state_path"],
                           repairs=[Repair(**r) for r in h["repairs"]], positions=z["positions"],
                           velocities=z["velocities"], manifold=z["manifold"], mfcc=z["mfcc"], timings=h["timings"],
-                          contact=z["contact"] if "contact" in z.files else None)
+                          contact=z["contact"] if "contact" in z.files else None,
+                          guarded=z["guarded"] if "guarded" in z.files else None)
             segs = Segments(starts=z["seg_starts"], ends=z["seg_ends"], labels=tuple(h["labels"]))
             result = cls(meshes=z["meshes"], faces=z["faces"], fps=float(h["fps"]), audio=z["audio"],
                          sr=int(h["sr"]), segments=segs, trace=trace, basis_mean=z["basis_mean"], basis=z["basis"],

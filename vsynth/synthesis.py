@@ -75,6 +75,20 @@ class SynthesisConfig:
         Standard deviation of the contact constraint (mm): smaller is stiffer.
     contact_fraction : float
         Central share of each contact phone's segment that is constrained (at least its centre).
+    context_weight : float
+        Weight of the phonetic-context target cost in the unit ranking (beyond the paper, as in
+        classic unit selection): each unit's DTW cost, relative to the median over the phone's
+        candidates, gains ``context_weight`` x (left + right mismatch), a neighbour mismatching by
+        0 (same phone), 0.5 (same viseme) or 1.  0 is the paper's ranking by DTW alone.
+    closure_guard : bool
+        Keep the state path out of closed-lip states (state means whose central inner-lip contour
+        is closed) at frames farther than ``closure_margin`` frames from every phone that closes
+        the lips in the corpus (beyond the paper, :meth:`vsynth.contact.ContactModel.open_frames`):
+        a vowel unit that starts at the centre of an /m/ has closed frames among its examples.
+        Rows with no open state among their examples are left alone.  Needs an ``inner_contour``
+        region; the frames it acted on are ``trace.guarded``.
+    closure_margin : int
+        Frames either side of a closing phone's segment where closed states stay allowed.
     """
 
     n_units: int = 3
@@ -91,11 +105,15 @@ class SynthesisConfig:
     contact_labiodental: bool = True
     contact_sd_mm: float = 0.1
     contact_fraction: float = 0.5
+    context_weight: float = 0.5
+    closure_guard: bool = True
+    closure_margin: int = 3
 
     @classmethod
     def paper(cls, **params) -> "SynthesisConfig":
-        """The original method's settings (K = 3, no contact term); ``params`` override fields."""
-        return cls(**{"n_units": 3, "contact": False, **params})
+        """The original method's settings (K = 3, units ranked by DTW alone, no contact term, no
+        closure guard); ``params`` override fields."""
+        return cls(**{"n_units": 3, "contact": False, "context_weight": 0.0, "closure_guard": False, **params})
 
     def __post_init__(self):
         if not 1 <= self.n_units <= 1000:
@@ -112,6 +130,10 @@ class SynthesisConfig:
             raise ParameterError(f"contact_sd_mm={self.contact_sd_mm} is outside the allowed range 0.001-100")
         if not 0 <= self.contact_fraction <= 1:
             raise ParameterError(f"contact_fraction={self.contact_fraction} is outside the allowed range 0-1")
+        if not 0 <= self.closure_margin <= 100:
+            raise ParameterError(f"closure_margin={self.closure_margin} is outside the allowed range 0-100")
+        if not 0 <= self.context_weight <= 100:
+            raise ParameterError(f"context_weight={self.context_weight} is outside the allowed range 0-100")
 
 
 def _cache(model, config: SynthesisConfig) -> dict:
@@ -135,7 +157,10 @@ def _cache(model, config: SynthesisConfig) -> dict:
         from .contact import ContactModel
 
         c["contact"] = ContactModel.from_model(model)
-    return {"V": c[key], "preds": c["preds"], "prec": c[pkey], "mfcc64": c["mfcc64"], "contact": c["contact"]}
+        k = model.positions.shape[1]
+        c["closed_states"] = c["contact"].closed(model.states.means_[:, :k])
+    return {"V": c[key], "preds": c["preds"], "prec": c[pkey], "mfcc64": c["mfcc64"], "contact": c["contact"],
+            "closed_states": c["closed_states"]}
 
 
 def contact_constraints(cm, segments, *, config: SynthesisConfig, fps: float, n_frames: int):
@@ -158,6 +183,16 @@ def contact_constraints(cm, segments, *, config: SynthesisConfig, fps: float, n_
     # the mean squared deviation over the constrained pairs has standard deviation contact_sd_mm
     weights = np.stack([cm.masks[int(k)] for k in kinds[f]]) / (config.contact_sd_mm ** 2 * len(cm.pairs))
     return kinds, Contact(frames=f, rows=cm.G, offset=cm.g0, targets=targets, weights=weights)
+
+
+def guard_closed_states(Sd: np.ndarray, frames: np.ndarray, closed: np.ndarray) -> None:
+    """Set ``Sd`` [shape=(L, N)] to infinity for the ``closed`` states [shape=(N,)], bool, at ``frames``
+    [shape=(L,)], bool, wherever the row keeps a finite open state (in place)."""
+    rows = np.flatnonzero(frames)
+    keep = np.isfinite(Sd[np.ix_(rows, np.flatnonzero(~closed))]).any(1)
+    rows = rows[keep]
+    if len(rows):
+        Sd[np.ix_(rows, np.flatnonzero(closed))] = np.inf
 
 
 def target_segments(segments: Segments, duration: float, *, path=None) -> Segments:
@@ -215,6 +250,11 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments, *, conf
     if config.exclude_sentences:
         allowed &= ~np.isin(units.sentence, np.asarray(config.exclude_sentences, np.int64))
     available = set(np.unique(units.phone[allowed]).tolist())
+    if config.context_weight > 0:
+        from .units import context_mismatch, neighbours
+
+        unit_left, unit_right = units.neighbours()
+        target_left, target_right = neighbours(segments.labels)
     selections: list[Selection] = []
     for i, (ph, a, b) in enumerate(zip(segments.labels, first, stop)):
         unit_phone, fb = ph, False
@@ -226,6 +266,9 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments, *, conf
             costs = dtw_costs(feats[a:b], cache["mfcc64"], units.start[cand], units.stop[cand])
         else:  # duration only: how far the unit's length is from the target's, in frames
             costs = np.abs((units.stop[cand] - units.start[cand]) - (b - a)).astype(np.float64)
+        if config.context_weight > 0 and len(cand):
+            costs = costs / max(float(np.median(costs)), 1e-12) + config.context_weight * (
+                context_mismatch(str(target_left[i]), unit_left[cand]) + context_mismatch(str(target_right[i]), unit_right[cand]))
         order = np.argsort(costs, kind="stable")
         f = forced.get(i)
         if f is not None and f not in set(cand.tolist()):
@@ -267,12 +310,20 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments, *, conf
             mask = np.concatenate(parts, axis=1)
         return segment_state_distances(U[a:b], V[ex], labels[ex], N, mask)
 
-    if config.relevance == "all":
-        Sd = segment_state_distances(U, V, labels, N)
-        blocks = None
-    else:
-        blocks = [block(i) for i in range(len(selections))]
-        Sd = combine(L, N, spans, blocks)
+    guarded = np.zeros(L, bool)
+    if config.closure_guard and cache["contact"].available:
+        closed_states = cache["closed_states"]
+        guarded = cache["contact"].open_frames(segments, fps=fps, n_frames=L, margin=config.closure_margin)
+        guarded &= closed_states.any()
+
+    def assemble() -> np.ndarray:
+        Sd = segment_state_distances(U, V, labels, N) if blocks is None else combine(L, N, spans, blocks)
+        if guarded.any():
+            guard_closed_states(Sd, guarded, closed_states)
+        return Sd
+
+    blocks = None if config.relevance == "all" else [block(i) for i in range(len(selections))]
+    Sd = assemble()
     timings["state_distances"] = time.perf_counter() - t
     t = time.perf_counter()
     free = np.zeros(L, bool)
@@ -307,7 +358,7 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments, *, conf
         else:
             repairs.append(Repair(frame=int(b), segments=touched, added=added, method=method))
         if added:
-            Sd = combine(L, N, spans, blocks)
+            Sd = assemble()
         SD, bp = accumulate(Sd, model.states.transitions_, free_rows=free, preds=cache["preds"])
     else:
         raise ModelError(f"the state path still breaks after {rounds} repair rounds", path=model.meta.get("path"))
@@ -342,7 +393,7 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments, *, conf
         truth = truth[:L] if len(truth) > L else np.concatenate([truth, np.repeat(truth[-1:], L - len(truth), 0)])
     trace = Trace(selections=selections, Sd=Sd.astype(np.float32), SD=SD.astype(np.float32), state_path=path,
                   repairs=repairs, positions=positions, velocities=velocities, manifold=manifold, mfcc=feats,
-                  timings=timings, contact=contact)
+                  timings=timings, contact=contact, guarded=guarded)
     result = Result(meshes=meshes, faces=np.asarray(model.faces), fps=fps, audio=audio, sr=int(sr), segments=segments,
                     trace=trace, basis_mean=model.pca.mean_, basis=model.pca.components_, meta=meta,
                     truth=None if truth is None else np.asarray(truth, np.float32))

@@ -11,7 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["UnitDatabase", "unit_spans"]
+__all__ = ["UnitDatabase", "context_mismatch", "neighbours", "unit_spans"]
+
+SILENCE = "sil"
 
 
 def unit_spans(starts: np.ndarray, ends: np.ndarray, *, fps: float, n_frames: int) -> tuple[np.ndarray, np.ndarray]:
@@ -92,6 +94,12 @@ class UnitDatabase:
                 self._index[str(p)] = np.flatnonzero(self.phone == p)
         return self._index.get(phone, np.zeros(0, np.int64))
 
+    def neighbours(self) -> tuple[np.ndarray, np.ndarray]:
+        """The phones before and after each unit's central phone in its sentence (``sil`` at an edge)."""
+        if not hasattr(self, "_neighbours"):
+            self._neighbours = neighbours(self.phone, self.sentence)
+        return self._neighbours
+
     def counts(self) -> dict[str, int]:
         ph, n = np.unique(self.phone, return_counts=True)
         return {str(p): int(c) for p, c in zip(ph, n)}
@@ -102,3 +110,31 @@ class UnitDatabase:
     @classmethod
     def from_arrays(cls, arrays) -> "UnitDatabase":
         return cls(**{k: np.asarray(arrays[f"unit_{k}"]) for k in ("phone", "sentence", "start", "stop", "centre", "seg_start", "seg_stop")})
+
+
+def neighbours(phones, groups=None) -> tuple[np.ndarray, np.ndarray]:
+    """Left and right neighbours [shape=(p,)] of a phone sequence; ``sil`` across a change of ``groups``
+    (sentences) and at the ends."""
+    phones = np.asarray(phones, dtype="U8")
+    groups = np.zeros(len(phones), np.int64) if groups is None else np.asarray(groups)
+    left = np.full(len(phones), SILENCE, dtype="U8")
+    right = left.copy()
+    if len(phones) > 1:
+        same = groups[1:] == groups[:-1]
+        left[1:] = np.where(same, phones[:-1], SILENCE)
+        right[:-1] = np.where(same, phones[1:], SILENCE)
+    return left, right
+
+
+def context_mismatch(target: str, candidates: np.ndarray, *, table=None) -> np.ndarray:
+    """How far each candidate neighbour phone is from the target's: 0 the same phone, 0.5 the same
+    viseme (visual class), 1 otherwise [shape=(c,)]."""
+    from .phones import load_phone_table
+
+    tab = load_phone_table() if table is None else table
+    candidates = np.asarray(candidates)
+    out = np.ones(len(candidates))
+    vis = tab.viseme(target)
+    for p in np.unique(candidates):
+        out[candidates == p] = 0.0 if p == target else 0.5 if tab.viseme(str(p)) == vis else 1.0
+    return out

@@ -151,15 +151,26 @@ def paper_model(small_corpus):
     return build(small_corpus, BuildConfig.paper(n_states=120, n_components=40, n_dims=10, velocity_scale=0.5))
 
 
-def test_levers_are_recorded_and_states_follow_their_space(paper_model, small_model, small_corpus, tmp_path):
+@pytest.fixture(scope="module")
+def gap_model(small_corpus):
+    """The small model with the lip-gap features in its clustering space."""
+    from vsynth.model import BuildConfig, build
+
+    return build(small_corpus, BuildConfig(n_states=120, n_components=40, n_dims=10, cluster_space="manifold+gap"))
+
+
+def test_levers_are_recorded_and_states_follow_their_space(paper_model, gap_model, small_model, small_corpus,
+                                                            tmp_path):
     from vsynth.evaluation.baselines import true_states
     from vsynth.model import load_model
 
     c = paper_model.config
     assert (c.cluster_space, c.velocity_scale, c.shrinkage) == ("manifold", 0.5, 20.0)
-    assert small_model.config.cluster_space == "manifold+gap"           # the validated default
+    assert small_model.config.cluster_space == "manifold"               # the validated default (the paper's)
+    assert gap_model.config.cluster_space == "manifold+gap"
     assert np.isclose(paper_model.scaling.beta_, 0.5 * small_model.scaling.beta_)
-    # the default's centroids live in Y plus two gap features, the paper's in Y
+    small_model = gap_model
+    # the gap model's centroids live in Y plus two gap features, the paper's in Y
     Y = small_model.manifold.Y_.shape[1]
     assert small_model.states.centroids_.shape[1] == Y + 2 and paper_model.states.centroids_.shape[1] == Y
     back = load_model(paper_model.save(tmp_path / "paper.npz"))
@@ -236,3 +247,37 @@ def test_cli_paper_and_no_contact_flags(small_model_path, small_corpus, tmp_path
     with pytest.raises(SystemExit) as e:
         make_parser().parse_args(["build", "demo", "-o", "x.npz", "--cluster-space", "bogus"])
     assert e.value.code == 2
+
+
+def test_closure_guard_keeps_the_lips_open_away_from_closing_phones(small_model, small_corpus, tmp_path):
+    from vsynth.result import Result
+
+    cm = ContactModel.from_model(small_model)
+    assert {"p", "b", "m"} <= set(cm.closing_phones)     # learnt from the corpus's own closures
+    k = small_model.positions.shape[1]
+    closed = cm.closed(small_model.states.means_[:, :k])
+    assert closed.any() and not closed.all()
+    shut_off, shut_on, n_guarded = 0, 0, 0
+    for i in range(4):
+        y, sr = small_corpus.audio(i)
+        seg = small_corpus.segments[i]
+        off = synthesise(small_model, y, sr, seg, exclude_sentences=(i,), closure_guard=False)
+        on = synthesise(small_model, y, sr, seg, exclude_sentences=(i,), closure_guard=True)
+        g = on.trace.guarded
+        assert g.dtype == bool and g.shape == (on.n_frames,) and not off.trace.guarded.any()
+        expect = cm.open_frames(on.segments, fps=small_model.fps, n_frames=on.n_frames, margin=3)
+        assert np.array_equal(g, expect)
+        # on guarded frames the path is in an open state wherever the row had one
+        Sd = on.trace.Sd
+        has_open = np.isfinite(Sd[:, ~closed]).any(1)
+        assert not closed[on.trace.state_path[g & has_open]].any()
+        # what the user sees: fewer closed-lip frames where the speech is open
+        gap_off = pair_gaps(off.meshes, cm.pairs).max(1)
+        gap_on = pair_gaps(on.meshes, cm.pairs).max(1)
+        shut_off += int((gap_off[g] <= CLOSURE_MM).sum())
+        shut_on += int((gap_on[g] <= CLOSURE_MM).sum())
+        n_guarded += int(g.sum())
+    assert n_guarded > 0
+    assert shut_on <= 0.5 * shut_off       # the guard at least halves them (MLPG still smooths near-closed states)
+    back = Result.load(on.save(tmp_path / "g.npz"))
+    assert np.array_equal(back.trace.guarded, on.trace.guarded)

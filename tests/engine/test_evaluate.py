@@ -87,3 +87,23 @@ def test_cli_evaluate(small_model_path, tmp_path, capsys):
                  "--out", str(tmp_path / "e"), "-q"]) == 0
     out = capsys.readouterr().out
     assert "variability" in out and "oracle" in out and "hybrid" in out and (tmp_path / "e" / "evaluation.json").exists()
+
+
+def test_validation_split_holds_back_whole_texts_and_never_a_test_sentence(small_corpus):
+    from vsynth.evaluation.validation import split_by_text
+    from vsynth.speaker.generate import load_sentences
+
+    split = split_by_text(small_corpus, every=4, unseen_voice="flite:awb")
+    text = [s.id.split("-r")[0] for s in small_corpus.sentences]
+    held = {text[i] for i in split.validation}
+    assert held and not held & {text[i] for i in split.train}           # no take of a held text is trained on
+    assert len(split.validation) == len(held)                             # one take per held-back text
+    assert len(split.train) + sum(text.count(t) for t in held) == small_corpus.n_sentences
+    tests = {s.text for s in load_sentences("heldout")}
+    assert not {small_corpus.sentences[i].text for i in split.validation} & tests
+    same, unseen = split.sets["same"], split.sets["unseen"]
+    assert len(same) == len(unseen) == len(held)
+    for ((y, sr), seg, truth), ((y2, sr2), seg2, truth2) in zip(same, unseen):
+        assert len(truth2) == pytest.approx(len(y2) / sr2 * small_corpus.fps, abs=2)   # its own timing
+        assert seg2.labels and truth2.shape[1:] == truth.shape[1:]
+    assert "unseen" not in split_by_text(small_corpus, every=4, unseen_voice="").sets

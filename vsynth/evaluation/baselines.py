@@ -5,7 +5,7 @@ model's frame rate (L = round(duration * fps)).
 
 * :func:`viseme_interpolation` - the original work's comparison: the mean shape of each phone's
   centre frames, placed at the target phone centres and interpolated smoothly between them.
-* :func:`unit_concatenation` - the best DTW unit per phone, time-warped onto its target span and
+* :func:`unit_concatenation` - the best-ranked unit per phone, time-warped onto its target span and
   cross-faded where neighbouring spans overlap; no state model.
 * :func:`global_state_model` - the same states, transitions and MLPG, but every corpus frame is a
   relevant example (no unit selection).
@@ -59,10 +59,13 @@ def viseme_interpolation(model, audio, sr, segments) -> np.ndarray:
     return model.meshes(pos.astype(np.float32))
 
 
-def unit_concatenation(model, audio, sr, segments) -> np.ndarray:
-    """Best DTW unit per phone, linearly time-warped onto the target span, cross-faded (triangular
-    weights peaking at each phone's centre) where the spans of neighbouring phones overlap."""
-    r = synthesise(model, audio, sr, segments, n_units=1, repair=False)
+def unit_concatenation(model, audio, sr, segments, *, config: SynthesisConfig | None = None) -> np.ndarray:
+    """Best-ranked unit per phone (the hybrid's ranking, ``config``: DTW and its context cost),
+    linearly time-warped onto the target span, cross-faded (triangular weights peaking at each
+    phone's centre) where the spans of neighbouring phones overlap."""
+    from dataclasses import replace
+
+    r = synthesise(model, audio, sr, segments, config=replace(config or SynthesisConfig(), n_units=1, repair=False))
     L = r.n_frames
     u = model.units
     acc = np.zeros((L, model.positions.shape[1]))
@@ -126,7 +129,7 @@ def predict(method: str, model, audio, sr, segments, *, config: SynthesisConfig 
             truth: np.ndarray | None = None) -> np.ndarray:
     """Vertices [shape=(L, V, 3)] from one of :data:`BASELINES`; ``config`` is the hybrid's (and the
     oracle's MLPG settings); ``truth`` is needed by ``oracle``."""
-    if method in ("hybrid", "global"):
+    if method in ("hybrid", "global", "concatenation"):
         return BASELINES[method](model, audio, sr, segments, config=config)
     if method == "oracle":
         if truth is None:

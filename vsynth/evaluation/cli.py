@@ -16,7 +16,9 @@ def cmd_evaluate(a) -> int:
     if a.sentences is not None and a.sentences < 1:
         raise ParameterError(f"--sentences {a.sentences} must be at least 1")
     model = load_model(a.model)
-    params = {"n_units": a.units} if a.units is not None else {}
+    from ..cli import synthesis_overrides
+
+    params = synthesis_overrides(a)
     cfg = SynthesisConfig.paper(**params) if a.paper else SynthesisConfig(**params)
     ev = _run(evaluate_job(model, methods=a.methods or METHODS, n_sentences=a.sentences, seed=a.seed,
                            folds=a.folds, config=cfg, ablations=a.ablations, oracle=not a.no_oracle), a.quiet)
@@ -52,7 +54,9 @@ def register(sub) -> None:
     e.add_argument("--sentences", type=int, help="only the first N held-out sentences")
     e.add_argument("--folds", type=int, help="k-fold cross-validation by sentence (imported corpora)")
     e.add_argument("--methods", nargs="+", choices=["interpolation", "concatenation", "global", "hybrid"])
-    e.add_argument("--units", type=int, help="K units per phone for the hybrid")
+    from ..cli import add_synthesis_options
+
+    add_synthesis_options(e)
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--paper", action="store_true",
                    help="the hybrid with the paper's synthesis settings (evaluate a model built with --paper)")

@@ -235,6 +235,8 @@ def _ablations(model, takes, config):
     variants += [("selection", s, replace(config, selection=s)) for s in ("dtw", "duration")]
     variants += [("relevance", s, replace(config, relevance=s)) for s in ("aligned", "units")]
     variants += [("contact", flag, replace(config, contact=flag)) for flag in (True, False)]
+    variants += [("context_weight", w, replace(config, context_weight=w)) for w in (0.0, 0.5, 1.0, 2.0)]
+    variants += [("closure_guard", flag, replace(config, closure_guard=flag)) for flag in (True, False)]
     for i, (name, value, cfg) in enumerate(variants):
         yield Progress("ablations", i / (len(variants) + 7), f"ablation {name}={value}")
         out.append({"ablation": name, "value": value, **_score_hybrid(model, takes, cfg)})

@@ -1,0 +1,152 @@
+"""Choose the synthesis defaults (K, the context cost, the closure guard) on *training* sentences only.
+
+    flock /tmp/vsynth-heavy.lock python scripts/choose_synthesis.py [--every 6] [--out FILE.json]
+
+The default virtual speaker's training sentences are split by text
+(:func:`vsynth.evaluation.validation.split_by_text`: every 6th text held back with all its takes);
+models are built on the rest with the lip-gap clustering (``cluster_space="manifold+gap"``, the
+previous default) and with the paper's (``"manifold"``), and every held-back text is synthesised twice: from its own take
+(a training voice) and spoken by the unseen voice ``flite:awb`` (its own timing, so the truth is
+exact).  The 22 held-out test sentences are never used.
+
+The grid: K (units per phone) in {3, 5, 10}, ``context_weight`` in {0, 0.5, 1, 2} and the closure
+guard off / on with a margin of 3 or 6 frames (the paper's clustering: the best half of that grid).
+A configuration is *admissible* when, on both sets, bilabial closure >= 95 % and false closures
+<= 2.5 % (the goal is 3 %; half a point of headroom for 22 validation sentences); the admissible one
+with the lowest mean of the two sets' hybrid LVE (mm^2) wins (failing that, the lowest mean LVE).
+Prints a Markdown table and writes every row and the choice as JSON.  ``--rescore FILE`` applies the
+rule again to the rows a previous run stored, without synthesising.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+KEYS = ("lve_mm2", "vel_rmse_mm_s", "closure_rate", "false_closure_rate", "labiodental_rate", "lip_open_r")
+
+
+def scores(model, corpus, sets, method: str, config) -> dict:
+    """Mean metrics of ``method`` per validation set."""
+    from vsynth.evaluation.baselines import predict
+    from vsynth.evaluation.metrics import score
+
+    out = {}
+    for name, takes in sets.items():
+        rows = []
+        for (y, sr), seg, truth in takes:
+            p = predict(method, model, y, sr, seg, config=config, truth=truth)
+            n = min(len(p), len(truth))
+            rows.append(score(p[:n], truth[:n], regions=corpus.regions, fps=corpus.fps, segments=seg))
+        out[name] = {k: float(np.nanmean([r[k] for r in rows])) for k in KEYS}
+    return out
+
+
+FALSE_CLOSURE_LIMIT = 0.025
+
+
+def admissible(r: dict) -> bool:
+    return all(r[s]["closure_rate"] >= 0.95 and r[s]["false_closure_rate"] <= FALSE_CLOSURE_LIMIT
+               for s in ("same", "unseen"))
+
+
+def mean_lve(r: dict) -> float:
+    return 0.5 * (r["same"]["lve_mm2"] + r["unseen"]["lve_mm2"])
+
+
+def main(argv=None) -> int:
+    from vsynth.corpus import load_corpus
+    from vsynth.evaluation.validation import split_by_text
+    from vsynth.jobs import run
+    from vsynth.model import BuildConfig, build
+    from vsynth.speaker.generate import demo_corpus
+    from vsynth.synthesis import SynthesisConfig
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--every", type=int, default=6, help="hold back every N-th training text")
+    ap.add_argument("--out", default="docs/evaluation/validation_synthesis.json")
+    ap.add_argument("--rescore", help="apply the rule to the rows of this JSON (a previous run's --out)")
+    a = ap.parse_args(argv)
+    if a.rescore:
+        stored = json.loads(Path(a.rescore).read_text())
+        return report(stored["rows"], stored, Path(a.out))
+    corpus = load_corpus(run(demo_corpus()))
+    split = split_by_text(corpus, every=a.every)
+    sub = corpus.subset(split.train)
+    print(f"corpus {corpus.name}: {corpus.n_sentences} sentences; building on {len(split.train)}, validating on "
+          f"{len(split.validation)} held-back texts, spoken by their training voice and by flite:awb", flush=True)
+    rows = []
+
+    def row(build_name, model, method, cfg):
+        t = time.perf_counter()
+        r = {"build": build_name, "method": method, "n_units": cfg.n_units, "contact": cfg.contact,
+             "context_weight": cfg.context_weight,
+             "closure_guard": cfg.closure_guard, "closure_margin": cfg.closure_margin,
+             **scores(model, corpus, split.sets, method, cfg)}
+        rows.append(r)
+        print(f"  {build_name} {method} K={cfg.n_units} contact={cfg.contact} context={cfg.context_weight:g} guard={cfg.closure_guard}"
+              f"/{cfg.closure_margin}: LVE {r['same']['lve_mm2']:.2f} / {r['unseen']['lve_mm2']:.2f}, false "
+              f"{r['same']['false_closure_rate']:.3f} / {r['unseen']['false_closure_rate']:.3f} "
+              f"({time.perf_counter() - t:.0f} s)", flush=True)
+        return r
+
+    guards = [(False, 3), (True, 3), (True, 6)]
+    for build_name, bcfg in (("manifold+gap", BuildConfig(cluster_space="manifold+gap")),
+                             ("manifold", BuildConfig(cluster_space="manifold"))):
+        t = time.perf_counter()
+        model = build(sub, bcfg)
+        print(f"built {build_name} in {time.perf_counter() - t:.0f} s", flush=True)
+        base = SynthesisConfig(context_weight=0.0)
+        if build_name == "manifold+gap":
+            row(build_name, model, "interpolation", base)
+            row(build_name, model, "hybrid", SynthesisConfig.paper())
+            grid = itertools.product((3, 5, 10), (0.0, 0.5, 1.0, 2.0), guards)
+        else:
+            grid = itertools.product((3, 5), (0.5, 1.0), guards[1:])
+        for K, cw, (guard, margin) in grid:
+            row(build_name, model, "hybrid", replace(base, n_units=K, context_weight=cw, closure_guard=guard,
+                                                     closure_margin=margin))
+        del model
+    return report(rows, {"corpus": corpus.name, "train_sentences": split.train.tolist(),
+                         "validation_sentences": split.validation.tolist()}, Path(a.out))
+
+
+def report(rows: list, about: dict, out: Path) -> int:
+    """Print the table and the choice; write them with ``about`` to ``out``."""
+    from vsynth._io import atomic_write_json
+
+    hyb = [r for r in rows if r["method"] == "hybrid"]
+    pick = min([r for r in hyb if admissible(r)] or hyb, key=mean_lve)
+    choice = {k: pick[k] for k in ("build", "n_units", "context_weight", "closure_guard", "closure_margin")}
+    choice["admissible"] = admissible(pick)
+    print("\n| build | method | K | contact | context | guard (margin) | LVE mm², same / unseen | velocity mm/s | closure | "
+          "false closures | f/v | lip r |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        s, u = r["same"], r["unseen"]
+        g = f"on ({r['closure_margin']})" if r["closure_guard"] else "off"
+        print(f"| {r['build']} | {r['method']} | {r['n_units']} | {'on' if r.get('contact', True) else 'off'} | "
+              f"{r['context_weight']:g} | {g} | "
+              f"{s['lve_mm2']:.2f} / {u['lve_mm2']:.2f} | {s['vel_rmse_mm_s']:.1f} / {u['vel_rmse_mm_s']:.1f} | "
+              f"{s['closure_rate']:.2f} / {u['closure_rate']:.2f} | {s['false_closure_rate']:.3f} / "
+              f"{u['false_closure_rate']:.3f} | {s['labiodental_rate']:.2f} / {u['labiodental_rate']:.2f} | "
+              f"{s['lip_open_r']:.2f} / {u['lip_open_r']:.2f} |")
+    print(f"\nchosen: {json.dumps(choice)}")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(out, {**{k: v for k, v in about.items() if k not in ("rows", "choice")}, "rows": rows,
+                            "choice": choice, "rule": {"closure_min": 0.95, "false_closure_max": FALSE_CLOSURE_LIMIT}})
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

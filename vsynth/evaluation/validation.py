@@ -1,0 +1,61 @@
+"""Validation data carved from the *training* sentences, for choosing defaults.
+
+The 22 held-out test sentences are never used here.  A multi-voice corpus holds some texts more
+than once (``<id>-r2`` ...), so the split is by *text*: every ``every``-th training text is held
+back with all its takes, a model is built on the rest, and each held-back text is synthesised
+from its first take (a training voice) and, spoken again by a voice no training corpus holds, from
+that voice's audio and timing (so its truth is exact too).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["ValidationSplit", "split_by_text"]
+
+
+@dataclass
+class ValidationSplit:
+    """Indices into the corpus: ``train`` builds the model, ``validation`` (one take per held-back
+    text) scores it; ``sets`` maps ``"same"`` (the corpus's own take) and ``"unseen"`` (the other
+    voice) to lists of ``((audio, sr), segments, truth)``."""
+
+    train: np.ndarray
+    validation: np.ndarray
+    sets: dict
+
+
+def split_by_text(corpus, *, every: int = 6, unseen_voice: str | None = None, seed: int = 0) -> ValidationSplit:
+    """Hold back every ``every``-th text of ``corpus`` (all its takes); see the module notes.
+
+    Parameters
+    ----------
+    corpus : Corpus
+    every : int
+        Keep one text in ``every`` for validation (2 or more).
+    unseen_voice : str, optional
+        The voice of the second set (default :data:`vsynth.speaker.generate.UNSEEN_VOICE`);
+        ``""`` for none.
+    seed : int
+    """
+    from ..errors import ParameterError
+    from ..speaker.generate import UNSEEN_VOICE, speak_many
+
+    if every < 2:
+        raise ParameterError(f"every={every} must be at least 2")
+    base = [s.id.split("-r")[0] for s in corpus.sentences]
+    texts = list(dict.fromkeys(base))
+    held = set(texts[every - 1::every])
+    first = {b: i for i, b in reversed(list(enumerate(base)))}
+    val = np.array(sorted(first[b] for b in held), np.int64)
+    train = np.array([i for i, b in enumerate(base) if b not in held], np.int64)
+    sets = {"same": [(corpus.audio(int(i)), corpus.segments[int(i)], np.asarray(corpus.sentence_frames(int(i))))
+                     for i in val]}
+    voice = UNSEEN_VOICE if unseen_voice is None else unseen_voice
+    if voice:
+        rngs = [np.random.default_rng(np.random.SeedSequence([seed, 4242, int(i)])) for i in val]
+        spoken = speak_many([corpus.sentences[int(i)].text for i in val], rngs=rngs, mix=(voice,))
+        sets["unseen"] = [((sp.audio, sp.sr), sp.segments, sp.frames) for sp in spoken]
+    return ValidationSplit(train=train, validation=val, sets=sets)
