@@ -11,6 +11,9 @@ exact).  The 22 held-out test sentences are never used.
 
 The grid: K (units per phone) in {3, 5, 10}, ``context_weight`` in {0, 0.5, 1, 2} and the closure
 guard off / on with a margin of 3 or 6 frames (the paper's clustering: the best half of that grid).
+Stage 2 takes the winner of stage 1 and scans the relevant examples (every frame of the selected
+units, or only the frames their DTW alignment maps to each target frame, widened by 2, 4 or 6
+frames), the context width (1 or 2 neighbours each side) and K in {3, 5}.
 A configuration is *admissible* when, on both sets, bilabial closure >= 95 % and false closures
 <= 2.5 % (the goal is 3 %; half a point of headroom for 22 validation sentences); the admissible one
 with the lowest mean of the two sets' hybrid LVE (mm^2) wins (failing that, the lowest mean LVE).
@@ -84,17 +87,19 @@ def main(argv=None) -> int:
     sub = corpus.subset(split.train)
     print(f"corpus {corpus.name}: {corpus.n_sentences} sentences; building on {len(split.train)}, validating on "
           f"{len(split.validation)} held-back texts, spoken by their training voice and by flite:awb", flush=True)
-    rows = []
+    rows, models = [], {}
 
     def row(build_name, model, method, cfg):
         t = time.perf_counter()
         r = {"build": build_name, "method": method, "n_units": cfg.n_units, "contact": cfg.contact,
-             "context_weight": cfg.context_weight,
+             "context_weight": cfg.context_weight, "context_width": cfg.context_width, "relevance": cfg.relevance,
+             "align_tolerance": cfg.align_tolerance,
              "closure_guard": cfg.closure_guard, "closure_margin": cfg.closure_margin,
              **scores(model, corpus, split.sets, method, cfg)}
         rows.append(r)
-        print(f"  {build_name} {method} K={cfg.n_units} contact={cfg.contact} context={cfg.context_weight:g} guard={cfg.closure_guard}"
-              f"/{cfg.closure_margin}: LVE {r['same']['lve_mm2']:.2f} / {r['unseen']['lve_mm2']:.2f}, false "
+        print(f"  {build_name} {method} K={cfg.n_units} contact={cfg.contact} context={cfg.context_weight:g}"
+              f"x{cfg.context_width} guard={cfg.closure_guard}/{cfg.closure_margin} relevance={cfg.relevance}"
+              f"/{cfg.align_tolerance}: LVE {r['same']['lve_mm2']:.2f} / {r['unseen']['lve_mm2']:.2f}, false "
               f"{r['same']['false_closure_rate']:.3f} / {r['unseen']['false_closure_rate']:.3f} "
               f"({time.perf_counter() - t:.0f} s)", flush=True)
         return r
@@ -105,7 +110,7 @@ def main(argv=None) -> int:
         t = time.perf_counter()
         model = build(sub, bcfg)
         print(f"built {build_name} in {time.perf_counter() - t:.0f} s", flush=True)
-        base = SynthesisConfig(context_weight=0.0)
+        base = SynthesisConfig(context_weight=0.0, context_width=1, relevance="units")
         if build_name == "manifold+gap":
             row(build_name, model, "interpolation", base)
             row(build_name, model, "hybrid", SynthesisConfig.paper())
@@ -115,7 +120,21 @@ def main(argv=None) -> int:
         for K, cw, (guard, margin) in grid:
             row(build_name, model, "hybrid", replace(base, n_units=K, context_weight=cw, closure_guard=guard,
                                                      closure_margin=margin))
-        del model
+        models[build_name] = model
+    hyb = [r for r in rows if r["method"] == "hybrid"]
+    first = min([r for r in hyb if admissible(r)] or hyb, key=mean_lve)
+    print(f"stage 1: {first['build']} K={first['n_units']} context={first['context_weight']:g} "
+          f"guard={first['closure_guard']}/{first['closure_margin']}", flush=True)
+    model = models.pop(first["build"])
+    models.clear()
+    base = SynthesisConfig(context_weight=first["context_weight"], closure_guard=first["closure_guard"],
+                           closure_margin=first["closure_margin"], relevance="units")
+    for K, width, (rel, tol) in itertools.product((3, 5), (1, 2), (("units", 2), ("aligned", 2), ("aligned", 4),
+                                                                   ("aligned", 6))):
+        if (K, width, rel) == (first["n_units"], 1, "units"):
+            continue   # stage 1's winner
+        row(first["build"], model, "hybrid", replace(base, n_units=K, context_width=width, relevance=rel,
+                                                     align_tolerance=tol))
     return report(rows, {"corpus": corpus.name, "train_sentences": split.train.tolist(),
                          "validation_sentences": split.validation.tolist()}, Path(a.out))
 
@@ -126,16 +145,19 @@ def report(rows: list, about: dict, out: Path) -> int:
 
     hyb = [r for r in rows if r["method"] == "hybrid"]
     pick = min([r for r in hyb if admissible(r)] or hyb, key=mean_lve)
-    choice = {k: pick[k] for k in ("build", "n_units", "context_weight", "closure_guard", "closure_margin")}
+    choice = {k: pick.get(k, d) for k, d in (("build", None), ("n_units", 3), ("context_weight", 0.0),
+                                             ("context_width", 1), ("closure_guard", False), ("closure_margin", 3),
+                                             ("relevance", "units"), ("align_tolerance", 2))}
     choice["admissible"] = admissible(pick)
-    print("\n| build | method | K | contact | context | guard (margin) | LVE mm², same / unseen | velocity mm/s | closure | "
+    print("\n| build | method | K | contact | context (width) | guard (margin) | relevance | LVE mm², same / unseen | velocity mm/s | closure | "
           "false closures | f/v | lip r |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         s, u = r["same"], r["unseen"]
         g = f"on ({r['closure_margin']})" if r["closure_guard"] else "off"
         print(f"| {r['build']} | {r['method']} | {r['n_units']} | {'on' if r.get('contact', True) else 'off'} | "
-              f"{r['context_weight']:g} | {g} | "
+              f"{r['context_weight']:g} ({r.get('context_width', 1)}) | {g} | "
+              f"{r.get('relevance', 'units')}{' ±%d' % r['align_tolerance'] if r.get('relevance') == 'aligned' else ''} | "
               f"{s['lve_mm2']:.2f} / {u['lve_mm2']:.2f} | {s['vel_rmse_mm_s']:.1f} / {u['vel_rmse_mm_s']:.1f} | "
               f"{s['closure_rate']:.2f} / {u['closure_rate']:.2f} | {s['false_closure_rate']:.3f} / "
               f"{u['false_closure_rate']:.3f} | {s['labiodental_rate']:.2f} / {u['labiodental_rate']:.2f} | "

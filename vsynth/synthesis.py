@@ -53,12 +53,12 @@ class SynthesisConfig:
         Leading shape dimensions solved with their full joint covariance in MLPG.
     selection : {'dtw', 'duration'}
         Rank units by DTW on MFCCs (the method) or by duration similarity only (ablation).
-    relevance : {'units', 'aligned', 'all'}
-        Relevant examples: ``units`` (default, as in the paper) - every frame of the selected
-        units; ``aligned`` - for each target frame only the frames of the selected units that
-        their DTW alignment maps to it, widened by ``align_tolerance`` (measured slightly worse on
-        the virtual speaker, see docs/evaluation.md); ``all`` - every corpus frame (the global
-        state-model baseline, no unit selection).
+    relevance : {'aligned', 'units', 'all'}
+        Relevant examples: ``aligned`` (default, beyond the paper) - for each target frame only
+        the frames of the selected units that their DTW alignment maps to it, widened by
+        ``align_tolerance``; ``units`` (the paper) - every frame of the selected units; ``all`` -
+        every corpus frame (the global state-model baseline, no unit selection).  Chosen on
+        held-back training texts (docs/evaluation.md).
     align_tolerance : int
         Frames either side of the DTW-aligned example frames that also count.
     exclude_sentences : tuple of int
@@ -80,6 +80,9 @@ class SynthesisConfig:
         classic unit selection): each unit's DTW cost, relative to the median over the phone's
         candidates, gains ``context_weight`` x (left + right mismatch), a neighbour mismatching by
         0 (same phone), 0.5 (same viseme) or 1.  0 is the paper's ranking by DTW alone.
+    context_width : int
+        Neighbours on each side that the context cost compares (1 or 2); the neighbour at
+        distance d weighs 1 / d.
     closure_guard : bool
         Keep the state path out of closed-lip states (state means whose central inner-lip contour
         is closed) at frames farther than ``closure_margin`` frames from every phone that closes
@@ -98,22 +101,24 @@ class SynthesisConfig:
     max_repairs: int = 200
     coupled_dims: int = 30
     selection: str = "dtw"
-    relevance: str = "units"
-    align_tolerance: int = 2
+    relevance: str = "aligned"
+    align_tolerance: int = 4
     exclude_sentences: tuple = ()
     contact: bool = True
     contact_labiodental: bool = True
     contact_sd_mm: float = 0.1
     contact_fraction: float = 0.5
     context_weight: float = 0.5
+    context_width: int = 1
     closure_guard: bool = True
     closure_margin: int = 3
 
     @classmethod
     def paper(cls, **params) -> "SynthesisConfig":
-        """The original method's settings (K = 3, units ranked by DTW alone, no contact term, no
-        closure guard); ``params`` override fields."""
-        return cls(**{"n_units": 3, "contact": False, "context_weight": 0.0, "closure_guard": False, **params})
+        """The original method's settings (K = 3, units ranked by DTW alone, every frame of the
+        selected units relevant, no contact term, no closure guard); ``params`` override fields."""
+        return cls(**{"n_units": 3, "contact": False, "context_weight": 0.0, "closure_guard": False,
+                      "relevance": "units", **params})
 
     def __post_init__(self):
         if not 1 <= self.n_units <= 1000:
@@ -132,6 +137,8 @@ class SynthesisConfig:
             raise ParameterError(f"contact_fraction={self.contact_fraction} is outside the allowed range 0-1")
         if not 0 <= self.closure_margin <= 100:
             raise ParameterError(f"closure_margin={self.closure_margin} is outside the allowed range 0-100")
+        if self.context_width not in (1, 2):
+            raise ParameterError(f"context_width={self.context_width} must be 1 or 2")
         if not 0 <= self.context_weight <= 100:
             raise ParameterError(f"context_weight={self.context_weight} is outside the allowed range 0-100")
 
@@ -253,8 +260,8 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments, *, conf
     if config.context_weight > 0:
         from .units import context_mismatch, neighbours
 
-        unit_left, unit_right = units.neighbours()
-        target_left, target_right = neighbours(segments.labels)
+        ctx = [(1.0 / d, units.neighbours(d), units.neighbour_visemes(d), neighbours(segments.labels, distance=d))
+               for d in range(1, config.context_width + 1)]
     selections: list[Selection] = []
     for i, (ph, a, b) in enumerate(zip(segments.labels, first, stop)):
         unit_phone, fb = ph, False
@@ -267,8 +274,11 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments, *, conf
         else:  # duration only: how far the unit's length is from the target's, in frames
             costs = np.abs((units.stop[cand] - units.start[cand]) - (b - a)).astype(np.float64)
         if config.context_weight > 0 and len(cand):
-            costs = costs / max(float(np.median(costs)), 1e-12) + config.context_weight * (
-                context_mismatch(str(target_left[i]), unit_left[cand]) + context_mismatch(str(target_right[i]), unit_right[cand]))
+            costs = costs / max(float(np.median(costs)), 1e-12)
+            for w, (ul, ur), (vl, vr), (tl, tr) in ctx:
+                costs = costs + w * config.context_weight * (
+                    context_mismatch(str(tl[i]), ul[cand], candidate_visemes=vl[cand])
+                    + context_mismatch(str(tr[i]), ur[cand], candidate_visemes=vr[cand]))
         order = np.argsort(costs, kind="stable")
         f = forced.get(i)
         if f is not None and f not in set(cand.tolist()):

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["UnitDatabase", "context_mismatch", "neighbours", "unit_spans"]
+__all__ = ["UnitDatabase", "context_mismatch", "neighbours", "unit_spans", "visemes"]
 
 SILENCE = "sil"
 
@@ -94,11 +94,21 @@ class UnitDatabase:
                 self._index[str(p)] = np.flatnonzero(self.phone == p)
         return self._index.get(phone, np.zeros(0, np.int64))
 
-    def neighbours(self) -> tuple[np.ndarray, np.ndarray]:
-        """The phones before and after each unit's central phone in its sentence (``sil`` at an edge)."""
-        if not hasattr(self, "_neighbours"):
-            self._neighbours = neighbours(self.phone, self.sentence)
-        return self._neighbours
+    def neighbours(self, distance: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """The phones ``distance`` before and after each unit's central phone in its sentence
+        (``sil`` beyond an edge)."""
+        cache = self.__dict__.setdefault("_neighbours", {})
+        if distance not in cache:
+            cache[distance] = neighbours(self.phone, self.sentence, distance=distance)
+        return cache[distance]
+
+    def neighbour_visemes(self, distance: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """The visual classes of :meth:`neighbours` (cached)."""
+        cache = self.__dict__.setdefault("_neighbour_visemes", {})
+        if distance not in cache:
+            left, right = self.neighbours(distance)
+            cache[distance] = (visemes(left), visemes(right))
+        return cache[distance]
 
     def counts(self) -> dict[str, int]:
         ph, n = np.unique(self.phone, return_counts=True)
@@ -112,29 +122,38 @@ class UnitDatabase:
         return cls(**{k: np.asarray(arrays[f"unit_{k}"]) for k in ("phone", "sentence", "start", "stop", "centre", "seg_start", "seg_stop")})
 
 
-def neighbours(phones, groups=None) -> tuple[np.ndarray, np.ndarray]:
-    """Left and right neighbours [shape=(p,)] of a phone sequence; ``sil`` across a change of ``groups``
-    (sentences) and at the ends."""
+def neighbours(phones, groups=None, *, distance: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Left and right neighbours [shape=(p,)] at ``distance`` of a phone sequence; ``sil`` across a
+    change of ``groups`` (sentences) and beyond the ends."""
     phones = np.asarray(phones, dtype="U8")
     groups = np.zeros(len(phones), np.int64) if groups is None else np.asarray(groups)
     left = np.full(len(phones), SILENCE, dtype="U8")
     right = left.copy()
-    if len(phones) > 1:
-        same = groups[1:] == groups[:-1]
-        left[1:] = np.where(same, phones[:-1], SILENCE)
-        right[:-1] = np.where(same, phones[1:], SILENCE)
+    d = int(distance)
+    if len(phones) > d:
+        same = groups[d:] == groups[:-d]
+        left[d:] = np.where(same, phones[:-d], SILENCE)
+        right[:-d] = np.where(same, phones[d:], SILENCE)
     return left, right
 
 
-def context_mismatch(target: str, candidates: np.ndarray, *, table=None) -> np.ndarray:
-    """How far each candidate neighbour phone is from the target's: 0 the same phone, 0.5 the same
-    viseme (visual class), 1 otherwise [shape=(c,)]."""
+def visemes(phones, *, table=None) -> np.ndarray:
+    """The visual class [shape=(p,)] of each project phone in ``phones``."""
     from .phones import load_phone_table
 
     tab = load_phone_table() if table is None else table
+    phones = np.asarray(phones, dtype="U8")
+    uniq, inv = np.unique(phones, return_inverse=True)
+    return np.array([tab.viseme(str(p)) for p in uniq], dtype="U16")[inv.reshape(-1)] if len(uniq) else \
+        np.zeros(0, "U16")
+
+
+def context_mismatch(target: str, candidates: np.ndarray, *, candidate_visemes: np.ndarray | None = None,
+                     table=None) -> np.ndarray:
+    """How far each candidate neighbour phone is from the target's: 0 the same phone, 0.5 the same
+    viseme (visual class), 1 otherwise [shape=(c,)].  ``candidate_visemes`` (from :func:`visemes`)
+    saves looking them up."""
     candidates = np.asarray(candidates)
-    out = np.ones(len(candidates))
-    vis = tab.viseme(target)
-    for p in np.unique(candidates):
-        out[candidates == p] = 0.0 if p == target else 0.5 if tab.viseme(str(p)) == vis else 1.0
-    return out
+    vis = visemes(candidates, table=table) if candidate_visemes is None else np.asarray(candidate_visemes)
+    target_vis = visemes([target], table=table)[0]
+    return np.where(candidates == target, 0.0, np.where(vis == target_vis, 0.5, 1.0))

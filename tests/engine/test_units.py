@@ -16,6 +16,9 @@ def test_neighbours_stop_at_sentence_edges():
     assert right.tolist() == ["m", "b", "sil", "t", "sil"]
     left, right = neighbours(["p"])
     assert left.tolist() == right.tolist() == ["sil"]
+    left, right = neighbours(["a", "m", "b", "iy", "t"], [0, 0, 0, 1, 1], distance=2)
+    assert left.tolist() == ["sil", "sil", "a", "sil", "sil"]
+    assert right.tolist() == ["b", "sil", "sil", "sil", "sil"]
 
 
 def test_context_mismatch_is_zero_for_the_phone_half_for_its_viseme_one_otherwise():
@@ -56,6 +59,8 @@ def test_the_context_cost_ranks_units_from_the_same_phonetic_context_first(small
 def test_context_and_guard_options_are_checked_and_the_paper_has_neither():
     with pytest.raises(ParameterError, match="context_weight"):
         SynthesisConfig(context_weight=-1)
+    with pytest.raises(ParameterError, match="context_width"):
+        SynthesisConfig(context_width=3)
     with pytest.raises(ParameterError, match="closure_margin"):
         SynthesisConfig(closure_margin=-2)
     paper = SynthesisConfig.paper()
