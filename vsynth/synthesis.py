@@ -192,6 +192,13 @@ def contact_constraints(cm, segments, *, config: SynthesisConfig, fps: float, n_
     return kinds, Contact(frames=f, rows=cm.G, offset=cm.g0, targets=targets, weights=weights)
 
 
+def _median(x: np.ndarray) -> float:
+    """``np.median`` of a short 1-D array, without its per-call overhead (it runs once per phone)."""
+    s = np.sort(x)
+    n = len(s)
+    return float(s[n // 2] if n % 2 else 0.5 * (s[n // 2 - 1] + s[n // 2]))
+
+
 def guard_closed_states(Sd: np.ndarray, frames: np.ndarray, closed: np.ndarray) -> None:
     """Set ``Sd`` [shape=(L, N)] to infinity for the ``closed`` states [shape=(N,)], bool, at ``frames``
     [shape=(L,)], bool, wherever the row keeps a finite open state (in place)."""
@@ -260,8 +267,12 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments, *, conf
     if config.context_weight > 0:
         from .units import context_mismatch, neighbours
 
-        ctx = [(1.0 / d, units.neighbours(d), units.neighbour_visemes(d), neighbours(segments.labels, distance=d))
-               for d in range(1, config.context_width + 1)]
+        from .units import visemes
+
+        ctx = []
+        for d in range(1, config.context_width + 1):
+            tl, tr = neighbours(segments.labels, distance=d)
+            ctx.append((1.0 / d, units.neighbours(d), units.neighbour_visemes(d), (tl, tr), (visemes(tl), visemes(tr))))
     selections: list[Selection] = []
     for i, (ph, a, b) in enumerate(zip(segments.labels, first, stop)):
         unit_phone, fb = ph, False
@@ -274,11 +285,11 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments, *, conf
         else:  # duration only: how far the unit's length is from the target's, in frames
             costs = np.abs((units.stop[cand] - units.start[cand]) - (b - a)).astype(np.float64)
         if config.context_weight > 0 and len(cand):
-            costs = costs / max(float(np.median(costs)), 1e-12)
-            for w, (ul, ur), (vl, vr), (tl, tr) in ctx:
+            costs = costs / max(_median(costs), 1e-12)
+            for w, (ul, ur), (vl, vr), (tl, tr), (tvl, tvr) in ctx:
                 costs = costs + w * config.context_weight * (
-                    context_mismatch(str(tl[i]), ul[cand], candidate_visemes=vl[cand])
-                    + context_mismatch(str(tr[i]), ur[cand], candidate_visemes=vr[cand]))
+                    context_mismatch(str(tl[i]), ul[cand], target_viseme=str(tvl[i]), candidate_visemes=vl[cand])
+                    + context_mismatch(str(tr[i]), ur[cand], target_viseme=str(tvr[i]), candidate_visemes=vr[cand]))
         order = np.argsort(costs, kind="stable")
         f = forced.get(i)
         if f is not None and f not in set(cand.tolist()):

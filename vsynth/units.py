@@ -148,12 +148,12 @@ def visemes(phones, *, table=None) -> np.ndarray:
         np.zeros(0, "U16")
 
 
-def context_mismatch(target: str, candidates: np.ndarray, *, candidate_visemes: np.ndarray | None = None,
-                     table=None) -> np.ndarray:
+def context_mismatch(target: str, candidates: np.ndarray, *, target_viseme: str | None = None,
+                     candidate_visemes: np.ndarray | None = None, table=None) -> np.ndarray:
     """How far each candidate neighbour phone is from the target's: 0 the same phone, 0.5 the same
-    viseme (visual class), 1 otherwise [shape=(c,)].  ``candidate_visemes`` (from :func:`visemes`)
-    saves looking them up."""
+    viseme (visual class), 1 otherwise [shape=(c,)].  ``target_viseme`` and ``candidate_visemes``
+    (from :func:`visemes`) save looking them up."""
     candidates = np.asarray(candidates)
     vis = visemes(candidates, table=table) if candidate_visemes is None else np.asarray(candidate_visemes)
-    target_vis = visemes([target], table=table)[0]
+    target_vis = visemes([target], table=table)[0] if target_viseme is None else target_viseme
     return np.where(candidates == target, 0.0, np.where(vis == target_vis, 0.5, 1.0))
