@@ -13,7 +13,8 @@ The grid: K (units per phone) in {3, 5, 10}, ``context_weight`` in {0, 0.5, 1, 2
 guard off / on with a margin of 3 or 6 frames (the paper's clustering: the best half of that grid).
 Stage 2 takes the winner of stage 1 and scans the relevant examples (every frame of the selected
 units, or only the frames their DTW alignment maps to each target frame, widened by 2, 4 or 6
-frames), the context width (1 or 2 neighbours each side) and K in {3, 5}.
+frames), the context width (1 or 2 neighbours each side) and K in {3, 5}.  Stage 3 rebuilds the
+winner's model with the covariance shrinkage kappa in {100, 300, 1000} (20 is the default so far).
 A configuration is *admissible* when, on both sets, bilabial closure >= 95 % and false closures
 <= 2.5 % (the goal is 3 %; half a point of headroom for 22 validation sentences); the admissible one
 with the lowest mean of the two sets' hybrid LVE (mm^2) wins (failing that, the lowest mean LVE).
@@ -91,13 +92,14 @@ def main(argv=None) -> int:
 
     def row(build_name, model, method, cfg):
         t = time.perf_counter()
-        r = {"build": build_name, "method": method, "n_units": cfg.n_units, "contact": cfg.contact,
+        r = {"build": build_name, "shrinkage": float(model.config.shrinkage), "method": method, "n_units": cfg.n_units,
+             "contact": cfg.contact,
              "context_weight": cfg.context_weight, "context_width": cfg.context_width, "relevance": cfg.relevance,
              "align_tolerance": cfg.align_tolerance,
              "closure_guard": cfg.closure_guard, "closure_margin": cfg.closure_margin,
              **scores(model, corpus, split.sets, method, cfg)}
         rows.append(r)
-        print(f"  {build_name} {method} K={cfg.n_units} contact={cfg.contact} context={cfg.context_weight:g}"
+        print(f"  {build_name} κ={model.config.shrinkage:g} {method} K={cfg.n_units} contact={cfg.contact} context={cfg.context_weight:g}"
               f"x{cfg.context_width} guard={cfg.closure_guard}/{cfg.closure_margin} relevance={cfg.relevance}"
               f"/{cfg.align_tolerance}: LVE {r['same']['lve_mm2']:.2f} / {r['unseen']['lve_mm2']:.2f}, false "
               f"{r['same']['false_closure_rate']:.3f} / {r['unseen']['false_closure_rate']:.3f} "
@@ -135,6 +137,17 @@ def main(argv=None) -> int:
             continue   # stage 1's winner
         row(first["build"], model, "hybrid", replace(base, n_units=K, context_width=width, relevance=rel,
                                                      align_tolerance=tol))
+    hyb = [r for r in rows if r["method"] == "hybrid"]
+    second = min([r for r in hyb if admissible(r)] or hyb, key=mean_lve)
+    cfg = replace(base, n_units=second["n_units"], context_width=second["context_width"],
+                  relevance=second["relevance"], align_tolerance=second["align_tolerance"])
+    del model
+    for kappa in (100.0, 300.0, 1000.0):
+        t = time.perf_counter()
+        model = build(sub, replace(BuildConfig(cluster_space=first["build"]), shrinkage=kappa))
+        print(f"built {first['build']} with kappa {kappa:g} in {time.perf_counter() - t:.0f} s", flush=True)
+        row(first["build"], model, "hybrid", cfg)
+        del model
     return report(rows, {"corpus": corpus.name, "train_sentences": split.train.tolist(),
                          "validation_sentences": split.validation.tolist()}, Path(a.out))
 
@@ -145,17 +158,17 @@ def report(rows: list, about: dict, out: Path) -> int:
 
     hyb = [r for r in rows if r["method"] == "hybrid"]
     pick = min([r for r in hyb if admissible(r)] or hyb, key=mean_lve)
-    choice = {k: pick.get(k, d) for k, d in (("build", None), ("n_units", 3), ("context_weight", 0.0),
+    choice = {k: pick.get(k, d) for k, d in (("build", None), ("shrinkage", 20.0), ("n_units", 3), ("context_weight", 0.0),
                                              ("context_width", 1), ("closure_guard", False), ("closure_margin", 3),
                                              ("relevance", "units"), ("align_tolerance", 2))}
     choice["admissible"] = admissible(pick)
-    print("\n| build | method | K | contact | context (width) | guard (margin) | relevance | LVE mm², same / unseen | velocity mm/s | closure | "
+    print("\n| build | κ | method | K | contact | context (width) | guard (margin) | relevance | LVE mm², same / unseen | velocity mm/s | closure | "
           "false closures | f/v | lip r |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         s, u = r["same"], r["unseen"]
         g = f"on ({r['closure_margin']})" if r["closure_guard"] else "off"
-        print(f"| {r['build']} | {r['method']} | {r['n_units']} | {'on' if r.get('contact', True) else 'off'} | "
+        print(f"| {r['build']} | {r.get('shrinkage', 20.0):g} | {r['method']} | {r['n_units']} | {'on' if r.get('contact', True) else 'off'} | "
               f"{r['context_weight']:g} ({r.get('context_width', 1)}) | {g} | "
               f"{r.get('relevance', 'units')}{' ±%d' % r['align_tolerance'] if r.get('relevance') == 'aligned' else ''} | "
               f"{s['lve_mm2']:.2f} / {u['lve_mm2']:.2f} | {s['vel_rmse_mm_s']:.1f} / {u['vel_rmse_mm_s']:.1f} | "

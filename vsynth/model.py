@@ -50,7 +50,9 @@ class BuildConfig:
     n_states : int
         N (200).
     shrinkage : float
-        Covariance shrinkage pseudo-count (kappa; 20 in the paper's configuration).
+        Covariance shrinkage pseudo-count (kappa): each state's covariance is pulled towards the
+        pooled within-state covariance with this weight (20 in the paper's configuration; 1000 by
+        default, chosen on validation: the state covariances are then mostly the pooled one).
     cluster_space : {'manifold', 'state', 'manifold+gap'}
         Where k-means finds the states (:class:`~vsynth.states.ClusterSpace`; the paper: manifold).
     gap_weight : float
@@ -67,7 +69,8 @@ class BuildConfig:
     held-back training sentences, never the test sentences (``scripts/choose_defaults.py`` on the
     first generator, ``scripts/choose_synthesis.py`` on the current one, docs/evaluation.md): with the
     context cost and the closure guard of :class:`~vsynth.synthesis.SynthesisConfig`, the paper's
-    clustering on the manifold is as good as the lip-gap features, so the build is the paper's.
+    clustering on the manifold is as good as the lip-gap features, so the build is the paper's but
+    for ``shrinkage``.
     """
 
     n_components: int = 100
@@ -77,7 +80,7 @@ class BuildConfig:
     manifold_mode: str = "auto"
     n_landmarks: int = 2000
     n_states: int = 200
-    shrinkage: float = 20.0
+    shrinkage: float = 1000.0
     cluster_space: str = "manifold"
     gap_weight: float = 1.0
     velocity_scale: float = 1.0
@@ -97,6 +100,8 @@ class BuildConfig:
             raise ParameterError(f"velocity_scale={self.velocity_scale} is outside the allowed range 0-100")
         if not 0 < self.gap_weight <= 100:
             raise ParameterError(f"gap_weight={self.gap_weight} is outside the allowed range 0-100")
+        if not 0 <= self.shrinkage <= 1e6:
+            raise ParameterError(f"shrinkage={self.shrinkage} is outside the allowed range 0-1e6")
 
     @classmethod
     def paper(cls, **params) -> "BuildConfig":
