@@ -80,3 +80,86 @@ def test_no_phones_yet_still_moves_and_bad_settings_are_refused(small_model, sma
     assert len(frames) == int(round(0.5 * small_model.fps)) and np.isfinite(live.positions).all()
     with pytest.raises(ParameterError, match="lag_frames=99"):
         LiveSynthesiser(small_model, sr=sr, lag_frames=99)
+
+
+# ---- a typed transcript, aligned on the fly (vsynth.live_align) ------------------------------------
+def _boundaries(seg, fps):
+    """Start frame of every non-silent segment, with its label."""
+    return [(round(a * fps), lab) for a, lab in zip(seg.starts, seg.labels) if lab != "sil"]
+
+
+def test_the_transcript_aligner_finds_the_phone_boundaries_of_corpus_sentences(small_model, small_corpus):
+    errors = []
+    for i in (0, 3, 5, 7):
+        y, sr = small_corpus.audio(i)
+        truth = small_corpus.segments[i]
+        live, _ = _stream_text(small_model, y, sr, list(truth.labels))
+        got, want = _boundaries(live.phones.committed, live.fps), _boundaries(truth, live.fps)
+        assert [g[1] for g in got] == [w[1] for w in want]  # the transcript's phones, in order
+        e = np.abs(np.array([g[0] for g in got]) - np.array([w[0] for w in want]))
+        assert np.median(e) <= 3, i
+        errors.append(e)
+    assert np.median(np.concatenate(errors)) <= 2
+
+
+def _stream_text(model, y, sr, transcript, *, chunk_s=0.05, lag=4):
+    live = LiveSynthesiser(model, sr=sr, transcript=transcript, lag_frames=lag)
+    step = max(int(chunk_s * sr), 1)
+    frames = []
+    for i in range(0, len(y), step):
+        frames += live.push(y[i:i + step], final=i + step >= len(y))
+    return live, frames
+
+
+def test_aligned_segments_never_change_and_do_not_depend_on_the_chunking(small_model, small_corpus):
+    from vsynth.live_align import TranscriptAligner
+
+    y, sr = small_corpus.audio(2)
+    live = LiveSynthesiser(small_model, sr=sr)
+    live.push(y, final=True)
+    feats = live._feats  # the causal live features of the whole sentence
+    phones = list(small_corpus.segments[2].labels)
+    finals = []
+    for step in (1, 7, 50):
+        al = TranscriptAligner(small_model, phones, fps=live.fps)
+        before, streamed = [], False
+        for a in range(0, len(feats), step):
+            seg = al.push(feats[a:a + step], final=a + step >= len(feats))
+            now = list(zip(seg.starts, seg.ends, seg.labels))
+            assert now[:len(before)] == before  # what was emitted stays as it was
+            if a + step < len(feats) and now:
+                streamed = True
+                assert seg.ends[-1] * live.fps <= al.n_frames - al.stable  # only segments the audio is past
+            before = now
+        assert streamed  # segments come out while the audio is still arriving
+        finals.append(before)
+    assert finals[0] == finals[1] == finals[2]
+
+
+def test_live_synthesis_from_a_typed_transcript_opens_and_closes_the_lips(small_model):
+    from vsynth.speaker.generate import face_model, load_sentences, speak
+
+    fm = face_model()
+    closed, open_gap, other = [], [], []
+    for i, s in enumerate(load_sentences("heldout")[:4]):
+        sp = speak(s.text, rng=np.random.default_rng(100 + i))
+        live, frames = _stream_text(small_model, sp.audio, sp.sr, s.text)  # text -> eSpeak NG phones
+        assert [f.index for f in frames] == list(range(live.n_frames))
+        gap = fm.lip_gap(np.stack([f.vertices for f in frames]))
+        for a, b, lab in sp.segments:  # judged against the speaker's true phones
+            c = min(int(round((a + b) / 2 * live.fps)), len(gap) - 1)
+            if lab in ("p", "b", "m"):
+                closed.append(gap[c])
+            elif lab in ("aa", "ae", "ah", "ay", "aw"):
+                open_gap.append(gap[c])
+            elif lab != "sil":
+                other.append(gap[c])
+    assert len(closed) >= 5 and len(open_gap) >= 3
+    assert np.median(closed) < 0.4 * np.median(open_gap)
+    assert np.median(closed) < 0.6 * np.median(other)
+    assert np.median(open_gap) > np.median(other)
+
+
+def test_a_transcript_and_labels_together_are_refused(small_model, small_corpus):
+    with pytest.raises(ParameterError, match="not both"):
+        LiveSynthesiser(small_model, sr=16000, phones=PhoneStream(small_corpus.segments[0]), transcript="hello")

@@ -23,7 +23,9 @@ step is made causal with a small, fixed look-ahead:
    known so far); the newly decided frames are taken from the end of that window.
 
 Phones come from a :class:`PhoneStream` (known segments revealed as time passes, e.g. a label
-file or a live aligner); frames with no phone yet use ``sil``.  :class:`LiveSynthesiser` is
+file) or from a typed ``transcript`` aligned to the stream as it arrives
+(:class:`vsynth.live_align.TranscriptAligner`: every new feature frame extends its Viterbi; frames
+use its best partial path's phone); frames with no phone yet use ``sil``.  :class:`LiveSynthesiser` is
 engine-only (no Qt, no audio device); the app feeds it from the microphone.
 """
 
@@ -150,15 +152,24 @@ class LiveSynthesiser:
         Decided frames each incremental MLPG solve covers.
     config : SynthesisConfig, optional
         Window width/sigma and coupled MLPG dims (unit selection settings do not apply).
+    transcript : str or sequence, optional
+        What will be said (text, through eSpeak NG, or a phone list), aligned on the fly instead of
+        ``phones``; the aligned segments are ``phones.committed`` (stable) once pushed.
     """
 
     def __init__(self, model, *, sr: int, phones: PhoneStream | None = None, lag_frames: int = 4,
-                 mlpg_window: int = 30, config: SynthesisConfig | None = None):
+                 mlpg_window: int = 30, config: SynthesisConfig | None = None, transcript=None):
         if not 0 <= lag_frames <= 60:
             raise ParameterError(f"lag_frames={lag_frames} is outside the allowed range 0-60")
         if mlpg_window < 2:
             raise ParameterError(f"mlpg_window={mlpg_window} must be at least 2 frames")
         self.model, self.sr = model, int(sr)
+        if transcript is not None:
+            if phones is not None:
+                raise ParameterError("pass phones or a transcript, not both")
+            from .live_align import aligned_phone_stream
+
+            phones = aligned_phone_stream(model, transcript, fps=float(model.fps))
         self.phones = phones or PhoneStream()
         self.lag = int(lag_frames)
         self.mlpg_window = int(mlpg_window)
@@ -204,7 +215,13 @@ class LiveSynthesiser:
         """Add audio ``chunk`` (mono, ``sr``); returns the frames decided meanwhile.  ``final``:
         the stream ended, decide every remaining frame."""
         self._audio = np.concatenate([self._audio, np.asarray(chunk, np.float32).ravel()])
+        n_had = len(self._feats)
         self._features(final)
+        observe = getattr(self.phones, "observe", None)
+        if observe is not None:  # a live aligner: it sees every frame once, in order
+            t = time.perf_counter()
+            observe(self._feats[n_had:], final=final)
+            self.timings["align"] = self.timings.get("align", 0.0) + time.perf_counter() - t
         n_dist = len(self._feats) if final else max(len(self._feats) - self._half, 0)
         t = time.perf_counter()
         rows = self._distances(len(self._bp), n_dist)

@@ -232,3 +232,34 @@ class TranscriptAligner:
     def segments_so_far(self) -> Segments:
         """The committed segments plus the best partial path's (provisional) ones up to the newest frame."""
         return self._as_segments(self.committed + self._provisional)
+
+
+def _phone_stream_class():
+    from .live import PhoneStream
+
+    class AlignedPhoneStream(PhoneStream):
+        """A :class:`vsynth.live.PhoneStream` fed by a :class:`TranscriptAligner`: the live
+        synthesiser passes each new feature frame to :meth:`observe`; the phones known are the
+        committed segments plus the best partial path's up to the newest frame."""
+
+        def __init__(self, aligner: TranscriptAligner):
+            super().__init__()
+            self.aligner = aligner
+
+        def observe(self, features: np.ndarray, *, final: bool = False) -> None:
+            self.aligner.push(features, final=final)
+            seg = self.aligner.segments_so_far()
+            self.starts, self.ends, self.labels = list(map(float, seg.starts)), list(map(float, seg.ends)), \
+                list(seg.labels)
+
+        @property
+        def committed(self) -> Segments:
+            """The stable segments (they never change)."""
+            return self.aligner.segments()
+
+    return AlignedPhoneStream
+
+
+def aligned_phone_stream(model, transcript, *, fps: float, **kw):
+    """A phone stream aligned on the fly to ``transcript`` (text, phones or words of phones)."""
+    return _phone_stream_class()(TranscriptAligner(model, transcript, fps=fps, **kw))
