@@ -6,8 +6,10 @@ as if it were the microphone, or a test's fake stream; anything with ``sr`` and
 ``read() -> np.ndarray | None`` works, e.g. a microphone reader).  Decided frames go through a
 queue; a 30 Hz timer on the GUI thread shows only the newest one (frames are dropped by the wall
 clock, the synthesis never waits for the screen).  Phones come from a label file (known
-segments) or, without one, from phone recognition re-run on the audio so far every half second
-(poor phones: the status bar says so).
+segments), from a typed transcript aligned on the fly (:mod:`vsynth.live_align`) or, without
+either, from phone recognition re-run on the audio so far every half second (poor phones: the
+status bar says so).  :class:`MicrophoneSource` is the default input (sounddevice); the window
+takes any factory with the same shape, so tests use a fake.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import time
 import numpy as np
 from PySide6.QtCore import QObject, QTimer, Signal
 
-__all__ = ["LiveController", "StreamSource"]
+__all__ = ["LiveController", "MicrophoneSource", "StreamSource"]
 
 
 class StreamSource:
@@ -46,6 +48,44 @@ class StreamSource:
     def arrival_time(self, t: float) -> float:
         """Wall time (perf_counter) at which the audio at ``t`` seconds arrived."""
         return (self._t0 or time.perf_counter()) + t / self.speed
+
+
+class MicrophoneSource:
+    """The default audio input through sounddevice: the stream's callback pushes blocks into a queue,
+    ``read()`` returns what arrived since the last call (empty: nothing yet; None: stopped)."""
+
+    def __init__(self, sr: int = 16000, *, device=None):
+        import sounddevice as sd
+
+        self.sr = int(sr)
+        self._q: queue.Queue = queue.Queue()
+        self._stopped = False
+        self._stream = sd.InputStream(samplerate=self.sr, channels=1, dtype="float32", device=device,
+                                      callback=lambda data, *_: self._q.put(data[:, 0].copy()))
+        self._stream.start()
+        self._t0 = time.perf_counter()
+
+    def read(self) -> np.ndarray | None:
+        chunks = []
+        while True:
+            try:
+                chunks.append(self._q.get_nowait())
+            except queue.Empty:
+                break
+        if chunks:
+            return np.concatenate(chunks)
+        return None if self._stopped else np.zeros(0, np.float32)
+
+    def stop(self) -> None:
+        """Close the device; what already arrived is still read, then ``read()`` returns None."""
+        if not self._stopped:
+            self._stream.stop()
+            self._stream.close()
+            self._stopped = True
+
+    def arrival_time(self, t: float) -> float:
+        """Wall time at which the audio at ``t`` seconds was captured (from the stream's start)."""
+        return self._t0 + t
 
 
 class LiveController(QObject):
@@ -75,14 +115,20 @@ class LiveController(QObject):
     def running(self) -> bool:
         return self._thread is not None and self._thread.is_alive()
 
-    def start(self, source, *, segments=None) -> None:
-        """Stream ``source`` (with known phone ``segments``, or recognised ones)."""
+    def start(self, source, *, segments=None, transcript: str | None = None) -> None:
+        """Stream ``source`` with known phone ``segments``, phones aligned to a typed ``transcript``, or
+        (neither) recognised ones.  A transcript eSpeak NG cannot read raises VSynthError."""
         from vsynth.live import LiveSynthesiser, PhoneStream
 
         self.stop()
-        self.source = source
-        self.synth = LiveSynthesiser(self.model, sr=source.sr, phones=PhoneStream(segments), lag_frames=self.lag_frames)
-        self._recognise = segments is None
+        transcript = transcript.strip() if transcript else None
+        if transcript:
+            synth = LiveSynthesiser(self.model, sr=source.sr, transcript=transcript, lag_frames=self.lag_frames)
+        else:
+            synth = LiveSynthesiser(self.model, sr=source.sr, phones=PhoneStream(segments), lag_frames=self.lag_frames)
+        self.source, self.synth = source, synth
+        self._t_start = time.perf_counter()
+        self._recognise = segments is None and not transcript
         self._stop.clear()
         self.shown = 0
         self.latencies_s = []
@@ -94,11 +140,24 @@ class LiveController(QObject):
         self._thread = threading.Thread(target=self._run, name="vsynth-live", daemon=True)
         self._thread.start()
         self._timer.start()
-        self.notify("live: streaming" + ("; phones recognised on the fly (often wrong: a label file is better)"
-                                         if self._recognise else ""))
+        how = ("; phones recognised on the fly (often wrong: a transcript or a label file is better)"
+               if self._recognise else "; phones aligned to the transcript as it is spoken" if transcript else "")
+        self.notify("live: streaming" + how)
+
+    def finish(self) -> None:
+        """End the input (a microphone stops recording): what arrived is still synthesised, then
+        ``finished`` with the status line."""
+        stop = getattr(self.source, "stop", None)
+        if stop is not None:
+            stop()
+
+    def _arrival(self, t: float) -> float:
+        at = getattr(self.source, "arrival_time", None)
+        return at(t) if at is not None else self._t_start + t
 
     def stop(self) -> None:
         """Stop streaming (idempotent)."""
+        self.finish()
         self._stop.set()
         if self._thread is not None:
             self._thread.join(5.0)
@@ -148,7 +207,7 @@ class LiveController(QObject):
             pair.set_points(1, newest.vertices)
             pair.render()
             self.shown += 1
-            self.latencies_s.append(time.perf_counter() - self.source.arrival_time((newest.index + 0.5) / self.synth.fps))
+            self.latencies_s.append(time.perf_counter() - self._arrival((newest.index + 0.5) / self.synth.fps))
             self.frame_shown.emit(newest.index)
         if ended:
             self._timer.stop()

@@ -114,6 +114,8 @@ class LayoutMixin:
                                "Let the virtual speaker say a held-out sentence (with its true motion) and synthesise it"),
             "live": A("&Live from a file…", self.ask_live, None,
                       "Stream an audio file as if from the microphone: the face follows a few frames behind"),
+            "live_mic": A("Live from the &microphone…", self.ask_live_microphone, None,
+                          "Speak (optionally type the sentence first): the face follows a few frames behind"),
             "live_stop": A("S&top live", self.stop_live, None, "Stop the live synthesis"),
             "compare": A("&Compare with previous result", self.session.swap_results, "Ctrl+B",
                          "Toggle between this result and the one before the last re-synthesis"),
@@ -147,8 +149,8 @@ class LayoutMixin:
         f.addSeparator()
         f.addAction(self.act["quit"])
         m = mb.addMenu("&Synthesis")
-        for k in ("build", "synthesise", "synth_sentence", "synth_heldout", "live", "live_stop", "show_result", "compare",
-                  "evaluate"):
+        for k in ("build", "synthesise", "synth_sentence", "synth_heldout", "live", "live_mic", "live_stop",
+                  "show_result", "compare", "evaluate"):
             m.addAction(self.act[k])
         p = mb.addMenu("&Playback")
         for k in ("play", "step_back", "step_fwd", "home", "loop", "prev_sentence", "next_sentence"):

@@ -229,10 +229,15 @@ class SynthesisMixin:
             self.synthesise_heldout(items.index(item))
 
     # ---- live mode (app.live_mode)
-    def start_live(self, audio, sr, *, segments=None, speed: float = 1.0, lag_frames: int = 4):
-        """Stream ``audio`` at ``speed`` x real time through the live synthesiser into the synthetic face."""
+    def start_live(self, audio, sr, *, segments=None, transcript=None, speed: float = 1.0, lag_frames: int = 4,
+                   source=None):
+        """Stream ``audio`` at ``speed`` x real time (or an audio ``source``, e.g. the microphone) through
+        the live synthesiser into the synthetic face; phones from ``segments``, a ``transcript`` or
+        recognition."""
         if not self._need_model():
             return None
+        from vsynth.errors import VSynthError
+
         from .live_mode import LiveController, StreamSource
 
         self.stop_live()
@@ -240,13 +245,21 @@ class SynthesisMixin:
         self.live = LiveController(self.session.model, self.mesh_view, notify=self.status_message,
                                    lag_frames=lag_frames, parent=self)
         self.live.finished.connect(lambda: self.act["live_stop"].setEnabled(False))
+        src = source if source is not None else StreamSource(audio, sr, speed=speed)
+        try:
+            self.live.start(src, segments=segments, transcript=transcript)
+        except VSynthError as e:
+            getattr(src, "stop", lambda: None)()  # e.g. close the microphone again
+            self.show_error("Live", str(e))
+            return None
         self.act["live_stop"].setEnabled(True)
-        self.live.start(StreamSource(audio, sr, speed=speed), segments=segments)
         return self.live
 
     def stop_live(self) -> None:
         live = getattr(self, "live", None)
-        if live is not None and live.running:
+        if live is not None and live.running and getattr(live.source, "stop", None) is not None:
+            live.finish()  # a microphone: stop recording, what arrived is still shown, then the status line
+        elif live is not None and live.running:
             live.stop()
             self.status_message("live synthesis stopped")
         self.act["live_stop"].setEnabled(False)
@@ -259,8 +272,11 @@ class SynthesisMixin:
         audio = self._ask_path("Live: audio file", "audio (" + " ".join(f"*{s}" for s in AUDIO_SUFFIXES) + ")")
         if not audio:
             return
-        labels = self._ask_path("Live: phones (optional; Cancel = recognise)",
+        labels = self._ask_path("Live: phones (optional; Cancel = a transcript or recognition)",
                                 "labels (" + " ".join(f"*{s}" for s in LABEL_SUFFIXES) + ")")
+        text = None if labels else self._ask_live_transcript()
+        if text is False:
+            return
         from vsynth.audio import load_audio
         from vsynth.errors import VSynthError
 
@@ -275,4 +291,32 @@ class SynthesisMixin:
         except VSynthError as e:
             self.show_error("Live", str(e))
             return
-        self.start_live(y, sr, segments=seg)
+        self.start_live(y, sr, segments=seg, transcript=text)
+
+    live_microphone_factory = None
+    """Callable ``(sr) -> source`` for "Live from the microphone" (default :class:`app.live_mode.MicrophoneSource`)."""
+
+    def _ask_live_transcript(self):
+        """The sentence the user will say (empty: recognise phones); False if cancelled."""
+        from PySide6.QtWidgets import QInputDialog
+
+        text, ok = QInputDialog.getText(self, "Live: transcript",
+                                        "What will be said (optional; empty = recognise the phones):")
+        return text.strip() if ok else False
+
+    def ask_live_microphone(self) -> None:
+        if not self._need_model():
+            return
+        text = self._ask_live_transcript()
+        if text is False:
+            return
+        from .live_mode import MicrophoneSource
+
+        factory = self.live_microphone_factory or MicrophoneSource
+        try:
+            source = factory(16000)
+        except Exception as e:  # noqa: BLE001 - no device, no PortAudio, a busy device: one line, no traceback
+            msg = (str(e).strip().splitlines() or [type(e).__name__])[0]
+            self.show_error("Live", f"the microphone could not be opened: {msg}")
+            return
+        return self.start_live(None, source.sr, transcript=text or None, source=source)

@@ -45,3 +45,115 @@ def test_live_can_be_stopped(loaded, small_corpus, qtbot):
     loaded.act["live_stop"].trigger()
     assert not live.running and loaded.messages[-1] == "live synthesis stopped"
     assert live.synth.n_frames < small_corpus.sentences[1].n_frames
+
+
+class FakeMicrophone:
+    """A microphone that delivers ``audio`` in fixed chunks, one per read, then ends (as if stopped)."""
+
+    def __init__(self, audio, sr, *, chunk_s=0.05):
+        self.audio, self.sr, self.step = np.asarray(audio, np.float32), int(sr), int(chunk_s * sr)
+        self.pos, self.stopped = 0, False
+
+    def read(self):
+        if self.pos >= len(self.audio) or self.stopped:
+            return None
+        out = self.audio[self.pos:self.pos + self.step]
+        self.pos += len(out)
+        return out
+
+    def stop(self):
+        self.stopped = True
+
+
+def _menu_action(window, text):
+    """The menu bar's action called ``text`` (as the user finds it)."""
+    acts = [a for m in window.menuBar().actions() if m.menu() for a in m.menu().actions()
+            if a.text().replace("&", "") == text]
+    assert len(acts) == 1, text
+    return acts[0]
+
+
+def test_live_from_the_microphone_with_a_typed_transcript(loaded, small_corpus, small_model, qtbot, monkeypatch):
+    from PySide6.QtWidgets import QInputDialog
+
+    y, sr = small_corpus.audio(6)
+    mics = []
+    loaded.live_microphone_factory = lambda rate: mics.append(FakeMicrophone(y, sr)) or mics[-1]
+    asked = []
+    said = small_corpus.sentences[6].text
+    monkeypatch.setattr(QInputDialog, "getText", lambda *a, **k: asked.append(a[2]) or (said, True))
+    _menu_action(loaded, "Live from the microphone…").trigger()
+    live = loaded.live
+    assert asked and "empty = recognise" in asked[0]
+    assert any("aligned to the transcript" in m for m in loaded.messages)
+    with qtbot.waitSignal(live.finished, timeout=90_000):
+        pass
+    n = int(round(len(y) / sr * small_model.fps))
+    assert live.synth.n_frames == n and live.shown > 0
+    np.testing.assert_allclose(loaded.mesh_view.pair.meshes[1].points, small_model.meshes(live.synth.positions[-1:])[0],
+                               atol=1e-3)
+    seg = live.synth.phones.committed  # the transcript's phones (eSpeak NG), aligned to what was said
+    assert [lab for lab in seg.labels if lab != "sil"] == live.synth.phones.aligner.phones
+    assert loaded.messages[-1].startswith(f"live: {n} frames, median latency")
+    assert not loaded.errors and not loaded.act["live_stop"].isEnabled()
+
+
+def test_stopping_the_microphone_still_finishes_with_a_status_line(loaded, small_corpus, qtbot, monkeypatch):
+    from PySide6.QtWidgets import QInputDialog
+
+    y, sr = small_corpus.audio(1)
+
+    class Endless(FakeMicrophone):  # keeps recording (the sentence, over and over) until stopped
+        def read(self):
+            if self.stopped:
+                return None
+            out = self.audio[self.pos % len(self.audio):][: self.step]
+            self.pos += len(out)
+            return out
+
+    loaded.live_microphone_factory = lambda rate: Endless(y, sr)
+    monkeypatch.setattr(QInputDialog, "getText", lambda *a, **k: ("", True))  # no transcript: recognise
+    loaded.act["live_mic"].trigger()
+    live = loaded.live
+    assert any("recognised on the fly" in m for m in loaded.messages)
+    qtbot.waitUntil(lambda: live.synth.n_frames > 20, timeout=60_000)
+    with qtbot.waitSignal(live.finished, timeout=60_000):
+        loaded.act["live_stop"].trigger()
+    assert live.source.stopped and loaded.messages[-1].startswith("live: ") and "median latency" in loaded.messages[-1]
+
+
+def test_a_missing_microphone_gives_one_error_line(loaded, qtbot, monkeypatch):
+    from PySide6.QtWidgets import QInputDialog, QMessageBox
+
+    def no_device(rate):
+        raise OSError("Error querying device -1\n(PortAudio details)")
+
+    loaded.live_microphone_factory = no_device
+    monkeypatch.setattr(QInputDialog, "getText", lambda *a, **k: ("hello there", True))
+    loaded.act["live_mic"].trigger()
+    assert loaded.errors == ["the microphone could not be opened: Error querying device -1"]
+    boxes = [b for b in loaded.findChildren(QMessageBox) if b.isVisible()]
+    assert [b.text() for b in boxes] == loaded.errors
+    assert getattr(loaded, "live", None) is None or not loaded.live.running
+    loaded.close_error_boxes()
+
+
+def test_live_from_a_file_takes_a_transcript_instead_of_labels(loaded, small_corpus, small_model, qtbot, monkeypatch,
+                                                              tmp_path):
+    import soundfile as sf
+    from PySide6.QtWidgets import QInputDialog
+
+    y, sr = small_corpus.audio(2)
+    y = y[: int(1.2 * sr)]
+    wav = tmp_path / "say.wav"
+    sf.write(wav, y, sr)
+    paths = iter([str(wav), None])  # the audio file, then Cancel for the label file
+    monkeypatch.setattr(type(loaded), "_ask_path", lambda self, *a, **k: next(paths))
+    monkeypatch.setattr(QInputDialog, "getText", lambda *a, **k: (small_corpus.sentences[2].text, True))
+    loaded.act["live"].trigger()
+    live = loaded.live
+    assert live.synth.phones.aligner is not None
+    with qtbot.waitSignal(live.finished, timeout=90_000):
+        pass
+    assert live.synth.n_frames == int(round(1.2 * small_model.fps))
+    assert loaded.messages[-1].startswith("live: ")
