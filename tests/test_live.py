@@ -9,8 +9,10 @@ from vsynth.errors import ParameterError
 from vsynth.live import LiveSynthesiser, PhoneStream
 
 
-def _stream(model, y, sr, segments, *, chunk_s=0.05, lag=4):
-    live = LiveSynthesiser(model, sr=sr, phones=PhoneStream(segments), lag_frames=lag)
+def _stream(model, y, sr, segments=None, *, transcript=None, chunk_s=0.05, lag=4):
+    """Push ``y`` in chunks through a live synthesiser given phone ``segments`` or a ``transcript``."""
+    phones = None if segments is None else PhoneStream(segments)
+    live = LiveSynthesiser(model, sr=sr, phones=phones, transcript=transcript, lag_frames=lag)
     step = max(int(chunk_s * sr), 1)
     frames = []
     for i in range(0, len(y), step):
@@ -93,22 +95,13 @@ def test_the_transcript_aligner_finds_the_phone_boundaries_of_corpus_sentences(s
     for i in (0, 3, 5, 7):
         y, sr = small_corpus.audio(i)
         truth = small_corpus.segments[i]
-        live, _ = _stream_text(small_model, y, sr, list(truth.labels))
+        live, _ = _stream(small_model, y, sr, transcript=list(truth.labels))
         got, want = _boundaries(live.phones.committed, live.fps), _boundaries(truth, live.fps)
         assert [g[1] for g in got] == [w[1] for w in want]  # the transcript's phones, in order
         e = np.abs(np.array([g[0] for g in got]) - np.array([w[0] for w in want]))
         assert np.median(e) <= 3, i
         errors.append(e)
     assert np.median(np.concatenate(errors)) <= 2
-
-
-def _stream_text(model, y, sr, transcript, *, chunk_s=0.05, lag=4):
-    live = LiveSynthesiser(model, sr=sr, transcript=transcript, lag_frames=lag)
-    step = max(int(chunk_s * sr), 1)
-    frames = []
-    for i in range(0, len(y), step):
-        frames += live.push(y[i:i + step], final=i + step >= len(y))
-    return live, frames
 
 
 def test_aligned_segments_never_change_and_do_not_depend_on_the_chunking(small_model, small_corpus):
@@ -137,27 +130,22 @@ def test_aligned_segments_never_change_and_do_not_depend_on_the_chunking(small_m
 
 
 def test_live_synthesis_from_a_typed_transcript_opens_and_closes_the_lips(small_model):
+    from _lips import assert_opens_and_closes, gaps_by_class
+
     from vsynth.speaker.generate import face_model, load_sentences, speak
 
     fm = face_model()
     closed, open_gap, other = [], [], []
     for i, s in enumerate(load_sentences("heldout")[:4]):
         sp = speak(s.text, rng=np.random.default_rng(100 + i))
-        live, frames = _stream_text(small_model, sp.audio, sp.sr, s.text)  # text -> eSpeak NG phones
+        live, frames = _stream(small_model, sp.audio, sp.sr, transcript=s.text)  # text -> eSpeak NG phones
         assert [f.index for f in frames] == list(range(live.n_frames))
         gap = fm.lip_gap(np.stack([f.vertices for f in frames]))
-        for a, b, lab in sp.segments:  # judged against the speaker's true phones
-            c = min(int(round((a + b) / 2 * live.fps)), len(gap) - 1)
-            if lab in ("p", "b", "m"):
-                closed.append(gap[c])
-            elif lab in ("aa", "ae", "ah", "ay", "aw"):
-                open_gap.append(gap[c])
-            elif lab != "sil":
-                other.append(gap[c])
-    assert len(closed) >= 5 and len(open_gap) >= 3
-    assert np.median(closed) < 0.4 * np.median(open_gap)
-    assert np.median(closed) < 0.6 * np.median(other)
-    assert np.median(open_gap) > np.median(other)
+        c, o, x = gaps_by_class(gap, sp.segments, fps=live.fps)  # judged against the speaker's true phones
+        closed += c
+        open_gap += o
+        other += x
+    assert_opens_and_closes(closed, open_gap, other)
 
 
 def test_a_transcript_and_labels_together_are_refused(small_model, small_corpus):

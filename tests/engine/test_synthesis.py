@@ -144,27 +144,21 @@ def test_training_sentence_reproduces_its_capture(small_model, small_corpus):
 
 
 def test_heldout_sentence_closes_lips_at_bilabials_and_opens_for_open_vowels(small_model):
+    from _lips import assert_opens_and_closes, gaps_by_class
+
     fm = face_model()
     texts = [s.text for s in load_sentences("heldout")[:4]]
     closed, open_gap, other = [], [], []
     for i, text in enumerate(texts):
         sp = speak(text, rng=np.random.default_rng(100 + i))
         r = synthesise(small_model, sp.audio, sp.sr, sp.segments)
-        gap = fm.lip_gap(r.meshes)
-        for a, b, lab in r.segments:
-            c = min(int(round((a + b) / 2 * 60)), len(gap) - 1)
-            if lab in ("p", "b", "m"):
-                closed.append(gap[c])
-            elif lab in ("aa", "ae", "ah", "ay", "aw"):
-                open_gap.append(gap[c])
-            elif lab not in ("sil",):
-                other.append(gap[c])
-    assert len(closed) >= 5 and len(open_gap) >= 3
-    # the state model smooths: lips come close together at bilabials (not always to contact,
-    # see docs/evaluation.md) and open wide for open vowels
-    assert np.median(closed) < 0.4 * np.median(open_gap)
-    assert np.median(closed) < 0.6 * np.median(other)
-    assert np.median(open_gap) > np.median(other)
+        c, o, x = gaps_by_class(fm.lip_gap(r.meshes), r.segments, fps=60)
+        closed += c
+        open_gap += o
+        other += x
+    # the state model smooths: lips come close together at bilabials (contact closes them, see
+    # docs/evaluation.md) and open wide for open vowels
+    assert_opens_and_closes(closed, open_gap, other)
 
 
 def test_repair_adds_units_where_the_path_breaks(small_model, small_corpus):
