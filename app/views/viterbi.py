@@ -21,6 +21,7 @@ __all__ = ["CONTACT_COLOURS", "INF_COLOUR", "ROW_MODES", "ViterbiHeatmaps", "hea
 
 INF_COLOUR = (128, 128, 128, 255)
 CONTACT_COLOURS = {1: "#ff9f1c", 2: "#2ec4b6"}  # bilabial, labiodental
+GUARD_COLOUR = "#9d7bd8"  # frames where the closure guard kept the path out of closed-lip states
 ROW_MODES = {"near": "states near the path", "manifold": "near the path, by manifold position", "all": "all states"}
 _LEVELS = 254
 _NAMES = {"d": "S^d  (state distances)", "D": "S^D  (accumulated)"}
@@ -109,9 +110,13 @@ class ViterbiHeatmaps(QWidget):
         self.contact_bars = pg.BarGraphItem(x0=[], x1=[], y0=[], y1=[])
         self.contact_bars.setZValue(30)
         self.heat["d"]["plot"].addItem(self.contact_bars)
+        self.guard_bars = pg.BarGraphItem(x0=[], x1=[], y0=[], y1=[])
+        self.guard_bars.setZValue(30)
+        self.heat["d"]["plot"].addItem(self.guard_bars)
         self.glw.scene().sigMouseClicked.connect(self._clicked)
         self.legend = QLabel("grey = inf (no relevant example / unreachable);  magenta = Viterbi path;  red dashes = "
-                             "repairs;  top marks = contact frames (orange bilabial, teal labiodental)")
+                             "repairs;  top marks = contact frames (orange bilabial, teal labiodental);  bottom band (violet) = "
+                             "closure guard (closed-lip states kept out)")
         self.legend.setWordWrap(True)
         lay.addWidget(self.legend)
         lay.addWidget(QLabel("repairs (click to go there)"))
@@ -147,6 +152,7 @@ class ViterbiHeatmaps(QWidget):
                 h["path"].setData([], [])
                 h["plot"].setTitle(_NAMES[key] + " — no synthesis shown", size="9pt")
             self.contact_bars.setOpts(x0=[], x1=[], y0=[], y1=[])
+            self.guard_bars.setOpts(x0=[], x1=[], y0=[], y1=[])
             self.rows = np.zeros(0, np.int64)
             return
         Sd, SD, path = np.asarray(trace.Sd), np.asarray(trace.SD), np.asarray(trace.state_path, np.int64)
@@ -185,6 +191,7 @@ class ViterbiHeatmaps(QWidget):
             it.setData(Qt.UserRole, int(rep.frame))
             self.repair_list.addItem(it)
         self._set_contact(getattr(trace, "contact", None), fps, n)
+        self._set_guarded(getattr(trace, "guarded", None), fps, n)
 
     def _set_contact(self, contact, fps: float, n: int) -> None:
         if contact is None or not len(contact) or not np.any(np.asarray(contact) > 0):
@@ -197,6 +204,21 @@ class ViterbiHeatmaps(QWidget):
         self.contact_bars.setOpts(x0=a / fps, x1=b / fps, y0=np.full(len(a), n - 0.5), y1=np.full(len(a), n - 0.5 + h),
                                   brushes=[pg.mkBrush(CONTACT_COLOURS.get(int(x), "#ffffff")) for x in v],
                                   pen=pg.mkPen(None))
+
+    def _set_guarded(self, guarded, fps: float, n: int) -> None:
+        g = np.zeros(0, bool) if guarded is None else np.asarray(guarded, bool)
+        if not g.any():
+            self.guard_bars.setOpts(x0=[], x1=[], y0=[], y1=[])
+            return
+        a, b, v = runs(g.astype(np.int64))
+        keep = v > 0
+        h = max(0.5, 0.04 * n)
+        self.guard_bars.setOpts(x0=a[keep] / fps, x1=b[keep] / fps, y0=np.full(keep.sum(), -0.5),
+                                y1=np.full(keep.sum(), -0.5 + h), brush=pg.mkBrush(GUARD_COLOUR + "b0"),
+                                pen=pg.mkPen(None))
+
+    def guard_runs(self) -> int:
+        return len(self.guard_bars.opts["x0"])
 
     def contact_runs(self) -> int:
         return len(self.contact_bars.opts["x0"])
