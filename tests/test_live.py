@@ -151,3 +151,26 @@ def test_live_synthesis_from_a_typed_transcript_opens_and_closes_the_lips(small_
 def test_a_transcript_and_labels_together_are_refused(small_model, small_corpus):
     with pytest.raises(ParameterError, match="not both"):
         LiveSynthesiser(small_model, sr=16000, phones=PhoneStream(small_corpus.segments[0]), transcript="hello")
+
+
+def test_the_closure_guard_keeps_live_lips_open_away_from_closing_phones(small_model):
+    from vsynth.contact import CLOSURE_MM, ContactModel, pair_gaps
+    from vsynth.speaker.generate import load_sentences, speak
+    from vsynth.synthesis import SynthesisConfig
+
+    cm = ContactModel.from_model(small_model)
+    shut = {True: 0, False: 0}
+    n_open = 0
+    for i, s in enumerate(load_sentences("heldout")[:3]):
+        sp = speak(s.text, rng=np.random.default_rng(200 + i))
+        for guard in (True, False):
+            live = LiveSynthesiser(small_model, sr=sp.sr, phones=PhoneStream(sp.segments),
+                                   config=SynthesisConfig(closure_guard=guard))
+            frames = live.push(sp.audio, final=True)
+            V = np.stack([f.vertices for f in frames])
+            far = cm.open_frames(sp.segments, fps=live.fps, n_frames=len(V), margin=3)
+            shut[guard] += int((pair_gaps(V, cm.pairs).max(1)[far] <= CLOSURE_MM).sum())
+            n_open += int(far.sum()) if guard else 0
+    assert n_open > 0
+    assert shut[True] < shut[False] or shut[False] == 0
+    assert shut[True] <= 0.05 * n_open

@@ -42,7 +42,7 @@ from .features import feature_rate
 from .labels import Segments
 from .mlpg import Contact, _one_blas_thread, mlpg
 from .phones import fallback_phone
-from .synthesis import SynthesisConfig, _cache, contact_constraints
+from .synthesis import SynthesisConfig, _cache, contact_constraints, guard_closed_states
 from .viterbi import accumulate, gaussian_window, segment_state_distances
 
 __all__ = ["LiveFrame", "LiveSynthesiser", "PhoneStream"]
@@ -330,7 +330,21 @@ class LiveSynthesiser:
             V, lab = self._relevant(ph)
             if len(V):
                 out[rows] = segment_state_distances(U[rows], V, lab, self.N)
+        self._guard(out, a, b)
         return list(out)
+
+    def _guard(self, out: np.ndarray, a: int, b: int) -> None:
+        """The closure guard of the offline synthesis (``SynthesisConfig.closure_guard``) on rows ``[a, b)``:
+        no closed-lip state farther than ``closure_margin`` frames from a closing phone known so far."""
+        cm, closed = self._cache["contact"], self._cache["closed_states"]
+        if not (self.config.closure_guard and cm.available and closed.any()):
+            return
+        m = self.config.closure_margin
+        lo, hi = max(a - m, 0), b + m
+        shut = np.isin([self.phones.label_at((i + 0.5) / self.fps, self.received_s) for i in range(lo, hi)],
+                       cm.closing_phones)
+        near = np.convolve(shut.astype(np.int64), np.ones(2 * m + 1, np.int64), mode="same")[a - lo:b - lo] > 0
+        guard_closed_states(out, ~near, closed)
 
     # ---- 3. fixed-lag Viterbi -------------------------------------------------------------------
     def _advance(self, row: np.ndarray) -> None:
