@@ -185,7 +185,10 @@ def action_gaps(app, corpus_path, model_path) -> dict:
         time.sleep(0.001)
     s = w.session
     g = GapMeter()
-    idle = lambda: not w.jobs.active  # noqa: E731
+    from app.views._defer import settled
+
+    # done = no job running, no deferred view step waiting, no view computing in a worker
+    idle = lambda: not w.jobs.active and settled() and not w.manifold.busy  # noqa: E731
     out = {}
     out["open corpus"] = g.measure(app, lambda: w.open_corpus(corpus_path, build=False),
                                    lambda: s.corpus is not None and idle())

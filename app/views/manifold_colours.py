@@ -14,7 +14,7 @@ import numpy as np
 from vsynth.phones import PHONES
 from vsynth.views_data import categorical_index, point_density
 
-__all__ = ["COLOUR_MODES", "Colouring", "SymmetryPlane", "colouring", "prepared", "sentence_colouring", "symmetry_plane"]
+__all__ = ["COLOUR_MODES", "Colouring", "SymmetryPlane", "colouring", "is_prepared", "prepared", "sentence_colouring", "symmetry_plane"]
 
 COLOUR_MODES = {"opening": "opening / closing", "velocity": "opening velocity", "density": "density",
                 "phone": "phone", "state": "state"}
@@ -87,6 +87,12 @@ def prepared(model, dims) -> dict:
     _PREPARED[vkey] = (ref, v)
     _PREPARED[key] = (ref, facts)
     return facts
+
+
+def is_prepared(model, dims) -> bool:
+    """Whether :func:`prepared` of ``(model, dims)`` is known (a call returns at once)."""
+    hit = _PREPARED.get((id(model), tuple(int(d) for d in dims)))
+    return hit is not None and hit[0]() is model
 
 
 def colouring(mode: str, *, model, Y3: np.ndarray, velocity: np.ndarray, state_palette,

@@ -24,6 +24,7 @@ from PySide6.QtWidgets import (
 
 from vsynth.views_data import vertex_error
 
+from ._defer import post
 from ._vtk import GHOST_COLOUR, REAL_COLOUR, SYNTH_COLOUR, is_points, make_interactor, surface
 
 __all__ = ["ERROR_BAR_TITLE", "MeshPair", "MeshView", "TransportBar"]
@@ -32,6 +33,9 @@ ERROR_BAR_TITLE = "vertex error (mm)"
 NO_SYNTHESIS = "no synthesis yet: Synthesis > Synthesise this sentence (Ctrl+T)"
 
 SPEEDS = (0.25, 0.5, 1.0, 1.5, 2.0)
+# during playback the pair renders at this share of the widget's resolution (software GL fills every
+# pixel on the CPU); pausing restores full resolution
+PLAYBACK_RENDER_SCALE = 0.75
 
 
 class TransportBar(QWidget):
@@ -123,6 +127,8 @@ class MeshPair(QWidget):
         self._bars: list = [None, None]
         self.error_visible = False
         self.renders = 0
+        self.render_scale = 1.0
+        self.on_rendered = None  # called after every render (MeshView: frame_shown)
         self.plotter.link_views()
 
     def build(self, points: np.ndarray, faces: np.ndarray) -> bool:
@@ -192,8 +198,38 @@ class MeshPair(QWidget):
             self._bars[1].SetVisibility(show)
 
     def render(self) -> None:
+        """Render on a later turn of the event loop (coalesced: one render per turn at most, never
+        in the same callback as another view's render)."""
+        post(("render", id(self)), self.render_now)
+
+    def set_render_scale(self, scale: float) -> None:
+        """Render at ``scale`` x the widget's resolution (< 1 during playback: the frame is rendered
+        smaller and stretched to the widget; 1 restores full resolution and re-renders)."""
+        scale = float(min(max(scale, 0.1), 1.0))
+        if scale == self.render_scale:
+            return
+        self.render_scale = scale
+        self.render()
+
+    def full_size(self) -> tuple[int, int]:
+        dpr = self.plotter.devicePixelRatioF() or 1.0
+        return max(1, round(self.plotter.width() * dpr)), max(1, round(self.plotter.height() * dpr))
+
+    def render_size(self) -> tuple[int, int]:
+        """The size (pixels) the frames are rendered at."""
+        return tuple(int(x) for x in self.plotter.ren_win.GetSize())
+
+    def render_now(self) -> None:
+        rw = self.plotter.ren_win
+        w, h = self.full_size()
+        want = (w, h) if self.render_scale >= 1.0 else (max(1, round(w * self.render_scale)),
+                                                        max(1, round(h * self.render_scale)))
+        if tuple(rw.GetSize()) != want:
+            rw.SetSize(*want)
         self.renders += 1
         self.plotter.render()
+        if self.on_rendered is not None:
+            self.on_rendered()
 
     def close_plotter(self) -> None:
         self.plotter.close()
@@ -211,6 +247,7 @@ class MeshView(QWidget):
         lay.setContentsMargins(0, 0, 0, 0)
         lay.setSpacing(0)
         self.pair = MeshPair(self)
+        self.pair.on_rendered = lambda: self.frame_shown.emit(self._frame) if self._frame >= 0 else None
         self.transport = TransportBar(session, clock, self)
         self.error_box = QCheckBox("error colours")
         self.error_box.setToolTip("Colour the synthetic face by its distance to the recording (mm)")
@@ -231,6 +268,7 @@ class MeshView(QWidget):
         session.events.utterance.connect(self._on_utterance)
         session.events.error_scale_mm.connect(lambda _v: (self._sync_scale(), self._show(self._frame, force=True)))
         session.events.time.connect(self._on_time)
+        session.events.playing.connect(self._on_playing)
         session.events.mean_shape.connect(self._on_mean_shape)
         session.events.corpus.connect(self._on_mean_shape)
         self._on_utterance(session.utterance)
@@ -303,6 +341,9 @@ class MeshView(QWidget):
         if u is not None:
             self._show(u.frame_at(t))
 
+    def _on_playing(self, playing: bool) -> None:
+        self.pair.set_render_scale(PLAYBACK_RENDER_SCALE if playing else 1.0)
+
     def _on_error_toggled(self, _on: bool) -> None:
         self._show(self._frame, force=True)
 
@@ -329,4 +370,3 @@ class MeshView(QWidget):
         else:
             self.pair.set_error(None)
         self.pair.render()
-        self.frame_shown.emit(f)

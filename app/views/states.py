@@ -27,6 +27,7 @@ from PySide6.QtWidgets import (
 
 from vsynth.views_data import covariance_summary
 
+from ._defer import post
 from ._vtk import REAL_COLOUR, is_points, make_interactor, surface
 from .viterbi import INF_COLOUR, ViterbiHeatmaps, heatmap_lut
 
@@ -86,8 +87,8 @@ class StatesView(QWidget):
         self._mean_mesh = None
         split.addWidget(box)
         split.setSizes([560, 240])
-        session.events.result.connect(lambda _r: self._fill_heatmaps())
-        session.events.utterance.connect(lambda _u: self._fill_heatmaps())
+        session.events.result.connect(lambda _r: self._request_heatmaps())
+        session.events.utterance.connect(lambda _u: self._request_heatmaps())
         session.events.model.connect(lambda _m: self._on_model())
         session.events.time.connect(self._on_time)
         session.events.selected_state.connect(self._on_state)
@@ -100,6 +101,13 @@ class StatesView(QWidget):
     def _result(self):
         u = self.session.utterance
         return u.result if u is not None and u.kind == "result" else None
+
+    def _request_heatmaps(self) -> None:
+        """Fill the heatmaps on a later turn of the event loop (their own step, after the cheaper views)."""
+        post(("states", id(self), "heatmaps"), self._fill_heatmaps)
+
+    def _render_mean(self) -> None:
+        post(("render", id(self.mean_plotter)), self.mean_plotter.render)
 
     def _fill_heatmaps(self) -> None:
         r = self._result()
@@ -144,7 +152,7 @@ class StatesView(QWidget):
             self.mean_plotter.view_xy()
             self.mean_plotter.reset_camera()
             self.mean_plotter.camera.zoom(1.3)
-        self._fill_heatmaps()
+        self._request_heatmaps()
         self._on_state(self.session.selected_state)
 
     def _on_state(self, s: int) -> None:
@@ -158,7 +166,7 @@ class StatesView(QWidget):
         if m is None or not 0 <= s < m.states.n_states:
             self.facts.setText("Pick a state: click the manifold, the timeline's state track or a heatmap.")
             self.mean_plotter.add_text("", name="title", render=False)
-            self.mean_plotter.render()
+            self._render_mean()
             return
         st = m.states
         k = m.pca.components_.shape[0]
@@ -188,7 +196,7 @@ class StatesView(QWidget):
             self._mean_mesh.points[:] = shape
             self.mean_plotter.add_text(f"mean shape of state {s}", position="upper_left", font_size=8,
                                        color="#c8ccd4", name="title", render=False)
-            self.mean_plotter.render()
+            self._render_mean()
 
     def mean_shape(self) -> np.ndarray | None:
         return None if self._mean_mesh is None else np.asarray(self._mean_mesh.points)

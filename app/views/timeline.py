@@ -16,6 +16,8 @@ from PySide6.QtWidgets import QGraphicsItem, QVBoxLayout, QWidget
 from vsynth.phones import phone_class
 from vsynth.views_data import runs
 
+from ._defer import post
+
 __all__ = ["TimelineView", "phone_brush", "state_colours"]
 
 ROWS = ("wave", "MFCC", "aperture", "error", "phones", "units", "states")
@@ -25,6 +27,7 @@ REAL_PEN = pg.mkPen("#d9a38c", width=2)
 SYNTH_PEN = pg.mkPen("#8fb8de", width=2)
 ERROR_PEN = pg.mkPen("#ff7070", width=2)
 PLAYHEAD_PEN = pg.mkPen("#ffcc33", width=2)
+_LABEL_COLOURS = {"phones": "#f0f0f0", "units": "#101010", "states": "#101010"}
 _KIND_COLOURS = {"vowel": (214, 120, 90), "consonant": (90, 140, 200), "silence": (90, 90, 90)}
 
 
@@ -138,7 +141,9 @@ class TimelineView(QWidget):
             reg.hide()
             self.plots[name].addItem(reg, ignoreBounds=True)
             self.regions[name] = reg
-        self.labels: dict[str, list] = {"phones": [], "units": [], "states": []}
+        self.labels: dict[str, list] = {"phones": [], "units": [], "states": []}  # the shown labels per row
+        self._pool: dict[str, list] = {k: [] for k in self.labels}
+        self._label_row = 0
         self._label_spans: dict[str, np.ndarray] = {k: np.zeros((0, 2)) for k in self.labels}
         self._duration = 0.0
         self._playhead_frame = -1
@@ -150,29 +155,49 @@ class TimelineView(QWidget):
         session.events.selected_state.connect(self._on_selected_state)
         self._on_utterance(session.utterance)
 
-    # ---- building (once per utterance) -------------------------------------------------
+    # ---- building (once per utterance, in several turns of the event loop) -----------------
+    def _set_labels(self, name: str, spans, texts, ys=None, tips=None) -> None:
+        """Show ``texts`` centred on ``spans`` in row ``name``, reusing the row's pool of text items
+        (creating and adding a TextItem costs far more than moving one and changing its text)."""
+        pool = self._pool[name]
+        n = len(texts)
+        plot = self.plots[name]
+        colour = _LABEL_COLOURS[name]
+        while len(pool) < n:
+            ti = pg.TextItem("", color=colour, anchor=(0.5, 0.5))
+            plot.addItem(ti, ignoreBounds=True)
+            pool.append(ti)
+        spans = np.asarray(spans, float).reshape(-1, 2)
+        for i, (ti, (a, b), txt) in enumerate(zip(pool, spans, texts)):
+            if ti.toPlainText() != txt:
+                ti.setText(txt, color=colour)
+            ti.setPos((a + b) / 2, 0.5 if ys is None else ys[i])
+            ti.setToolTip(tips[i] if tips is not None else "")
+            ti.setVisible(False)  # _update_label_visibility shows those wide enough
+        for ti in pool[n:]:
+            ti.setVisible(False)
+        self.labels[name] = pool[:n]
+        self._label_spans[name] = spans
+
     def _clear_labels(self, name: str) -> None:
-        for item in self.labels[name]:
-            self.plots[name].removeItem(item)
+        for ti in self._pool[name]:
+            ti.setVisible(False)
         self.labels[name] = []
         self._label_spans[name] = np.zeros((0, 2))
 
-    def _add_labels(self, name: str, spans, texts, y: float = 0.5, colour="#f0f0f0") -> None:
-        self._clear_labels(name)
-        items = []
-        for (a, b), txt in zip(spans, texts):
-            ti = pg.TextItem(txt, color=colour, anchor=(0.5, 0.5))
-            ti.setPos((a + b) / 2, y)
-            self.plots[name].addItem(ti, ignoreBounds=True)
-            items.append(ti)
-        self.labels[name] = items
-        self._label_spans[name] = np.asarray(spans, float).reshape(-1, 2)
-
     def _on_utterance(self, u) -> None:
+        """Cheap now (playhead, ranges); the data and the labels follow in their own event-loop turns."""
         for name in self.labels:
             self._clear_labels(name)
         for reg in self.regions.values():
             reg.hide()
+        self._duration = u.duration if u is not None else 0.0
+        self._label_row = 0
+        post(("timeline", id(self), "data"), self._build_data)
+        post(("timeline", id(self), "labels"), self._build_labels)
+
+    def _build_data(self) -> None:
+        u = self.session.utterance
         if u is None:
             self.wave.setData([], [])
             for c in (self.aperture_real, self.aperture_synth, self.error_curve):
@@ -182,10 +207,8 @@ class TimelineView(QWidget):
             self.phone_bars.setOpts(x0=[], x1=[], y0=[], y1=[])
             self.unit_bars.setOpts(x0=[], x1=[], y0=[], y1=[])
             self.state_sel.setOpts(x0=[], x1=[], y0=[], y1=[])
-            self._duration = 0.0
             return
         dur = u.duration
-        self._duration = dur
         y = np.asarray(u.audio, np.float32)
         t = np.arange(len(y), dtype=np.float64) / u.sr
         self.wave.setData(t, y)
@@ -203,27 +226,13 @@ class TimelineView(QWidget):
         if seg is not None and len(seg):
             self.phone_bars.setOpts(x0=seg.starts, x1=seg.ends, y0=np.zeros(len(seg)), y1=np.ones(len(seg)),
                                     brushes=[phone_brush(lab) for lab in seg.labels], pen=pg.mkPen("#1e2127"))
-            self._add_labels("phones", np.stack([seg.starts, seg.ends], 1), list(seg.labels))
         else:
             self.phone_bars.setOpts(x0=[], x1=[], y0=[], y1=[])
         if u.units:
-            x0 = np.array([s.start / u.fps for s in u.units])
-            x1 = np.array([s.stop / u.fps for s in u.units])
-            lane = np.arange(len(u.units)) % 2
-            y0, y1 = np.where(lane, 0.0, 0.5), np.where(lane, 0.5, 1.0)
+            x0, x1, y0, y1 = self._unit_boxes(u)
             pens = [pg.mkPen("#ff5555", width=2) if s.forced else pg.mkPen("#1e2127") for s in u.units]
             self.unit_bars.setOpts(x0=x0, x1=x1, y0=y0, y1=y1, brushes=[_sentence_colour(s.sentence) for s in u.units],
                                    pens=pens)
-            self._clear_labels("units")
-            items = []
-            for s, a, b, lo, hi in zip(u.units, x0, x1, y0, y1):
-                ti = pg.TextItem(s.sentence_id, color="#101010", anchor=(0.5, 0.5))
-                ti.setPos((a + b) / 2, (lo + hi) / 2)
-                ti.setToolTip(f"{s.phone}: unit {s.unit} from sentence {s.sentence_id}")
-                self.plots["units"].addItem(ti, ignoreBounds=True)
-                items.append(ti)
-            self.labels["units"] = items
-            self._label_spans["units"] = np.stack([x0, x1], 1)
         else:
             self.unit_bars.setOpts(x0=[], x1=[], y0=[], y1=[])
         if u.states is not None and len(u.states):
@@ -232,8 +241,6 @@ class TimelineView(QWidget):
             lut = state_colours(max(n, int(st.max()) + 1))
             self.state_image.setImage(lut[st][:, None, :], autoLevels=False)
             self.state_image.setRect(QRectF(0.0, 0.0, len(st) / u.fps, 1.0))
-            a, b, v = runs(st)
-            self._add_labels("states", np.stack([a / u.fps, b / u.fps], 1), [str(int(x)) for x in v], colour="#101010")
         else:
             self.state_image.clear()
         for p in self.plots.values():
@@ -242,6 +249,33 @@ class TimelineView(QWidget):
         self._on_selected_phone(self.session.selected_phone)
         self._on_selected_state(self.session.selected_state)
         self._on_time(self.session.time)
+
+    @staticmethod
+    def _unit_boxes(u):
+        x0 = np.array([s.start / u.fps for s in u.units])
+        x1 = np.array([s.stop / u.fps for s in u.units])
+        lane = np.arange(len(u.units)) % 2
+        return x0, x1, np.where(lane, 0.0, 0.5), np.where(lane, 0.5, 1.0)
+
+    def _build_labels(self) -> None:
+        """The phone, unit and state labels, one row per turn of the event loop."""
+        u = self.session.utterance
+        if u is None:
+            return
+        row = self._label_row
+        self._label_row = (row + 1) % 3
+        if row == 0 and u.segments is not None and len(u.segments):
+            seg = u.segments
+            self._set_labels("phones", np.stack([seg.starts, seg.ends], 1), [str(x) for x in seg.labels])
+        elif row == 1 and u.units:
+            x0, x1, y0, y1 = self._unit_boxes(u)
+            self._set_labels("units", np.stack([x0, x1], 1), [s.sentence_id for s in u.units], ys=(y0 + y1) / 2,
+                             tips=[f"{s.phone}: unit {s.unit} from sentence {s.sentence_id}" for s in u.units])
+        elif row == 2 and u.states is not None and len(u.states):
+            a, b, v = runs(np.asarray(u.states, np.int64))
+            self._set_labels("states", np.stack([a / u.fps, b / u.fps], 1), [str(int(x)) for x in v])
+        if self._label_row:
+            post(("timeline", id(self), "labels"), self._build_labels)
         self._update_label_visibility()
 
     def _set_tracks(self, u) -> None:

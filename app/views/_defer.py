@@ -1,0 +1,87 @@
+"""One GUI step per event-loop turn: the queue every view defers its expensive work to.
+
+A session change (a new utterance, a colour mode, a seek) used to run every view's rebuild and
+every render inside the one callback that changed the session: 100-300 ms without the event loop
+turning.  Views now *post* their expensive steps here instead -- a render, a timeline stage, a batch
+of labels -- and :class:`UiQueue` runs them one per turn of the event loop, so input, paints and
+timers get their turn between any two steps.  Posting a key that is already queued replaces its
+step in place (coalescing): a view asking for three renders in one turn renders once.
+
+Tests (and anything else that needs the views settled) wait with :func:`settled`.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import OrderedDict
+from collections.abc import Callable, Hashable
+
+from PySide6.QtCore import QCoreApplication, QObject, QTimer
+
+__all__ = ["UiQueue", "post", "settled", "ui_queue"]
+
+log = logging.getLogger("vsynth.app")
+
+
+class UiQueue(QObject):
+    """FIFO of keyed GUI steps, one run per event-loop turn (see module doc)."""
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self._steps: OrderedDict[Hashable, Callable[[], None]] = OrderedDict()
+        self._timer = QTimer(self)
+        self._timer.setSingleShot(True)
+        self._timer.setInterval(0)
+        self._timer.timeout.connect(self._run_one)
+        self.ran = 0
+
+    def post(self, key: Hashable, step: Callable[[], None]) -> None:
+        """Run ``step`` on a later turn; a pending step with the same ``key`` is replaced (keeps its place)."""
+        self._steps[key] = step
+        if not self._timer.isActive():
+            self._timer.start()
+
+    def cancel(self, key: Hashable) -> None:
+        self._steps.pop(key, None)
+
+    def pending(self, key: Hashable | None = None) -> bool:
+        return bool(self._steps) if key is None else key in self._steps
+
+    def _run_one(self) -> None:
+        if not self._steps:
+            return
+        _key, step = self._steps.popitem(last=False)
+        try:
+            step()
+        except Exception:  # a failing view step must not stop the others
+            log.exception("deferred GUI step %r failed", _key)
+        finally:
+            self.ran += 1
+            if self._steps:
+                self._timer.start()
+
+    def run_all(self, limit: int = 10_000) -> None:
+        """Run every pending step now (shutdown; never from a view)."""
+        while self._steps and limit > 0:
+            self._run_one()
+            limit -= 1
+
+
+_QUEUE: list[UiQueue] = []
+
+
+def ui_queue() -> UiQueue:
+    """The application's queue (made on first use, owned by the QApplication)."""
+    app = QCoreApplication.instance()
+    if not _QUEUE or _QUEUE[0].parent() is not app:
+        _QUEUE[:] = [UiQueue(app)]
+    return _QUEUE[0]
+
+
+def post(key: Hashable, step: Callable[[], None]) -> None:
+    ui_queue().post(key, step)
+
+
+def settled() -> bool:
+    """Whether no deferred view step is waiting (the views show the session's state)."""
+    return not ui_queue().pending()
