@@ -245,6 +245,8 @@ class MainWindow(LayoutMixin, OpeningMixin, SynthesisMixin, IOMixin, QMainWindow
             log.warning("jobs still running at shutdown: %s", ", ".join(
                 f"{w.name} ({w.last_progress})" for w in self.jobs.active))
         self.close_error_boxes()
+        for view in (self.timeline, self.units):
+            view.closed_ = True  # their deferred steps are dropped (app.views._defer)
         for view in (self.mesh_view, self.manifold, self.states):
             try:
                 view.close_plotters()

@@ -16,6 +16,7 @@ import logging
 from collections import OrderedDict
 from collections.abc import Callable, Hashable
 
+import shiboken6
 from PySide6.QtCore import QCoreApplication, QObject, QTimer
 
 __all__ = ["UiQueue", "post", "settled", "ui_queue"]
@@ -28,16 +29,17 @@ class UiQueue(QObject):
 
     def __init__(self, parent=None):
         super().__init__(parent)
-        self._steps: OrderedDict[Hashable, Callable[[], None]] = OrderedDict()
+        self._steps: OrderedDict[Hashable, tuple] = OrderedDict()  # key -> (step, owner)
         self._timer = QTimer(self)
         self._timer.setSingleShot(True)
         self._timer.setInterval(0)
         self._timer.timeout.connect(self._run_one)
         self.ran = 0
 
-    def post(self, key: Hashable, step: Callable[[], None]) -> None:
-        """Run ``step`` on a later turn; a pending step with the same ``key`` is replaced (keeps its place)."""
-        self._steps[key] = step
+    def post(self, key: Hashable, step: Callable[[], None], owner: QObject | None = None) -> None:
+        """Run ``step`` on a later turn; a pending step with the same ``key`` is replaced (keeps its place).
+        A step of an ``owner`` that is deleted or closed (``owner.closed_`` true) by then is dropped."""
+        self._steps[key] = (step, owner)
         if not self._timer.isActive():
             self._timer.start()
 
@@ -50,9 +52,10 @@ class UiQueue(QObject):
     def _run_one(self) -> None:
         if not self._steps:
             return
-        _key, step = self._steps.popitem(last=False)
+        _key, (step, owner) = self._steps.popitem(last=False)
         try:
-            step()
+            if owner is None or (shiboken6.isValid(owner) and not getattr(owner, "closed_", False)):
+                step()
         except Exception:  # a failing view step must not stop the others
             log.exception("deferred GUI step %r failed", _key)
         finally:
@@ -78,8 +81,8 @@ def ui_queue() -> UiQueue:
     return _QUEUE[0]
 
 
-def post(key: Hashable, step: Callable[[], None]) -> None:
-    ui_queue().post(key, step)
+def post(key: Hashable, step: Callable[[], None], owner: QObject | None = None) -> None:
+    ui_queue().post(key, step, owner)
 
 
 def settled() -> bool:

@@ -51,7 +51,7 @@ class ManifoldView(SceneMixin, PickingMixin, QWidget):
         for k, label in COLOUR_MODES.items():
             self.colour_box.addItem(label, k)
         self.colour_box.setToolTip("Colour the corpus frames by…")
-        self.colour_box.currentIndexChanged.connect(lambda _i: post(("manifold", id(self), "colour"), self._recolour))
+        self.colour_box.currentIndexChanged.connect(lambda _i: post(("manifold", id(self), "colour"), self._recolour, self))
         bar.addWidget(QLabel("colour"))
         bar.addWidget(self.colour_box)
         bar.addWidget(QLabel(" dims"))
@@ -81,7 +81,7 @@ class ManifoldView(SceneMixin, PickingMixin, QWidget):
             bar.addWidget(b)
         self.sentence_box = QCheckBox("this sentence only")
         self.sentence_box.setToolTip("Show the current sentence's cycles alone, coloured by phone")
-        self.sentence_box.toggled.connect(lambda _on: post(("manifold", id(self), "points"), self._show_points))
+        self.sentence_box.toggled.connect(lambda _on: post(("manifold", id(self), "points"), self._show_points, self))
         bar.addWidget(self.sentence_box)
         bar.addStretch(1)
         lay.addLayout(bar)
@@ -99,6 +99,10 @@ class ManifoldView(SceneMixin, PickingMixin, QWidget):
         self.overlay.SetActiveCamera(self.plotter.renderer.GetActiveCamera())
         rw.AddRenderer(self.overlay)
         self.keys = ColourKeys(self.plotter.renderer)
+        # the orientation axes are made once (adding them renders the view); a new model or new dims
+        # only rename them
+        self.plotter.add_axes(xlabel="dim 1", ylabel="dim 2", zlabel="dim 3", color=_TEXT, line_width=2,
+                              viewport=(0.0, 0.06, 0.2, 0.3))
         self.legend_title = None
         self.actors: dict[str, object] = {}
         self.meshes: dict = {}
@@ -153,6 +157,7 @@ class ManifoldView(SceneMixin, PickingMixin, QWidget):
         return self._worker is not None
 
     def close_plotters(self) -> None:
+        self.closed_ = True  # drops this view's deferred steps
         self._pending_marker.stop()
         if self._worker is not None:
             self._worker.quit()
@@ -161,7 +166,7 @@ class ManifoldView(SceneMixin, PickingMixin, QWidget):
     def render(self) -> None:
         """Render on a later turn of the event loop (coalesced: never in the same turn as another view's
         render, at most one per turn)."""
-        post(("render", id(self)), self._render_now)
+        post(("render", id(self)), self._render_now, self)
 
     def _render_now(self) -> None:
         self.renders += 1
@@ -195,9 +200,9 @@ class ManifoldView(SceneMixin, PickingMixin, QWidget):
                 next(steps)
             except StopIteration:
                 return
-            post(key, step)
+            post(key, step, self)
 
-        post(key, step)
+        post(key, step, self)
 
     def _dims_changed(self) -> None:
         """Show the chosen dims: their facts computed in a worker (unless known), then written in place."""
@@ -281,5 +286,5 @@ class ManifoldView(SceneMixin, PickingMixin, QWidget):
 
     def _on_utterance(self) -> None:
         if self.sentence_box.isChecked():
-            post(("manifold", id(self), "points"), self._show_points)
-        post(("manifold", id(self), "overlays"), self._rebuild_overlays)
+            post(("manifold", id(self), "points"), self._show_points, self)
+        post(("manifold", id(self), "overlays"), self._rebuild_overlays, self)

@@ -108,13 +108,20 @@ class SceneMixin:
         self._rebuild_highlight(render=False)
         self._update_visibility(render=False)
         yield
-        labels = [f"dim {d + 1}" for d in self.dims]
-        self.plotter.add_axes(xlabel=labels[0], ylabel=labels[1], zlabel=labels[2], color=_TEXT, line_width=2,
-                              viewport=(0.0, 0.06, 0.2, 0.3))
+        self._label_axes(self.dims)
         if reset_camera:
             self._fit_camera()
         self._move_marker(render=False)
         self.render()
+
+    def _label_axes(self, dims) -> None:
+        """Name the shown dims on the orientation axes (made once, in the view's ``__init__``)."""
+        ax = self.plotter.renderer.axes_actor
+        if ax is not None:
+            x, y, z = (f"dim {d + 1}" for d in dims)
+            ax.SetXAxisLabelText(x)
+            ax.SetYAxisLabelText(y)
+            ax.SetZAxisLabelText(z)
 
     def _marker_mesh(self) -> pv.PolyData:
         return pv.Sphere(radius=self._marker_radius, theta_resolution=16, phi_resolution=12)
@@ -162,12 +169,7 @@ class SceneMixin:
         self._rebuild_highlight(render=False)
         self._update_visibility(render=False)
         yield
-        ax = self.plotter.renderer.axes_actor
-        if ax is not None:
-            x, y, z = (f"dim {d + 1}" for d in dims)
-            ax.SetXAxisLabelText(x)
-            ax.SetYAxisLabelText(y)
-            ax.SetZAxisLabelText(z)
+        self._label_axes(dims)
         self._fit_camera()
         self._move_marker(render=False)
         self.render()

@@ -161,8 +161,8 @@ class MeshPair(QWidget):
         bar.SetVisibility(self.error_visible)
         self._bars[1] = bar
         p.subplot(0, 0)
-        p.view_xy()
-        p.reset_camera()
+        p.view_xy(render=False)
+        p.reset_camera(render=False)
         p.camera.zoom(1.25)
         return True
 
@@ -200,7 +200,7 @@ class MeshPair(QWidget):
     def render(self) -> None:
         """Render on a later turn of the event loop (coalesced: one render per turn at most, never
         in the same callback as another view's render)."""
-        post(("render", id(self)), self.render_now)
+        post(("render", id(self)), self.render_now, self)
 
     def set_render_scale(self, scale: float) -> None:
         """Render at ``scale`` x the widget's resolution (< 1 during playback: the frame is rendered
@@ -232,6 +232,7 @@ class MeshPair(QWidget):
             self.on_rendered()
 
     def close_plotter(self) -> None:
+        self.closed_ = True  # drops this view's deferred steps
         self.plotter.close()
 
 

@@ -95,6 +95,7 @@ class StatesView(QWidget):
         self._on_model()
 
     def close_plotters(self) -> None:
+        self.closed_ = True  # drops this view's deferred steps
         self.mean_plotter.close()
 
     # ---- heatmaps ------------------------------------------------------------------
@@ -104,10 +105,10 @@ class StatesView(QWidget):
 
     def _request_heatmaps(self) -> None:
         """Fill the heatmaps on a later turn of the event loop (their own step, after the cheaper views)."""
-        post(("states", id(self), "heatmaps"), self._fill_heatmaps)
+        post(("states", id(self), "heatmaps"), self._fill_heatmaps, self)
 
     def _render_mean(self) -> None:
-        post(("render", id(self.mean_plotter)), self.mean_plotter.render)
+        post(("render", id(self.mean_plotter)), self.mean_plotter.render, self)
 
     def _fill_heatmaps(self) -> None:
         r = self._result()
@@ -149,8 +150,8 @@ class StatesView(QWidget):
             kw = dict(style="points", point_size=5, render_points_as_spheres=True) if is_points(m.faces) else {}
             self.mean_plotter.add_mesh(self._mean_mesh, color=REAL_COLOUR, name="mean", render=False,
                                        specular=0.25, **kw)
-            self.mean_plotter.view_xy()
-            self.mean_plotter.reset_camera()
+            self.mean_plotter.view_xy(render=False)
+            self.mean_plotter.reset_camera(render=False)
             self.mean_plotter.camera.zoom(1.3)
         self._request_heatmaps()
         self._on_state(self.session.selected_state)

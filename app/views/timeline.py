@@ -193,8 +193,8 @@ class TimelineView(QWidget):
             reg.hide()
         self._duration = u.duration if u is not None else 0.0
         self._label_row = 0
-        post(("timeline", id(self), "data"), self._build_data)
-        post(("timeline", id(self), "labels"), self._build_labels)
+        post(("timeline", id(self), "data"), self._build_data, self)
+        post(("timeline", id(self), "labels"), self._build_labels, self)
 
     def _build_data(self) -> None:
         u = self.session.utterance
@@ -275,7 +275,7 @@ class TimelineView(QWidget):
             a, b, v = runs(np.asarray(u.states, np.int64))
             self._set_labels("states", np.stack([a / u.fps, b / u.fps], 1), [str(int(x)) for x in v])
         if self._label_row:
-            post(("timeline", id(self), "labels"), self._build_labels)
+            post(("timeline", id(self), "labels"), self._build_labels, self)
         self._update_label_visibility()
 
     def _set_tracks(self, u) -> None:

@@ -125,9 +125,9 @@ class UnitsView(QWidget):
         self._worker = None
         self._align_key = None
         self.alignments_done = 0
-        session.events.result.connect(lambda _r: post(("units", id(self), "targets"), self._fill_targets))
+        session.events.result.connect(lambda _r: post(("units", id(self), "targets"), self._fill_targets, self))
         session.events.previous.connect(lambda _p: self._update_buttons())
-        session.events.model.connect(lambda _m: post(("units", id(self), "targets"), self._fill_targets))
+        session.events.model.connect(lambda _m: post(("units", id(self), "targets"), self._fill_targets, self))
         session.events.selected_phone.connect(self._on_selected_phone)
         self._fill_targets()
 

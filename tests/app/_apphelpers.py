@@ -6,8 +6,9 @@ import numpy as np
 
 
 def wait_jobs(qtbot, window, timeout=60_000):
-    """Wait until every worker of ``window`` finished."""
+    """Wait until every worker of ``window`` finished and the views show the outcome (:func:`settle`)."""
     qtbot.waitUntil(lambda: not window.jobs.active, timeout=timeout)
+    settle(qtbot, window, timeout=timeout)
 
 
 def non_background_fraction(img: np.ndarray, background=(0x1E, 0x21, 0x27), tol: int = 12) -> float:
@@ -59,3 +60,15 @@ def pg_click(qtbot, view_widget, plot, x: float, y: float) -> None:
     pos = view_widget.mapFromScene(scene_pt)
     QTest.mouseClick(view_widget.viewport(), Qt.LeftButton, Qt.NoModifier, pos)
     qtbot.wait(10)
+
+
+def settle(qtbot, window=None, timeout: int = 20_000) -> None:
+    """Let the event loop run until the views show the session's state: every deferred view step
+    (renders, timeline stages, manifold scene steps; :mod:`app.views._defer`) ran and no view still
+    computes in a worker -- what a user sees after waiting a moment."""
+    from app.views._defer import settled
+
+    def done():
+        return settled() and (window is None or not window.manifold.busy)
+
+    qtbot.waitUntil(done, timeout=timeout)

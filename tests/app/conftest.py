@@ -87,5 +87,7 @@ def loaded(window, small_corpus, small_model, qtbot):
     s.corpus = small_corpus
     s.model = small_model
     s.show_sentence(0)
-    qtbot.wait(20)
+    from _apphelpers import settle
+
+    settle(qtbot, window)
     return window

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from _apphelpers import settle
 
 from app.views.states import INF_COLOUR, heatmap_lut
 
@@ -10,6 +11,7 @@ from app.views.states import INF_COLOUR, heatmap_lut
 def test_unit_inspector_lists_targets_and_candidates(loaded, small_result, small_model, qtbot):
     s = loaded.session
     s.show_result(small_result)
+    settle(qtbot, loaded)
     uv = loaded.units
     sels = small_result.trace.selections
     assert uv.targets.rowCount() == len(sels)
@@ -36,18 +38,20 @@ def test_unit_inspector_lists_targets_and_candidates(loaded, small_result, small
     assert s.result.trace.selections[6].forced == int(sel.candidates[3]) and s.previous is small_result
 
 
-def test_selecting_in_the_inspector_highlights_everywhere(loaded, small_result):
+def test_selecting_in_the_inspector_highlights_everywhere(loaded, small_result, qtbot):
     s = loaded.session
     s.show_result(small_result)
+    settle(qtbot, loaded)
     loaded.units.targets.selectRow(9)
     assert s.selected_phone == 9
     assert loaded.timeline.regions["phones"].isVisible()
     assert "phone_span" in loaded.manifold.meshes
 
 
-def test_heatmaps_mark_inf_path_and_repairs(loaded, small_result):
+def test_heatmaps_mark_inf_path_and_repairs(loaded, small_result, qtbot):
     s = loaded.session
     s.show_result(small_result)
+    settle(qtbot, loaded)
     sv = loaded.states
     sv.viterbi.rows_box.setCurrentIndex(sv.viterbi.rows_box.findData("all"))
     img = sv.heat["d"]["image"].image
@@ -71,6 +75,7 @@ def test_heatmaps_zoom_to_the_states_near_the_path(loaded, small_result, qtbot):
 
     s, sv = loaded.session, loaded.states
     s.show_result(small_result)
+    settle(qtbot, loaded)
     tr = small_result.trace
     vt = sv.viterbi
     assert vt.row_mode == "near"
@@ -109,7 +114,7 @@ def test_heatmaps_zoom_to_the_states_near_the_path(loaded, small_result, qtbot):
     assert s.selected_state in rows[max(r - 1, 0):r + 2].tolist() and abs(s.time - t) < 0.05
 
 
-def test_repair_list_jumps_and_contact_frames_are_marked(loaded, small_result):
+def test_repair_list_jumps_and_contact_frames_are_marked(loaded, small_result, qtbot):
     import copy
 
     s, sv = loaded.session, loaded.states
@@ -125,6 +130,7 @@ def test_repair_list_jumps_and_contact_frames_are_marked(loaded, small_result):
 
     r.trace.repairs = list(r.trace.repairs) + [Repair(frame=57, segments=[3], added=1, method="units")]
     s.show_result(r)
+    settle(qtbot, loaded)
     vt = sv.viterbi
     assert vt.contact_runs() == 3
     np.testing.assert_allclose(vt.contact_bars.opts["x0"], np.array([10, 40, 80]) / r.fps)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from _apphelpers import non_background_fraction, vtk_click
+from _apphelpers import non_background_fraction, settle, vtk_click
 
 
 def test_points_and_colour_modes(loaded, small_model, qtbot):
@@ -13,10 +13,12 @@ def test_points_and_colour_modes(loaded, small_model, qtbot):
     np.testing.assert_allclose(pts.points, small_model.manifold.Y_[:, :3], rtol=1e-5, atol=1e-6)
     assert mv.colour_mode == "opening"  # the default: opening vs closing, as in the paper
     mv.set_colour_mode("density")
+    settle(qtbot, loaded)
     c = np.asarray(mv.meshes["points"].point_data["c"])
     assert c.min() >= 0 and c.max() <= 1 and c.std() > 0.05  # density in [0, 1]
     for mode in ("velocity", "phone", "state"):
         mv.set_colour_mode(mode)
+        settle(qtbot, loaded)
         c = np.asarray(mv.meshes["points"].point_data["c"])
         assert len(c) == small_model.n_frames
     np.testing.assert_array_equal(c, small_model.states.labels_)
@@ -25,9 +27,10 @@ def test_points_and_colour_modes(loaded, small_model, qtbot):
     assert non_background_fraction(img) > 0.02
 
 
-def test_choose_dims_and_toggles(loaded, small_model):
+def test_choose_dims_and_toggles(loaded, small_model, qtbot):
     mv = loaded.manifold
     mv.set_dims((3, 0, 7))
+    settle(qtbot, loaded)
     np.testing.assert_allclose(mv.meshes["points"].points, small_model.manifold.Y_[:, [3, 0, 7]], rtol=1e-5, atol=1e-6)
     mv.edge_box.setChecked(True)
     assert mv.actors["edges"].GetVisibility()
@@ -35,10 +38,11 @@ def test_choose_dims_and_toggles(loaded, small_model):
     assert not mv.actors["centroids"].GetVisibility()
 
 
-def test_trajectory_state_path_and_marker(loaded, small_result, small_model):
+def test_trajectory_state_path_and_marker(loaded, small_result, small_model, qtbot):
     s = loaded.session
     mv = loaded.manifold
     s.show_result(small_result)
+    settle(qtbot, loaded)
     assert mv.meshes["trajectory"].n_points == small_result.n_frames
     assert mv.meshes["state_path"].n_points >= 2
     s.seek_frame(50)
@@ -53,10 +57,10 @@ def test_trajectory_state_path_and_marker(loaded, small_result, small_model):
 def test_click_on_a_point_seeks_to_that_frame(loaded, small_model, small_corpus, qtbot):
     mv = loaded.manifold
     mv.set_colour_mode("density")
+    settle(qtbot, loaded)
     mv.centroid_box.setChecked(False)
     mv.path_box.setChecked(False)
-    mv.render()
-    qtbot.wait(20)
+    settle(qtbot, loaded)
     Y = small_model.manifold.Y_[:, :3]
     # an isolated point (far from its nearest neighbour) so the pick is unambiguous
     d = np.linalg.norm(Y[:, None, :] - Y[None, ::7, :], axis=2)
@@ -76,14 +80,13 @@ def test_click_on_a_point_seeks_to_that_frame(loaded, small_model, small_corpus,
 
 def test_click_on_a_centroid_selects_the_state(loaded, small_model, qtbot):
     mv = loaded.manifold
-    mv.render()
-    qtbot.wait(20)
+    settle(qtbot, loaded)
     C = small_model.states.centroids_[:, :3]
     d = np.linalg.norm(C[:, None] - C[None], axis=2)
     d[d == 0] = np.inf
     k = int(np.argmax(d.min(axis=1)))  # the most isolated centroid
     mv.centroid_box.setChecked(True)
-    qtbot.wait(20)
+    settle(qtbot, loaded)
     x, y = mv.display_position(k, "centroids")
     vtk_click(qtbot, mv.plotter, x, y)
     assert loaded.session.selected_state == k
@@ -116,11 +119,12 @@ def test_a_drag_rotates_and_selects_nothing(loaded, qtbot):
     assert mv.plotter.camera.position != cam0
 
 
-def test_exactly_one_colour_key_with_the_right_title(loaded):
+def test_exactly_one_colour_key_with_the_right_title(loaded, qtbot):
     mv = loaded.manifold
     expected = {"density": "density (relative)", "velocity": "opening velocity (mm/frame)", "state": "state index"}
     for mode in ("density", "velocity", "state", "density", "opening", "phone", "velocity"):
         mv.set_colour_mode(mode)
+        settle(qtbot, loaded)
         if mode in expected:
             assert mv.scalar_bar_titles() == [expected[mode]]
             assert mv.legend_labels() == []
@@ -143,13 +147,14 @@ def test_plane_of_symmetry_and_its_accuracy(loaded, small_model):
     assert not mv.actors["plane"].GetVisibility()
 
 
-def test_axes_name_the_dims_and_the_camera_refits(loaded, small_model):
+def test_axes_name_the_dims_and_the_camera_refits(loaded, small_model, qtbot):
     mv = loaded.manifold
     assert mv.axis_labels() == ("dim 1", "dim 2", "dim 3")
     mv.plotter.camera.zoom(8.0)
     far = mv.plotter.camera.parallel_scale, mv.plotter.camera.view_angle
     before = np.array(mv.plotter.camera.position)
     mv.dim_boxes[2].setValue(6)
+    settle(qtbot, loaded)
     assert mv.axis_labels() == ("dim 1", "dim 2", "dim 6")
     # the camera is re-fitted to the new cloud: every point is in view again
     w, h = mv.plotter.ren_win.GetSize()
@@ -158,16 +163,53 @@ def test_axes_name_the_dims_and_the_camera_refits(loaded, small_model):
     assert not np.allclose(before, mv.plotter.camera.position) or far is None
 
 
-def test_one_sentences_cycles_coloured_by_phone(loaded, small_corpus):
+def test_one_sentences_cycles_coloured_by_phone(loaded, small_corpus, qtbot):
     mv = loaded.manifold
     loaded.session.show_sentence(2)
     mv.sentence_box.setChecked(True)
-    assert "points" not in mv.actors and mv.meshes["cycles"].n_points == small_corpus.sentences[2].n_frames
+    settle(qtbot, loaded)
+    assert not mv.actors["points"].GetVisibility() and mv.meshes["cycles"].n_points == small_corpus.sentences[2].n_frames
     assert not mv.actors["plane"].GetVisibility() and not mv.plotter.actors["separation"].GetVisibility()
     labels = mv.legend_labels()
     assert labels == list(dict.fromkeys(small_corpus.segments[2].labels))
     assert mv.scalar_bar_titles() == []
     loaded.session.show_sentence(5)
+    settle(qtbot, loaded)
     assert mv.meshes["cycles"].n_points == small_corpus.sentences[5].n_frames
     mv.sentence_box.setChecked(False)
-    assert "cycles" not in mv.actors and mv.meshes["points"].n_points == loaded.session.model.n_frames
+    settle(qtbot, loaded)
+    assert "cycles" not in mv.actors and mv.actors["points"].GetVisibility()
+    assert mv.meshes["points"].n_points == loaded.session.model.n_frames
+
+
+def test_colour_mode_change_recolours_in_place_after_the_event_loop_runs(loaded, small_model, qtbot):
+    """A new colour mode swaps the scalars and the lookup table of the same actor, shows one new key and
+    re-renders -- on a later turn of the event loop, not inside the callback that changed the mode."""
+    mv = loaded.manifold
+    actor, mesh = mv.actors["points"], mv.meshes["points"]
+    before = mv.plotter.screenshot(return_img=True)
+    r0 = mv.renders
+    mv.colour_box.setCurrentIndex(mv.colour_box.findData("state"))
+    assert mv.legend_labels() and mv.scalar_bar_titles() == []  # still the opening/closing legend
+    settle(qtbot, loaded)
+    assert mv.actors["points"] is actor and mv.meshes["points"] is mesh  # no actor rebuilt
+    np.testing.assert_array_equal(mesh.point_data["c"], small_model.states.labels_)
+    assert actor.mapper.lookup_table.n_values == small_model.states.n_states
+    assert tuple(actor.mapper.scalar_range) == (-0.5, small_model.states.n_states - 0.5)
+    assert mv.scalar_bar_titles() == ["state index"] and mv.legend_labels() == []
+    assert mv.renders > r0
+    after = mv.plotter.screenshot(return_img=True)
+    assert np.abs(after.astype(int) - before.astype(int)).max(axis=-1).mean() > 0.001  # the picture changed
+
+
+def test_new_dims_are_written_into_the_existing_actors(loaded, small_model, qtbot):
+    mv = loaded.manifold
+    kept = {name: mv.actors[name] for name in ("points", "centroids", "plane", "marker")}
+    mv.set_dims((4, 1, 2))
+    settle(qtbot, loaded)  # the dims' facts come from a worker, then the scene is updated in place
+    assert all(mv.actors[name] is a for name, a in kept.items())
+    np.testing.assert_allclose(mv.meshes["points"].points, small_model.manifold.Y_[:, [4, 1, 2]], rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(mv.meshes["centroids"].points, small_model.states.centroids_[:, [4, 1, 2]], rtol=1e-5,
+                               atol=1e-6)
+    assert mv.axis_labels() == ("dim 5", "dim 2", "dim 3")
+    assert mv.separation_text().endswith("% of frames separated")

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from _apphelpers import non_background_fraction
+from _apphelpers import non_background_fraction, settle
 
 
 def test_renders_the_mean_face(window, small_corpus, qtbot):
@@ -27,17 +27,35 @@ def test_frames_update_points_in_place(loaded, small_corpus, qtbot):
     r0 = view.pair.renders
     for f in (0, 10, 20, 30):
         s.seek_frame(f)
+        settle(qtbot, loaded)  # the event loop turns between the steps, as between a user's key presses
     assert view.pair.meshes[0] is mesh and view.pair.actors[0] is actor  # never rebuilt per frame
     assert view.pair.renders - r0 == 3  # frame 0 was already shown
     np.testing.assert_allclose(mesh.points, small_corpus.frames[30], atol=1e-5)
     s.seek_frame(30)
+    settle(qtbot, loaded)
     assert view.pair.renders - r0 == 3  # same frame: no render
+
+
+def test_renders_are_coalesced_into_a_later_turn(loaded, small_corpus, qtbot):
+    """Several seeks in one callback: the points follow at once, the pair renders once, afterwards."""
+    s = loaded.session
+    view = loaded.mesh_view
+    r0 = view.pair.renders
+    for f in (5, 15, 25):
+        s.seek_frame(f)
+    np.testing.assert_allclose(view.pair.meshes[0].points, small_corpus.frames[25], atol=1e-5)
+    assert view.pair.renders == r0  # nothing rendered inside the callback that moved the playhead
+    shown = []
+    view.frame_shown.connect(shown.append)
+    settle(qtbot, loaded)
+    assert view.pair.renders - r0 == 1 and shown == [25]
 
 
 def test_result_pair_and_error_colours(loaded, small_result, qtbot):
     s = loaded.session
     view = loaded.mesh_view
     s.show_result(small_result)
+    settle(qtbot, loaded)
     s.seek_frame(40)
     np.testing.assert_allclose(view.pair.meshes[0].points, small_result.truth[40], atol=1e-5)
     np.testing.assert_allclose(view.pair.meshes[1].points, small_result.meshes[40], atol=1e-5)

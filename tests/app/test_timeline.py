@@ -48,9 +48,12 @@ def test_click_seeks_and_selects(loaded, small_corpus):
     assert abs(s.time - 0.2) < 1e-9
 
 
-def test_units_row_for_a_result(loaded, small_result):
+def test_units_row_for_a_result(loaded, small_result, qtbot):
+    from _apphelpers import settle
+
     s = loaded.session
     s.show_result(small_result)
+    settle(qtbot, loaded)
     tl = loaded.timeline
     assert len(tl.unit_bars.opts["x0"]) == len(s.utterance.units)
     sp = s.utterance.units[5]
@@ -84,8 +87,11 @@ def test_smooth_for_a_30_second_utterance(qtbot):
     tl.resize(1400, 320)
     tl.show()
     qtbot.waitExposed(tl)
+    from _apphelpers import settle
+
     t0 = time.perf_counter()
     session.utterance = u
+    settle(qtbot)  # the staged build: data, then one row of labels per turn
     build = time.perf_counter() - t0
     tl.plots["wave"].setXRange(0, 30, padding=0)
     qtbot.wait(100)
@@ -101,7 +107,9 @@ def test_smooth_for_a_30_second_utterance(qtbot):
     assert per_frame < 0.015, per_frame
 
 
-def test_error_and_lip_aperture_tracks(loaded, small_result, small_model):
+def test_error_and_lip_aperture_tracks(loaded, small_result, small_model, qtbot):
+    from _apphelpers import settle
+
     from app.quantities import aperture_mm, frame_error_mm
 
     tl, s = loaded.timeline, loaded.session
@@ -109,6 +117,7 @@ def test_error_and_lip_aperture_tracks(loaded, small_result, small_model):
     assert len(x) == s.utterance.n_frames and tl.aperture_synth.getData()[0] is None or \
         len(tl.aperture_synth.getData()[0]) == 0  # a sentence: the recording's aperture only
     s.show_result(small_result)
+    settle(qtbot, loaded)
     _, real = tl.aperture_real.getData()
     _, synth = tl.aperture_synth.getData()
     np.testing.assert_allclose(real, aperture_mm(small_result.truth, small_model.regions), atol=1e-4)

@@ -22,6 +22,7 @@ def test_generate_build_synthesise_inspect_swap(make_window, qtbot):
     assert "virtual speaker" in w.windowTitle()
     assert "building" in w._status_label.text()
     qtbot.waitUntil(lambda: w.session.model is not None, timeout=60_000)
+    wait_jobs(qtbot, w)  # and the views show the model
     assert order[:2] == ["corpus", "model"]
     assert demo_corpus_path(n_sentences=6).exists()
     assert w.manifold.meshes["points"].n_points == w.session.corpus.n_frames
