@@ -19,7 +19,7 @@ from collections.abc import Callable, Hashable
 import shiboken6
 from PySide6.QtCore import QCoreApplication, QObject, QTimer
 
-__all__ = ["UiQueue", "post", "settled", "ui_queue"]
+__all__ = ["UiQueue", "cancel", "post", "settled", "ui_queue"]
 
 log = logging.getLogger("vsynth.app")
 
@@ -83,6 +83,10 @@ def ui_queue() -> UiQueue:
 
 def post(key: Hashable, step: Callable[[], None], owner: QObject | None = None) -> None:
     ui_queue().post(key, step, owner)
+
+
+def cancel(key: Hashable) -> None:
+    ui_queue().cancel(key)
 
 
 def settled() -> bool:

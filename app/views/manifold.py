@@ -33,7 +33,7 @@ from .manifold_scene import SceneMixin
 __all__ = ["COLOUR_MODES", "ManifoldView"]
 
 _TEXT = "#c8ccd4"
-_MARKER_PERIOD_PLAYING = 1 / 6  # s: during playback the marker re-renders at most 6 times a second
+_MARKER_PERIOD_PLAYING = 0.5  # s: during playback the marker re-renders at most twice a second (the pair first)
 
 
 class ManifoldView(SceneMixin, PickingMixin, QWidget):

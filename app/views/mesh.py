@@ -24,7 +24,7 @@ from PySide6.QtWidgets import (
 
 from vsynth.views_data import vertex_error
 
-from ._defer import post
+from ._defer import cancel, post
 from ._vtk import GHOST_COLOUR, REAL_COLOUR, SYNTH_COLOUR, is_points, make_interactor, surface
 
 __all__ = ["ERROR_BAR_TITLE", "MeshPair", "MeshView", "TransportBar"]
@@ -35,7 +35,7 @@ NO_SYNTHESIS = "no synthesis yet: Synthesis > Synthesise this sentence (Ctrl+T)"
 SPEEDS = (0.25, 0.5, 1.0, 1.5, 2.0)
 # during playback the pair renders at this share of the widget's resolution (software GL fills every
 # pixel on the CPU); pausing restores full resolution
-PLAYBACK_RENDER_SCALE = 0.75
+PLAYBACK_RENDER_SCALE = 0.5
 
 
 class TransportBar(QWidget):
@@ -220,6 +220,7 @@ class MeshPair(QWidget):
         return tuple(int(x) for x in self.plotter.ren_win.GetSize())
 
     def render_now(self) -> None:
+        cancel(("render", id(self)))
         rw = self.plotter.ren_win
         w, h = self.full_size()
         want = (w, h) if self.render_scale >= 1.0 else (max(1, round(w * self.render_scale)),
@@ -370,4 +371,9 @@ class MeshView(QWidget):
             self.pair.set_error(vertex_error(u.real[f], u.synth[f]), self.error_scale_mm)
         else:
             self.pair.set_error(None)
-        self.pair.render()
+        if self.session.playing:
+            # the clock's tick: this is the only render in it, and drawing the frame in the same turn
+            # as the timeline's playhead moves lets Qt compose the window once per frame, not twice
+            self.pair.render_now()
+        else:
+            self.pair.render()

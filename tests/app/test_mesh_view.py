@@ -140,3 +140,27 @@ def test_no_synthesis_label_is_readable(window, small_corpus):
     window.session.corpus = small_corpus
     right = window.mesh_view.pair.labels[1]
     assert right.startswith("no synthesis yet") and all(ord(c) < 128 for c in right)  # no glyph the font lacks
+
+
+def test_playback_renders_at_reduced_resolution_and_pause_restores_it(loaded, small_result, qtbot):
+    from app.views.mesh import PLAYBACK_RENDER_SCALE
+
+    s = loaded.session
+    view = loaded.mesh_view
+    pair = view.pair
+    s.show_result(small_result)
+    settle(qtbot, loaded)
+    full = pair.full_size()
+    assert pair.render_size() == full
+    loaded.mesh_view.transport.play_button.click()  # play, as the user does
+    r0 = pair.renders
+    qtbot.waitUntil(lambda: pair.renders >= r0 + 3, timeout=10_000)
+    w, h = pair.render_size()
+    assert PLAYBACK_RENDER_SCALE < 1.0
+    assert abs(w - round(full[0] * PLAYBACK_RENDER_SCALE)) <= 1 and abs(h - round(full[1] * PLAYBACK_RENDER_SCALE)) <= 1
+    img = pair.plotter.screenshot(return_img=True)  # the widget still shows the face (stretched)
+    assert non_background_fraction(img) > 0.05
+    loaded.mesh_view.transport.play_button.click()  # pause
+    settle(qtbot, loaded)
+    assert not s.playing and pair.render_size() == full  # full resolution again, re-rendered
+    assert non_background_fraction(pair.plotter.screenshot(return_img=True)) > 0.05
