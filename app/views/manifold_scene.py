@@ -131,10 +131,10 @@ class SceneMixin:
 
     def _fit_camera(self) -> None:
         p = self.plotter
-        p.reset_camera(render=False)
+        p.renderer.reset_camera(render=False)  # (the plotter's reset_camera always renders)
         p.camera.azimuth = 30
         p.camera.elevation = 20
-        p.reset_camera(render=False)
+        p.renderer.reset_camera(render=False)
         p.camera.zoom(1.35)
 
     # ---- new dims: every coordinate written in place ------------------------------------

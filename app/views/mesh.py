@@ -157,12 +157,12 @@ class MeshPair(QWidget):
         # horizontal along the bottom of the synthetic face's viewport: never over the face
         bar = p.add_scalar_bar(ERROR_BAR_TITLE, mapper=self.actors[1].mapper, vertical=False, n_labels=4,
                                fmt="%.1f", position_x=0.2, position_y=0.015, height=0.07, width=0.6,
-                               title_font_size=11, label_font_size=10, color="#c8ccd4")
+                               title_font_size=11, label_font_size=10, color="#c8ccd4", render=False)
         bar.SetVisibility(self.error_visible)
         self._bars[1] = bar
         p.subplot(0, 0)
         p.view_xy(render=False)
-        p.reset_camera(render=False)
+        p.renderer.reset_camera(render=False)  # (the plotter's reset_camera always renders)
         p.camera.zoom(1.25)
         return True
 

@@ -151,7 +151,7 @@ class StatesView(QWidget):
             self.mean_plotter.add_mesh(self._mean_mesh, color=REAL_COLOUR, name="mean", render=False,
                                        specular=0.25, **kw)
             self.mean_plotter.view_xy(render=False)
-            self.mean_plotter.reset_camera(render=False)
+            self.mean_plotter.renderer.reset_camera(render=False)  # (the plotter's always renders)
             self.mean_plotter.camera.zoom(1.3)
         self._request_heatmaps()
         self._on_state(self.session.selected_state)

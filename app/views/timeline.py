@@ -17,6 +17,7 @@ from vsynth.phones import phone_class
 from vsynth.views_data import runs
 
 from ._defer import post
+from .timeline_labels import LabelsMixin
 
 __all__ = ["TimelineView", "phone_brush", "state_colours"]
 
@@ -27,7 +28,6 @@ REAL_PEN = pg.mkPen("#d9a38c", width=2)
 SYNTH_PEN = pg.mkPen("#8fb8de", width=2)
 ERROR_PEN = pg.mkPen("#ff7070", width=2)
 PLAYHEAD_PEN = pg.mkPen("#ffcc33", width=2)
-_LABEL_COLOURS = {"phones": "#f0f0f0", "units": "#101010", "states": "#101010"}
 _KIND_COLOURS = {"vowel": (214, 120, 90), "consonant": (90, 140, 200), "silence": (90, 90, 90)}
 
 
@@ -61,7 +61,7 @@ def _sentence_colour(i: int):
     return pg.mkBrush(int(c[0]), int(c[1]), int(c[2]), 200)
 
 
-class TimelineView(QWidget):
+class TimelineView(LabelsMixin, QWidget):
     """The timeline panel over ``session``."""
 
     def __init__(self, session, parent=None):
@@ -143,7 +143,7 @@ class TimelineView(QWidget):
             self.regions[name] = reg
         self.labels: dict[str, list] = {"phones": [], "units": [], "states": []}  # the shown labels per row
         self._pool: dict[str, list] = {k: [] for k in self.labels}
-        self._label_row = 0
+        self._label_plan, self._label_done = None, 0  # the labels still to show (see _build_labels)
         self._label_spans: dict[str, np.ndarray] = {k: np.zeros((0, 2)) for k in self.labels}
         self._duration = 0.0
         self._playhead_frame = -1
@@ -156,35 +156,6 @@ class TimelineView(QWidget):
         self._on_utterance(session.utterance)
 
     # ---- building (once per utterance, in several turns of the event loop) -----------------
-    def _set_labels(self, name: str, spans, texts, ys=None, tips=None) -> None:
-        """Show ``texts`` centred on ``spans`` in row ``name``, reusing the row's pool of text items
-        (creating and adding a TextItem costs far more than moving one and changing its text)."""
-        pool = self._pool[name]
-        n = len(texts)
-        plot = self.plots[name]
-        colour = _LABEL_COLOURS[name]
-        while len(pool) < n:
-            ti = pg.TextItem("", color=colour, anchor=(0.5, 0.5))
-            plot.addItem(ti, ignoreBounds=True)
-            pool.append(ti)
-        spans = np.asarray(spans, float).reshape(-1, 2)
-        for i, (ti, (a, b), txt) in enumerate(zip(pool, spans, texts)):
-            if ti.toPlainText() != txt:
-                ti.setText(txt, color=colour)
-            ti.setPos((a + b) / 2, 0.5 if ys is None else ys[i])
-            ti.setToolTip(tips[i] if tips is not None else "")
-            ti.setVisible(False)  # _update_label_visibility shows those wide enough
-        for ti in pool[n:]:
-            ti.setVisible(False)
-        self.labels[name] = pool[:n]
-        self._label_spans[name] = spans
-
-    def _clear_labels(self, name: str) -> None:
-        for ti in self._pool[name]:
-            ti.setVisible(False)
-        self.labels[name] = []
-        self._label_spans[name] = np.zeros((0, 2))
-
     def _on_utterance(self, u) -> None:
         """Cheap now (playhead, ranges); the data and the labels follow in their own event-loop turns."""
         for name in self.labels:
@@ -192,7 +163,7 @@ class TimelineView(QWidget):
         for reg in self.regions.values():
             reg.hide()
         self._duration = u.duration if u is not None else 0.0
-        self._label_row = 0
+        self._label_plan, self._label_done = None, 0
         post(("timeline", id(self), "data"), self._build_data, self)
         post(("timeline", id(self), "labels"), self._build_labels, self)
 
@@ -256,27 +227,6 @@ class TimelineView(QWidget):
         x1 = np.array([s.stop / u.fps for s in u.units])
         lane = np.arange(len(u.units)) % 2
         return x0, x1, np.where(lane, 0.0, 0.5), np.where(lane, 0.5, 1.0)
-
-    def _build_labels(self) -> None:
-        """The phone, unit and state labels, one row per turn of the event loop."""
-        u = self.session.utterance
-        if u is None:
-            return
-        row = self._label_row
-        self._label_row = (row + 1) % 3
-        if row == 0 and u.segments is not None and len(u.segments):
-            seg = u.segments
-            self._set_labels("phones", np.stack([seg.starts, seg.ends], 1), [str(x) for x in seg.labels])
-        elif row == 1 and u.units:
-            x0, x1, y0, y1 = self._unit_boxes(u)
-            self._set_labels("units", np.stack([x0, x1], 1), [s.sentence_id for s in u.units], ys=(y0 + y1) / 2,
-                             tips=[f"{s.phone}: unit {s.unit} from sentence {s.sentence_id}" for s in u.units])
-        elif row == 2 and u.states is not None and len(u.states):
-            a, b, v = runs(np.asarray(u.states, np.int64))
-            self._set_labels("states", np.stack([a / u.fps, b / u.fps], 1), [str(int(x)) for x in v])
-        if self._label_row:
-            post(("timeline", id(self), "labels"), self._build_labels, self)
-        self._update_label_visibility()
 
     def _set_tracks(self, u) -> None:
         """Lip aperture of the recording and the synthesis; the per-frame error against the truth."""
@@ -343,22 +293,6 @@ class TimelineView(QWidget):
         keep = v == s
         self.state_sel.setOpts(x0=a[keep] / u.fps, x1=b[keep] / u.fps, y0=np.zeros(keep.sum()),
                                y1=np.ones(keep.sum()), brush=None, pen=pg.mkPen("w", width=2))
-
-    def _update_label_visibility(self, *_args) -> None:
-        vb = self.plots["wave"].vb
-        lo, hi = vb.viewRange()[0]
-        width_px = max(vb.width(), 1.0)
-        px_per_s = width_px / max(hi - lo, 1e-9)
-        for name, items in self.labels.items():
-            spans = self._label_spans[name]
-            if not len(items):
-                continue
-            need = 9.0 if name == "phones" else 26.0
-            visible = (spans[:, 1] - spans[:, 0]) * px_per_s > need
-            visible &= (spans[:, 1] > lo) & (spans[:, 0] < hi)
-            for item, vis in zip(items, visible):
-                if item.isVisible() != vis:
-                    item.setVisible(bool(vis))
 
     def resizeEvent(self, ev) -> None:
         super().resizeEvent(ev)

@@ -188,11 +188,12 @@ class UnitsView(QWidget):
                 if s.fallback and c == 2:
                     it.setForeground(QBrush(QColor("#e0b050")))
                 self.targets.setItem(k, c, it)
-        self.targets.blockSignals(False)
         k = self.session.selected_phone
         if 0 <= k < len(sels):
-            self.targets.selectRow(k)
-            self._fill_candidates(k)
+            self.targets.selectRow(k)  # (signals blocked: the candidates follow in their own turn)
+        self.targets.blockSignals(False)
+        if 0 <= k < len(sels):
+            post(("units", id(self), "candidates"), lambda: self._fill_candidates(self.current_target()), self)
         self._update_buttons()
 
     def _fill_candidates(self, k: int) -> None:
