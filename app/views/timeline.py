@@ -168,6 +168,8 @@ class TimelineView(LabelsMixin, QWidget):
         post(("timeline", id(self), "labels"), self._build_labels, self)
 
     def _build_data(self) -> None:
+        """The rows' data in two turns of the event loop (the audio rows, then the rest), so each
+        repaint that follows covers only part of the timeline."""
         u = self.session.utterance
         if u is None:
             self.wave.setData([], [])
@@ -180,6 +182,9 @@ class TimelineView(LabelsMixin, QWidget):
             self.state_sel.setOpts(x0=[], x1=[], y0=[], y1=[])
             return
         dur = u.duration
+        for p in self.plots.values():
+            p.vb.setLimits(xMin=0.0, xMax=max(dur, 1e-3), minXRange=min(0.05, dur))
+        self.plots["wave"].setXRange(0.0, max(dur, 1e-3), padding=0)
         y = np.asarray(u.audio, np.float32)
         t = np.arange(len(y), dtype=np.float64) / u.sr
         self.wave.setData(t, y)
@@ -192,6 +197,13 @@ class TimelineView(LabelsMixin, QWidget):
             self.plots["MFCC"].setYRange(0, m.shape[1], padding=0)
         else:
             self.mfcc.clear()
+        self._on_time(self.session.time)
+        post(("timeline", id(self), "data2"), self._build_rows, self)
+
+    def _build_rows(self) -> None:
+        u = self.session.utterance
+        if u is None:
+            return
         self._set_tracks(u)
         seg = u.segments
         if seg is not None and len(seg):
@@ -214,9 +226,6 @@ class TimelineView(LabelsMixin, QWidget):
             self.state_image.setRect(QRectF(0.0, 0.0, len(st) / u.fps, 1.0))
         else:
             self.state_image.clear()
-        for p in self.plots.values():
-            p.vb.setLimits(xMin=0.0, xMax=max(dur, 1e-3), minXRange=min(0.05, dur))
-        self.plots["wave"].setXRange(0.0, max(dur, 1e-3), padding=0)
         self._on_selected_phone(self.session.selected_phone)
         self._on_selected_state(self.session.selected_state)
         self._on_time(self.session.time)

@@ -250,7 +250,8 @@ class UnitsView(QWidget):
             self.targets.blockSignals(True)
             self.targets.selectRow(k)
             self.targets.blockSignals(False)
-            self._fill_candidates(k)
+            # the candidates (and their DTW view) follow in a later turn of the event loop
+            post(("units", id(self), "candidates"), lambda: self._fill_candidates(self.current_target()), self)
 
     def _candidate_chosen(self) -> None:
         self._update_buttons()
@@ -268,7 +269,9 @@ class UnitsView(QWidget):
         if self._worker is not None:
             self._worker.quit()
         w = create_worker(alignment, x, y, _start_thread=False)
-        w.returned.connect(lambda v, key=key: self._show_alignment(key, *v))
+        # shown in a step of its own (app.views._defer), never in the same turn as the table's repaint
+        w.returned.connect(lambda v, key=key: post(("units", id(self), "alignment"),
+                                                   lambda: self._show_alignment(key, *v), self))
         w.errored.connect(lambda e: self.dtw_title.setText(f"DTW alignment failed: {e}"))
         self._worker = w
         w.start()

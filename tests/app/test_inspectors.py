@@ -17,6 +17,7 @@ def test_unit_inspector_lists_targets_and_candidates(loaded, small_result, small
     assert uv.targets.rowCount() == len(sels)
     s.select_phone(6)
     assert uv.current_target() == 6
+    settle(qtbot, loaded)  # its candidates follow in a later turn of the event loop
     sel = sels[6]
     assert uv.candidates.rowCount() == len(sel.candidates)
     costs = [float(uv.candidates.item(r, 2).text()) for r in range(uv.candidates.rowCount())]
