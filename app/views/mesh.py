@@ -24,6 +24,7 @@ from PySide6.QtWidgets import (
 
 from vsynth.views_data import vertex_error
 
+from ._defer import cancel, post
 from ._vtk import GHOST_COLOUR, REAL_COLOUR, SYNTH_COLOUR, is_points, make_interactor, surface
 
 __all__ = ["ERROR_BAR_TITLE", "MeshPair", "MeshView", "TransportBar"]
@@ -32,6 +33,9 @@ ERROR_BAR_TITLE = "vertex error (mm)"
 NO_SYNTHESIS = "no synthesis yet: Synthesis > Synthesise this sentence (Ctrl+T)"
 
 SPEEDS = (0.25, 0.5, 1.0, 1.5, 2.0)
+# during playback the pair renders at this share of the widget's resolution (software GL fills every
+# pixel on the CPU); pausing restores full resolution
+PLAYBACK_RENDER_SCALE = 0.5
 
 
 class TransportBar(QWidget):
@@ -123,6 +127,8 @@ class MeshPair(QWidget):
         self._bars: list = [None, None]
         self.error_visible = False
         self.renders = 0
+        self.render_scale = 1.0
+        self.on_rendered = None  # called after every render (MeshView: frame_shown)
         self.plotter.link_views()
 
     def build(self, points: np.ndarray, faces: np.ndarray) -> bool:
@@ -151,12 +157,12 @@ class MeshPair(QWidget):
         # horizontal along the bottom of the synthetic face's viewport: never over the face
         bar = p.add_scalar_bar(ERROR_BAR_TITLE, mapper=self.actors[1].mapper, vertical=False, n_labels=4,
                                fmt="%.1f", position_x=0.2, position_y=0.015, height=0.07, width=0.6,
-                               title_font_size=11, label_font_size=10, color="#c8ccd4")
+                               title_font_size=11, label_font_size=10, color="#c8ccd4", render=False)
         bar.SetVisibility(self.error_visible)
         self._bars[1] = bar
         p.subplot(0, 0)
-        p.view_xy()
-        p.reset_camera()
+        p.view_xy(render=False)
+        p.renderer.reset_camera(render=False)  # (the plotter's reset_camera always renders)
         p.camera.zoom(1.25)
         return True
 
@@ -192,10 +198,42 @@ class MeshPair(QWidget):
             self._bars[1].SetVisibility(show)
 
     def render(self) -> None:
+        """Render on a later turn of the event loop (coalesced: one render per turn at most, never
+        in the same callback as another view's render)."""
+        post(("render", id(self)), self.render_now, self)
+
+    def set_render_scale(self, scale: float) -> None:
+        """Render at ``scale`` x the widget's resolution (< 1 during playback: the frame is rendered
+        smaller and stretched to the widget; 1 restores full resolution and re-renders)."""
+        scale = float(min(max(scale, 0.1), 1.0))
+        if scale == self.render_scale:
+            return
+        self.render_scale = scale
+        self.render()
+
+    def full_size(self) -> tuple[int, int]:
+        dpr = self.plotter.devicePixelRatioF() or 1.0
+        return max(1, round(self.plotter.width() * dpr)), max(1, round(self.plotter.height() * dpr))
+
+    def render_size(self) -> tuple[int, int]:
+        """The size (pixels) the frames are rendered at."""
+        return tuple(int(x) for x in self.plotter.ren_win.GetSize())
+
+    def render_now(self) -> None:
+        cancel(("render", id(self)))
+        rw = self.plotter.ren_win
+        w, h = self.full_size()
+        want = (w, h) if self.render_scale >= 1.0 else (max(1, round(w * self.render_scale)),
+                                                        max(1, round(h * self.render_scale)))
+        if tuple(rw.GetSize()) != want:
+            rw.SetSize(*want)
         self.renders += 1
         self.plotter.render()
+        if self.on_rendered is not None:
+            self.on_rendered()
 
     def close_plotter(self) -> None:
+        self.closed_ = True  # drops this view's deferred steps
         self.plotter.close()
 
 
@@ -211,6 +249,7 @@ class MeshView(QWidget):
         lay.setContentsMargins(0, 0, 0, 0)
         lay.setSpacing(0)
         self.pair = MeshPair(self)
+        self.pair.on_rendered = lambda: self.frame_shown.emit(self._frame) if self._frame >= 0 else None
         self.transport = TransportBar(session, clock, self)
         self.error_box = QCheckBox("error colours")
         self.error_box.setToolTip("Colour the synthetic face by its distance to the recording (mm)")
@@ -231,6 +270,7 @@ class MeshView(QWidget):
         session.events.utterance.connect(self._on_utterance)
         session.events.error_scale_mm.connect(lambda _v: (self._sync_scale(), self._show(self._frame, force=True)))
         session.events.time.connect(self._on_time)
+        session.events.playing.connect(self._on_playing)
         session.events.mean_shape.connect(self._on_mean_shape)
         session.events.corpus.connect(self._on_mean_shape)
         self._on_utterance(session.utterance)
@@ -303,6 +343,9 @@ class MeshView(QWidget):
         if u is not None:
             self._show(u.frame_at(t))
 
+    def _on_playing(self, playing: bool) -> None:
+        self.pair.set_render_scale(PLAYBACK_RENDER_SCALE if playing else 1.0)
+
     def _on_error_toggled(self, _on: bool) -> None:
         self._show(self._frame, force=True)
 
@@ -328,5 +371,9 @@ class MeshView(QWidget):
             self.pair.set_error(vertex_error(u.real[f], u.synth[f]), self.error_scale_mm)
         else:
             self.pair.set_error(None)
-        self.pair.render()
-        self.frame_shown.emit(f)
+        if self.session.playing:
+            # the clock's tick: this is the only render in it, and drawing the frame in the same turn
+            # as the timeline's playhead moves lets Qt compose the window once per frame, not twice
+            self.pair.render_now()
+        else:
+            self.pair.render()

@@ -16,6 +16,9 @@ from PySide6.QtWidgets import QGraphicsItem, QVBoxLayout, QWidget
 from vsynth.phones import phone_class
 from vsynth.views_data import runs
 
+from ._defer import post
+from .timeline_labels import LabelsMixin
+
 __all__ = ["TimelineView", "phone_brush", "state_colours"]
 
 ROWS = ("wave", "MFCC", "aperture", "error", "phones", "units", "states")
@@ -58,7 +61,7 @@ def _sentence_colour(i: int):
     return pg.mkBrush(int(c[0]), int(c[1]), int(c[2]), 200)
 
 
-class TimelineView(QWidget):
+class TimelineView(LabelsMixin, QWidget):
     """The timeline panel over ``session``."""
 
     def __init__(self, session, parent=None):
@@ -138,7 +141,9 @@ class TimelineView(QWidget):
             reg.hide()
             self.plots[name].addItem(reg, ignoreBounds=True)
             self.regions[name] = reg
-        self.labels: dict[str, list] = {"phones": [], "units": [], "states": []}
+        self.labels: dict[str, list] = {"phones": [], "units": [], "states": []}  # the shown labels per row
+        self._pool: dict[str, list] = {k: [] for k in self.labels}
+        self._label_plan, self._label_done = None, 0  # the labels still to show (see _build_labels)
         self._label_spans: dict[str, np.ndarray] = {k: np.zeros((0, 2)) for k in self.labels}
         self._duration = 0.0
         self._playhead_frame = -1
@@ -150,29 +155,22 @@ class TimelineView(QWidget):
         session.events.selected_state.connect(self._on_selected_state)
         self._on_utterance(session.utterance)
 
-    # ---- building (once per utterance) -------------------------------------------------
-    def _clear_labels(self, name: str) -> None:
-        for item in self.labels[name]:
-            self.plots[name].removeItem(item)
-        self.labels[name] = []
-        self._label_spans[name] = np.zeros((0, 2))
-
-    def _add_labels(self, name: str, spans, texts, y: float = 0.5, colour="#f0f0f0") -> None:
-        self._clear_labels(name)
-        items = []
-        for (a, b), txt in zip(spans, texts):
-            ti = pg.TextItem(txt, color=colour, anchor=(0.5, 0.5))
-            ti.setPos((a + b) / 2, y)
-            self.plots[name].addItem(ti, ignoreBounds=True)
-            items.append(ti)
-        self.labels[name] = items
-        self._label_spans[name] = np.asarray(spans, float).reshape(-1, 2)
-
+    # ---- building (once per utterance, in several turns of the event loop) -----------------
     def _on_utterance(self, u) -> None:
+        """Cheap now (playhead, ranges); the data and the labels follow in their own event-loop turns."""
         for name in self.labels:
             self._clear_labels(name)
         for reg in self.regions.values():
             reg.hide()
+        self._duration = u.duration if u is not None else 0.0
+        self._label_plan, self._label_done = None, 0
+        post(("timeline", id(self), "data"), self._build_data, self)
+        post(("timeline", id(self), "labels"), self._build_labels, self)
+
+    def _build_data(self) -> None:
+        """The rows' data in two turns of the event loop (the audio rows, then the rest), so each
+        repaint that follows covers only part of the timeline."""
+        u = self.session.utterance
         if u is None:
             self.wave.setData([], [])
             for c in (self.aperture_real, self.aperture_synth, self.error_curve):
@@ -182,10 +180,11 @@ class TimelineView(QWidget):
             self.phone_bars.setOpts(x0=[], x1=[], y0=[], y1=[])
             self.unit_bars.setOpts(x0=[], x1=[], y0=[], y1=[])
             self.state_sel.setOpts(x0=[], x1=[], y0=[], y1=[])
-            self._duration = 0.0
             return
         dur = u.duration
-        self._duration = dur
+        for p in self.plots.values():
+            p.vb.setLimits(xMin=0.0, xMax=max(dur, 1e-3), minXRange=min(0.05, dur))
+        self.plots["wave"].setXRange(0.0, max(dur, 1e-3), padding=0)
         y = np.asarray(u.audio, np.float32)
         t = np.arange(len(y), dtype=np.float64) / u.sr
         self.wave.setData(t, y)
@@ -198,32 +197,25 @@ class TimelineView(QWidget):
             self.plots["MFCC"].setYRange(0, m.shape[1], padding=0)
         else:
             self.mfcc.clear()
+        self._on_time(self.session.time)
+        post(("timeline", id(self), "data2"), self._build_rows, self)
+
+    def _build_rows(self) -> None:
+        u = self.session.utterance
+        if u is None:
+            return
         self._set_tracks(u)
         seg = u.segments
         if seg is not None and len(seg):
             self.phone_bars.setOpts(x0=seg.starts, x1=seg.ends, y0=np.zeros(len(seg)), y1=np.ones(len(seg)),
                                     brushes=[phone_brush(lab) for lab in seg.labels], pen=pg.mkPen("#1e2127"))
-            self._add_labels("phones", np.stack([seg.starts, seg.ends], 1), list(seg.labels))
         else:
             self.phone_bars.setOpts(x0=[], x1=[], y0=[], y1=[])
         if u.units:
-            x0 = np.array([s.start / u.fps for s in u.units])
-            x1 = np.array([s.stop / u.fps for s in u.units])
-            lane = np.arange(len(u.units)) % 2
-            y0, y1 = np.where(lane, 0.0, 0.5), np.where(lane, 0.5, 1.0)
+            x0, x1, y0, y1 = self._unit_boxes(u)
             pens = [pg.mkPen("#ff5555", width=2) if s.forced else pg.mkPen("#1e2127") for s in u.units]
             self.unit_bars.setOpts(x0=x0, x1=x1, y0=y0, y1=y1, brushes=[_sentence_colour(s.sentence) for s in u.units],
                                    pens=pens)
-            self._clear_labels("units")
-            items = []
-            for s, a, b, lo, hi in zip(u.units, x0, x1, y0, y1):
-                ti = pg.TextItem(s.sentence_id, color="#101010", anchor=(0.5, 0.5))
-                ti.setPos((a + b) / 2, (lo + hi) / 2)
-                ti.setToolTip(f"{s.phone}: unit {s.unit} from sentence {s.sentence_id}")
-                self.plots["units"].addItem(ti, ignoreBounds=True)
-                items.append(ti)
-            self.labels["units"] = items
-            self._label_spans["units"] = np.stack([x0, x1], 1)
         else:
             self.unit_bars.setOpts(x0=[], x1=[], y0=[], y1=[])
         if u.states is not None and len(u.states):
@@ -232,17 +224,18 @@ class TimelineView(QWidget):
             lut = state_colours(max(n, int(st.max()) + 1))
             self.state_image.setImage(lut[st][:, None, :], autoLevels=False)
             self.state_image.setRect(QRectF(0.0, 0.0, len(st) / u.fps, 1.0))
-            a, b, v = runs(st)
-            self._add_labels("states", np.stack([a / u.fps, b / u.fps], 1), [str(int(x)) for x in v], colour="#101010")
         else:
             self.state_image.clear()
-        for p in self.plots.values():
-            p.vb.setLimits(xMin=0.0, xMax=max(dur, 1e-3), minXRange=min(0.05, dur))
-        self.plots["wave"].setXRange(0.0, max(dur, 1e-3), padding=0)
         self._on_selected_phone(self.session.selected_phone)
         self._on_selected_state(self.session.selected_state)
         self._on_time(self.session.time)
-        self._update_label_visibility()
+
+    @staticmethod
+    def _unit_boxes(u):
+        x0 = np.array([s.start / u.fps for s in u.units])
+        x1 = np.array([s.stop / u.fps for s in u.units])
+        lane = np.arange(len(u.units)) % 2
+        return x0, x1, np.where(lane, 0.0, 0.5), np.where(lane, 0.5, 1.0)
 
     def _set_tracks(self, u) -> None:
         """Lip aperture of the recording and the synthesis; the per-frame error against the truth."""
@@ -309,22 +302,6 @@ class TimelineView(QWidget):
         keep = v == s
         self.state_sel.setOpts(x0=a[keep] / u.fps, x1=b[keep] / u.fps, y0=np.zeros(keep.sum()),
                                y1=np.ones(keep.sum()), brush=None, pen=pg.mkPen("w", width=2))
-
-    def _update_label_visibility(self, *_args) -> None:
-        vb = self.plots["wave"].vb
-        lo, hi = vb.viewRange()[0]
-        width_px = max(vb.width(), 1.0)
-        px_per_s = width_px / max(hi - lo, 1e-9)
-        for name, items in self.labels.items():
-            spans = self._label_spans[name]
-            if not len(items):
-                continue
-            need = 9.0 if name == "phones" else 26.0
-            visible = (spans[:, 1] - spans[:, 0]) * px_per_s > need
-            visible &= (spans[:, 1] > lo) & (spans[:, 0] < hi)
-            for item, vis in zip(items, visible):
-                if item.isVisible() != vis:
-                    item.setVisible(bool(vis))
 
     def resizeEvent(self, ev) -> None:
         super().resizeEvent(ev)

@@ -29,6 +29,8 @@ from PySide6.QtWidgets import (
 )
 from superqt.utils import create_worker
 
+from ._defer import post
+
 __all__ = ["UnitsView", "alignment"]
 
 
@@ -123,9 +125,9 @@ class UnitsView(QWidget):
         self._worker = None
         self._align_key = None
         self.alignments_done = 0
-        session.events.result.connect(lambda _r: self._fill_targets())
+        session.events.result.connect(lambda _r: post(("units", id(self), "targets"), self._fill_targets, self))
         session.events.previous.connect(lambda _p: self._update_buttons())
-        session.events.model.connect(lambda _m: self._fill_targets())
+        session.events.model.connect(lambda _m: post(("units", id(self), "targets"), self._fill_targets, self))
         session.events.selected_phone.connect(self._on_selected_phone)
         self._fill_targets()
 
@@ -186,11 +188,12 @@ class UnitsView(QWidget):
                 if s.fallback and c == 2:
                     it.setForeground(QBrush(QColor("#e0b050")))
                 self.targets.setItem(k, c, it)
-        self.targets.blockSignals(False)
         k = self.session.selected_phone
         if 0 <= k < len(sels):
-            self.targets.selectRow(k)
-            self._fill_candidates(k)
+            self.targets.selectRow(k)  # (signals blocked: the candidates follow in their own turn)
+        self.targets.blockSignals(False)
+        if 0 <= k < len(sels):
+            post(("units", id(self), "candidates"), lambda: self._fill_candidates(self.current_target()), self)
         self._update_buttons()
 
     def _fill_candidates(self, k: int) -> None:
@@ -247,7 +250,8 @@ class UnitsView(QWidget):
             self.targets.blockSignals(True)
             self.targets.selectRow(k)
             self.targets.blockSignals(False)
-            self._fill_candidates(k)
+            # the candidates (and their DTW view) follow in a later turn of the event loop
+            post(("units", id(self), "candidates"), lambda: self._fill_candidates(self.current_target()), self)
 
     def _candidate_chosen(self) -> None:
         self._update_buttons()
@@ -265,7 +269,9 @@ class UnitsView(QWidget):
         if self._worker is not None:
             self._worker.quit()
         w = create_worker(alignment, x, y, _start_thread=False)
-        w.returned.connect(lambda v, key=key: self._show_alignment(key, *v))
+        # shown in a step of its own (app.views._defer), never in the same turn as the table's repaint
+        w.returned.connect(lambda v, key=key: post(("units", id(self), "alignment"),
+                                                   lambda: self._show_alignment(key, *v), self))
         w.errored.connect(lambda e: self.dtw_title.setText(f"DTW alignment failed: {e}"))
         self._worker = w
         w.start()

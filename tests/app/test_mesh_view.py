@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from _apphelpers import non_background_fraction
+from _apphelpers import non_background_fraction, settle
 
 
 def test_renders_the_mean_face(window, small_corpus, qtbot):
@@ -27,17 +27,35 @@ def test_frames_update_points_in_place(loaded, small_corpus, qtbot):
     r0 = view.pair.renders
     for f in (0, 10, 20, 30):
         s.seek_frame(f)
+        settle(qtbot, loaded)  # the event loop turns between the steps, as between a user's key presses
     assert view.pair.meshes[0] is mesh and view.pair.actors[0] is actor  # never rebuilt per frame
     assert view.pair.renders - r0 == 3  # frame 0 was already shown
     np.testing.assert_allclose(mesh.points, small_corpus.frames[30], atol=1e-5)
     s.seek_frame(30)
+    settle(qtbot, loaded)
     assert view.pair.renders - r0 == 3  # same frame: no render
+
+
+def test_renders_are_coalesced_into_a_later_turn(loaded, small_corpus, qtbot):
+    """Several seeks in one callback: the points follow at once, the pair renders once, afterwards."""
+    s = loaded.session
+    view = loaded.mesh_view
+    r0 = view.pair.renders
+    for f in (5, 15, 25):
+        s.seek_frame(f)
+    np.testing.assert_allclose(view.pair.meshes[0].points, small_corpus.frames[25], atol=1e-5)
+    assert view.pair.renders == r0  # nothing rendered inside the callback that moved the playhead
+    shown = []
+    view.frame_shown.connect(shown.append)
+    settle(qtbot, loaded)
+    assert view.pair.renders - r0 == 1 and shown == [25]
 
 
 def test_result_pair_and_error_colours(loaded, small_result, qtbot):
     s = loaded.session
     view = loaded.mesh_view
     s.show_result(small_result)
+    settle(qtbot, loaded)
     s.seek_frame(40)
     np.testing.assert_allclose(view.pair.meshes[0].points, small_result.truth[40], atol=1e-5)
     np.testing.assert_allclose(view.pair.meshes[1].points, small_result.meshes[40], atol=1e-5)
@@ -122,3 +140,27 @@ def test_no_synthesis_label_is_readable(window, small_corpus):
     window.session.corpus = small_corpus
     right = window.mesh_view.pair.labels[1]
     assert right.startswith("no synthesis yet") and all(ord(c) < 128 for c in right)  # no glyph the font lacks
+
+
+def test_playback_renders_at_reduced_resolution_and_pause_restores_it(loaded, small_result, qtbot):
+    from app.views.mesh import PLAYBACK_RENDER_SCALE
+
+    s = loaded.session
+    view = loaded.mesh_view
+    pair = view.pair
+    s.show_result(small_result)
+    settle(qtbot, loaded)
+    full = pair.full_size()
+    assert pair.render_size() == full
+    loaded.mesh_view.transport.play_button.click()  # play, as the user does
+    r0 = pair.renders
+    qtbot.waitUntil(lambda: pair.renders >= r0 + 3, timeout=10_000)
+    w, h = pair.render_size()
+    assert PLAYBACK_RENDER_SCALE < 1.0
+    assert abs(w - round(full[0] * PLAYBACK_RENDER_SCALE)) <= 1 and abs(h - round(full[1] * PLAYBACK_RENDER_SCALE)) <= 1
+    img = pair.plotter.screenshot(return_img=True)  # the widget still shows the face (stretched)
+    assert non_background_fraction(img) > 0.05
+    loaded.mesh_view.transport.play_button.click()  # pause
+    settle(qtbot, loaded)
+    assert not s.playing and pair.render_size() == full  # full resolution again, re-rendered
+    assert non_background_fraction(pair.plotter.screenshot(return_img=True)) > 0.05
