@@ -138,8 +138,25 @@ def test_repair_list_jumps_and_contact_frames_are_marked(loaded, small_result, q
     assert vt.repair_list.count() == len(r.trace.repairs)
     item = vt.repair_list.item(vt.repair_list.count() - 1)
     assert item.text().startswith("frame 57 (")
-    vt.repair_list.itemClicked.emit(item)
+    from PySide6.QtCore import Qt
+
+    vt.repair_list.scrollToItem(item)
+    qtbot.mouseClick(vt.repair_list.viewport(), Qt.LeftButton, pos=vt.repair_list.visualItemRect(item).center())
     assert s.frame == 57 and s.selected_state == int(r.trace.state_path[57])
+
+
+def test_closure_guard_frames_are_marked_in_the_debugger(loaded, small_result, qtbot):
+    from vsynth.views_data import runs
+
+    g = np.asarray(small_result.trace.guarded, bool)
+    assert g.any() and not g.all()      # the default synthesis guards the frames away from p, b, m
+    loaded.session.show_result(small_result)
+    settle(qtbot, loaded)
+    vt = loaded.states.viterbi
+    a, b, v = runs(g.astype(np.int64))
+    assert vt.guard_runs() == int((v > 0).sum())
+    np.testing.assert_allclose(vt.guard_bars.opts["x0"], a[v > 0] / small_result.fps)
+    assert "closure guard" in vt.legend.text()
 
 
 def test_state_panel(loaded, small_model):

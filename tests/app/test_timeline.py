@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 
@@ -62,8 +61,9 @@ def test_units_row_for_a_result(loaded, small_result, qtbot):
     assert tl.labels["units"][0].toPlainText() == s.utterance.units[0].sentence_id
 
 
-def test_smooth_for_a_30_second_utterance(qtbot):
-    """A 30 s utterance: build once, then playhead updates (with their repaints) stay cheap."""
+def test_smooth_for_a_30_second_utterance(qtbot, monkeypatch):
+    """A 30 s utterance: built once; afterwards a new time moves only the playheads (no data is set again).
+    How fast that is is measured in benchmarks/bench_ui.py, not here."""
     from PySide6.QtWidgets import QApplication
 
     from app.session import Session
@@ -89,22 +89,25 @@ def test_smooth_for_a_30_second_utterance(qtbot):
     qtbot.waitExposed(tl)
     from _apphelpers import settle
 
-    t0 = time.perf_counter()
     session.utterance = u
     settle(qtbot)  # the staged build: data, then one row of labels per turn
-    build = time.perf_counter() - t0
     tl.plots["wave"].setXRange(0, 30, padding=0)
     qtbot.wait(100)
+    import pyqtgraph as pg
+
+    calls = []
+    for cls, name in ((pg.PlotDataItem, "setData"), (pg.ImageItem, "setImage"), (pg.BarGraphItem, "setOpts"),
+                      (pg.TextItem, "setText")):
+        orig = getattr(cls, name)
+        monkeypatch.setattr(cls, name, lambda self, *a, _o=orig, _n=name, **k: (calls.append(_n), _o(self, *a, **k))[1])
     app = QApplication.instance()
     n = 120
-    t0 = time.perf_counter()
     for i in range(n):
         session.time = 30.0 * i / n
         app.processEvents()  # the repaint of the moved playheads
-    per_frame = (time.perf_counter() - t0) / n
-    assert build < 3.0, build
-    # 7 rows (with the aperture and error tracks): > 66 playhead updates per second, repaints included
-    assert per_frame < 0.015, per_frame
+        expect = min(30.0 * i / n, 30.0)
+        assert all(abs(line.value() - expect) < 1.5 / fps for line in tl.playheads.values())
+    assert calls == []  # per frame only the playheads moved
 
 
 def test_error_and_lip_aperture_tracks(loaded, small_result, small_model, qtbot):
