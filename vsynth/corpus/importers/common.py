@@ -198,16 +198,23 @@ def sentence_segments(sentence: str, audio: np.ndarray, sr: int, *, label_path: 
     return segs
 
 
-def stream_corpus(output, sentences: Iterator[SentenceData], *, total: int, fps: float, provenance: dict,
-                  licence: str | None, speaker: dict, name: str | None, force: bool,
-                  faces: Callable[[int], np.ndarray] | np.ndarray | None = None,
+def stream_corpus(output, sentences: Iterator[SentenceData | Progress], *, total: int,
+                  fps: float | Callable[[], float], provenance: dict, licence: str | None, speaker: dict,
+                  name: str | None, force: bool, faces: Callable[[int], np.ndarray] | np.ndarray | None = None,
                   regions: Callable[[np.ndarray], dict] | None = None,
-                  on_first: Callable[[SentenceData], None] | None = None, step: str = "import"):
+                  on_first: Callable[[SentenceData], None] | None = None,
+                  on_sentence: Callable[[SentenceData, np.ndarray, int, int], None] | None = None,
+                  before_close: Callable[[CorpusWriter], None] | None = None, where=None, step: str = "import"):
     """Feed sentences into a CorpusWriter one at a time (a job; returns the output path).
 
     The writer is made when the first sentence arrives (its vertex count fixes the corpus's); a
     running sum of frames gives the mean shape handed to ``regions(mean) -> dict`` at the end.
-    Any failure removes the partial corpus.
+    ``sentences`` may also yield :class:`~vsynth.jobs.Progress` (passed on: progress and a chance
+    to cancel inside a long source).  ``fps`` may be a callable, read once the first sentence has
+    arrived (a rate the sources decide).  ``on_sentence(sent, frames, first_frame, count)`` sees
+    every sentence once it is written; ``before_close(writer)`` adds what only the whole corpus
+    decides.  Any failure removes the partial corpus; ``where`` is the path the "no sentences"
+    error names (default ``output``).
     """
     writer = None
     acc = None
@@ -215,27 +222,35 @@ def stream_corpus(output, sentences: Iterator[SentenceData], *, total: int, fps:
     count = 0
     try:
         for sent in sentences:
+            if isinstance(sent, Progress):
+                yield sent
+                continue
             frames = np.asarray(sent.frames, dtype=np.float32)
             if writer is None:
                 if on_first is not None:
                     on_first(sent)
                 nv = frames.shape[1]
                 fc = faces(nv) if callable(faces) else faces
+                fps = fps() if callable(fps) else fps
                 writer = CorpusWriter(output, fps=fps, n_vertices=nv, faces=fc, speaker=speaker,
                                       provenance=provenance, licence=licence or "", name=name, force=force)
                 acc = np.zeros((nv, 3), np.float64)
             writer.add_sentence(sent.id, sent.text, frames, sent.audio, sent.sr, sent.segments, split=sent.split)
             acc += frames.sum(axis=0, dtype=np.float64)
-            n_frames += len(frames)
             count += 1
+            if on_sentence is not None:
+                on_sentence(sent, frames, n_frames, count)
+            n_frames += len(frames)
             yield Progress(step, 0.97 * count / max(total, 1), f"sentence {count}/{total}: {sent.id}")
             del frames, sent
         if writer is None:
-            raise CorpusError("no sentences found to import", path=output)
+            raise CorpusError("no sentences found to import", path=output if where is None else where)
         if regions is not None:
             reg = regions((acc / max(n_frames, 1)).astype(np.float32))
             if reg:
                 writer.set_regions(reg)
+        if before_close is not None:
+            before_close(writer)
         yield Progress("write", 0.99, "writing the corpus")
         out = writer.close()
     except BaseException:

@@ -45,7 +45,6 @@ import numpy as np
 
 from ...errors import CorpusError, ParameterError
 from ...jobs import Progress
-from ..format import CorpusWriter
 from . import facemesh as fmesh
 from .common import (
     AUDIO_SUFFIXES,
@@ -58,6 +57,7 @@ from .common import (
     provenance,
     read_texts,
     sentence_segments,
+    stream_corpus,
 )
 from .regions import _inside_polygon
 from .videoio import (
@@ -329,52 +329,32 @@ def import_video(source, output, *, fps=None, labels=None, ipd_mm=63.0, max_gap_
             if audio_path.parent == tmp:
                 audio_path.unlink()
 
+    pos = {v: i for i, v in enumerate(subset)}
+    chin, nose = pos[fmesh.CHIN_TIP], pos[fmesh.NOSE_TIP]
+    closed, opened = [], []  # heaps of (+-opening, counter, frame): the most closed and most open frames
+
+    def extremes(sent, frames, first: int, count: int) -> None:
+        state["done"] = count
+        opening = np.linalg.norm(frames[:, chin] - frames[:, nose], axis=1)
+        for f in np.argsort(opening)[:N_EXTREME]:
+            heapq.heappush(closed, (-float(opening[f]), first + int(f), frames[f]))
+            if len(closed) > N_EXTREME:
+                heapq.heappop(closed)
+        for f in np.argsort(opening)[-N_EXTREME:]:
+            heapq.heappush(opened, (float(opening[f]), first + int(f), frames[f]))
+            if len(opened) > N_EXTREME:
+                heapq.heappop(opened)
+
+    def jaw(writer) -> None:
+        writer.set_jaw_extremes(np.mean([c[2] for c in closed], 0), np.mean([o[2] for o in opened], 0))
+
     def job():
-        writer = None
-        acc = None
-        closed, opened = [], []  # heaps of (+-opening, counter, frame)
-        n_frames = count = 0
-        pos = {v: i for i, v in enumerate(subset)}
-        chin, nose = pos[fmesh.CHIN_TIP], pos[fmesh.NOSE_TIP]
-        try:
-            with tempfile.TemporaryDirectory(prefix="vsynth-video-") as tmp:
-                yield Progress("import", 0.0, f"tracking faces in {len(videos)} video(s)")
-                for sent in sentences(Path(tmp)):
-                    if isinstance(sent, Progress):
-                        yield sent
-                        continue
-                    if writer is None:
-                        writer = CorpusWriter(output, fps=state["fps"], n_vertices=len(subset),
-                                              faces=fmesh.lower_face_triangles(), speaker=speaker, provenance=prov,
-                                              licence=licence or "", name=speaker["name"], force=force)
-                        acc = np.zeros((len(subset), 3))
-                    writer.add_sentence(sent.id, sent.text, sent.frames, sent.audio, sent.sr, sent.segments,
-                                        split=sent.split)
-                    acc += sent.frames.sum(0, dtype=np.float64)
-                    opening = np.linalg.norm(sent.frames[:, chin] - sent.frames[:, nose], axis=1)
-                    for f in np.argsort(opening)[:N_EXTREME]:
-                        heapq.heappush(closed, (-float(opening[f]), n_frames + int(f), sent.frames[f]))
-                        if len(closed) > N_EXTREME:
-                            heapq.heappop(closed)
-                    for f in np.argsort(opening)[-N_EXTREME:]:
-                        heapq.heappush(opened, (float(opening[f]), n_frames + int(f), sent.frames[f]))
-                        if len(opened) > N_EXTREME:
-                            heapq.heappop(opened)
-                    n_frames += len(sent.frames)
-                    count += 1
-                    state["done"] = count
-                    yield Progress("import", 0.97 * count / max(total, 1), f"sentence {count}/{total}: {sent.id}")
-            if writer is None:
-                raise CorpusError("no sentences found to import", path=src)
-            writer.set_regions(_regions((acc / n_frames).astype(np.float32)))
-            writer.set_jaw_extremes(np.mean([c[2] for c in closed], 0), np.mean([o[2] for o in opened], 0))
-            yield Progress("write", 0.99, "writing the corpus")
-            out = writer.close()
-        except BaseException:
-            if writer is not None:
-                writer.abort()
-            raise
-        yield Progress("done", 1.0, f"{count} sentences, {n_frames / state['fps'] / 60:.1f} min")
-        return out
+        with tempfile.TemporaryDirectory(prefix="vsynth-video-") as tmp:
+            yield Progress("import", 0.0, f"tracking faces in {len(videos)} video(s)")
+            return (yield from stream_corpus(
+                output, sentences(Path(tmp)), total=total, fps=lambda: state["fps"], provenance=prov,
+                licence=licence, speaker=speaker, name=speaker["name"], force=force,
+                faces=fmesh.lower_face_triangles(), regions=_regions, on_sentence=extremes, before_close=jaw,
+                where=src))
 
     return job()
