@@ -41,32 +41,17 @@ BUILD_LEVERS = {"cluster_space": ("state", "manifold+gap"), "velocity_scale": (0
 
 def validate(model, corpus, sentences, config) -> dict:
     """Mean metrics of the model's synthesis of held-back training ``sentences``."""
-    from vsynth.evaluation.metrics import score
-    from vsynth.synthesis import synthesise
+    from vsynth.evaluation.validation import mean_scores, takes_of
 
-    rows = []
-    for i in sentences:
-        y, sr = corpus.audio(int(i))
-        truth = np.asarray(corpus.sentence_frames(int(i)))
-        r = synthesise(model, y, sr, corpus.segments[int(i)], config=config)
-        n = min(r.n_frames, len(truth))
-        rows.append(score(r.meshes[:n], truth[:n], regions=corpus.regions, fps=corpus.fps,
-                          segments=corpus.segments[int(i)]))
-    return {k: float(np.nanmean([r[k] for r in rows])) for k in KEYS}
+    return mean_scores(model, takes_of(corpus, sentences), keys=KEYS, config=config, regions=corpus.regions,
+                       fps=corpus.fps)
 
 
 def interpolation(model, corpus, sentences) -> dict:
-    from vsynth.evaluation.baselines import viseme_interpolation
-    from vsynth.evaluation.metrics import score
+    from vsynth.evaluation.validation import mean_scores, takes_of
 
-    rows = []
-    for i in sentences:
-        y, sr = corpus.audio(int(i))
-        truth = np.asarray(corpus.sentence_frames(int(i)))
-        p = viseme_interpolation(model, y, sr, corpus.segments[int(i)])
-        n = min(len(p), len(truth))
-        rows.append(score(p[:n], truth[:n], regions=corpus.regions, fps=corpus.fps, segments=corpus.segments[int(i)]))
-    return {k: float(np.nanmean([r[k] for r in rows])) for k in KEYS}
+    return mean_scores(model, takes_of(corpus, sentences), keys=KEYS, method="interpolation",
+                       regions=corpus.regions, fps=corpus.fps)
 
 
 def admissible(row, vel_limit: float) -> bool:

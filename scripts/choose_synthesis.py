@@ -32,8 +32,6 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 KEYS = ("lve_mm2", "vel_rmse_mm_s", "closure_rate", "false_closure_rate", "labiodental_rate", "lip_open_r")
@@ -41,18 +39,10 @@ KEYS = ("lve_mm2", "vel_rmse_mm_s", "closure_rate", "false_closure_rate", "labio
 
 def scores(model, corpus, sets, method: str, config) -> dict:
     """Mean metrics of ``method`` per validation set."""
-    from vsynth.evaluation.baselines import predict
-    from vsynth.evaluation.metrics import score
+    from vsynth.evaluation.validation import mean_scores
 
-    out = {}
-    for name, takes in sets.items():
-        rows = []
-        for (y, sr), seg, truth in takes:
-            p = predict(method, model, y, sr, seg, config=config, truth=truth)
-            n = min(len(p), len(truth))
-            rows.append(score(p[:n], truth[:n], regions=corpus.regions, fps=corpus.fps, segments=seg))
-        out[name] = {k: float(np.nanmean([r[k] for r in rows])) for k in KEYS}
-    return out
+    return {name: mean_scores(model, takes, keys=KEYS, method=method, config=config, regions=corpus.regions,
+                              fps=corpus.fps) for name, takes in sets.items()}
 
 
 FALSE_CLOSURE_LIMIT = 0.025

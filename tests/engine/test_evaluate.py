@@ -107,3 +107,13 @@ def test_validation_split_holds_back_whole_texts_and_never_a_test_sentence(small
         assert len(truth2) == pytest.approx(len(y2) / sr2 * small_corpus.fps, abs=2)   # its own timing
         assert seg2.labels and truth2.shape[1:] == truth.shape[1:]
     assert "unseen" not in split_by_text(small_corpus, every=4, unseen_voice="").sets
+
+
+def test_mean_scores_score_each_method_against_each_takes_truth(small_model, small_corpus):
+    from vsynth.evaluation.validation import mean_scores, takes_of
+
+    takes = takes_of(small_corpus, [1, 4])
+    oracle = mean_scores(small_model, takes, keys=("lve_mm2", "closure_rate"), method="oracle")
+    interp = mean_scores(small_model, takes, keys=("lve_mm2", "closure_rate"), method="interpolation")
+    assert set(oracle) == {"lve_mm2", "closure_rate"}
+    assert 0 < oracle["lve_mm2"] < interp["lve_mm2"]     # the true states are closer to the truth

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ValidationSplit", "split_by_text"]
+__all__ = ["ValidationSplit", "mean_scores", "split_by_text", "takes_of"]
 
 
 @dataclass
@@ -51,11 +51,34 @@ def split_by_text(corpus, *, every: int = 6, unseen_voice: str | None = None, se
     first = {b: i for i, b in reversed(list(enumerate(base)))}
     val = np.array(sorted(first[b] for b in held), np.int64)
     train = np.array([i for i, b in enumerate(base) if b not in held], np.int64)
-    sets = {"same": [(corpus.audio(int(i)), corpus.segments[int(i)], np.asarray(corpus.sentence_frames(int(i))))
-                     for i in val]}
+    sets = {"same": takes_of(corpus, val)}
     voice = UNSEEN_VOICE if unseen_voice is None else unseen_voice
     if voice:
         rngs = [np.random.default_rng(np.random.SeedSequence([seed, 4242, int(i)])) for i in val]
         spoken = speak_many([corpus.sentences[int(i)].text for i in val], rngs=rngs, mix=(voice,))
         sets["unseen"] = [((sp.audio, sp.sr), sp.segments, sp.frames) for sp in spoken]
     return ValidationSplit(train=train, validation=val, sets=sets)
+
+
+def takes_of(corpus, sentences) -> list:
+    """``((audio, sr), segments, truth)`` of the corpus's ``sentences`` (indices), as in
+    :attr:`ValidationSplit.sets`."""
+    return [(corpus.audio(int(i)), corpus.segments[int(i)], np.asarray(corpus.sentence_frames(int(i))))
+            for i in sentences]
+
+
+def mean_scores(model, takes, *, keys, method: str = "hybrid", config=None, regions=None, fps=None) -> dict:
+    """Mean over ``takes`` (``((audio, sr), segments, truth)``) of the metrics ``keys`` of
+    ``method``'s prediction (:func:`vsynth.evaluation.baselines.predict`, ``config`` for the
+    hybrid), scored against each take's truth with ``regions`` and ``fps`` (the model's by default)."""
+    from .baselines import predict
+    from .metrics import score
+
+    regions = model.regions if regions is None else regions
+    fps = model.fps if fps is None else fps
+    rows = []
+    for (y, sr), seg, truth in takes:
+        p = predict(method, model, y, sr, seg, config=config, truth=truth)
+        n = min(len(p), len(truth))
+        rows.append(score(p[:n], truth[:n], regions=regions, fps=fps, segments=seg))
+    return {k: float(np.nanmean([r[k] for r in rows])) for k in keys}
