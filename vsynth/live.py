@@ -323,27 +323,31 @@ class LiveSynthesiser:
         if b <= a:
             return []
         U = self._window(a, b)
-        labels = [self.phones.label_at((i + 0.5) / self.fps, self.received_s) for i in range(a, b)]
+        m = self.config.closure_margin
+        lo = max(a - m, 0)  # the guard looks closure_margin frames either side
+        around = [self.phones.label_at((i + 0.5) / self.fps, self.received_s) for i in range(lo, b + m)]
+        labels = around[a - lo:b - lo]
         out = np.full((b - a, self.N), np.inf, np.float32)
         for ph in set(labels):
             rows = np.array([i for i, lab in enumerate(labels) if lab == ph])
             V, lab = self._relevant(ph)
             if len(V):
                 out[rows] = segment_state_distances(U[rows], V, lab, self.N)
-        self._guard(out, a, b)
+        self._guard(out, around, a - lo)
         return list(out)
 
-    def _guard(self, out: np.ndarray, a: int, b: int) -> None:
-        """The closure guard of the offline synthesis (``SynthesisConfig.closure_guard``) on rows ``[a, b)``:
-        no closed-lip state farther than ``closure_margin`` frames from a closing phone known so far."""
+    def _guard(self, out: np.ndarray, around: list[str], first: int) -> None:
+        """The closure guard of the offline synthesis (``SynthesisConfig.closure_guard``) on the rows of
+        ``out``: no closed-lip state farther than ``closure_margin`` frames from a closing phone known so
+        far (``around``: the phones from ``closure_margin`` frames before the rows to as many after;
+        ``first``: the index in it of the first row)."""
         cm, closed = self._cache["contact"], self._cache["closed_states"]
         if not (self.config.closure_guard and cm.available and closed.any()):
             return
         m = self.config.closure_margin
-        lo, hi = max(a - m, 0), b + m
-        shut = np.isin([self.phones.label_at((i + 0.5) / self.fps, self.received_s) for i in range(lo, hi)],
-                       cm.closing_phones)
-        near = np.convolve(shut.astype(np.int64), np.ones(2 * m + 1, np.int64), mode="same")[a - lo:b - lo] > 0
+        shut = np.isin(around, cm.closing_phones).astype(np.int64)
+        # a closing phone within m frames either side ("full", then centred: right for any length)
+        near = np.convolve(shut, np.ones(2 * m + 1, np.int64))[m + first:m + first + len(out)] > 0
         guard_closed_states(out, ~near, closed)
 
     # ---- 3. fixed-lag Viterbi -------------------------------------------------------------------
