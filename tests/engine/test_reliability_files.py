@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import pickle
-import time
 
 import numpy as np
 import pytest
@@ -79,18 +78,24 @@ def test_hostile_corpus_files(case, tiny_corpus, tmp_path):
     assert "\n" not in msg and str(c / name) in msg and needle in msg, msg
 
 
-def test_million_segment_lab_is_refused_quickly(tmp_path):
-    from vsynth.labels import read_labels
+def test_million_segment_lab_is_refused_quickly(tmp_path, monkeypatch):
+    import vsynth.labels as labels
+
+    def never(*a, **k):
+        raise AssertionError("the rows were parsed: the size check came too late")
 
     p = tmp_path / "big.lab"
     p.write_text("".join(f"{i * 0.01:.2f} {(i + 1) * 0.01:.2f} aa\n" for i in range(1_000_000)))
-    t = time.perf_counter()
-    with pytest.raises(LabelError, match="segments"):
-        read_labels(p)
-    assert time.perf_counter() - t < 5
+    # refused before any per-segment work (parsing, phone mapping: what used to run for minutes);
+    # how long it takes is not a test's business
+    with monkeypatch.context() as mp:
+        for name in ("_parse_lab", "_map_labels", "_check_times"):
+            mp.setattr(labels, name, never)
+        with pytest.raises(LabelError, match="segments"):
+            labels.read_labels(p)
     p.write_text("[" * 100_000 + "]" * 100_000)
     with pytest.raises(LabelError, match="nested"):
-        read_labels(p, format="json")
+        labels.read_labels(p, format="json")
 
 
 # ----------------------------------------------------------------------------- VOCASET pickles
