@@ -58,6 +58,8 @@ def stage(window, app, *, phone: int | None = None, state: int | None = None, ti
 
 def take_screenshots(window, app, out_dir) -> list[Path]:
     """Grab the whole window and each panel into ``out_dir``; returns the files written."""
+    from app.views._native import grab  # the 3D views are native windows: read back, not grabbed
+
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written = []
@@ -66,7 +68,7 @@ def take_screenshots(window, app, out_dir) -> list[Path]:
         _pump(app, 0.3)
         path = out / f"{name}.png"
         tmp = out / f".{name}.tmp.png"
-        if not widget.grab().save(str(tmp)):
+        if not grab(widget).save(str(tmp)):
             raise RuntimeError(f"could not write {path}")
         os.replace(tmp, path)
         written.append(path)

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pyvista as pv
-from pyvistaqt import QtInteractor
+
+from ._native import NativeInteractor
 
 __all__ = ["BACKGROUND", "GHOST_COLOUR", "REAL_COLOUR", "SYNTH_COLOUR", "add_lights", "make_interactor", "surface"]
 
@@ -14,11 +15,12 @@ SYNTH_COLOUR = "#8fb8de"
 GHOST_COLOUR = "#555a63"
 
 
-def make_interactor(parent, *, shape=(1, 1), lights: int = 2) -> QtInteractor:
-    """A QtInteractor that renders only when asked (``auto_update=False``), without multisampling
-    (8x MSAA costs ~3x the frame time in software GL) and with a simple rig of one or two lights
-    (in software GL every light is a noticeable share of the frame time)."""
-    p = QtInteractor(parent, auto_update=False, multi_samples=0, border=False, shape=shape, lighting="none")
+def make_interactor(parent, *, shape=(1, 1), lights: int = 2) -> NativeInteractor:
+    """A pyvista plotter in a native-window widget (:mod:`app.views._native`) that renders only
+    when asked, without multisampling (8x MSAA costs ~3x the frame time in software GL) and with a
+    simple rig of one or two lights (in software GL every light is a noticeable share of the frame
+    time)."""
+    p = NativeInteractor(parent, multi_samples=0, border=False, shape=shape, lighting="none")
     p.set_background(BACKGROUND)
     rows, cols = shape
     for r in range(rows):

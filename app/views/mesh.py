@@ -33,9 +33,6 @@ ERROR_BAR_TITLE = "vertex error (mm)"
 NO_SYNTHESIS = "no synthesis yet: Synthesis > Synthesise this sentence (Ctrl+T)"
 
 SPEEDS = (0.25, 0.5, 1.0, 1.5, 2.0)
-# during playback the pair renders at this share of the widget's resolution (software GL fills every
-# pixel on the CPU); pausing restores full resolution
-PLAYBACK_RENDER_SCALE = 0.5
 
 
 class TransportBar(QWidget):
@@ -127,7 +124,6 @@ class MeshPair(QWidget):
         self._bars: list = [None, None]
         self.error_visible = False
         self.renders = 0
-        self.render_scale = 1.0
         self.on_rendered = None  # called after every render (MeshView: frame_shown)
         self.plotter.link_views()
 
@@ -202,15 +198,6 @@ class MeshPair(QWidget):
         in the same callback as another view's render)."""
         post(("render", id(self)), self.render_now, self)
 
-    def set_render_scale(self, scale: float) -> None:
-        """Render at ``scale`` x the widget's resolution (< 1 during playback: the frame is rendered
-        smaller and stretched to the widget; 1 restores full resolution and re-renders)."""
-        scale = float(min(max(scale, 0.1), 1.0))
-        if scale == self.render_scale:
-            return
-        self.render_scale = scale
-        self.render()
-
     def full_size(self) -> tuple[int, int]:
         dpr = self.plotter.devicePixelRatioF() or 1.0
         return max(1, round(self.plotter.width() * dpr)), max(1, round(self.plotter.height() * dpr))
@@ -221,12 +208,6 @@ class MeshPair(QWidget):
 
     def render_now(self) -> None:
         cancel(("render", id(self)))
-        rw = self.plotter.ren_win
-        w, h = self.full_size()
-        want = (w, h) if self.render_scale >= 1.0 else (max(1, round(w * self.render_scale)),
-                                                        max(1, round(h * self.render_scale)))
-        if tuple(rw.GetSize()) != want:
-            rw.SetSize(*want)
         self.renders += 1
         self.plotter.render()
         if self.on_rendered is not None:
@@ -270,7 +251,6 @@ class MeshView(QWidget):
         session.events.utterance.connect(self._on_utterance)
         session.events.error_scale_mm.connect(lambda _v: (self._sync_scale(), self._show(self._frame, force=True)))
         session.events.time.connect(self._on_time)
-        session.events.playing.connect(self._on_playing)
         session.events.mean_shape.connect(self._on_mean_shape)
         session.events.corpus.connect(self._on_mean_shape)
         self._on_utterance(session.utterance)
@@ -342,9 +322,6 @@ class MeshView(QWidget):
         u = self.session.utterance
         if u is not None:
             self._show(u.frame_at(t))
-
-    def _on_playing(self, playing: bool) -> None:
-        self.pair.set_render_scale(PLAYBACK_RENDER_SCALE if playing else 1.0)
 
     def _on_error_toggled(self, _on: bool) -> None:
         self._show(self._frame, force=True)

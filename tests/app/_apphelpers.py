@@ -27,6 +27,17 @@ def qimage_array(qimg) -> np.ndarray:
     return arr[:, : w * 3].reshape(h, w, 3).copy()
 
 
+def screen_pixels(widget) -> np.ndarray:
+    """What the X server shows over ``widget`` (RGB [h, w, 3]): read from the screen, so a 3D view
+    that renders into its own native window is seen as the user sees it."""
+    from PySide6.QtCore import QPoint
+
+    top_left = widget.mapToGlobal(QPoint(0, 0))
+    screen = widget.screen()
+    pix = screen.grabWindow(0, top_left.x(), top_left.y(), widget.width(), widget.height())
+    return qimage_array(pix.toImage())
+
+
 def vtk_click(qtbot, plotter, x: int, y: int) -> None:
     """A real left click on a pyvistaqt ``plotter`` at VTK display pixel ``(x, y)``: Qt press and
     release events on the widget, which reach VTK through its render window interactor."""

@@ -168,7 +168,8 @@ def test_screenshot_script_writes_every_panel(loaded, small_result, qtbot, tmp_p
         img = QImage(str(p))
         assert img.width() > 200 and img.height() > 150, p
     mesh = qimage_array(QImage(str(tmp_path / "mesh.png")))
-    assert non_background_fraction(mesh) > 0.1
+    assert 0.1 < non_background_fraction(mesh[: mesh.shape[0] * 3 // 4]) < 0.8  # the faces, above the transport
+    assert non_background_fraction(mesh[30:40, 5:15]) == 0.0  # the 3D view's background, not unpainted noise
 
 
 def test_import_export_and_evaluate_run_in_workers(loaded, qtbot, tmp_path, small_result):

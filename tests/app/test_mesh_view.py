@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from _apphelpers import non_background_fraction, settle
+from _apphelpers import non_background_fraction, screen_pixels, settle
 
 
 def test_renders_the_mean_face(window, small_corpus, qtbot):
@@ -18,6 +18,20 @@ def test_renders_the_mean_face(window, small_corpus, qtbot):
     assert non_background_fraction(left) > 0.05
     assert non_background_fraction(right) > 0.05
     assert np.allclose(view.pair.meshes[0].points, s.mean_shape, atol=1e-4)
+
+
+def test_the_screen_shows_both_faces_on_the_dark_background(loaded, qtbot):
+    """Read back from the X server, not from VTK: each half of the pair shows a face, and its corners
+    are the background colour (a native window nobody draws into shows noise or black)."""
+    pair = loaded.mesh_view.pair
+    settle(qtbot, loaded)
+    qtbot.wait(100)
+    img = screen_pixels(pair.plotter)
+    h, w = img.shape[:2]
+    for half in (img[:, : w // 2], img[:, w // 2:]):
+        assert 0.05 < non_background_fraction(half) < 0.8
+    corners = np.array([img[5, 5], img[5, w - 6], img[h - 6, 5], img[h - 6, w - 6]])
+    assert non_background_fraction(corners) == 0.0, corners
 
 
 def test_frames_update_points_in_place(loaded, small_corpus, qtbot):
@@ -142,12 +156,11 @@ def test_no_synthesis_label_is_readable(window, small_corpus):
     assert right.startswith("no synthesis yet") and all(ord(c) < 128 for c in right)  # no glyph the font lacks
 
 
-def test_playback_renders_at_reduced_resolution_and_pause_restores_it(loaded, small_result, qtbot):
-    from app.views.mesh import PLAYBACK_RENDER_SCALE
-
+def test_playback_renders_fill_the_widget_at_full_resolution(loaded, small_result, qtbot):
+    """The 3D views draw into native windows: every playback frame is rendered at the widget's own
+    size (nothing is rendered smaller and left in a corner), and the face is on screen."""
     s = loaded.session
-    view = loaded.mesh_view
-    pair = view.pair
+    pair = loaded.mesh_view.pair
     s.show_result(small_result)
     settle(qtbot, loaded)
     full = pair.full_size()
@@ -155,12 +168,9 @@ def test_playback_renders_at_reduced_resolution_and_pause_restores_it(loaded, sm
     loaded.mesh_view.transport.play_button.click()  # play, as the user does
     r0 = pair.renders
     qtbot.waitUntil(lambda: pair.renders >= r0 + 3, timeout=10_000)
-    w, h = pair.render_size()
-    assert PLAYBACK_RENDER_SCALE < 1.0
-    assert abs(w - round(full[0] * PLAYBACK_RENDER_SCALE)) <= 1 and abs(h - round(full[1] * PLAYBACK_RENDER_SCALE)) <= 1
-    img = pair.plotter.screenshot(return_img=True)  # the widget still shows the face (stretched)
-    assert non_background_fraction(img) > 0.05
+    assert pair.render_size() == full
+    assert non_background_fraction(pair.plotter.screenshot(return_img=True)) > 0.05
     loaded.mesh_view.transport.play_button.click()  # pause
     settle(qtbot, loaded)
-    assert not s.playing and pair.render_size() == full  # full resolution again, re-rendered
+    assert not s.playing and pair.render_size() == full
     assert non_background_fraction(pair.plotter.screenshot(return_img=True)) > 0.05
