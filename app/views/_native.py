@@ -10,8 +10,10 @@ native window, and the rest of the window stays raster-painted (docs/benchmarks.
 
 The class joins VTK's native widget to pyvista's ``BasePlotter`` as pyvistaqt did before 0.12, and
 keeps the ``QtInteractor`` surface the views use: ``render()``, ``iren``, ``ren_win``, ``close()``.
-Rendering is only ever on request (there is no auto-update timer); an expose of the native window
-(``paintEvent``) re-renders, since the window keeps no copy of its pixels.
+Rendering is only ever on request (there is no auto-update timer). The native window keeps no copy
+of its pixels, so an expose (``paintEvent``: a dock moved, a window uncovered) re-presents the last
+frame from VTK's framebuffer (``Frame()``, ~2 ms) instead of rendering it again (15-40 ms in software
+GL); only a new size needs a render, which is deferred to a later turn of the event loop.
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ from PySide6.QtGui import QImage, QPainter, QPixmap  # noqa: E402
 from pyvista.plotting import BasePlotter  # noqa: E402
 from pyvista.plotting.render_window_interactor import RenderWindowInteractor  # noqa: E402
 from vtkmodules.qt.QVTKRenderWindowInteractor import QVTKRenderWindowInteractor  # noqa: E402
+
+from ._defer import cancel, post  # noqa: E402
 
 __all__ = ["NativeInteractor", "grab"]
 
@@ -67,6 +71,8 @@ class NativeInteractor(QVTKRenderWindowInteractor, BasePlotter):
 
     def __init__(self, parent=None, *, multi_samples: int = 0, **kwargs) -> None:
         self._closed_native = False
+        self._presented_size: tuple[int, int] | None = None  # the size of the last rendered frame
+        self.renders = 0  # renders of this window (exposes that only re-present do not count)
         with _without_base_plotter_init():
             QVTKRenderWindowInteractor.__init__(self, parent)
         BasePlotter.__init__(self, **kwargs)
@@ -95,11 +101,19 @@ class NativeInteractor(QVTKRenderWindowInteractor, BasePlotter):
         """Render now (on the GUI thread; the views only call it from deferred steps)."""
         if self._closed_native or getattr(self, "_closed", False):
             return
+        cancel(("expose", id(self)))
         self._rendered = True
         BasePlotter.render(self)
+        self.renders += 1
+        self._presented_size = tuple(self.ren_win.GetSize())
 
     def paintEvent(self, _ev) -> None:  # noqa: N802 - Qt's name
-        self.render()
+        if self._closed_native or getattr(self, "_closed", False):
+            return
+        if self._presented_size is not None and self._presented_size == tuple(self.ren_win.GetSize()):
+            self.ren_win.Frame()  # an expose: show the last frame again
+        else:
+            post(("expose", id(self)), self.render, self)  # a new size (or never drawn): render
 
     def close(self) -> None:
         """Release the render window (once), then close the widget."""

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pyvista as pv
 
 from ._native import NativeInteractor
 
-__all__ = ["BACKGROUND", "GHOST_COLOUR", "REAL_COLOUR", "SYNTH_COLOUR", "add_lights", "make_interactor", "surface"]
+__all__ = ["BACKGROUND", "native_views", "GHOST_COLOUR", "REAL_COLOUR", "SYNTH_COLOUR", "add_lights", "make_interactor", "surface"]
 
 BACKGROUND = "#1e2127"
 REAL_COLOUR = "#d9a38c"
@@ -15,12 +17,32 @@ SYNTH_COLOUR = "#8fb8de"
 GHOST_COLOUR = "#555a63"
 
 
-def make_interactor(parent, *, shape=(1, 1), lights: int = 2) -> NativeInteractor:
-    """A pyvista plotter in a native-window widget (:mod:`app.views._native`) that renders only
-    when asked, without multisampling (8x MSAA costs ~3x the frame time in software GL) and with a
-    simple rig of one or two lights (in software GL every light is a noticeable share of the frame
-    time)."""
-    p = NativeInteractor(parent, multi_samples=0, border=False, shape=shape, lighting="none")
+# the Qt platforms whose window ids VTK's native render windows can draw into
+NATIVE_PLATFORMS = ("xcb", "windows", "cocoa")
+
+
+def native_views() -> bool:
+    """Whether the 3D views draw into native windows (:mod:`app.views._native`): on X11, Windows and
+    macOS, unless ``VSYNTH_STUDIO_VIEWS=fbo`` asks for pyvistaqt's QOpenGLWidget (which a native
+    Wayland session needs, and which costs an OpenGL composition of the window per repaint)."""
+    from PySide6.QtGui import QGuiApplication
+
+    if os.environ.get("VSYNTH_STUDIO_VIEWS", "").lower() == "fbo":
+        return False
+    return QGuiApplication.platformName() in NATIVE_PLATFORMS
+
+
+def make_interactor(parent, *, shape=(1, 1), lights: int = 2):
+    """A pyvista plotter widget (native window where the platform allows, :func:`native_views`) that
+    renders only when asked, without multisampling (8x MSAA costs ~3x the frame time in software GL)
+    and with a simple rig of one or two lights (in software GL every light is a noticeable share of
+    the frame time)."""
+    if native_views():
+        p = NativeInteractor(parent, multi_samples=0, border=False, shape=shape, lighting="none")
+    else:
+        from pyvistaqt import QtInteractor
+
+        p = QtInteractor(parent, auto_update=False, multi_samples=0, border=False, shape=shape, lighting="none")
     p.set_background(BACKGROUND)
     rows, cols = shape
     for r in range(rows):

@@ -132,10 +132,10 @@ class SceneMixin:
     def _fit_camera(self) -> None:
         p = self.plotter
         p.renderer.reset_camera(render=False)  # (the plotter's reset_camera always renders)
-        p.camera.azimuth = 30
-        p.camera.elevation = 20
+        p.renderer.camera.azimuth = 30
+        p.renderer.camera.elevation = 20
         p.renderer.reset_camera(render=False)
-        p.camera.zoom(1.35)
+        p.renderer.camera.zoom(1.35)
 
     # ---- new dims: every coordinate written in place ------------------------------------
     def _dims_steps(self, m, facts, dims):

@@ -32,6 +32,7 @@ __all__ = ["ERROR_BAR_TITLE", "MeshPair", "MeshView", "TransportBar"]
 ERROR_BAR_TITLE = "vertex error (mm)"
 NO_SYNTHESIS = "no synthesis yet: Synthesis > Synthesise this sentence (Ctrl+T)"
 
+UPPER_LEFT = 2  # vtkCornerAnnotation's corner index
 SPEEDS = (0.25, 0.5, 1.0, 1.5, 2.0)
 
 
@@ -122,6 +123,8 @@ class MeshPair(QWidget):
         self.actors: list = [None, None]
         self._topology = None
         self._bars: list = [None, None]
+        self._captions: list = [None, None]  # the vtkCornerAnnotation over each face
+        self.labels: tuple[str, str] | None = None
         self.error_visible = False
         self.renders = 0
         self.on_rendered = None  # called after every render (MeshView: frame_shown)
@@ -159,15 +162,23 @@ class MeshPair(QWidget):
         p.subplot(0, 0)
         p.view_xy(render=False)
         p.renderer.reset_camera(render=False)  # (the plotter's reset_camera always renders)
-        p.camera.zoom(1.25)
+        p.renderer.camera.zoom(1.25)  # (the plotter's camera getter may render)
         return True
 
     def set_labels(self, left: str, right: str) -> None:
+        """The two captions; made once, then only their text changes (a new text actor is a new
+        texture and a noticeably slower first render in software GL)."""
         p = self.plotter
+        if (left, right) == self.labels:
+            return
         self.labels = (left, right)
         for k, text in enumerate((left, right)):
+            if self._captions[k] is not None:
+                self._captions[k].SetText(UPPER_LEFT, text)
+                continue
             p.subplot(0, k)
-            p.add_text(text, position="upper_left", font_size=11, color="#c8ccd4", name=f"label{k}", render=False)
+            self._captions[k] = p.add_text(text, position="upper_left", font_size=11, color="#c8ccd4",
+                                           name=f"label{k}", render=False)
         p.subplot(0, 0)
 
     def set_points(self, k: int, points, *, ghost: bool = False) -> None:

@@ -152,7 +152,7 @@ class StatesView(QWidget):
                                        specular=0.25, **kw)
             self.mean_plotter.view_xy(render=False)
             self.mean_plotter.renderer.reset_camera(render=False)  # (the plotter's always renders)
-            self.mean_plotter.camera.zoom(1.3)
+            self.mean_plotter.renderer.camera.zoom(1.3)
         self._request_heatmaps()
         self._on_state(self.session.selected_state)
 

@@ -213,3 +213,22 @@ def test_new_dims_are_written_into_the_existing_actors(loaded, small_model, qtbo
                                atol=1e-6)
     assert mv.axis_labels() == ("dim 5", "dim 2", "dim 3")
     assert mv.separation_text().endswith("% of frames separated")
+
+
+def test_a_new_model_draws_the_manifold_at_most_twice(window, small_corpus, small_model, qtbot):
+    """Opening a model builds the scene in steps and draws it when built, and again when its
+    worker's density and plane arrive; no step renders on the side (pyvista's camera getter
+    renders when the camera was never set: that made 4 renders, 50 ms each in software GL)."""
+    s = window.session
+    s.mean_shape = small_corpus.mean_shape()
+    s.corpus = small_corpus
+    settle(qtbot, window)
+    qtbot.wait(100)
+    mv = window.manifold
+    n = mv.plotter.renders
+    s.model = small_model
+    settle(qtbot, window)
+    qtbot.wait(100)
+    settle(qtbot, window)
+    assert mv.meshes["points"].n_points == small_model.n_frames
+    assert mv.plotter.renders - n <= 2, mv.plotter.renders - n

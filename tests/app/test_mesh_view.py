@@ -23,7 +23,10 @@ def test_renders_the_mean_face(window, small_corpus, qtbot):
 def test_the_screen_shows_both_faces_on_the_dark_background(loaded, qtbot):
     """Read back from the X server, not from VTK: each half of the pair shows a face, and its corners
     are the background colour (a native window nobody draws into shows noise or black)."""
+    from app.views._native import NativeInteractor
+
     pair = loaded.mesh_view.pair
+    assert isinstance(pair.plotter, NativeInteractor)  # X11 (Xvfb): the native-window views
     settle(qtbot, loaded)
     qtbot.wait(100)
     img = screen_pixels(pair.plotter)
@@ -32,6 +35,52 @@ def test_the_screen_shows_both_faces_on_the_dark_background(loaded, qtbot):
         assert 0.05 < non_background_fraction(half) < 0.8
     corners = np.array([img[5, 5], img[5, w - 6], img[h - 6, 5], img[h - 6, w - 6]])
     assert non_background_fraction(corners) == 0.0, corners
+
+
+def test_uncovering_the_window_shows_the_faces_again_without_rendering(loaded, qtbot):
+    """Another window over the studio and taken away again (an expose): the native 3D view shows
+    its last frame again from VTK's framebuffer, without a new render."""
+    from PySide6.QtWidgets import QWidget
+
+    plotter = loaded.mesh_view.pair.plotter
+    settle(qtbot, loaded)
+    qtbot.wait(100)
+    before = screen_pixels(plotter)
+    cover = QWidget()
+    cover.setStyleSheet("background: white")
+    cover.setGeometry(loaded.geometry())
+    cover.show()
+    qtbot.waitExposed(cover)
+    qtbot.wait(100)
+    assert non_background_fraction(screen_pixels(plotter)) > 0.9  # the cover is what is seen
+    n = plotter.renders
+    cover.close()
+    qtbot.wait(200)
+    settle(qtbot, loaded)
+    after = screen_pixels(plotter)
+    assert plotter.renders == n
+    assert np.abs(after.astype(int) - before.astype(int)).max(axis=-1).mean() < 2.0
+
+
+def test_qopenglwidget_views_on_request(monkeypatch, small_corpus, qtbot):
+    """VSYNTH_STUDIO_VIEWS=fbo (for a native Wayland session) gives pyvistaqt's QOpenGLWidget, and the
+    face is on screen just the same."""
+    from app.views._native import NativeInteractor
+    from app.views.mesh import MeshPair
+
+    monkeypatch.setenv("VSYNTH_STUDIO_VIEWS", "fbo")
+    pair = MeshPair()
+    qtbot.addWidget(pair)
+    pair.resize(640, 320)
+    pair.show()
+    qtbot.waitExposed(pair)
+    assert not isinstance(pair.plotter, NativeInteractor)
+    pair.build(small_corpus.mean_shape(), small_corpus.faces)
+    pair.render_now()
+    qtbot.wait(100)
+    img = screen_pixels(pair.plotter)
+    assert 0.05 < non_background_fraction(img) < 0.8
+    pair.close_plotter()
 
 
 def test_frames_update_points_in_place(loaded, small_corpus, qtbot):
