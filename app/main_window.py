@@ -142,6 +142,13 @@ class MainWindow(LayoutMixin, OpeningMixin, SynthesisMixin, IOMixin, QMainWindow
         self.act["live_stop"].setEnabled(live is not None and live.running)
 
     def _update_info(self) -> None:
+        """The Summary tab's text, written on a later turn of the event loop (a corpus summary and
+        a result's scores take 10-20 ms: not in the callback that opened them)."""
+        from .views._defer import post
+
+        post(("info", id(self)), self._write_info, self)
+
+    def _write_info(self) -> None:
         from vsynth.report import corpus_summary
 
         s = self.session
@@ -238,6 +245,7 @@ class MainWindow(LayoutMixin, OpeningMixin, SynthesisMixin, IOMixin, QMainWindow
         if getattr(self, "_shut", False):
             return
         self._shut = True
+        self.closed_ = True  # its deferred steps (the Summary text) are dropped
         self.clock.pause()
         self.stop_live()
         self.audio.stop()

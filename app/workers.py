@@ -88,6 +88,11 @@ def warm_up():
     a = np.zeros((3, 13))
     dtw_cost(a, a)
     dtw_path(a, a)
+    yield Progress("warm-up", 0.9, "loading the summaries and metrics")
+    import vsynth.evaluation.metrics  # noqa: F401  (the Summary tab's numbers: imported on first use)
+    import vsynth.report  # noqa: F401
+
+    from . import quantities  # noqa: F401
     yield Progress("warm-up", 1.0, "ready")
 
 

@@ -24,7 +24,7 @@ from PySide6.QtWidgets import (
 
 from vsynth.views_data import vertex_error
 
-from ._defer import cancel, post
+from ._defer import cancel, post, ui_queue
 from ._vtk import GHOST_COLOUR, REAL_COLOUR, SYNTH_COLOUR, is_points, make_interactor, surface
 
 __all__ = ["ERROR_BAR_TITLE", "MeshPair", "MeshView", "TransportBar"]
@@ -288,8 +288,18 @@ class MeshView(QWidget):
         if self.session.utterance is None:
             self._on_utterance(None)
 
-    def _on_utterance(self, u) -> None:
+    def _on_utterance(self, _u) -> None:
+        """A new utterance (or mean face): the pair is rebuilt on a later turn of the event loop, a
+        step of its own (new actors and captions take 10-20 ms)."""
         self._frame = -1
+        post(self._utterance_key, self._apply_utterance, self.pair)
+
+    @property
+    def _utterance_key(self):
+        return ("mesh", id(self), "utterance")
+
+    def _apply_utterance(self) -> None:
+        u = self.session.utterance
         if u is None:
             ghost = self._ghost()
             if ghost is not None and self.session.corpus is not None:
@@ -339,8 +349,8 @@ class MeshView(QWidget):
 
     def _show(self, f: int, force: bool = False) -> None:
         u = self.session.utterance
-        if u is None or (f == self._frame and not force) or f < 0:
-            return
+        if u is None or (f == self._frame and not force) or f < 0 or ui_queue().pending(self._utterance_key):
+            return  # (a pending rebuild shows the session's frame when it runs)
         self._frame = f
         ghost = None
         if u.real is not None:

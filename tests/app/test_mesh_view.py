@@ -11,7 +11,7 @@ def test_renders_the_mean_face(window, small_corpus, qtbot):
     s.mean_shape = small_corpus.mean_shape()
     s.corpus = small_corpus  # no utterance yet: both panes show the mean face
     view = window.mesh_view
-    qtbot.wait(50)
+    settle(qtbot, window)  # the views update over the next turns of the event loop
     img = view.plotter.screenshot(return_img=True)
     w = img.shape[1]
     left, right = img[:, : w // 2], img[:, w // 2:]
@@ -154,6 +154,7 @@ def test_point_data_corpus_shows_points(window, qtbot):
     u = Utterance(kind="sentence", title="ema", fps=60.0, n_frames=5, audio=np.zeros(400, np.float32), sr=16000,
                   real=pts, faces=np.zeros((0, 3), np.int32))
     window.session.utterance = u
+    settle(qtbot, window)
     m = window.mesh_view.pair.meshes[0]
     assert m.n_points == 12 and m.n_cells in (0, 12)  # vertices only
     assert window.mesh_view.pair.actors[0].prop.style == "Points"
@@ -167,6 +168,7 @@ def test_one_fixed_error_scale_shared_by_compare(loaded, small_result, small_mod
     s, view = loaded.session, loaded.mesh_view
     s.show_result(small_result)
     view.error_box.setChecked(True)
+    settle(qtbot, loaded)
     scale = s.error_scale_mm
     assert scale == error_scale_mm(small_result.truth, small_result.meshes) > 0
     assert view.error_bar_range() == (0.0, scale) and view.scale_box.value() == scale
@@ -178,29 +180,35 @@ def test_one_fixed_error_scale_shared_by_compare(loaded, small_result, small_mod
     other = int(sel.candidates[min(3, len(sel.candidates) - 1)])
     second = resynthesise(small_model, small_result, segment=2, unit=other)
     s.show_result(second, keep_previous=True)
+    settle(qtbot, loaded)
     assert s.error_scale_mm == scale and view.error_bar_range() == (0.0, scale)
     s.swap_results()
+    settle(qtbot, loaded)
     assert s.result is small_result and view.error_bar_range() == (0.0, scale)
     view.scale_box.setValue(7.5)  # the user sets the scale: every result uses it
+    settle(qtbot, loaded)
     assert s.error_scale_mm == 7.5 and view.error_bar_range() == (0.0, 7.5)
     s.swap_results()
+    settle(qtbot, loaded)
     assert view.error_bar_range() == (0.0, 7.5)
     assert list(view.pair.plotter.scalar_bars.keys()) == [ERROR_BAR_TITLE]
 
 
-def test_summary_shows_the_error_numbers(loaded, small_result, small_model):
+def test_summary_shows_the_error_numbers(loaded, small_result, small_model, qtbot):
     from app.quantities import result_scores
 
     loaded.session.show_result(small_result)
+    settle(qtbot, loaded)
     sc = result_scores(small_result, small_model.regions)
     text = loaded.info.toPlainText()
     assert f"LVE {sc['lve_mm2']:.2f} mm², MVE {sc['mve_mm']:.2f} mm, velocity RMSE {sc['vel_rmse_mm_s']:.1f} mm/s" in text
     assert "closure" in text
 
 
-def test_no_synthesis_label_is_readable(window, small_corpus):
+def test_no_synthesis_label_is_readable(window, small_corpus, qtbot):
     window.session.mean_shape = small_corpus.mean_shape()
     window.session.corpus = small_corpus
+    settle(qtbot, window)
     right = window.mesh_view.pair.labels[1]
     assert right.startswith("no synthesis yet") and all(ord(c) < 128 for c in right)  # no glyph the font lacks
 
