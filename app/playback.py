@@ -138,10 +138,15 @@ class Clock(QObject):
         self._t0 = 0.0  # utterance time at the wall-clock origin
         self._w0 = 0.0  # wall-clock origin (perf_counter)
         self._internal = False
+        self._active = False
+        self.interval_ms = int(interval_ms)
+        # one shot per tick, re-armed when the tick is done: a tick that overruns the interval (a
+        # software-GL frame) is followed by a full turn of the event loop, never directly by the next
         self._timer = QTimer(self)
         self._timer.setTimerType(Qt.PreciseTimer)
+        self._timer.setSingleShot(True)
         self._timer.setInterval(interval_ms)
-        self._timer.timeout.connect(self._on_tick)
+        self._timer.timeout.connect(self._tick_and_rearm)
         session.events.playing.connect(self._on_playing)
         session.events.time.connect(self._on_time)
         session.events.utterance.connect(self._on_utterance)
@@ -149,7 +154,7 @@ class Clock(QObject):
     # ---- public API ------------------------------------------------------------------
     @property
     def running(self) -> bool:
-        return self._timer.isActive()
+        return self._active
 
     def play(self) -> None:
         u = self.session.utterance
@@ -196,8 +201,10 @@ class Clock(QObject):
         if playing and self.session.utterance is not None:
             self.ticks = 0
             self._restart(self.session.time)
-            self._timer.start()
+            self._active = True
+            self._timer.start(self.interval_ms)
         else:
+            self._active = False
             self._timer.stop()
             self.audio.stop()
 
@@ -209,6 +216,7 @@ class Clock(QObject):
     def _on_utterance(self, _u) -> None:
         if self.session.playing:
             self.session.playing = False
+        self._active = False
         self._timer.stop()
         self.audio.stop()
 
@@ -218,6 +226,13 @@ class Clock(QObject):
             self.session.time = t
         finally:
             self._internal = False
+
+    def _tick_and_rearm(self) -> None:
+        began = time.perf_counter()
+        self._on_tick()
+        if self._active:
+            spent_ms = 1000 * (time.perf_counter() - began)
+            self._timer.start(max(1, round(self.interval_ms - spent_ms)))
 
     def _on_tick(self) -> None:
         u = self.session.utterance

@@ -224,6 +224,29 @@ class MeshPair(QWidget):
         if self.on_rendered is not None:
             self.on_rendered()
 
+    def warm_up(self) -> None:
+        """Draw a stand-in face once, with and without error colours, then take it away: software
+        GL compiles a shader program and rasterises the captions' and bar's text on the first render
+        that needs them (~20 ms of the first corpus's first frame); this moves that to startup.
+        Does nothing once a real face is shown."""
+        if self._topology is not None or getattr(self, "closed_", False):
+            return
+        import pyvista as pv
+
+        stand_in = pv.Sphere(radius=1.0, theta_resolution=8, phi_resolution=8)
+        faces = stand_in.faces.reshape(-1, 4)[:, 1:]
+        self.build(np.asarray(stand_in.points), faces)
+        self.set_labels("recording", "synthesis")
+        self.set_error(np.linspace(0, 1, stand_in.n_points, dtype=np.float32), 1.0)
+        self.plotter.render()
+        self.set_error(None)
+        self.plotter.render()
+        for k in range(2):
+            self.actors[k].SetVisibility(False)
+        self._topology = ("stand-in",)  # any real face rebuilds the pair
+        self.set_labels("", "")
+        self.plotter.render()
+
     def close_plotter(self) -> None:
         self.closed_ = True  # drops this view's deferred steps
         self.plotter.close()
@@ -369,9 +392,10 @@ class MeshView(QWidget):
             self.pair.set_error(vertex_error(u.real[f], u.synth[f]), self.error_scale_mm)
         else:
             self.pair.set_error(None)
-        if self.session.playing:
-            # the clock's tick: this is the only render in it, and drawing the frame in the same turn
-            # as the timeline's playhead moves lets Qt compose the window once per frame, not twice
+        if self.session.playing and not ui_queue().pending():
+            # the clock's tick: the frame is drawn in the tick itself (one pass of the event loop per
+            # frame) unless another view has a step waiting (the manifold's marker, twice a second):
+            # then the frame joins the queue behind it, one heavy step per turn
             self.pair.render_now()
         else:
             self.pair.render()

@@ -13,7 +13,7 @@ from ._defer import post
 
 __all__ = ["LABELS_PER_TURN", "LabelsMixin"]
 
-LABELS_PER_TURN = 40
+LABELS_PER_TURN = 20  # a new text item costs ~0.4 ms (pool growth), a reused one ~0.1 ms
 _LABEL_COLOURS = {"phones": "#f0f0f0", "units": "#101010", "states": "#101010"}
 
 

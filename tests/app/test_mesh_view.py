@@ -231,3 +231,20 @@ def test_playback_renders_fill_the_widget_at_full_resolution(loaded, small_resul
     settle(qtbot, loaded)
     assert not s.playing and pair.render_size() == full
     assert non_background_fraction(pair.plotter.screenshot(return_img=True)) > 0.05
+
+
+def test_the_startup_stand_in_face_is_never_seen(window, small_corpus, qtbot):
+    """The warm-up draws a stand-in face once at startup and hides it: the user sees an empty pair,
+    and then the corpus's own face."""
+    window.warm_up()
+    settle(qtbot, window)
+    pair = window.mesh_view.pair
+    assert all(not a.GetVisibility() for a in pair.actors)
+    qtbot.wait(100)
+    assert non_background_fraction(screen_pixels(pair.plotter)) < 0.01
+    window.session.mean_shape = small_corpus.mean_shape()
+    window.session.corpus = small_corpus
+    settle(qtbot, window)
+    assert all(a.GetVisibility() for a in pair.actors)
+    assert pair.meshes[0].n_points == small_corpus.n_vertices
+    assert non_background_fraction(screen_pixels(pair.plotter)) > 0.05

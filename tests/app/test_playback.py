@@ -29,6 +29,27 @@ def test_clock_follows_wall_time_and_drops_frames(qtbot, session):
     assert not session.playing
 
 
+def test_a_slow_frame_never_runs_back_to_back_with_the_next(qtbot, session):
+    """Frames that take longer than the clock's interval (a software-GL render): between any two
+    ticks the event loop runs everything else that is due (input, other timers, paints)."""
+    from PySide6.QtCore import QTimer
+
+    clock = Clock(session)
+    order: list[str] = []
+    clock.tick.connect(lambda _t: (order.append("frame"), time.sleep(0.025)))  # each frame 25 ms > 15 ms
+    other = QTimer()
+    other.setInterval(2)
+    other.timeout.connect(lambda: order.append("other"))
+    other.start()
+    clock.play()
+    qtbot.waitUntil(lambda: order.count("frame") >= 12, timeout=5000)
+    clock.pause()
+    other.stop()
+    frames = [i for i, x in enumerate(order) if x == "frame"]
+    assert all(b - a >= 2 for a, b in zip(frames, frames[1:])), order  # something else ran in between
+    assert session.time > 0.2  # and the picture still follows the wall clock
+
+
 def test_clock_stops_or_loops_at_the_end(qtbot, session):
     clock = Clock(session)
     d = session.utterance.duration
