@@ -77,7 +77,7 @@ class ViterbiHeatmaps(QWidget):
         lay.addLayout(bar)
         self.glw = pg.GraphicsLayoutWidget()
         self.glw.setBackground("#1e2127")
-        self.glw.setMinimumHeight(170)
+        self.glw.setMinimumHeight(200)  # two heatmaps of ~60 px each at the least, with titles and the time axis
         lay.addWidget(self.glw, 1)
         self.heat: dict[str, dict] = {}
         lut = heatmap_lut()
@@ -114,9 +114,10 @@ class ViterbiHeatmaps(QWidget):
         self.guard_bars.setZValue(30)
         self.heat["d"]["plot"].addItem(self.guard_bars)
         self.glw.scene().sigMouseClicked.connect(self._clicked)
-        self.legend = QLabel("grey = inf (no relevant example / unreachable);  magenta = Viterbi path;  red dashes = "
-                             "repairs;  top marks = contact frames (orange bilabial, teal labiodental);  bottom band (violet) = "
-                             "closure guard (closed-lip states kept out)")
+        self.legend = QLabel("grey = inf;  magenta = Viterbi path;  red dashes = repairs;  top marks = contact "
+                             "(orange bilabial, teal labiodental);  violet band = closure guard")
+        self.legend.setToolTip("grey: no relevant example (S^d) or unreachable (S^D); top marks: the contact "
+                               "constraint's frames; bottom band: the closure guard kept closed-lip states out")
         self.legend.setWordWrap(True)
         lay.addWidget(self.legend)
         lay.addWidget(QLabel("repairs (click to go there)"))
