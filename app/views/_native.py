@@ -115,6 +115,11 @@ class NativeInteractor(QVTKRenderWindowInteractor, BasePlotter):
         else:
             post(("expose", id(self)), self.render, self)  # a new size (or never drawn): render
 
+    def resizeEvent(self, ev) -> None:  # noqa: N802 - Qt's name
+        if self._closed_native:
+            return  # the render window is gone (VTK's handler would size it)
+        super().resizeEvent(ev)
+
     def close(self) -> None:
         """Release the render window (once), then close the widget."""
         if self._closed_native:

@@ -248,3 +248,24 @@ def test_the_startup_stand_in_face_is_never_seen(window, small_corpus, qtbot):
     assert all(a.GetVisibility() for a in pair.actors)
     assert pair.meshes[0].n_points == small_corpus.n_vertices
     assert non_background_fraction(screen_pixels(pair.plotter)) > 0.05
+
+
+def test_a_closed_view_ignores_resizes_and_input(qtbot):
+    """After shutdown closed its render window, Qt may still resize the widget or send it input:
+    nothing reaches the released VTK objects (pytest-qt fails the test on an exception in a handler)."""
+    from PySide6.QtCore import QPoint, Qt
+    from PySide6.QtTest import QTest
+
+    from app.views.mesh import MeshPair
+
+    pair = MeshPair()
+    qtbot.addWidget(pair)
+    pair.resize(400, 200)
+    pair.show()
+    qtbot.waitExposed(pair)
+    pair.close_plotter()
+    pair.resize(500, 260)
+    QTest.mouseClick(pair.plotter, Qt.LeftButton, Qt.NoModifier, QPoint(20, 20))
+    n = pair.plotter.renders
+    qtbot.wait(50)
+    assert pair.plotter.renders == n  # nothing rendered after close
