@@ -13,6 +13,7 @@ Tests (and anything else that needs the views settled) wait with :func:`settled`
 from __future__ import annotations
 
 import logging
+import time
 from collections import OrderedDict
 from collections.abc import Callable, Hashable
 
@@ -22,6 +23,10 @@ from PySide6.QtCore import QCoreApplication, QObject, QTimer
 __all__ = ["UiQueue", "cancel", "post", "settled", "ui_queue"]
 
 log = logging.getLogger("vsynth.app")
+
+# two pieces of heavy GUI work that end and start within this time ran in one turn of the event loop
+# (timers that are due together fire in one pass): the later one waits for the next turn
+SAME_TURN_S = 0.003
 
 
 class UiQueue(QObject):
@@ -35,6 +40,8 @@ class UiQueue(QObject):
         self._timer.setInterval(0)
         self._timer.timeout.connect(self._run_one)
         self.ran = 0
+        self.last_step_end = 0.0  # perf_counter() when the last step finished
+        self._frame_end = 0.0  # when the playback clock last drew a frame itself (frame_drawn)
 
     def post(self, key: Hashable, step: Callable[[], None], owner: QObject | None = None) -> None:
         """Run ``step`` on a later turn; a pending step with the same ``key`` is replaced (keeps its place).
@@ -49,8 +56,20 @@ class UiQueue(QObject):
     def pending(self, key: Hashable | None = None) -> bool:
         return bool(self._steps) if key is None else key in self._steps
 
+    def frame_drawn(self) -> None:
+        """The playback clock drew a frame in its own tick: the next step waits for the next turn."""
+        self._frame_end = time.perf_counter()
+
+    def just_ran(self, within_s: float = SAME_TURN_S) -> bool:
+        """Whether a step finished a moment ago (in this turn of the event loop, as far as can be told)."""
+        return time.perf_counter() - self.last_step_end < within_s
+
     def _run_one(self) -> None:
         if not self._steps:
+            return
+        if time.perf_counter() - self._frame_end < SAME_TURN_S:
+            # the clock's frame and this step were due in the same turn: let the loop turn first
+            self._timer.start(2)
             return
         _key, (step, owner) = self._steps.popitem(last=False)
         try:
@@ -60,6 +79,7 @@ class UiQueue(QObject):
             log.exception("deferred GUI step %r failed", _key)
         finally:
             self.ran += 1
+            self.last_step_end = time.perf_counter()
             if self._steps:
                 self._timer.start()
 

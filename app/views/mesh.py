@@ -308,10 +308,12 @@ class MeshView(QWidget):
             self.pair.set_error(vertex_error(u.real[f], u.synth[f]), self.error_scale_mm)
         else:
             self.pair.set_error(None)
-        if self.session.playing and not ui_queue().pending():
+        queue = ui_queue()
+        if self.session.playing and not queue.pending() and not queue.just_ran():
             # the clock's tick: the frame is drawn in the tick itself (one pass of the event loop per
-            # frame) unless another view has a step waiting (the manifold's marker, twice a second):
-            # then the frame joins the queue behind it, one heavy step per turn
+            # frame) unless another view has a step waiting or one just ran in this turn (the
+            # manifold's marker, twice a second): then the frame joins the queue, one heavy step per turn
             self.pair.render_now()
+            queue.frame_drawn()
         else:
             self.pair.render()
