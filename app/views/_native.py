@@ -88,18 +88,25 @@ class NativeInteractor(QVTKRenderWindowInteractor, BasePlotter):
         self.iren.initialize()
         self.enable_trackball_style()
         self._first_time = False  # BasePlotter renders only after this is cleared
-        self.setAttribute(Qt.WA_DontCreateNativeAncestors)
 
     def winId(self):  # noqa: N802 - Qt's name
-        # VTK's widget asks for its window id in __init__; without this attribute Qt would make
-        # every ancestor (dock, splitter, central widget) a native window too
+        # VTK's widget asks for its window id in __init__. The attribute keeps Qt from making every
+        # ancestor native on its own account; a parent that already has other children still becomes
+        # native (with those children) when the native child is created, as the manifold view, the
+        # states panel and their docks do in the studio (they are painted as before, each flushed to
+        # its own X window)
         self.setAttribute(Qt.WA_DontCreateNativeAncestors)
         self.setAttribute(Qt.WA_NativeWindow)
         return super().winId()
 
+    @property
+    def released(self) -> bool:
+        """Whether the render window is gone (this widget's ``close()``, or pyvista's on the plotter)."""
+        return self._closed_native or getattr(self, "_closed", False)
+
     def render(self) -> None:
         """Render now (on the GUI thread; the views only call it from deferred steps)."""
-        if self._closed_native or getattr(self, "_closed", False):
+        if self.released:
             return
         cancel(("expose", id(self)))
         self._rendered = True
@@ -108,7 +115,7 @@ class NativeInteractor(QVTKRenderWindowInteractor, BasePlotter):
         self._presented_size = tuple(self.ren_win.GetSize())
 
     def paintEvent(self, _ev) -> None:  # noqa: N802 - Qt's name
-        if self._closed_native or getattr(self, "_closed", False):
+        if self.released:
             return
         if self._presented_size is not None and self._presented_size == tuple(self.ren_win.GetSize()):
             self.ren_win.Frame()  # an expose: show the last frame again
