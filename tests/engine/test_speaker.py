@@ -91,6 +91,27 @@ def test_faster_speech_undershoots(spoken):
     assert np.ptp(fast.articulation[:, 0]) < 0.9 * np.ptp(slow.articulation[:, 0])
 
 
+def test_repeated_syllables_reach_their_vowels():
+    """At diadochokinetic rates (5-6 syllables a second) the speaker opens every vowel well past its
+    consonants, as a real one does (the issue-23 articulograph: 10-15 mm on every /a/ of "sa sa sa", closed
+    on every /s/).  Generator 3 stayed nearly shut: contrasts of -0.8 to 1.6 mm on "sa", "ta" and "ma"."""
+    from vsynth.evaluation.syllables import syllable_contrasts, syllable_takes
+
+    takes = syllable_takes("espeak:en")            # the stimuli as the evaluation says them
+    allc = []
+    for name in ("pa pa pa", "ma ma ma", "sa sa sa", "ta ta ta", "pa ta ka"):
+        sp = takes[name]
+        contrast = syllable_contrasts(face_model().lip_gap(sp.frames), sp.segments, fps=60.0)
+        assert len(contrast) == 6, name
+        assert contrast.min() >= 2.5, (name, contrast.round(1))   # mm: every syllable, not on average
+        allc.append(contrast)
+    assert np.mean(np.concatenate(allc)) >= 5.0
+    ma = takes["ma ma ma"]
+    gap = face_model().lip_gap(ma.frames)
+    mids = [gap[int(round((a + b) / 2 * 60))] for a, b, lab in ma.segments if lab == "m"]
+    assert max(mids) < 0.3                                          # ... and every m still closes
+
+
 def test_deterministic_for_a_seed_and_varied_across_takes():
     from vsynth.speech.espeak import synthesize
 
