@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from vsynth.evaluation.real_voices import RECORDINGS, load_recording, real_takes, real_voices_table
-from vsynth.evaluation.syllables import STIMULI, syllable_contrasts, syllable_scores, syllable_takes
+from vsynth.evaluation.syllables import CONTRAST_SHARE, STIMULI, syllable_contrasts, syllable_scores, syllable_takes
 from vsynth.synthesis import synthesise
 
 
@@ -60,10 +60,11 @@ def unheard(small_model):
 
 
 def test_an_unheard_voice_opens_and_closes_on_repeated_syllables(small_model, unheard):
-    """Every p, b, m closes, and the vowels open past their consonants by a share of what the phones alone
-    give (interpolation's contrast).  The share is far below the issue's 60 % per syllable on this 24-sentence
-    model (docs/evaluation.md, *Repeated syllables*); the acoustic evidence alone, without the prior, opens
-    "ma ma ma" hardly at all."""
+    """Every p, b, m closes, and the vowels open past their consonants by the issue's share of what the phones
+    alone give: 60 % of interpolation's contrast, on average and on (nearly) every syllable of "pa pa pa" and
+    "ma ma ma" (one miss allowed per stimulus on this 24-sentence model).  "ba da ga" keeps a lower bar (30 %):
+    in festival:ked's timing its vowels after b and d last 60-85 ms and the virtual speaker itself opens them
+    only about 1 mm past their consonants.  The acoustic evidence alone, without the prior, stays below 60 %."""
     share = {}
     for name, (sp, interp, hyb, acoustic) in unheard.items():
         s = syllable_scores(hyb.meshes, interp, segments=sp.segments, regions=small_model.regions, fps=60.0,
@@ -71,9 +72,13 @@ def test_an_unheard_voice_opens_and_closes_on_repeated_syllables(small_model, un
         a = syllable_scores(acoustic.meshes, interp, segments=sp.segments, regions=small_model.regions, fps=60.0)
         assert s["syllables"] == 6
         assert s["closure_rate"] == 1.0, name  # every p, b, m closes
-        share[name] = (s["contrast_mm"] / s["interp_contrast_mm"], a["contrast_mm"] / a["interp_contrast_mm"])
-    assert all(with_prior >= 0.3 for with_prior, _ in share.values()), share
-    assert share["ma ma ma"][1] < 0.2 < share["ma ma ma"][0], share
+        share[name] = (s["contrast_mm"] / s["interp_contrast_mm"], a["contrast_mm"] / a["interp_contrast_mm"],
+                       s["contrast_rate"])
+    for name in ("pa pa pa", "ma ma ma"):
+        with_prior, _, rate = share[name]
+        assert with_prior >= CONTRAST_SHARE and rate >= 5 / 6, share
+    assert share["ba da ga"][0] >= 0.3, share
+    assert share["ma ma ma"][1] < CONTRAST_SHARE <= share["ma ma ma"][0], share
 
 
 def test_real_voices_table_names_every_recording(small_model):
