@@ -44,9 +44,8 @@ __all__ = ["GENERATOR_VERSION", "DEFAULT_VOICES", "UNSEEN_VOICE", "CORPUS_SR", "
            "SpokenSentence", "load_sentences", "speak", "rearticulate", "generate_corpus", "demo_corpus",
            "DEFAULT_MINUTES"]
 
-GENERATOR_VERSION = 4  # 2: a mix of eSpeak NG and flite voices, audio at CORPUS_SR; 3: real-face mesh with
-#                        inner mouth, measured kinematics, audio-driven articulation; 4: articulation that
-#                        reaches its vowels on fast CV syllables (vsynth.speaker.articulation)
+GENERATOR_VERSION = 4  # 2: eSpeak NG + flite voices, audio at CORPUS_SR; 3: real-face mesh, inner mouth, measured
+#                        kinematics, audio-driven articulation; 4: vowels reached on fast CV syllables (articulation)
 FPS = 60.0
 DEFAULT_MINUTES = 8.0
 CHUNK = 32  # sentences per eSpeak NG batch (part of what a seed means: a batch's voices share one eSpeak run)
