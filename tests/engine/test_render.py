@@ -50,7 +50,8 @@ def test_frame_labels(result):
     labels = frame_labels(result.segments, result.n_frames, result.fps)
     assert len(labels) == result.n_frames
     seg = result.segments
-    i = len(seg.labels) // 2
+    inside = [k for k in range(len(seg.labels)) if (seg.starts[k] + seg.ends[k]) / 2 * result.fps < result.n_frames]
+    i = inside[len(inside) // 2]  # a segment whose centre lies in the clip (the segments run past its end)
     mid = int((seg.starts[i] + seg.ends[i]) / 2 * result.fps)
     assert labels[mid] == seg.labels[i]
 
