@@ -31,7 +31,7 @@ lips far into the neighbouring vowels and slow dynamics lagged the phones.  What
   of real speech (``tests/engine/test_speaker.py``: the MOCHA-TIMIT reference of
   :mod:`vsynth.speaker.kinematics`, closing faster than opening, jaw speed below 150 deg/s).
 * *A movement is timed so that it, not its command, is centred on the phone*: each articulator's
-  command leads the acoustic landmarks by its dynamics' low-frequency group delay (2 zeta / w, 25-50 ms),
+  command leads the acoustic landmarks by its dynamics' low-frequency group delay (2 zeta / w, 25-60 ms),
   as articulatory movements precede their acoustic consequences.
 * *Consonants constrain only the articulators they use.*  The jaw is raised by every obstruent, most
   by sibilants (the highest, least variable jaw position), then alveolar and bilabial stops, then
