@@ -57,6 +57,17 @@ def test_output_does_not_depend_on_the_chunking(small_model, small_corpus):
     np.testing.assert_allclose(a.positions, b.positions, atol=1e-4)
 
 
+def test_a_typed_transcript_gives_the_same_lips_however_the_audio_is_chunked(small_model, small_corpus):
+    # the transcript's best partial path revises the phones as audio comes: each frame takes them as the audio
+    # reached it, so a batch of chunks (a server catching up) gives what 20 ms pushes give
+    y, sr = small_corpus.audio(3)
+    text = small_corpus.sentences[3].text
+    a, fa = _stream(small_model, y, sr, transcript=text, chunk_s=0.02)
+    b, fb = _stream(small_model, y, sr, transcript=text, chunk_s=0.6)
+    assert [f.phone for f in fa] == [f.phone for f in fb] and [f.state for f in fa] == [f.state for f in fb]
+    np.testing.assert_allclose(a.positions, b.positions, atol=1e-3)
+
+
 def test_frames_come_out_a_fixed_lag_behind_the_audio(small_model, small_corpus):
     y, sr = small_corpus.audio(1)
     lag = 3

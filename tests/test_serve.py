@@ -133,17 +133,16 @@ def test_a_session_streams_every_frame_with_its_phone_and_lip_opening(serve, sma
     n = int(round(len(y) / sr * small_model.fps))
     assert [f["index"] for f in frames] == list(range(n)) and done["frames"] == n == done["frames_sent"]
     assert all(f["shed"] == 0 for f in frames)  # not realtime: every frame at full quality
-    # what the live synthesiser gives for the same audio; the server batches the chunks that arrived while
-    # it was busy (the session opens while the audio comes), so the first frames' provisional phones may
-    # differ: after the first second they agree
+    # what the live synthesiser gives for the same audio, on every frame: the server batches the chunks that
+    # arrived while it was busy, and without shedding the synthesiser takes each frame's phones (the transcript's
+    # best partial path) as the audio reached that frame, whatever the batching
     ref = LiveSynthesiser(small_model, sr=sr, transcript=text)
     step = int(0.02 * sr)
     for i in range(0, len(y), step):
         ref.push(y[i:i + step], final=i + step >= len(y))
     want = _lip_opening(small_model, ref.positions)
     got = np.array([f["lip_opening_mm"] for f in frames])
-    later = slice(int(small_model.fps), None)
-    assert np.abs(got[later] - want[later]).mean() < 0.05 and got.max() - got.min() > 3.0  # mm: the lips move
+    assert np.abs(got - want).max() < 0.01 and got.max() - got.min() > 3.0  # mm (sent to 3 decimals): the lips move
     assert {f["phone"] for f in frames} - {"sil"}  # the transcript's phones
 
 

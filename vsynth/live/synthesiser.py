@@ -151,6 +151,7 @@ class LiveSynthesiser:
         self.shedding = ShedController(shed) if shed is not None else None
         self.keep_trace = bool(keep_trace)
         self._SD_last = None  # accumulated distances of the last advanced frame
+        self._received = 0.0  # the audio the phones are asked about (s): all received, or a frame's horizon
         self._bp: list[np.ndarray] = []  # back-pointers of the frames from self._bp0 on
         self._SD_recent: list[np.ndarray] = []  # their accumulated distances (a decision backtracks from t + lag)
         self._bp0 = 0
@@ -210,16 +211,44 @@ class LiveSynthesiser:
 
         ``final``: the stream ended, decide every remaining frame.  ``arrived_at``: the clock time the
         oldest audio of ``chunk`` arrived (default: now); a caller that queued several chunks passes
-        the first one's, so the shedding sees how long they waited."""
+        the first one's, so the shedding sees how long they waited.
+
+        Without shedding the new feature frames go through the rest one at a time, each as if the audio
+        had just reached it (:meth:`_horizon_s`): a phone source that revises its phones as audio comes (a
+        typed transcript's best partial path) then gives every frame the phones it would have with any
+        chunking, so the output does not depend on how the audio was chunked or batched."""
         t = self.clock()
         arrived = t if arrived_at is None else float(arrived_at)
-        new_feats = self.frontend.push(chunk, final=final)
+        audio = np.asarray(chunk, np.float32).ravel()
+        n0 = len(self.frontend.features)
+        new_feats = self.frontend.push(audio, final=final)
         t = self._lap("features", t)
+        if self.shedding is not None or not len(new_feats):
+            return self._push_features(new_feats, audio, len(self.frontend.features), final=final, arrived=arrived,
+                                       t=t, horizon_s=None)
+        frames = []
+        for j in range(len(new_feats)):
+            last = final and j == len(new_feats) - 1
+            frames += self._push_features(new_feats[j:j + 1], audio if j == 0 else audio[:0], n0 + j + 1,
+                                          final=last, arrived=arrived, t=t,
+                                          horizon_s=None if last else self._horizon_s(n0 + j))
+            t = self.clock()
+        return frames
+
+    def _horizon_s(self, frame: int) -> float:
+        """How much audio had arrived when feature frame ``frame`` became computable (at most all of it)."""
+        fe = self.frontend
+        return min((frame + fe.lookahead) / self.fps + fe.half_fft_s, fe.received_s)
+
+    def _push_features(self, new_feats: np.ndarray, audio: np.ndarray, n_feats: int, *, final: bool, arrived: float,
+                       t: float, horizon_s: float | None) -> list[LiveFrame]:
+        """The rest of :meth:`push` for the feature frames ``new_feats`` (the front end's frames up to
+        ``n_feats``), as if ``horizon_s`` of audio had arrived (None: all of it)."""
+        self._received = self.received_s if horizon_s is None else horizon_s
         observe = getattr(self.phones, "observe", None)
         if observe is not None:  # a live aligner or recogniser: it sees every frame once, in order
-            observe(new_feats, final=final, audio=np.asarray(chunk, np.float32).ravel(), sr=self.sr)
+            observe(new_feats, final=final, audio=audio, sr=self.sr)
             t = self._lap("align", t)
-        n_feats = len(self.frontend.features)
         a, b = self.n_rows, max(n_feats if final else n_feats - self._half, self.n_rows)
         around, labels = self._labels(a, b)
         level = self._choose(arrived, labels) if self.shedding is not None else 0
@@ -288,7 +317,7 @@ class LiveSynthesiser:
         ``[a, b)``."""
         m = self.config.closure_margin
         lo = max(a - m, 0)
-        around = [self.phones.label_at((i + 0.5) / self.fps, self.received_s) for i in range(lo, b + m)]
+        around = [self.phones.label_at((i + 0.5) / self.fps, self._received) for i in range(lo, b + m)]
         return around, around[a - lo:b - lo]
 
     def _distances(self, a: int, b: int, around: list[str], labels: list[str], *, stride: int = 1,
@@ -446,7 +475,7 @@ class LiveSynthesiser:
         if not new:
             return []
         n0 = len(self.states)
-        pos = self.trajectory.extend(new, self.phones, self.received_s, per_push=level >= 1)
+        pos = self.trajectory.extend(new, self.phones, self._received, per_push=level >= 1)
         self.frame_shed.extend([level] * len(new))
         ready = self.clock()
         pca = self.model.pca
