@@ -45,8 +45,16 @@ def test_generate_build_synthesise_inspect_swap(make_window, qtbot):
     assert w.manifold.meshes["trajectory"].n_points == r1.n_frames
     assert w.units.targets.rowCount() == len(r1.trace.selections)
 
-    # inspect a target phone, pick another candidate, re-synthesise in the background
-    k = next(i for i, s in enumerate(r1.trace.selections) if len(s.candidates) > 3)
+    # inspect a target phone, pick another candidate, re-synthesise in the background.  The sentence is one of
+    # the model's own: its own units (exact matches) cover most frames of a phone through the neighbouring
+    # phones' overlapping units, so most swaps leave the path as it is (31 of 34 on generator 4; the report
+    # then says why, tests/app/test_swap.py).  The test's setup finds, with the engine, a phone whose 4th
+    # candidate moves the path.
+    from vsynth.synthesis import resynthesise
+    from vsynth.synthesis.compare import result_change
+
+    k = next(i for i, s in enumerate(r1.trace.selections) if len(s.candidates) > 3 and result_change(
+        r1, resynthesise(w.session.model, r1, segment=i, unit=int(s.candidates[3]))).frames_changed)
     w.units.targets.selectRow(k)
     assert w.session.selected_phone == k
     w.units.candidates.selectRow(3)
