@@ -82,7 +82,9 @@ def test_round_trip_follows_the_opening_and_removes_head_motion(imported, captur
     # the head turns by 4 degrees and moves by 3 % of the frame; after normalisation the upper lip
     # (which the warp leaves in place) moves far less than the lower lip.  FaceMesh's own coupling of the
     # lips leaves 0.20 with a still head (generator 4; 0.17 on generator 3, whose opening, scaled to 0..1,
-    # has more mid-range motion: RMS 0.25 against 0.22); the head motion adds 0.07 on both (0.27, 0.24)
+    # has more mid-range motion: RMS 0.25 against 0.22); the head motion adds 0.07 on both (0.27, 0.24).  The
+    # head's leak itself is no larger on generator 4: sqrt(0.27^2 - 0.20^2) x RMS 0.22 = 0.039 of the full
+    # opening against sqrt(0.24^2 - 0.17^2) x 0.25 = 0.042; the ratio grows with the smaller denominator
     assert _lip_motion_ratio(c) < 0.28
     # millimetres: the mouth is some 40-60 mm wide for a 63 mm inter-pupillary distance
     corners = c.frames[:, r["mouth_corners"]].mean(0)
