@@ -82,6 +82,10 @@ class CausalFrontEnd:
     def received_s(self) -> float:
         return len(self.audio) / self.sr
 
+    def ready_s(self, frame: int) -> float:
+        """How much audio had arrived when feature frame ``frame`` became computable (at most all of it)."""
+        return min((frame + self.lookahead) / self.fps + self.half_fft_s, self.received_s)
+
     def push(self, chunk: np.ndarray, *, final: bool = False) -> np.ndarray:
         """Add audio ``chunk``; returns the feature frames [shape=(n, d)] that became computable
         (``final``: the stream ended, every remaining frame)."""

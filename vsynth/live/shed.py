@@ -28,9 +28,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from vsynth.errors import ParameterError
 
-__all__ = ["COSTS", "SHED_STEPS", "ShedController", "ShedPolicy", "ShedStep"]
+__all__ = ["COSTS", "SHED_STEPS", "ShedController", "ShedPolicy", "ShedStep", "reachable"]
 
 
 @dataclass(frozen=True)
@@ -133,3 +135,15 @@ class ShedController:
         if not any(self.counts.values()):
             return "nothing shed"
         return "shed: " + ", ".join(f"{self.counts[s.name]} {s.summary}" for s in SHED_STEPS if self.counts[s.name])
+
+
+def reachable(T: np.ndarray, start: np.ndarray, steps: int) -> np.ndarray:
+    """The states reachable from ``start`` [shape=(N,)], bool, in at most ``steps`` transitions of ``T``
+    [shape=(N, N)], bool."""
+    allowed = start.copy()
+    for _ in range(max(int(steps), 1)):
+        grown = allowed | T[allowed].any(0)
+        if (grown == allowed).all():
+            break
+        allowed = grown
+    return allowed

@@ -46,7 +46,7 @@ import numpy as np
 from vsynth.errors import ParameterError
 from vsynth.live.align import aligned_phone_stream
 from vsynth.live.frontend import CausalFrontEnd
-from vsynth.live.shed import ShedController, ShedPolicy
+from vsynth.live.shed import ShedController, ShedPolicy, reachable
 from vsynth.live.stream import PhoneStream
 from vsynth.live.trajectory import IncrementalTrajectory
 from vsynth.stages.viterbi import accumulate, segment_state_distances, windowed
@@ -213,10 +213,9 @@ class LiveSynthesiser:
         oldest audio of ``chunk`` arrived (default: now); a caller that queued several chunks passes
         the first one's, so the shedding sees how long they waited.
 
-        Without shedding the new feature frames go through the rest one at a time, each as if the audio
-        had just reached it (:meth:`_horizon_s`): a phone source that revises its phones as audio comes (a
-        typed transcript's best partial path) then gives every frame the phones it would have with any
-        chunking, so the output does not depend on how the audio was chunked or batched."""
+        Without shedding the new feature frames go on one at a time, each as if the audio had just reached it:
+        a phone source that revises its phones as audio comes (a transcript's best partial path) then gives
+        every frame the phones of any chunking, so the output does not depend on the chunking or batching."""
         t = self.clock()
         arrived = t if arrived_at is None else float(arrived_at)
         audio = np.asarray(chunk, np.float32).ravel()
@@ -231,14 +230,9 @@ class LiveSynthesiser:
             last = final and j == len(new_feats) - 1
             frames += self._push_features(new_feats[j:j + 1], audio if j == 0 else audio[:0], n0 + j + 1,
                                           final=last, arrived=arrived, t=t,
-                                          horizon_s=None if last else self._horizon_s(n0 + j))
+                                          horizon_s=None if last else self.frontend.ready_s(n0 + j))
             t = self.clock()
         return frames
-
-    def _horizon_s(self, frame: int) -> float:
-        """How much audio had arrived when feature frame ``frame`` became computable (at most all of it)."""
-        fe = self.frontend
-        return min((frame + fe.lookahead) / self.fps + fe.half_fft_s, fe.received_s)
 
     def _push_features(self, new_feats: np.ndarray, audio: np.ndarray, n_feats: int, *, final: bool, arrived: float,
                        t: float, horizon_s: float | None) -> list[LiveFrame]:
@@ -363,16 +357,6 @@ class LiveSynthesiser:
         guard_closed_states(out, ~near, closed)
 
     # ---- coarse search (shed level 2 and 3) ---------------------------------------------------
-    def _reach(self, start: np.ndarray, steps: int) -> np.ndarray:
-        """The states reachable from ``start`` [shape=(N,)], bool, in at most ``steps`` transitions."""
-        allowed = start.copy()
-        for _ in range(max(int(steps), 1)):
-            grown = allowed | self._T[allowed].any(0)
-            if (grown == allowed).all():
-                break
-            allowed = grown
-        return allowed
-
     def _beam(self, steps: int) -> np.ndarray | None:
         """Level 2's narrower beam: the best ``beam_fraction`` of the states of the last accumulated row
         (the others are pruned from it) and the states they reach within ``steps`` frames."""
@@ -385,7 +369,7 @@ class LiveSynthesiser:
         if not keep.any():
             return None
         self._SD_last = np.where(keep, self._SD_last, np.inf)
-        return self._reach(keep, steps)
+        return reachable(self._T, keep, steps)
 
     def _greedy(self, a: int, b: int, around: list[str], labels: list[str], last: int | None, *,
                 stride: int) -> list[int]:
