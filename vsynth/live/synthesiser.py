@@ -46,7 +46,7 @@ import numpy as np
 from vsynth.errors import ParameterError
 from vsynth.live.align import aligned_phone_stream
 from vsynth.live.frontend import CausalFrontEnd
-from vsynth.live.shed import ShedController, ShedPolicy
+from vsynth.live.shed import ShedController, ShedPolicy, reachable
 from vsynth.live.stream import PhoneStream
 from vsynth.live.trajectory import IncrementalTrajectory
 from vsynth.stages.viterbi import accumulate, segment_state_distances, windowed
@@ -151,6 +151,7 @@ class LiveSynthesiser:
         self.shedding = ShedController(shed) if shed is not None else None
         self.keep_trace = bool(keep_trace)
         self._SD_last = None  # accumulated distances of the last advanced frame
+        self._received = 0.0  # the audio the phones are asked about (s): all received, or a frame's horizon
         self._bp: list[np.ndarray] = []  # back-pointers of the frames from self._bp0 on
         self._SD_recent: list[np.ndarray] = []  # their accumulated distances (a decision backtracks from t + lag)
         self._bp0 = 0
@@ -210,16 +211,38 @@ class LiveSynthesiser:
 
         ``final``: the stream ended, decide every remaining frame.  ``arrived_at``: the clock time the
         oldest audio of ``chunk`` arrived (default: now); a caller that queued several chunks passes
-        the first one's, so the shedding sees how long they waited."""
+        the first one's, so the shedding sees how long they waited.
+
+        Without shedding the new feature frames go on one at a time, each as if the audio had just reached it:
+        a phone source that revises its phones as audio comes (a transcript's best partial path) then gives
+        every frame the phones of any chunking, so the output does not depend on the chunking or batching."""
         t = self.clock()
         arrived = t if arrived_at is None else float(arrived_at)
-        new_feats = self.frontend.push(chunk, final=final)
+        audio = np.asarray(chunk, np.float32).ravel()
+        n0 = len(self.frontend.features)
+        new_feats = self.frontend.push(audio, final=final)
         t = self._lap("features", t)
+        if self.shedding is not None or not len(new_feats):
+            return self._push_features(new_feats, audio, len(self.frontend.features), final=final, arrived=arrived,
+                                       t=t, horizon_s=None)
+        frames = []
+        for j in range(len(new_feats)):
+            last = final and j == len(new_feats) - 1
+            frames += self._push_features(new_feats[j:j + 1], audio if j == 0 else audio[:0], n0 + j + 1,
+                                          final=last, arrived=arrived, t=t,
+                                          horizon_s=None if last else self.frontend.ready_s(n0 + j))
+            t = self.clock()
+        return frames
+
+    def _push_features(self, new_feats: np.ndarray, audio: np.ndarray, n_feats: int, *, final: bool, arrived: float,
+                       t: float, horizon_s: float | None) -> list[LiveFrame]:
+        """The rest of :meth:`push` for the feature frames ``new_feats`` (the front end's frames up to
+        ``n_feats``), as if ``horizon_s`` of audio had arrived (None: all of it)."""
+        self._received = self.received_s if horizon_s is None else horizon_s
         observe = getattr(self.phones, "observe", None)
         if observe is not None:  # a live aligner or recogniser: it sees every frame once, in order
-            observe(new_feats, final=final, audio=np.asarray(chunk, np.float32).ravel(), sr=self.sr)
+            observe(new_feats, final=final, audio=audio, sr=self.sr)
             t = self._lap("align", t)
-        n_feats = len(self.frontend.features)
         a, b = self.n_rows, max(n_feats if final else n_feats - self._half, self.n_rows)
         around, labels = self._labels(a, b)
         level = self._choose(arrived, labels) if self.shedding is not None else 0
@@ -288,7 +311,7 @@ class LiveSynthesiser:
         ``[a, b)``."""
         m = self.config.closure_margin
         lo = max(a - m, 0)
-        around = [self.phones.label_at((i + 0.5) / self.fps, self.received_s) for i in range(lo, b + m)]
+        around = [self.phones.label_at((i + 0.5) / self.fps, self._received) for i in range(lo, b + m)]
         return around, around[a - lo:b - lo]
 
     def _distances(self, a: int, b: int, around: list[str], labels: list[str], *, stride: int = 1,
@@ -334,16 +357,6 @@ class LiveSynthesiser:
         guard_closed_states(out, ~near, closed)
 
     # ---- coarse search (shed level 2 and 3) ---------------------------------------------------
-    def _reach(self, start: np.ndarray, steps: int) -> np.ndarray:
-        """The states reachable from ``start`` [shape=(N,)], bool, in at most ``steps`` transitions."""
-        allowed = start.copy()
-        for _ in range(max(int(steps), 1)):
-            grown = allowed | self._T[allowed].any(0)
-            if (grown == allowed).all():
-                break
-            allowed = grown
-        return allowed
-
     def _beam(self, steps: int) -> np.ndarray | None:
         """Level 2's narrower beam: the best ``beam_fraction`` of the states of the last accumulated row
         (the others are pruned from it) and the states they reach within ``steps`` frames."""
@@ -356,7 +369,7 @@ class LiveSynthesiser:
         if not keep.any():
             return None
         self._SD_last = np.where(keep, self._SD_last, np.inf)
-        return self._reach(keep, steps)
+        return reachable(self._T, keep, steps)
 
     def _greedy(self, a: int, b: int, around: list[str], labels: list[str], last: int | None, *,
                 stride: int) -> list[int]:
@@ -446,7 +459,7 @@ class LiveSynthesiser:
         if not new:
             return []
         n0 = len(self.states)
-        pos = self.trajectory.extend(new, self.phones, self.received_s, per_push=level >= 1)
+        pos = self.trajectory.extend(new, self.phones, self._received, per_push=level >= 1)
         self.frame_shed.extend([level] * len(new))
         ready = self.clock()
         pca = self.model.pca
