@@ -2,6 +2,10 @@
 
     flock -s /tmp/vsynth-heavy.lock nice -n 5 python scripts/train_frontend.py [--utterances 1500] [--epochs 30]
 
+The bundled front ends are this recipe with ``--utterances 700`` and seed 0: ``articulatory_1f.npz`` (the default,
+``--offsets=-12,-9,-6,-4,-2,-1,0,1``: one frame of look-ahead) and ``articulatory.npz`` (``OFFSETS``: three frames,
+the default until 2026-12-24).  ``--data`` keeps the generated utterances, so both train from the same speech.
+
 The virtual speaker says *training* texts (never the 22 held-out test sentences) in many voices: eSpeak NG
 accents and variants with their pitch and rate drawn, flite's ``slt`` and ``rms`` (statistical-parametric
 voices trained on recordings of real people) and Festival's ``kal`` diphone voice (concatenated recordings of
@@ -13,13 +17,14 @@ recording chain (``vsynth.speaker.channel.augment``: room, microphone colouring,
 
 The network (numpy, Adam, seeded; no deep-learning framework needed) maps the stacked, mean-normalised
 log-mel input to the eight articulators (standardised, squared error) and the eleven viseme classes
-(softmax, cross-entropy).  It is written to resources/frontend/articulatory.npz with its provenance, and the
-script prints the held-out voices' frame accuracy and articulator correlations.
+(softmax, cross-entropy).  It is written to ``--out`` (default resources/frontend/articulatory_1f.npz) with its
+provenance, and the script prints the held-out voices' frame accuracy and articulator correlations.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -43,6 +48,7 @@ TRAIN_VOICES = ("espeak:en", "espeak:en-us", "espeak:en-gb-x-rp", "espeak:en-gb-
                 "espeak:en+m3", "espeak:en-us+f2", "flite:slt", "flite:rms", "festival:kal")
 HELD_OUT_VOICES = ("flite:awb", "festival:ked")
 OFFSETS = (-12, -9, -6, -4, -2, -1, 0, 1, 2, 3)  # frames at 60 fps: 200 ms of history, 50 ms of look-ahead
+OFFSETS_1F = (-12, -9, -6, -4, -2, -1, 0, 1)  # the default since 2026-12-24: 17 ms of look-ahead
 CLASSES = ("bilabial", "labiodental", "dental", "alveolar", "rounded", "postalveolar", "velar", "spread", "open",
            "mid", "silence")
 
@@ -88,8 +94,8 @@ def make_set(texts, voices, n, seed, *, perturb=True, channel=True, batch=40):
     return out
 
 
-def inputs(sets):
-    X = np.concatenate([stack(db - db.mean(0), OFFSETS) for db, _, _ in sets]).astype(np.float32)
+def inputs(sets, offsets=OFFSETS):
+    X = np.concatenate([stack(db - db.mean(0), offsets) for db, _, _ in sets]).astype(np.float32)
     A = np.concatenate([a for _, a, _ in sets]).astype(np.float32)
     C = np.concatenate([c for _, _, c in sets])
     return X, A, C
@@ -161,6 +167,28 @@ def scores_frames(model, X, A, C, a_mean, a_std):
     return {"class_accuracy": float((pc.argmax(1) == C).mean()), "articulator_r": dict(zip(PARAMETERS, r))}
 
 
+def _save_sets(path, sets) -> None:
+    """Utterances (log-mel, articulators, classes) as three concatenated arrays and their lengths."""
+    np.savez(path, D=np.concatenate([s[0] for s in sets]), A=np.concatenate([s[1] for s in sets]),
+             C=np.concatenate([s[2] for s in sets]), lengths=np.array([len(s[0]) for s in sets]))
+
+
+def _load_sets(path) -> list:
+    with np.load(path) as z:
+        cuts = np.cumsum(z["lengths"])[:-1]
+        return list(zip(*(np.split(z[k], cuts) for k in ("D", "A", "C"))))
+
+
+def _offsets(text: str) -> tuple:
+    try:
+        offsets = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise SystemExit(f"--offsets {text!r} must be whole frames separated by commas, e.g. -12,-6,0,1") from None
+    if not offsets or max(offsets) < 0 or min(offsets) > 0:
+        raise SystemExit(f"--offsets {text!r} must include frames at or before 0 and at or after 0")
+    return offsets
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--utterances", type=int, default=1500)
@@ -168,23 +196,28 @@ def main(argv=None) -> int:
     ap.add_argument("--hidden", default="128,128")
     ap.add_argument("--batch", type=int, default=512)
     ap.add_argument("--lr", type=float, default=2e-3)
-    ap.add_argument("--data", help="cache of the generated training set (.npz): read when it exists, else written")
+    ap.add_argument("--offsets", default=",".join(map(str, OFFSETS_1F)),
+                    help="frame offsets of the stacked input at 60 fps (the largest is the look-ahead)")
+    ap.add_argument("--data", help="cache of the generated utterances, training and held-out (.npz, unstacked log-mel: "
+                                   "any --offsets can train from it): read when it exists, else written")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", default=str(ROOT / "resources" / "frontend" / "articulatory.npz"))
+    ap.add_argument("--out", default=str(ROOT / "resources" / "frontend" / "articulatory_1f.npz"))
     a = ap.parse_args(argv)
+    offsets = _offsets(a.offsets)
     t0 = time.time()
     texts = [s.text for s in load_sentences("train")]
-    print(f"training set: {a.utterances} utterances of {len(texts)} training texts in {len(TRAIN_VOICES)} voices")
+    print(f"training set: {a.utterances} utterances of {len(texts)} training texts in {len(TRAIN_VOICES)} voices, "
+          f"offsets {offsets}")
+    held_path = Path(a.data).with_suffix(".held.npz") if a.data else None
     if a.data and Path(a.data).exists():
-        with np.load(a.data) as z:
-            X, A, C, lengths = z["X"], z["A"], z["C"], z["lengths"]
+        sets = _load_sets(a.data)
         print(f"read the training set from {a.data}")
     else:
         sets = make_set(texts, TRAIN_VOICES, a.utterances, a.seed)
-        X, A, C = inputs(sets)
-        lengths = np.array([len(s[0]) for s in sets])
         if a.data:
-            np.savez(a.data, X=X, A=A, C=C, lengths=lengths)
+            _save_sets(a.data, sets)
+    X, A, C = inputs(sets, offsets)
+    lengths = np.array([len(s[0]) for s in sets])
     a_mean, a_std = A.mean(0), np.maximum(A.std(0), 1e-6)
     x_mean, x_std = X.mean(0), np.maximum(X.std(0), 1e-3)
     Xn = (X - x_mean) / x_std
@@ -194,22 +227,28 @@ def main(argv=None) -> int:
                    seed=a.seed, batch=a.batch, lr=a.lr)
     # the outputs are the standardised articulators (their mean and sd are in the provenance) and the logits
     model = AcousticModel(weights=tuple(Ws), biases=tuple(bs), input_mean=x_mean.astype(np.float32),
-                          input_std=x_std.astype(np.float32), offsets=np.array(OFFSETS, np.int64), fps=FPS, n_mels=40,
+                          input_std=x_std.astype(np.float32), offsets=np.array(offsets, np.int64), fps=FPS, n_mels=40,
                           articulators=PARAMETERS, classes=CLASSES, meta={})
     print("held-out voices (training texts, channel-augmented):", flush=True)
-    held = make_set(texts, HELD_OUT_VOICES, 60, a.seed + 1)
+    if held_path is not None and held_path.exists():
+        held = _load_sets(held_path)
+    else:
+        held = make_set(texts, HELD_OUT_VOICES, 60, a.seed + 1)
+        if held_path is not None:
+            _save_sets(held_path, held)
     held_scores = scores(model, held)
     train_scores = scores_frames(model, X[:lengths[:60].sum()], A[:lengths[:60].sum()], C[:lengths[:60].sum()],
                                  a_mean, a_std)
     print(json.dumps({"held_out": held_scores, "training": train_scores}, indent=1))
     meta = {"trained_by": "scripts/train_frontend.py", "utterances": a.utterances, "hours": round(hours, 3),
-            "seed": a.seed, "epochs": a.epochs, "hidden": a.hidden, "train_voices": list(TRAIN_VOICES),
+            "seed": a.seed, "epochs": a.epochs, "hidden": a.hidden, "offsets": list(offsets),
+            "train_voices": list(TRAIN_VOICES),
             "held_out_voices": list(HELD_OUT_VOICES), "texts": "resources/sentences.tsv split=train",
             "articulator_mean": a_mean.tolist(), "articulator_std": a_std.tolist(),
             "held_out_scores": held_scores, "training_scores": train_scores,
             "licence": "CC0 (trained on synthetic data generated by vsynth)",
             "seconds": round(time.time() - t0, 1)}
-    model = AcousticModel(**{**model.__dict__, "meta": meta})
+    model = dataclasses.replace(model, meta=meta)  # not __dict__: it holds the float64 weights cache
     model.save(a.out)
     print(f"wrote {a.out} in {time.time() - t0:.0f} s")
     return 0
