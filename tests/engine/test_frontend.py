@@ -30,7 +30,22 @@ def test_bundled_weights_load_with_their_provenance():
     assert am.n_outputs == FeatureConfig().n_features == 19
     assert "flite:awb" in am.meta["held_out_voices"] and "festival:ked" in am.meta["held_out_voices"]
     assert "flite:awb" not in am.meta["train_voices"] and am.meta["hours"] > 0.3
-    assert 0 < am.lookahead_s <= 0.06 and len(am.digest) == 16
+    assert 0 < am.lookahead_s <= 0.02 and len(am.digest) == 16  # one frame: what live mode waits for
+    assert am.meta["offsets"] == [-12, -9, -6, -4, -2, -1, 0, 1]
+
+
+def test_models_keep_the_front_end_they_were_built_with():
+    from vsynth.stages.features import LEGACY
+
+    new, old = FeatureConfig(), FeatureConfig.from_dict({**FeatureConfig().to_dict(), "frontend": ""})
+    assert new.frontend == "articulatory_1f" and FeatureConfig.from_dict(new.to_dict()) == new
+    assert new.acoustic_model().offsets.max() == 1  # 17 ms of look-ahead
+    # a model built before 2026-12-24 recorded frontend="" (the 3-frame network): it keeps it
+    assert old.acoustic_model().offsets.max() == 3 and LEGACY["frontend"] == ""
+    assert old.acoustic_model() is load_acoustic_model("articulatory") is not new.acoustic_model()
+    assert old.acoustic_model().digest != new.acoustic_model().digest
+    y, sr, _ = _speech()
+    assert not np.allclose(features(y, sr=sr, fps=60, config=old), features(y, sr=sr, fps=60, config=new))
 
 
 def test_features_mean_the_same_at_any_level_and_are_posteriors():
@@ -98,7 +113,7 @@ def test_causal_front_end_is_chunking_independent_and_follows_the_offline_one(sm
         fe = CausalFrontEnd(small_model, sr=sr)
         parts = [fe.push(y[i:i + chunk]) for i in range(0, len(y), chunk)] + [fe.push(y[:0], final=True)]
         outs.append(np.concatenate(parts))
-        assert fe.lookahead == 3
+        assert fe.lookahead == 1
     assert all(len(o) == len(offline) for o in outs)
     assert np.abs(outs[0] - outs[1]).max() < 1e-3 and np.abs(outs[0] - outs[2]).max() < 1e-3
     # running band means instead of the utterance's: close, not equal (most after the first half second)
@@ -122,6 +137,43 @@ def test_the_trainer_learns_a_toy_mapping():
     pa, pc = am.predict_stacked(X)
     assert np.mean((pa - A) ** 2) < 0.05 * np.mean(A ** 2)
     assert (pc.argmax(1) == C).mean() > 0.9
+
+
+def test_the_trainer_keeps_its_utterances_for_any_offsets(tmp_path):
+    spec = importlib.util.spec_from_file_location("train_frontend", ROOT / "scripts" / "train_frontend.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["train_frontend"] = mod
+    spec.loader.exec_module(mod)
+    rng = np.random.default_rng(0)
+    sets = [(rng.normal(size=(n, 40)).astype(np.float32), rng.normal(size=(n, 8)).astype(np.float32),
+             rng.integers(0, 11, n)) for n in (7, 12, 3)]
+    mod._save_sets(tmp_path / "set.npz", sets)
+    back = mod._load_sets(tmp_path / "set.npz")
+    assert len(back) == 3 and all(np.array_equal(x, y) for s, t in zip(sets, back) for x, y in zip(s, t))
+    for offsets in (mod.OFFSETS, mod.OFFSETS_1F):  # one cache, either network's stacked input
+        X, A, C = mod.inputs(back, offsets)
+        assert X.shape == (22, 40 * len(offsets)) and len(A) == len(C) == 22
+    assert mod._offsets("-12,-1,0,1") == (-12, -1, 0, 1)
+    with pytest.raises(SystemExit, match="must be whole frames"):
+        mod._offsets("-1,0,one")
+
+
+def test_a_live_frame_waits_for_half_the_analysis_window_not_half_the_fft(small_model):
+    from vsynth.live.frontend import CausalFrontEnd
+
+    y, sr, _ = _speech()
+    fe = CausalFrontEnd(small_model, sr=sr)
+    # 25 ms window in a 1024-sample FFT frame at 24 kHz: the samples past 12.5 ms are weighted by zero
+    assert fe.half_window_s == pytest.approx(0.0125) and fe.half_fft_s == pytest.approx(512 / 24000)
+    i = 40  # frame 40 (0.667 s) is out once the audio reaches its centre + 12.5 ms + the look-ahead
+    end = int(np.ceil((i / 60 + fe.half_window_s + fe.lookahead_s) * sr))
+    fe.push(y[:end - 2])
+    assert len(fe.features) == i
+    fe.push(y[end - 2:end])
+    assert len(fe.features) == i + 1
+    whole = CausalFrontEnd(small_model, sr=sr)
+    whole.push(y)
+    assert np.abs(whole.features[:i + 1] - fe.features).max() < 1e-3  # as if it had waited longer
 
 
 def test_log_mel_frame_i_is_centred_on_i_over_fps():

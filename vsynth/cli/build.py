@@ -23,7 +23,8 @@ def cmd_build(a) -> int:
     config = BuildConfig(n_components=a.components, pca_solver=a.solver, n_dims=a.dims, manifold_mode=a.mode,
                          n_landmarks=a.landmarks, random_state=a.seed,
                          features=FeatureConfig(n_mfcc=a.mfcc, deltas=a.deltas, cmvn=a.cmvn, drop_c0=a.c0 == "drop",
-                                                lifter=a.lifter, kind=kind, frontend=a.frontend_weights or ""),
+                                                lifter=a.lifter, kind=kind,
+                                                frontend=a.frontend_weights or FeatureConfig().frontend),
                          **{**base, **levers})
     with cluster_runner(a) as runner:
         model = run_job(build_job(corpus, config, runner=runner), a.quiet)
@@ -56,7 +57,8 @@ def register(sub) -> None:
                    help="acoustic front end: the speaker-independent articulatory one (the default) or the "
                         "paper's MFCCs (the default with --paper)")
     b.add_argument("--frontend-weights", default=None, metavar="NPZ",
-                   help="weights of the articulatory front end (default: the bundled resource)")
+                   help="weights of the articulatory front end: a .npz file or a bundled one's name "
+                        "(articulatory_1f, the default: 17 ms of look-ahead; articulatory: 50 ms)")
     b.add_argument("--mfcc", type=int, default=13)
     b.add_argument("--deltas", action="store_true")
     b.add_argument("--cmvn", choices=["none", "mean", "meanvar"], default=feature_defaults["cmvn"],

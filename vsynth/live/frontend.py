@@ -3,14 +3,17 @@ normalised features as :func:`vsynth.stages.features.mfcc`, each frame as soon a
 
 MFCC frame ``i`` is centred on sample ``i / fps``; it is computed (with the model's
 :class:`~vsynth.stages.features.FeatureConfig`, the same resampling, mel spectrogram, DCT, lifter and c0
-handling) once the audio has reached half an FFT window past its centre, from a snippet with enough
+handling) once the audio has reached half an analysis window past its centre (12.5 ms for the 25 ms
+window: the FFT frame is longer, 1024 samples at 24 kHz, but the window weights its samples past that by
+zero, so they need not have arrived), from a snippet with enough
 left context that the result does not depend on how the stream was chunked.  The two utterance-wide
 steps of the offline front end - the log-mel floor 80 dB below the utterance's peak and the
 per-utterance cepstral mean (variance) normalisation - use running estimates over the frames so far.
 
 With the articulatory front end (:mod:`vsynth.stages.frontend`) the log-mel frames get the running
 mean of each band subtracted instead, and frame ``i``'s features wait for the network's look-ahead
-(frame ``i + lookahead``'s log-mel; 3 frames, 50 ms, for the bundled weights).
+(frame ``i + lookahead``'s log-mel; 1 frame, 17 ms, for the default bundled weights, 3 frames for
+the ``articulatory`` ones of models built before 2026-12-24).
 """
 
 from __future__ import annotations
@@ -51,7 +54,11 @@ class CausalFrontEnd:
         self._fcfg = fcfg
         target = feature_rate(self.fps)
         win = int(round(fcfg.window_s * target))
-        self.half_fft_s = int(2 ** np.ceil(np.log2(win))) / 2 / target
+        n_fft = int(2 ** np.ceil(np.log2(win)))
+        self.half_fft_s = n_fft / 2 / target
+        # the window (win samples, centred in the n_fft frame as librosa pads it) ends this far past the
+        # frame's centre; the frame's samples after it are weighted by zero
+        self.half_window_s = ((n_fft - win) // 2 + win - n_fft // 2) / target
         # left context: whole frames, a multiple that maps to whole input samples, past half an FFT window
         g = next(m for m in range(1, 1000) if abs(m * self.sr / self.fps - round(m * self.sr / self.fps)) < 1e-9)
         need = int(np.ceil(self.half_fft_s * self.fps)) + 2
@@ -74,7 +81,7 @@ class CausalFrontEnd:
 
     @property
     def lookahead_s(self) -> float:
-        """How long after a frame's centre (beyond half an FFT window) its features wait: the front
+        """How long after a frame's centre (beyond half an analysis window) its features wait: the front
         end's look-ahead."""
         return self.lookahead / self.fps
 
@@ -97,8 +104,9 @@ class CausalFrontEnd:
     def _raw_log_mel(self, n_have: int, final: bool) -> np.ndarray:
         """The log-mel frames after the first ``n_have`` that the audio so far allows (not floored)."""
         dur = self.received_s
-        # frame i is computable once the audio reaches i/fps + half an FFT window
-        n_ready = int(np.floor((dur - self.half_fft_s) * self.fps)) + 1 if not final else int(round(dur * self.fps))
+        # frame i is computable once the audio reaches i/fps + half an analysis window
+        n_ready = int(np.floor((dur - self.half_window_s) * self.fps + 1e-9)) + 1 if not final else \
+            int(round(dur * self.fps))
         n_ready = max(n_ready, 0)
         if n_ready <= n_have:
             return np.zeros((0, self._n_mels), np.float32)

@@ -43,7 +43,9 @@ class FeatureConfig:
         ``articulatory``: the speaker-independent front end (:mod:`vsynth.stages.frontend`); the
         MFCC options below then do not apply.  ``mfcc``: the paper's MFCCs.
     frontend : str
-        Weights of the articulatory front end (``.npz``); empty for the bundled resource.
+        The articulatory front end: a bundled one by name (:data:`vsynth.stages.frontend.BUNDLED`:
+        ``articulatory_1f``, the default, with one frame of look-ahead; ``articulatory``, or ``""`` as
+        models built before 2026-12-24 recorded it, with three) or a weights file (``.npz``).
     n_mfcc : int
         Cepstral coefficients computed (13 by default, c0 included).
     deltas : bool
@@ -72,7 +74,7 @@ class FeatureConfig:
     drop_c0: bool = False
     lifter: int = 0
     kind: str = "articulatory"
-    frontend: str = ""
+    frontend: str = "articulatory_1f"
 
     def __post_init__(self):
         if self.kind not in KINDS:
@@ -107,7 +109,7 @@ class FeatureConfig:
 
     def acoustic_model(self):
         """The articulatory front end's :class:`~vsynth.stages.frontend.AcousticModel` (loaded once)."""
-        return load_acoustic_model(self.frontend or None)
+        return load_acoustic_model(self.frontend)
 
     @classmethod
     def paper(cls, **params) -> FeatureConfig:

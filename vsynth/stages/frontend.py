@@ -29,11 +29,18 @@ from vsynth.errors import ModelError, ParameterError
 from vsynth.io.audio import resample
 from vsynth.threads import one_blas_thread
 
-__all__ = ["AcousticModel", "load_acoustic_model", "log_mel", "stack", "feature_rate", "DEFAULT_RESOURCE", "TOP_DB"]
+__all__ = ["AcousticModel", "load_acoustic_model", "log_mel", "stack", "feature_rate", "BUNDLED", "DEFAULT_FRONTEND",
+           "DEFAULT_RESOURCE", "TOP_DB"]
 
 TOP_DB = 80.0
 """The log-mel floor below the utterance's peak (librosa's ``power_to_db`` default, as the MFCCs use)."""
-DEFAULT_RESOURCE = "frontend/articulatory.npz"
+BUNDLED = {"articulatory_1f": "frontend/articulatory_1f.npz", "articulatory": "frontend/articulatory.npz"}
+"""The bundled front ends by name: ``articulatory_1f`` (one frame, 17 ms, of look-ahead; the default since
+2026-12-24) and ``articulatory`` (three frames, 50 ms: the default before, and what ``""`` names - a model
+built then recorded ``frontend=""`` and keeps its front end).  The same recipe and seed
+(``scripts/train_frontend.py``), with other input offsets; validated alike (``docs/evaluation.md``)."""
+DEFAULT_FRONTEND = "articulatory_1f"
+DEFAULT_RESOURCE = BUNDLED[DEFAULT_FRONTEND]
 
 
 def feature_rate(fps: float, *, preferred: tuple[int, ...] = (16000, 24000, 48000, 22050, 44100)) -> int:
@@ -182,16 +189,24 @@ def _check(name: str, a: np.ndarray, shape: tuple, path) -> np.ndarray:
     return a.astype(np.float32)
 
 
-@functools.lru_cache(maxsize=4)
 def load_acoustic_model(path: str | None = None) -> AcousticModel:
-    """The front end's weights from ``path`` (default: the bundled resource), every array checked."""
+    """The front end's weights, every array checked: ``path`` a weights file or the name of a bundled one
+    (:data:`BUNDLED`; ``""`` is ``articulatory``, as models built before 2026-12-24 recorded it), default
+    :data:`DEFAULT_FRONTEND`.  Loaded once per file."""
+    from vsynth.resources import resource_path
+
+    name = DEFAULT_FRONTEND if path is None else (path or "articulatory")
+    return _load(str(resource_path(BUNDLED[name])) if name in BUNDLED else str(name))
+
+
+@functools.lru_cache(maxsize=4)
+def _load(path: str) -> AcousticModel:
     import hashlib
     import io
 
     from vsynth.io.read import loads_json, read_bytes
-    from vsynth.resources import resource_path
 
-    p = Path(path) if path else Path(resource_path(DEFAULT_RESOURCE))
+    p = Path(path)
     try:
         raw = read_bytes(p, kind="model", error=ModelError, what="front-end weights")
         digest = hashlib.blake2b(raw, digest_size=8).hexdigest()
