@@ -67,7 +67,7 @@ def test_frames_come_out_a_fixed_lag_behind_the_audio(small_model, small_corpus)
         # every frame whose inputs are complete is decided, and none earlier than that
         expect = int(np.floor((received - live.algorithmic_latency_s) * live.fps)) + 1
         assert abs(live.n_frames - max(expect, 0)) <= 1
-    assert live.algorithmic_latency_s < 0.15 + live.frontend.lookahead_s  # + the front end's look-ahead (50 ms)
+    assert live.algorithmic_latency_s < 0.15 + live.frontend.lookahead_s  # + the front end's look-ahead (17 ms)
 
 
 def test_a_longer_lag_agrees_with_a_short_one_mostly(small_model, small_corpus):
@@ -89,6 +89,49 @@ def test_no_phones_yet_still_moves_and_bad_settings_are_refused(small_model, sma
         LiveSynthesiser(small_model, sr=sr, lag_frames=99)
 
 
+
+def test_a_shorter_window_lookahead_decides_frames_sooner_and_keeps_the_quality(small_model, small_corpus):
+    from vsynth.synthesis import synthesise
+
+    y, sr = small_corpus.audio(5)
+    seg = small_corpus.segments[5]
+    full = LiveSynthesiser(small_model, sr=sr, phones=PhoneStream(seg), lag_frames=2)
+    short = LiveSynthesiser(small_model, sr=sr, phones=PhoneStream(seg), lag_frames=2, window_lookahead=0)
+    # the same audio decides two more frames: the window's last two frames are not waited for
+    assert short.algorithmic_latency_s == pytest.approx(full.algorithmic_latency_s - 2 / full.fps)
+    half = y[: sr]
+    full.push(half)
+    short.push(half)
+    assert short.n_frames == full.n_frames + 2
+    expect = int(np.floor((short.received_s - short.algorithmic_latency_s) * short.fps)) + 1
+    assert abs(short.n_frames - expect) <= 1
+    frames = short.push(y[sr:], final=True)
+    full.push(y[sr:], final=True)
+    assert short.n_frames == full.n_frames and frames[-1].index == short.n_frames - 1
+    assert 0.5 < np.mean(np.array(short.states) == np.array(full.states)) < 1  # other distances, a similar path
+    off = synthesise(small_model, y, sr, seg, prior_weight=0.0)
+    truth = np.asarray(small_corpus.sentence_frames(5))
+    err = {k: np.linalg.norm(small_model.meshes(s.positions) - truth, axis=2).mean() for k, s in
+           (("full", full), ("short", short))}
+    off_err = np.linalg.norm(off.meshes - truth, axis=2).mean()
+    assert err["short"] < 1.5 * off_err + 0.1 and err["short"] < 1.25 * err["full"]
+
+
+def test_a_shorter_window_lookahead_does_not_depend_on_the_chunking(small_model, small_corpus):
+    y, sr = small_corpus.audio(2)
+    y = y[: int(1.2 * sr)]
+    seg = small_corpus.segments[2]
+    out = []
+    for step in (int(0.02 * sr), int(0.137 * sr)):
+        live = LiveSynthesiser(small_model, sr=sr, phones=PhoneStream(seg), lag_frames=2, window_lookahead=1)
+        for i in range(0, len(y), step):
+            live.push(y[i:i + step], final=i + step >= len(y))
+        out.append(live)
+    assert out[0].states == out[1].states
+    np.testing.assert_allclose(out[0].positions, out[1].positions, atol=1e-4)
+    with pytest.raises(ParameterError, match="window_lookahead=3 is outside the allowed range 0-2"):
+        LiveSynthesiser(small_model, sr=sr, window_lookahead=3)
+
 # ---- a typed transcript, aligned on the fly (vsynth.live_align) ------------------------------------
 def _boundaries(seg, fps):
     """Start frame of every non-silent segment, with its label."""
@@ -107,6 +150,18 @@ def test_the_transcript_aligner_finds_the_phone_boundaries_of_corpus_sentences(s
         assert np.median(e) <= 3, i
         errors.append(e)
     assert np.median(np.concatenate(errors)) <= 2
+
+
+def test_the_whole_transcript_is_aligned_by_the_end_of_the_stream(small_model, small_corpus):
+    # sentences 1 and 6 lost their last phones with the beam used before (80 / 13 per feature dimension)
+    from vsynth.live.align import BEAM_ARTICULATORY
+
+    for i in (1, 6):
+        y, sr = small_corpus.audio(i)
+        live, _ = _stream(small_model, y, sr, transcript=small_corpus.sentences[i].text)
+        assert live.phones.aligner.beam == BEAM_ARTICULATORY
+        got = [lab for lab in live.phones.committed.labels if lab != "sil"]
+        assert got == live.phones.aligner.phones, i
 
 
 def test_aligned_segments_never_change_and_do_not_depend_on_the_chunking(small_model, small_corpus):

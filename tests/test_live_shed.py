@@ -204,3 +204,23 @@ def test_a_shed_live_run_saves_and_loads_as_a_result_with_its_shed_levels(small_
     empty = LiveSynthesiser(small_model, sr=sr, phones=PhoneStream(seg))
     with pytest.raises(VSynthError, match="no frames"):
         live_result(empty)
+
+
+def test_the_end_of_the_stream_is_shed_too_when_its_waiting_frames_would_be_late(small_model, sentence, monkeypatch):
+    """The push that ends the stream decides every frame still waiting for the lag, not only the frames it
+    advances: with each MLPG solve costing 25 ms, solving them one by one would blow the budget, so it sheds."""
+    y, sr, seg = sentence
+    clock = SimClock()
+    slow(monkeypatch, clock, "vsynth.live.trajectory:mlpg", lambda *a: 0.025)
+    live = LiveSynthesiser(small_model, sr=sr, phones=PhoneStream(seg), shed=ShedPolicy(), clock=clock, lag_frames=4)
+    step = int(CHUNK_S * sr)
+    for k in range(0, len(y), step):  # as the app reads a source: the stream ends with an empty final push
+        clock.t = max(clock.t, (k + step) / sr)
+        live.push(y[k:k + step], arrived_at=k / sr)
+    waiting = live.n_rows - live.n_frames
+    assert waiting >= live.lag
+    t0 = clock.t
+    frames = live.push(np.zeros(0, np.float32), final=True, arrived_at=t0)
+    assert len(frames) >= waiting and live.n_frames == live.n_rows
+    assert frames[-1].shed >= 1  # one solve for the push, not one per frame
+    assert frames[-1].ready_at - t0 <= ShedPolicy().budget_s

@@ -32,14 +32,21 @@ from vsynth.live.stream import PhoneStream
 from vsynth.phones import fallback_phone
 from vsynth.speech.align import text_phones
 
-__all__ = ["BEAM_PER_DIM", "AlignedPhoneStream", "TranscriptAligner", "aligned_phone_stream", "phone_templates",
-           "transcript_phones"]
+__all__ = ["BEAM_ARTICULATORY", "BEAM_PER_DIM", "AlignedPhoneStream", "TranscriptAligner", "aligned_phone_stream",
+           "phone_templates", "transcript_phones"]
 
 _VAR_FLOOR = 1e-3
 
 
 BEAM_PER_DIM = 80.0 / 13
-"""The transcript aligner's default beam per feature dimension."""
+"""The transcript aligner's default beam per feature dimension for MFCC models (tuned on the paper's 13)."""
+
+BEAM_ARTICULATORY = 300.0
+"""The transcript aligner's default beam for the articulatory front end's features.  Chosen on validation
+data (the default speaker's training texts split by text, 22 held back, each from its own take, ``flite:awb``
+and ``festival:ked``; ``docs/benchmarks.md``, "Issue 26 on 2026-12-24 afternoon"): the smallest beam tried that
+aligned the whole transcript of all 66 takes with the one-frame front end (200: 2 lost their last phones; the
+80 / 13 per dimension used before, 117 for 19 features: 4, and 6 of 66 with the three-frame front end)."""
 
 
 def phone_templates(model) -> tuple[list[str], np.ndarray, np.ndarray]:
@@ -78,8 +85,9 @@ class TranscriptAligner:
         How long the best partial path must have left a segment before it is committed.
     beam : float, optional
         Hypotheses more than ``beam`` (negative log-likelihood) behind the best are pruned.  Default:
-        :data:`BEAM_PER_DIM` per feature dimension (the 80 tuned for the paper's 13 MFCCs; a fixed 80
-        pruned the right path on the 19 articulatory features and lost the transcript's last phones).
+        :data:`BEAM_ARTICULATORY` for the articulatory front end, :data:`BEAM_PER_DIM` per feature dimension
+        for MFCCs.  A segment is committed when every surviving hypothesis agrees on it, so a beam that
+        prunes the right path leaves wrong commits behind and the transcript's last phones unaligned.
     """
 
     def __init__(self, model, phones, *, fps: float, min_frames: int = 2, stable_frames: int = 2,
@@ -97,7 +105,9 @@ class TranscriptAligner:
             raise LabelError("the transcript has no phones")
         names, mu, var = phone_templates(model)
         self.fps, self.stable = float(fps), int(stable_frames)
-        self.beam = float(BEAM_PER_DIM * mu.shape[1] if beam is None else beam)
+        if beam is None:
+            beam = BEAM_ARTICULATORY if model.config.features.kind == "articulatory" else BEAM_PER_DIM * mu.shape[1]
+        self.beam = float(beam)
         avail = set(names)
         # elements: (label, optional, n sub-states)
         elems = [("sil", True, 1)]

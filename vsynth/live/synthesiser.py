@@ -5,15 +5,19 @@ step is made causal with a small, fixed look-ahead:
 
 1. **Chunked features.**  MFCC frame ``i`` is centred on sample ``i / fps``; it is computed (with
    the model's :class:`~vsynth.stages.features.FeatureConfig`, the same resampling, mel spectrogram, DCT,
-   lifter and c0 handling as :func:`vsynth.stages.features.mfcc`) once the audio has reached half an FFT
-   window past its centre, from a snippet with enough left context that the result does not depend
-   on how the stream was chunked.  The two utterance-wide steps of the offline front end - the
-   log-mel floor 80 dB below the utterance's peak and the per-utterance cepstral mean (variance)
-   normalisation - use running estimates over the frames so far (:class:`vsynth.live.frontend.CausalFrontEnd`).
+   lifter and c0 handling as :func:`vsynth.stages.features.mfcc`) once the audio has reached half an
+   analysis window past its centre (the FFT frame's samples beyond it are weighted by zero), from a
+   snippet with enough left context that the result does not depend on how the stream was chunked.  The
+   two utterance-wide steps of the offline front end - the log-mel floor 80 dB below the utterance's peak
+   and the per-utterance cepstral mean (variance) normalisation - use running estimates over the frames
+   so far (:class:`vsynth.live.frontend.CausalFrontEnd`).
 2. **State distances** for frame ``t`` need the Gaussian window of frames ``t - 2 .. t + 2``
    (:func:`vsynth.stages.viterbi.windowed`); the relevant examples are every corpus frame of the units of
    the frame's phone (the offline default ranks units by DTW over the *whole* phone, which a stream
-   cannot wait for).
+   cannot wait for).  ``window_lookahead`` below the window's half (2) trades agreement with the offline
+   distances for latency: the window's frames after ``t + window_lookahead`` are left out of the target
+   *and* the examples (the rest renormalised to the full window's weight), so frame ``t`` waits for fewer
+   frames of audio.
 3. **Fixed-lag Viterbi.**  The accumulated distances advance one row per frame with
    :func:`vsynth.stages.viterbi.accumulate` (seeded with the previous row); the state of frame ``t - lag``
    is decided by backtracking from the best state at ``t``.  A row with no finite entry lifts the
@@ -124,11 +128,15 @@ class LiveSynthesiser:
     keep_trace : bool
         Keep every frame's state distances and accumulated row (``Sd``, ``SD``, for the debugger);
         a long-running server passes False.
+    window_lookahead : int, optional
+        Frames after ``t`` the state distances of frame ``t`` use (default: the window's half, as offline;
+        fewer: lower latency, distances that differ from the offline ones; see the module notes).
     """
 
     def __init__(self, model, *, sr: int, phones: PhoneStream | None = None, lag_frames: int = 4,
                  mlpg_window: int = 30, config: SynthesisConfig | None = None, transcript=None,
-                 shed: ShedPolicy | None = None, clock=None, keep_trace: bool = True):
+                 shed: ShedPolicy | None = None, clock=None, keep_trace: bool = True,
+                 window_lookahead: int | None = None):
         if not 0 <= lag_frames <= 60:
             raise ParameterError(f"lag_frames={lag_frames} is outside the allowed range 0-60")
         if mlpg_window < 2:
@@ -147,6 +155,20 @@ class LiveSynthesiser:
         self._T = np.asarray(model.states.transitions_, bool)
         self.frontend = CausalFrontEnd(model, sr=self.sr)
         self._half = self.config.window // 2
+        if window_lookahead is None:
+            window_lookahead = self._half
+        if not 0 <= window_lookahead <= self._half:
+            raise ParameterError(f"window_lookahead={window_lookahead} is outside the allowed range 0-{self._half} "
+                                 f"(the half of the {self.config.window}-frame window)")
+        self._ahead = int(window_lookahead)
+        self._cols, self._col_scale = None, 1.0  # with a shorter look-ahead: the window columns kept, their scale
+        if self._ahead < self._half:
+            from vsynth.stages.viterbi import gaussian_window
+
+            alpha = gaussian_window(self.config.window, self.config.window_sigma).astype(np.float64)
+            kept = self._half + 1 + self._ahead  # window blocks t - half .. t + ahead
+            self._col_scale = float(np.sqrt((alpha ** 2).sum() / (alpha[:kept] ** 2).sum()))
+            self._cols = kept * model.mfcc.shape[1]
         self.clock = clock or time.perf_counter
         self.shedding = ShedController(shed) if shed is not None else None
         self.keep_trace = bool(keep_trace)
@@ -220,9 +242,9 @@ class LiveSynthesiser:
             observe(new_feats, final=final, audio=np.asarray(chunk, np.float32).ravel(), sr=self.sr)
             t = self._lap("align", t)
         n_feats = len(self.frontend.features)
-        a, b = self.n_rows, max(n_feats if final else n_feats - self._half, self.n_rows)
+        a, b = self.n_rows, max(n_feats if final else n_feats - self._ahead, self.n_rows)
         around, labels = self._labels(a, b)
-        level = self._choose(arrived, labels) if self.shedding is not None else 0
+        level = self._choose(arrived, labels, final=final) if self.shedding is not None else 0
         stride = self.shedding.policy.unit_stride if level >= 2 else 1
         if level >= 3:  # advance the lag: decide what waited for it, then go on greedily from there
             pending = self._decide(self.n_rows)
@@ -247,9 +269,10 @@ class LiveSynthesiser:
             self.shedding.count(level, frames=len(new), skipped=sum(f.skipped for f in frames))
         return frames
 
-    def _choose(self, arrived: float, labels: list[str]) -> int:
+    def _choose(self, arrived: float, labels: list[str], *, final: bool = False) -> int:
         """The shed level of this push: each level's work predicted from the learnt costs per unit
-        (:class:`~vsynth.live.shed.ShedController`)."""
+        (:class:`~vsynth.live.shed.ShedController`).  The push decides about as many frames as it advances,
+        and at the end of the stream also every frame still waiting for the lag."""
         sh = self.shedding
         c, stride, n = sh.cost, sh.policy.unit_stride, len(labels)
         full = coarse = 0
@@ -259,9 +282,10 @@ class LiveSynthesiser:
             coarse += k * len(self._relevant(ph, stride)[1])
         w = self.trajectory.window
         waiting = self.n_rows - len(self.states)  # advanced frames waiting for the lag
-        per_push = c["mlpg"] * max((n + 1) / w, 1.0) if n else 0.0
+        decided = n + waiting if final else n
+        per_push = c["mlpg"] * max((decided + 1) / w, 1.0) if decided else 0.0
         search = c["distances"] * full + c["viterbi"] * n
-        predicted = (search + c["mlpg"] * n, search + per_push,
+        predicted = (search + c["mlpg"] * decided, search + per_push,
                      c["distances"] * coarse * self._share[2] + c["viterbi"] * n + per_push,
                      c["distances"] * coarse * self._share[3] + c["greedy"] * n
                      + c["mlpg"] * max((n + waiting + 1) / w, 1.0))
@@ -271,17 +295,24 @@ class LiveSynthesiser:
     def _relevant(self, phone: str, stride: int) -> tuple[np.ndarray, np.ndarray]:
         key = (phone, stride)
         if key not in self._examples:
-            self._examples[key] = phone_examples(self.model, self._prep, phone, unit_stride=stride)
+            V, lab = phone_examples(self.model, self._prep, phone, unit_stride=stride)
+            if self._cols is not None:
+                V = np.ascontiguousarray(V[:, :self._cols]) * np.float32(self._col_scale)
+            self._examples[key] = V, lab
         return self._examples[key]
 
     def _window(self, a: int, b: int) -> np.ndarray:
         """Gaussian-windowed features of frames ``[a, b)`` (clamped to the frames so far), as the offline
-        :func:`~vsynth.stages.viterbi.windowed` gives them."""
+        :func:`~vsynth.stages.viterbi.windowed` gives them (with a shorter ``window_lookahead``, only the
+        window's columns up to it, renormalised)."""
         F = self.frontend.features
         lo = max(a - self._half, 0)  # no clamping at lo unless lo is the first frame
         hi = min(b + self._half, len(F))  # ... nor at hi unless it is the last one so far
         W = windowed(F[lo:hi], np.array([0, hi - lo]), width=self.config.window, sigma=self.config.window_sigma)
-        return W[a - lo:b - lo]
+        W = W[a - lo:b - lo]
+        if self._cols is not None:  # the columns of frames not waited for are dropped (clamped ones included)
+            W = W[:, :self._cols] * np.float32(self._col_scale)
+        return W
 
     def _labels(self, a: int, b: int) -> tuple[list[str], list[str]]:
         """The phones known for frames ``[a - m, b + m)`` (``m`` the closure guard's margin) and for
@@ -457,15 +488,15 @@ class LiveSynthesiser:
     # ---- facts --------------------------------------------------------------------------------
     @property
     def algorithmic_latency_s(self) -> float:
-        """How long after a frame's centre its audio-side inputs are complete: half an FFT window
+        """How long after a frame's centre its audio-side inputs are complete: half an analysis window
         plus the front end's and the feature window's look-ahead plus the Viterbi lag."""
-        return self.frontend.half_fft_s + self.frontend.lookahead_s + (self._half + self.lag) / self.fps
+        return self.frontend.half_window_s + self.frontend.lookahead_s + (self._ahead + self.lag) / self.fps
 
     @property
     def lookahead_s(self) -> float:
-        """The part of :attr:`algorithmic_latency_s` no shedding removes: half an FFT window plus the front
+        """The part of :attr:`algorithmic_latency_s` no shedding removes: half an analysis window plus the front
         end's and the feature window's look-ahead (shed level 3 decides frames without waiting for the lag)."""
-        return self.frontend.half_fft_s + self.frontend.lookahead_s + self._half / self.fps
+        return self.frontend.half_window_s + self.frontend.lookahead_s + self._ahead / self.fps
 
     @property
     def n_frames(self) -> int:
