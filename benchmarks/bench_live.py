@@ -67,22 +67,22 @@ def _window(model):
     return plotter, mesh
 
 
-def _synthesiser(model, sr, phones, segments, text, lag, shed):
+def _synthesiser(model, sr, phones, segments, text, lag, shed, window_lookahead=None):
     from vsynth.live import LiveSynthesiser, PhoneStream
     from vsynth.live.recognise import RecognisedPhoneStream
     from vsynth.live.shed import ShedPolicy
 
-    policy = ShedPolicy() if shed else None
+    kw = dict(lag_frames=lag, shed=ShedPolicy() if shed else None, window_lookahead=window_lookahead)
     if phones == "transcript":  # eSpeak NG runs here, before the stream starts
-        return LiveSynthesiser(model, sr=sr, transcript=text, lag_frames=lag, shed=policy)
+        return LiveSynthesiser(model, sr=sr, transcript=text, **kw)
     source = PhoneStream(segments) if phones == "labels" else RecognisedPhoneStream(sr)
-    return LiveSynthesiser(model, sr=sr, phones=source, lag_frames=lag, shed=policy)
+    return LiveSynthesiser(model, sr=sr, phones=source, **kw)
 
 
 def measure(model, y, sr, segments, *, chunk_ms: float, lag: int, render: bool = True, phones: str = "labels",
-            text: str | None = None, shed: bool = True) -> dict:
+            text: str | None = None, shed: bool = True, window_lookahead: int | None = None) -> dict:
     plotter, mesh = _window(model) if render else (None, None)
-    live = _synthesiser(model, sr, phones, segments, text, lag, shed)
+    live = _synthesiser(model, sr, phones, segments, text, lag, shed, window_lookahead)
     step = max(int(round(chunk_ms / 1000 * sr)), 1)
     n_chunks = int(np.ceil(len(y) / step))
     shown_t, shown_lat, busy, pushes = [], [], 0.0, 0
@@ -151,11 +151,11 @@ def long_stream(corpus, seconds: float):
 
 def _print(title, rows):
     print(title)
-    print(f"{'front end':>12} {'phones':>10} {'lag':>4} "
+    print(f"{'front end':>16} {'phones':>10} {'lag':>4} "
           f"{'audio s':>8} {'algorithmic':>12} {'median':>7} {'p95':>7} {'max':>7} "
           f"{'slope ms/s':>11} {'busy/audio s':>13}  frames at shed level 0/1/2/3")
     for r in rows:
-        print(f"{r.get('front_end', ''):>12} {r['phones']:>10} {r['lag_frames']:>4} "
+        print(f"{r.get('front_end', ''):>16} {r['phones']:>10} {r['lag_frames']:>4} "
               f"{r['audio_s']:>8.1f} {r['algorithmic_ms']:>12.0f} "
               f"{r['latency_median_ms']:>7.0f} {r['latency_p95_ms']:>7.0f} {r['latency_max_ms']:>7.0f} "
               f"{r['slope_ms_per_s']:>11.2f} {r['busy_per_audio_s']:>13.2f}  {'/'.join(map(str, r['levels']))}"
@@ -178,9 +178,15 @@ def main(argv=None) -> int:
     ap.add_argument("--no-long-idle", action="store_true", help="skip the long stream without hogs")
     ap.add_argument("--no-shed", action="store_true", help="never shed (the previous behaviour)")
     ap.add_argument("--no-render", action="store_true")
+    ap.add_argument("--window-lookahead", type=int, default=None,
+                    help="frames of the feature window after a frame its distances use (default: the window's half, "
+                         "as offline)")
     ap.add_argument("--json", type=Path)
     ap.add_argument("--compare-mfcc", action="store_true",
                     help="also a model built with the paper's MFCC front end, measured interleaved row by row")
+    ap.add_argument("--compare-frontend", nargs="+", default=[], metavar="NAME",
+                    help="also models built with these articulatory front ends (bundled names or .npz files, e.g. "
+                         "'articulatory', the 3-frame one), measured interleaved row by row")
     a = ap.parse_args(argv)
     from app.window_open import build_config_for
     from vsynth.corpus import load_corpus
@@ -190,17 +196,21 @@ def main(argv=None) -> int:
 
     corpus = load_corpus(run(demo_corpus(seed=0, n_sentences=a.sentences)))
     config = build_config_for(corpus)
-    models = {config.features.kind: run(cached_build_job(corpus, config))}
+    from dataclasses import replace
+
+    from vsynth.stages.features import FeatureConfig
+
+    name = config.features.frontend if config.features.kind == "articulatory" else config.features.kind
+    models = {name: run(cached_build_job(corpus, config))}
+    for fe in a.compare_frontend:
+        models[Path(fe).stem] = run(cached_build_job(corpus, replace(config, features=replace(
+            config.features, kind="articulatory", frontend=fe))))
     if a.compare_mfcc:
-        from dataclasses import replace
-
-        from vsynth.stages.features import FeatureConfig
-
         models["mfcc"] = run(cached_build_job(corpus, replace(config, features=FeatureConfig.paper())))
-    model = models[config.features.kind]
+    model = models[name]
     y, sr = corpus.audio(a.sentence)
     seg, text = corpus.segments[a.sentence], corpus.sentences[a.sentence].text
-    kw = dict(chunk_ms=a.chunk_ms, render=not a.no_render, shed=not a.no_shed)
+    kw = dict(chunk_ms=a.chunk_ms, render=not a.no_render, shed=not a.no_shed, window_lookahead=a.window_lookahead)
     for ph in a.phones:  # warm-up (imports, numba, the aligner's templates, pocketsphinx)
         for m in models.values():
             measure(m, y[: sr // 2], sr, seg, lag=2, phones=ph, text=text, **{**kw, "render": False})
