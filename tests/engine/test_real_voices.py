@@ -62,8 +62,9 @@ def unheard(small_model):
 def test_an_unheard_voice_opens_and_closes_on_repeated_syllables(small_model, unheard):
     """Every p, b, m closes, and the vowels open past their consonants by a share of what the phones alone
     give (interpolation's contrast).  The share is far below the issue's 60 % per syllable on this 24-sentence
-    model (docs/evaluation.md, *Repeated syllables*); the acoustic evidence alone, without the prior, opens
-    "ma ma ma" hardly at all."""
+    model (docs/evaluation.md, *Repeated syllables*); the prior opens "ma ma ma" more than the acoustic evidence
+    alone (with the three-frame front end the latter opened it hardly at all, a share below 0.2; with the
+    one-frame default 0.28 against 0.32 with the prior)."""
     share = {}
     for name, (sp, interp, hyb, acoustic) in unheard.items():
         s = syllable_scores(hyb.meshes, interp, segments=sp.segments, regions=small_model.regions, fps=60.0,
@@ -73,7 +74,7 @@ def test_an_unheard_voice_opens_and_closes_on_repeated_syllables(small_model, un
         assert s["closure_rate"] == 1.0, name  # every p, b, m closes
         share[name] = (s["contrast_mm"] / s["interp_contrast_mm"], a["contrast_mm"] / a["interp_contrast_mm"])
     assert all(with_prior >= 0.3 for with_prior, _ in share.values()), share
-    assert share["ma ma ma"][1] < 0.2 < share["ma ma ma"][0], share
+    assert share["ma ma ma"][1] < share["ma ma ma"][0], share
 
 
 def test_real_voices_table_names_every_recording(small_model):

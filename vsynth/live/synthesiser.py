@@ -14,10 +14,7 @@ step is made causal with a small, fixed look-ahead:
 2. **State distances** for frame ``t`` need the Gaussian window of frames ``t - 2 .. t + 2``
    (:func:`vsynth.stages.viterbi.windowed`); the relevant examples are every corpus frame of the units of
    the frame's phone (the offline default ranks units by DTW over the *whole* phone, which a stream
-   cannot wait for).  ``window_lookahead`` below the window's half (2) trades agreement with the offline
-   distances for latency: the window's frames after ``t + window_lookahead`` are left out of the target
-   *and* the examples (the rest renormalised to the full window's weight), so frame ``t`` waits for fewer
-   frames of audio.
+   cannot wait for).  ``window_lookahead`` below 2 waits for fewer frames (:mod:`vsynth.live.window`).
 3. **Fixed-lag Viterbi.**  The accumulated distances advance one row per frame with
    :func:`vsynth.stages.viterbi.accumulate` (seeded with the previous row); the state of frame ``t - lag``
    is decided by backtracking from the best state at ``t``.  A row with no finite entry lifts the
@@ -53,6 +50,7 @@ from vsynth.live.frontend import CausalFrontEnd
 from vsynth.live.shed import ShedController, ShedPolicy
 from vsynth.live.stream import PhoneStream
 from vsynth.live.trajectory import IncrementalTrajectory
+from vsynth.live.window import WindowCut
 from vsynth.stages.viterbi import accumulate, segment_state_distances, windowed
 from vsynth.synthesis.config import SynthesisConfig
 from vsynth.synthesis.prepare import prepare
@@ -129,8 +127,7 @@ class LiveSynthesiser:
         Keep every frame's state distances and accumulated row (``Sd``, ``SD``, for the debugger);
         a long-running server passes False.
     window_lookahead : int, optional
-        Frames after ``t`` the state distances of frame ``t`` use (default: the window's half, as offline;
-        fewer: lower latency, distances that differ from the offline ones; see the module notes).
+        Frames after ``t`` frame ``t``'s distances use (default the window's half, as offline; see the notes).
     """
 
     def __init__(self, model, *, sr: int, phones: PhoneStream | None = None, lag_frames: int = 4,
@@ -155,20 +152,8 @@ class LiveSynthesiser:
         self._T = np.asarray(model.states.transitions_, bool)
         self.frontend = CausalFrontEnd(model, sr=self.sr)
         self._half = self.config.window // 2
-        if window_lookahead is None:
-            window_lookahead = self._half
-        if not 0 <= window_lookahead <= self._half:
-            raise ParameterError(f"window_lookahead={window_lookahead} is outside the allowed range 0-{self._half} "
-                                 f"(the half of the {self.config.window}-frame window)")
-        self._ahead = int(window_lookahead)
-        self._cols, self._col_scale = None, 1.0  # with a shorter look-ahead: the window columns kept, their scale
-        if self._ahead < self._half:
-            from vsynth.stages.viterbi import gaussian_window
-
-            alpha = gaussian_window(self.config.window, self.config.window_sigma).astype(np.float64)
-            kept = self._half + 1 + self._ahead  # window blocks t - half .. t + ahead
-            self._col_scale = float(np.sqrt((alpha ** 2).sum() / (alpha[:kept] ** 2).sum()))
-            self._cols = kept * model.mfcc.shape[1]
+        self._cut = WindowCut(self.config, window_lookahead, model.mfcc.shape[1])
+        self._ahead = self._cut.ahead
         self.clock = clock or time.perf_counter
         self.shedding = ShedController(shed) if shed is not None else None
         self.keep_trace = bool(keep_trace)
@@ -296,9 +281,7 @@ class LiveSynthesiser:
         key = (phone, stride)
         if key not in self._examples:
             V, lab = phone_examples(self.model, self._prep, phone, unit_stride=stride)
-            if self._cols is not None:
-                V = np.ascontiguousarray(V[:, :self._cols]) * np.float32(self._col_scale)
-            self._examples[key] = V, lab
+            self._examples[key] = self._cut(V), lab
         return self._examples[key]
 
     def _window(self, a: int, b: int) -> np.ndarray:
@@ -309,10 +292,7 @@ class LiveSynthesiser:
         lo = max(a - self._half, 0)  # no clamping at lo unless lo is the first frame
         hi = min(b + self._half, len(F))  # ... nor at hi unless it is the last one so far
         W = windowed(F[lo:hi], np.array([0, hi - lo]), width=self.config.window, sigma=self.config.window_sigma)
-        W = W[a - lo:b - lo]
-        if self._cols is not None:  # the columns of frames not waited for are dropped (clamped ones included)
-            W = W[:, :self._cols] * np.float32(self._col_scale)
-        return W
+        return self._cut(W[a - lo:b - lo])
 
     def _labels(self, a: int, b: int) -> tuple[list[str], list[str]]:
         """The phones known for frames ``[a - m, b + m)`` (``m`` the closure guard's margin) and for
