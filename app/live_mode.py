@@ -101,7 +101,7 @@ class LiveController(QObject):
     frame_shown = Signal(int)
     finished = Signal()
 
-    def __init__(self, model, mesh_view, *, notify=None, lag_frames: int = 4, shed: bool = True, parent=None):
+    def __init__(self, model, mesh_view, *, notify=None, lag_frames: int = 2, shed: bool = True, parent=None):
         super().__init__(parent)
         self.shed = bool(shed)
         self.model, self.mesh_view = model, mesh_view

@@ -266,7 +266,7 @@ class SynthesisMixin:
             self.synthesise_heldout(items.index(item))
 
     # ---- live mode (app.live_mode)
-    def start_live(self, audio, sr, *, segments=None, transcript=None, speed: float = 1.0, lag_frames: int = 4,
+    def start_live(self, audio, sr, *, segments=None, transcript=None, speed: float = 1.0, lag_frames: int = 2,
                    source=None):
         """Stream ``audio`` at ``speed`` x real time (or an audio ``source``, e.g. the microphone) through
         the live synthesiser into the synthetic face; phones from ``segments``, a ``transcript`` or

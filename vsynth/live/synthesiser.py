@@ -111,7 +111,7 @@ class LiveSynthesiser:
         Sample rate of the pushed audio.
     phones : PhoneStream, optional
     lag_frames : int
-        Frames the Viterbi decision waits (a few: 2-8).
+        Frames the Viterbi decision waits (a few: 2-8; 2 is as good as 4 on validation, docs/benchmarks.md).
     mlpg_window : int
         Decided frames each incremental MLPG solve covers.
     config : SynthesisConfig, optional
@@ -130,7 +130,7 @@ class LiveSynthesiser:
         Frames after ``t`` frame ``t``'s distances use (default the window's half, as offline; see the notes).
     """
 
-    def __init__(self, model, *, sr: int, phones: PhoneStream | None = None, lag_frames: int = 4,
+    def __init__(self, model, *, sr: int, phones: PhoneStream | None = None, lag_frames: int = 2,
                  mlpg_window: int = 30, config: SynthesisConfig | None = None, transcript=None,
                  shed: ShedPolicy | None = None, clock=None, keep_trace: bool = True,
                  window_lookahead: int | None = None):

@@ -63,7 +63,7 @@ _OPEN = {
         "output": {"type": "string", "default": "lip_opening", "description": "a name from GET /outputs"},
         "transcript": {"type": "string", "minLength": 1, "maxLength": 2000,
                        "description": "what will be said; without it phones are recognised from the audio"},
-        "lag_frames": {"type": "integer", "minimum": 0, "maximum": 12, "default": 4,
+        "lag_frames": {"type": "integer", "minimum": 0, "maximum": 12, "default": 2,
                        "description": "frames the Viterbi decision waits"},
         "realtime": {"type": "boolean", "default": True,
                      "description": "audio comes at the speed it is spoken: shed work to keep the latency "
