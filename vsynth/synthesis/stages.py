@@ -5,7 +5,7 @@ and the studio share.
 2. :func:`rank_units` - for each target phone's centre-to-centre segment, every stored unit of that
    phone (or of the closest phone class) ranked by DTW plus the phonetic-context cost (eq. 1);
 3. :class:`StateDistances` - ``S^d`` from the relevant examples of the selected units (eq. 2), with
-   the closure guard (:func:`closure_guard_frames`, :func:`guard_closed_states`);
+   the closure guard (:func:`closure_guard_frames`, :func:`guard_closed_states`, :func:`guard_labelled_rows`);
 4. :func:`state_path` - accumulation ``S^D`` with the transitions and back-pointers (eq. 3) and the
    repair of breaks by next-ranked units;
 5. :func:`trajectory` - MLPG over the state path (eq. 4) with the lip-contact term
@@ -39,7 +39,7 @@ from vsynth.synthesis.result import Repair, Selection
 from vsynth.threads import parallel_map
 
 __all__ = ["target_features", "rank_units", "phone_examples", "StateDistances", "closure_guard_frames",
-           "guard_closed_states", "state_path", "contact_constraints", "trajectory"]
+           "guard_closed_states", "guard_labelled_rows", "state_path", "contact_constraints", "trajectory"]
 
 
 def target_features(model, audio: np.ndarray, sr: int, n_frames: int, *, path=None) -> np.ndarray:
@@ -156,6 +156,22 @@ def closure_guard_frames(prep: Prepared, segments: Segments, *, config: Synthesi
         guarded = prep.contact.open_frames(segments, fps=fps, n_frames=n_frames, margin=config.closure_margin)
         guarded &= prep.closed_states.any()
     return guarded
+
+
+def guard_labelled_rows(Sd: np.ndarray, around: list[str], first: int, *, prep: Prepared,
+                        config: SynthesisConfig) -> None:
+    """The closure guard on rows ``Sd`` [shape=(L, N)] whose phones are known frame by frame (live
+    synthesis): no closed-lip state farther than ``closure_margin`` frames from a closing phone of
+    ``around`` (the frame labels from ``closure_margin`` frames before the rows to as many after;
+    ``first``: the index in it of the first row).  In place."""
+    cm, closed = prep.contact, prep.closed_states
+    if not (config.closure_guard and cm.available and closed.any()):
+        return
+    m = config.closure_margin
+    shut = np.isin(around, cm.closing_phones).astype(np.int64)
+    # a closing phone within m frames either side ("full", then centred: right for any length)
+    near = np.convolve(shut, np.ones(2 * m + 1, np.int64))[m + first:m + first + len(Sd)] > 0
+    guard_closed_states(Sd, ~near, closed)
 
 
 class StateDistances:
