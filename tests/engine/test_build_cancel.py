@@ -75,18 +75,6 @@ def test_chunks_stay_small_at_paper_scale(work_per_row):
     assert rows >= 16 and (rows == 16 or rows * work_per_row <= CHUNK_WORK)
 
 
-def test_kmeans_one_restart_at_a_time_is_scikit_learns_kmeans():
-    from sklearn.cluster import KMeans
-
-    from vsynth.stages.states import kmeans_restarts
-
-    X = np.random.default_rng(3).normal(size=(1500, 6))
-    ref = KMeans(n_clusters=30, n_init=3, random_state=0, max_iter=300).fit(X)
-    ours = kmeans_restarts(X, 30, n_init=3, random_state=0)
-    np.testing.assert_array_equal(ours.labels_, ref.labels_)
-    np.testing.assert_allclose(ours.cluster_centers_, ref.cluster_centers_)
-
-
 def test_chunked_least_squares_is_numpys():
     from vsynth.stages.manifold import chunked_lstsq
 

@@ -16,32 +16,10 @@ import numpy as np
 
 from vsynth.errors import ParameterError
 from vsynth.jobs import checkpoint
+from vsynth.stages.kmeans import kmeans_restarts  # the states step calls it by this module's name
 
 __all__ = ["StateModel", "ClusterSpace", "CLUSTER_SPACES", "fit_cluster_space", "kmeans_restarts"]
 
-
-def kmeans_restarts(X: np.ndarray, n_clusters: int, *, n_init: int, random_state, max_iter: int = 300):
-    """scikit-learn's ``KMeans(n_init=n_init)``, one restart at a time with a cancel check between
-    them (:func:`vsynth.jobs.checkpoint`): the restarts draw their initial centres from one random
-    state in turn and the best is kept by the same rule, so the clustering is the one ``KMeans``
-    itself gives.  Returns the fitted ``KMeans`` of the best restart."""
-    from sklearn.cluster import KMeans
-
-    rng = np.random.RandomState(random_state) if not isinstance(random_state, np.random.RandomState) \
-        else random_state
-    best = None
-    for _ in range(n_init):
-        checkpoint()
-        km = KMeans(n_clusters=n_clusters, n_init=1, random_state=rng, max_iter=max_iter).fit(X)
-        if best is None or (km.inertia_ < best.inertia_ and not _same_clustering(km.labels_, best.labels_)):
-            best = km
-    return best
-
-
-def _same_clustering(a: np.ndarray, b: np.ndarray) -> bool:
-    """Whether every cluster of ``a`` is within one cluster of ``b`` (scikit-learn's test)."""
-    pairs = np.unique(np.stack([a, b], 1), axis=0)
-    return len(pairs) == len(np.unique(pairs[:, 0]))
 
 CLUSTER_SPACES = ("manifold", "state", "manifold+gap")
 
