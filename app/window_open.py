@@ -33,18 +33,25 @@ def build_config_for(corpus):
 
 
 def _load_corpus(path):
+    """The corpus, its mean face and, still in the worker, what the face pair draws its topology with."""
     from vsynth.corpus import load_corpus
 
+    from .face_look import face_look
+
     corpus = load_corpus(path)
+    face_look(corpus.n_vertices, corpus.faces, getattr(corpus, "regions", None))
     return corpus, corpus.mean_shape()
 
 
 def _with_view_data(job):
-    """Run ``job`` (returning a model), then, still in the worker, what the manifold view draws from."""
+    """Run ``job`` (returning a model), then, still in the worker, what the manifold view and the face
+    pair draw from."""
+    from .face_look import face_look
     from .views.manifold_colours import prepared
 
     model = yield from job
     prepared(model, (0, 1, 2))
+    face_look(model.n_vertices, model.faces, model.regions)
     return model
 
 

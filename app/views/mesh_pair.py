@@ -16,8 +16,8 @@ import numpy as np
 import pyvista as pv
 from PySide6.QtWidgets import QVBoxLayout, QWidget
 
-from app.view_data import outline_edges
-from vsynth.animation.colours import SHADING, SKIN, VertexNormals, vertex_colors
+from app.face_look import face_colours, face_look
+from vsynth.animation.colours import SHADING, VertexNormals
 
 from ._defer import cancel, post
 from ._vtk import camera_copy, is_points, make_interactor, restore_camera, surface
@@ -37,12 +37,6 @@ def _rgb_mode(mapper, array: str, direct: bool) -> None:
     else:
         mapper.SetColorModeToMapScalars()
     mapper.ScalarVisibilityOn()
-
-
-def face_colours(n_vertices: int, regions: dict | None) -> np.ndarray:
-    """The export's colours per vertex [shape=(V, 3)], uint8 (skin without regions)."""
-    rgb = vertex_colors(n_vertices, regions) if regions else np.tile(SKIN, (n_vertices, 1))
-    return (np.clip(rgb, 0, 1) * 255).astype(np.uint8)
 
 
 class FaceSurface:
@@ -108,9 +102,8 @@ class MeshPair(QWidget):
             return False
         self._topology = key
         p = self.plotter
-        self._normals = None if is_points(faces) else VertexNormals(faces, len(points))
-        colours = face_colours(len(points), regions)
-        edges = outline_edges(faces, regions)
+        look = face_look(len(points), faces, regions)  # prepared by the worker that read the corpus
+        self._normals, colours, edges = look.normals, look.colours, look.edges
         for k in range(2):
             p.subplot(0, k)
             for a in (self.actors[k], self.outline_actors[k]):
