@@ -18,6 +18,7 @@ from app.view_data import runs
 from vsynth.phones import phone_class
 
 from ._defer import post
+from ._resize import paint_after_resize
 from .timeline_arkit import ArkitTrack
 from .timeline_labels import LabelsMixin
 
@@ -88,6 +89,7 @@ class TimelineView(LabelsMixin, QWidget):
         self.glw = pg.GraphicsLayoutWidget()
         self.glw.setBackground("#1e2127")
         lay.addWidget(self.glw)
+        paint_after_resize(self.glw)
         self.plots: dict[str, pg.PlotItem] = {}
         self.playheads: dict[str, pg.InfiniteLine] = {}
         self.names: dict[str, pg.LabelItem] = {}
@@ -108,9 +110,12 @@ class TimelineView(LabelsMixin, QWidget):
             p.setMenuEnabled(False)
             p.hideButtons()
             p.setMouseEnabled(x=True, y=False)
+            for side in ("left", "bottom", "top", "right"):
+                # no SI prefixes (none applies to seconds or these rows); with it, every resize re-set
+                # each axis label's HTML (a text layout per axis: ~15 ms for the timeline's 28 axes)
+                p.getAxis(side).enableAutoSIPrefix(False)
             ax = p.getAxis("left")
             ax.setWidth(_AXIS_PX)
-            ax.enableAutoSIPrefix(False)
             if name not in _LEFT_LABELS:
                 ax.setTicks([[]])  # categorical rows: the labels are in the bars
             else:
@@ -187,6 +192,7 @@ class TimelineView(LabelsMixin, QWidget):
         self._duration = 0.0
         self._playhead_frame = -1
         self.plots["wave"].vb.sigXRangeChanged.connect(self._update_label_visibility)
+        self.plots["wave"].vb.sigResized.connect(self._update_label_visibility)  # (after a held-back resize)
         self.glw.scene().sigMouseClicked.connect(self._clicked)
         session.events.utterance.connect(self._on_utterance)
         session.events.time.connect(self._on_time)
@@ -351,10 +357,6 @@ class TimelineView(LabelsMixin, QWidget):
         keep = v == s
         self.state_sel.setOpts(x0=a[keep] / u.fps, x1=b[keep] / u.fps, y0=np.zeros(keep.sum()),
                                y1=np.ones(keep.sum()), brush=None, pen=pg.mkPen("w", width=2))
-
-    def resizeEvent(self, ev) -> None:
-        super().resizeEvent(ev)
-        self._update_label_visibility()
 
     # ---- clicks ------------------------------------------------------------------------
     def row_at(self, scene_pos) -> str | None:

@@ -33,6 +33,7 @@ from PySide6.QtWidgets import (
 from superqt.utils import create_worker
 
 from ._defer import post
+from ._resize import paint_after_resize
 
 __all__ = ["UnitsView", "alignment"]
 
@@ -128,11 +129,12 @@ class UnitsView(QWidget):
         ll = QVBoxLayout(low)
         ll.setContentsMargins(0, 0, 0, 0)
         self.dtw_plot = pg.PlotWidget()
+        paint_after_resize(self.dtw_plot)
         self.dtw_plot.setBackground("#1e2127")
         self.dtw_plot.setMenuEnabled(False)
         self.dtw_plot.setLabel("bottom", "target frame")
         self.dtw_plot.setLabel("left", "unit frame")
-        for name in ("left", "bottom"):
+        for name in ("left", "bottom", "top", "right"):
             self.dtw_plot.getAxis(name).enableAutoSIPrefix(False)
         # pyqtgraph draws an axis name 5 px below its axis: a bottom margin keeps "target frame" whole
         self.dtw_plot.getPlotItem().layout.setContentsMargins(2, 2, 2, 8)

@@ -32,6 +32,7 @@ from PySide6.QtWidgets import (
 )
 
 from app.view_data import runs
+from app.views._resize import paint_after_resize
 from app.views.viterbi_strip import EvidenceStrip
 
 __all__ = ["CONTACT_COLOURS", "INF_COLOUR", "ROW_MODES", "ROW_PX", "RowAxis", "ViterbiHeatmaps", "heatmap_lut",
@@ -172,6 +173,7 @@ class ViterbiHeatmaps(QWidget):
         self.glw.ci.layout.setContentsMargins(2, 2, 2, 2)
         self.glw.ci.layout.setVerticalSpacing(2)
         lay.addWidget(self.glw, 1)
+        paint_after_resize(self.glw)
         self.marks = self.glw.addPlot(row=0, col=0)
         self.marks.hideAxis("bottom")
         self.marks.getAxis("left").setWidth(34)
@@ -191,7 +193,8 @@ class ViterbiHeatmaps(QWidget):
             p.hideButtons()
             p.setTitle(_NAMES[key], size="8pt", color="#c8ccd4")
             p.layout.setRowFixedHeight(0, 14)  # the title one text line high: the rows get the room
-            p.getAxis("bottom").enableAutoSIPrefix(False)
+            for side in ("left", "bottom", "top", "right"):  # (no label HTML re-set on every resize)
+                p.getAxis(side).enableAutoSIPrefix(False)
             img = pg.ImageItem()
             img.setLookupTable(lut)
             img.setLevels((0, 255))
