@@ -272,10 +272,10 @@ class MainWindow(LayoutMixin, OpeningMixin, SynthesisMixin, IOMixin, QMainWindow
         s.show_sentence(max(0, min(i, s.corpus.n_sentences - 1)))
 
     def warm_up(self) -> None:
-        """Load the audio front end and numba kernels in the background (see :func:`app.workers.warm_up`),
+        """Load the audio front end and numba kernels in the background (see :func:`app.warm_up.warm_up`),
         and draw a stand-in face once (:meth:`app.views.mesh.MeshPair.warm_up`) on a later turn."""
         from .views._defer import post
-        from .workers import warm_up
+        from .warm_up import warm_up
 
         pair = self.mesh_view.pair
         post(("warm-up", id(pair)), pair.warm_up, pair)

@@ -16,9 +16,6 @@ rate (frames / audio seconds), so the video lasts exactly as long as its WAV.
 from __future__ import annotations
 
 import csv
-import io
-import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +32,8 @@ from PySide6.QtWidgets import (
     QPushButton,
     QVBoxLayout,
 )
+
+from .recording_take import Preview, Take, write_take, write_texts
 
 __all__ = ["OpenCVCamera", "RecordDialog", "SoundDeviceMicrophone", "camera_status", "parse_prompts"]
 
@@ -126,105 +125,6 @@ def parse_prompts(text: str) -> list[tuple[str, str]]:
     return out
 
 
-# ----------------------------------------------------------------------------- preview and takes
-class _Preview:
-    """Reads the camera on a thread between takes, so the speaker can frame the face."""
-
-    def __init__(self, camera):
-        self.camera = camera
-        self.latest = None
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                frame = self.camera.read()
-            except Exception:  # the take reports camera failures
-                return
-            if frame is not None:
-                self.latest = frame
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=5)
-
-
-class _Take:
-    """Frames from the camera (on a thread, to a raw file) and audio from the microphone."""
-
-    def __init__(self, camera, microphone, raw: Path):
-        self.camera, self.microphone, self.raw = camera, microphone, raw
-        self.n_frames = 0
-        self.shape = None
-        self.latest = None
-        self.error = None
-        self._stop = threading.Event()
-        self._file = open(raw, "wb")
-        self._thread = threading.Thread(target=self._run, daemon=True)
-
-    def start(self) -> None:
-        self.microphone.start()
-        self.t0 = time.perf_counter()
-        self._thread.start()
-
-    def _run(self) -> None:
-        try:
-            while not self._stop.is_set():
-                frame = self.camera.read()
-                if frame is None:
-                    continue
-                frame = np.ascontiguousarray(frame[..., :3], np.uint8)
-                if self.shape is None:
-                    self.shape = frame.shape
-                if frame.shape == self.shape:
-                    self._file.write(frame.tobytes())
-                    self.n_frames += 1
-                    self.latest = frame
-        except Exception as exc:  # reported by stop()
-            self.error = exc
-
-    def stop(self):
-        self._stop.set()
-        self._thread.join(timeout=5)
-        self._file.close()
-        audio, sr = self.microphone.stop()
-        return audio, sr
-
-    def frames(self):
-        h, w, _ = self.shape
-        data = np.memmap(self.raw, np.uint8, "r", shape=(self.n_frames, h, w, 3))
-        for i in range(self.n_frames):
-            yield np.array(data[i])
-
-
-def _write_take(take: _Take, audio: np.ndarray, sr: int, folder: Path, sid: str) -> float:
-    from vsynth.animation.video import write_mp4_job
-    from vsynth.io.audio import write_wav
-    from vsynth.jobs import run
-
-    seconds = len(audio) / sr
-    if take.n_frames < 2 or seconds < 0.2:
-        raise OSError(f"the take is too short ({take.n_frames} frames, {seconds:.2f} s of audio)")
-    fps = take.n_frames / seconds
-    write_wav(folder / f"{sid}.wav", audio, sr)
-    run(write_mp4_job(take.frames(), take.n_frames, folder / f"{sid}.mp4", fps=fps, force=True, crf=18,
-                      step="record", message="frame"))
-    return fps
-
-
-def _write_texts(folder: Path, texts: dict[str, str]) -> None:
-    from vsynth.io.files import atomic_write_text
-
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["id", "text"])
-    for sid, text in texts.items():
-        w.writerow([sid, text])
-    atomic_write_text(folder / "texts.csv", buf.getvalue())
-
-
 # ----------------------------------------------------------------------------- the dialog
 class RecordDialog(QDialog):
     """Record one take per prompt (see the module docstring).
@@ -249,7 +149,7 @@ class RecordDialog(QDialog):
         self.camera, why = _open_camera(camera_factory)
         self.prompts: list[tuple[str, str]] = list(prompts or [])
         self.folder = Path(folder) if folder else None
-        self.take: _Take | None = None
+        self.take: Take | None = None
         self.saved: dict[str, str] = {}
         v = QVBoxLayout(self)
         self.preview = QLabel("camera preview")
@@ -288,7 +188,7 @@ class RecordDialog(QDialog):
         self.record_button.setEnabled(self.camera is not None)
         self._timer = QTimer(self)
         self._timer.timeout.connect(self._show_latest)
-        self._preview = _Preview(self.camera) if self.camera is not None else None
+        self._preview = Preview(self.camera) if self.camera is not None else None
         if self._preview is not None:
             self._timer.start(40)
         self._fill_list()
@@ -344,7 +244,7 @@ class RecordDialog(QDialog):
         if self._preview is not None:
             self._preview.stop()
             self._preview = None
-        self.take = _Take(self.camera, mic, folder / f".{self.current()[0]}.frames.tmp")
+        self.take = Take(self.camera, mic, folder / f".{self.current()[0]}.frames.tmp")
         self.take.start()
         self.record_button.setEnabled(False)
         self.stop_button.setEnabled(True)
@@ -359,12 +259,12 @@ class RecordDialog(QDialog):
             audio, sr = take.stop()
             if take.error is not None:
                 raise OSError(f"the camera failed: {take.error}")
-            fps = _write_take(take, audio, sr, self.folder, sid)
+            fps = write_take(take, audio, sr, self.folder, sid)
         except Exception as exc:
             self.status.setText(f"{sid}: not saved: {exc}")
         else:
             self.saved[sid] = text
-            _write_texts(self.folder, {**self._texts_on_disk(), **self.saved})
+            write_texts(self.folder, {**self._texts_on_disk(), **self.saved})
             self.status.setText(f"Saved {sid}.mp4 ({take.n_frames} frames, {fps:.1f} fps) and {sid}.wav in "
                                 f"{self.folder}.  Import the folder with: vsynth corpus import video "
                                 f"{self.folder} -o CORPUS")
@@ -376,7 +276,7 @@ class RecordDialog(QDialog):
             self.record_button.setEnabled(self.camera is not None)
             self.stop_button.setEnabled(False)
             if self.camera is not None:
-                self._preview = _Preview(self.camera)
+                self._preview = Preview(self.camera)
             self._fill_list()
 
     def _texts_on_disk(self) -> dict[str, str]:

@@ -30,7 +30,7 @@ from superqt.utils import GeneratorWorker
 from vsynth.errors import Cancelled, VSynthError
 from vsynth.jobs import Progress, cancel_check
 
-__all__ = ["StatusProgress", "JobError", "JobRunner", "JobWorker", "as_job", "error_message", "warm_up"]
+__all__ = ["StatusProgress", "JobError", "JobRunner", "JobWorker", "as_job", "error_message"]
 
 log = logging.getLogger("vsynth.app")
 
@@ -67,42 +67,6 @@ def _drive(job):
         raise
     except RuntimeError as exc:
         raise JobError(str(exc)) from exc
-
-
-def warm_up():
-    """A job that loads, once per process, what the first build or synthesis needs (librosa and the
-    numba-compiled kernels' caches).  Loading holds the GIL in bursts of ~0.1 s; doing it at startup,
-    behind the first progress dialog, keeps those bursts out of later interactive work."""
-    import numpy as np
-
-    yield Progress("warm-up", 0.0, "loading the audio front end")
-    from vsynth.stages.features import mfcc
-
-    y = np.random.default_rng(0).normal(scale=0.1, size=4410).astype(np.float32)
-    mfcc(y, sr=22050, fps=60.0)  # includes the resampler
-    yield Progress("warm-up", 0.5, "loading the model-building libraries")
-    import scipy.ndimage  # noqa: F401
-    import sklearn.cluster
-    import sklearn.decomposition  # noqa: F401
-
-    yield Progress("warm-up", 0.7, "loading the DTW kernels")
-    from vsynth.stages.ranking import dtw_cost, dtw_path
-
-    a = np.zeros((3, 13))
-    dtw_cost(a, a)
-    dtw_path(a, a)
-    yield Progress("warm-up", 0.9, "loading the summaries and metrics")
-    import vsynth.evaluation.metrics  # noqa: F401  (the Summary tab's numbers: imported on first use)
-    import vsynth.model.report  # noqa: F401
-
-    # the Summary's numbers and the synthesis / export dialogs' module (~20 ms the first time)
-    from . import dialogs, quantities  # noqa: F401
-
-    try:  # the audio library the microphone probe and playback load (~25 ms, once)
-        import sounddevice  # noqa: F401
-    except Exception:  # no PortAudio: the probe says so when it is asked
-        pass
-    yield Progress("warm-up", 1.0, "ready")
 
 
 def as_job(fn: Callable, *args, message: str = "", **kwargs):
@@ -249,7 +213,7 @@ class JobRunner(QObject):
         ``on_result`` gets the job's return value in the GUI thread.  With ``dialog`` a modeless
         progress dialog with Cancel appears (after 300 ms); otherwise a bar in the status bar.
         Errors go to ``on_error`` or the error dialog; a cancel calls ``on_cancel``.  ``ui=False``:
-        no progress display at all (housekeeping such as :func:`warm_up`).
+        no progress display at all (housekeeping such as :func:`app.warm_up.warm_up`).
         """
         worker = JobWorker(job, name)
         worker.title = title

@@ -243,7 +243,7 @@ def cancel_latency(app, corpus, config) -> dict:
     from dataclasses import replace
 
     from app.main_window import MainWindow
-    from app.workers import warm_up
+    from app.warm_up import warm_up
     from vsynth.jobs import run
     from vsynth.model import cached_build_job
 
