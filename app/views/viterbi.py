@@ -33,111 +33,22 @@ from PySide6.QtWidgets import (
 
 from app.view_data import runs
 from app.views._resize import paint_after_resize
+from app.views.viterbi_follow import ROW_PX, FollowMixin
+from app.views.viterbi_rows import INF_COLOUR, RowAxis, heatmap_lut, log_image, near_rows, path_order
 from app.views.viterbi_strip import EvidenceStrip
 
 __all__ = ["CONTACT_COLOURS", "INF_COLOUR", "ROW_MODES", "ROW_PX", "RowAxis", "ViterbiHeatmaps", "heatmap_lut",
            "log_image", "near_rows", "path_order"]
 
-INF_COLOUR = (58, 62, 70, 255)  # darker than any finite colour's surround: the finite cells stand out
 CONTACT_COLOURS = {1: "#ff9f1c", 2: "#2ec4b6"}  # bilabial, labiodental
 GUARD_COLOUR = "#9d7bd8"  # frames where the closure guard kept the path out of closed-lip states
 ROW_MODES = {"path": "near the path, in path order", "near": "near the path, by state id",
              "manifold": "near the path, by manifold position", "all": "all states"}
-ROW_PX = 13  # a row's height while the view follows the path (one 8 pt label per row)
-_LABEL_PX = 12  # the least height a row label needs
-_LEVELS = 254
 _NAMES = {"d": "S^d  state distances", "D": "S^D  accumulated"}
 _BG = "#1e2127"
 
 
-def heatmap_lut() -> np.ndarray:
-    """254 viridis colours for finite values + the ``inf`` colour at index 254."""
-    lut = pg.colormap.get("viridis").getLookupTable(0.0, 1.0, _LEVELS, alpha=True)
-    return np.vstack([lut, np.array([INF_COLOUR], np.uint8)]).astype(np.uint8)
-
-
-def _nearest(Sd: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-    S = np.where(np.isfinite(Sd), Sd, np.inf)
-    best = np.argsort(S, axis=1, kind="stable")[:, :k]
-    return best, np.take_along_axis(np.isfinite(S), best, axis=1)
-
-
-def near_rows(Sd: np.ndarray, path: np.ndarray, *, k: int = 3) -> np.ndarray:
-    """States on ``path`` plus, per frame, the ``k`` with the smallest finite S^d (sorted ids)."""
-    best, ok = _nearest(Sd, k)
-    return np.union1d(np.asarray(path, np.int64), best[ok])
-
-
-def path_order(Sd: np.ndarray, path: np.ndarray, rows: np.ndarray, *, k: int = 3) -> np.ndarray:
-    """``rows`` ordered by the first frame each state is on ``path`` (a state off the path: the first
-    frame it is among the ``k`` nearest; ties: on the path first, then by id), so the path runs down
-    a diagonal."""
-    L, N = Sd.shape
-    first = np.full(N, L, np.int64)
-    on_path = np.full(N, L, np.int64)
-    path = np.asarray(path, np.int64)
-    np.minimum.at(on_path, path, np.arange(len(path)))
-    best, ok = _nearest(Sd, k)
-    frames = np.broadcast_to(np.arange(L)[:, None], best.shape)
-    np.minimum.at(first, best[ok], frames[ok])
-    first = np.where(on_path < L, on_path, first)
-    rows = np.asarray(rows, np.int64)
-    return rows[np.lexsort((rows, on_path[rows] != first[rows], first[rows]))]
-
-
-def log_image(S: np.ndarray) -> tuple[np.ndarray, float, float]:
-    """uint8 index image of ``S`` on a log10 scale (``inf`` -> 254) and its (lo, hi) in log10 units."""
-    S = np.asarray(S, np.float64)
-    fin = np.isfinite(S) & (S > 0)
-    out = np.full(S.shape, _LEVELS, np.uint8)
-    if not fin.any():
-        return out, 0.0, 1.0
-    v = np.log10(S[fin])
-    lo, hi = float(v.min()), float(v.max())
-    hi = hi if hi > lo else lo + 1.0
-    out[fin] = np.clip(np.round((v - lo) / (hi - lo) * (_LEVELS - 1)), 0, _LEVELS - 1).astype(np.uint8)
-    out[np.isfinite(S) & (S <= 0)] = 0
-    return out, lo, hi
-
-
-class RowAxis(pg.AxisItem):
-    """The state-id axis: as many row labels as fit (every row at :data:`ROW_PX`), never piled up."""
-
-    def __init__(self):
-        super().__init__("left")
-        self.names: list[str] = []
-        self.setWidth(34)
-        self.setStyle(tickFont=pg.QtGui.QFont("", 8), tickTextOffset=2, autoExpandTextSpace=False)
-
-    def row_step(self, lo: float, hi: float, size: float) -> int:
-        """Every how many rows a label goes, for the rows ``lo``..``hi`` over ``size`` pixels."""
-        px = size / max(hi - lo, 1e-9)
-        return max(1, int(np.ceil(_LABEL_PX / max(px, 1e-9))))
-
-    def tickValues(self, minVal, maxVal, size):  # noqa: N802, N803 - pyqtgraph's names
-        n = len(self.names)
-        if not n or size <= 0:
-            return []
-        step = self.row_step(minVal, maxVal, size)
-        first = max(0, int(np.ceil(minVal)))
-        first += (-first) % step
-        last = min(n - 1, int(np.floor(maxVal)))
-        return [(float(step), [float(v) for v in range(first, last + 1, step)])]
-
-    def tickStrings(self, values, scale, spacing):  # noqa: N802 - pyqtgraph's name
-        return [self.names[int(round(v))] if 0 <= int(round(v)) < len(self.names) else "" for v in values]
-
-    def labels_shown(self) -> list[str]:
-        """The row labels the axis shows now (what a user reads)."""
-        vb = self.linkedView()
-        if vb is None:
-            return []
-        lo, hi = vb.viewRange()[1]
-        ticks = self.tickValues(lo, hi, vb.height())
-        return self.tickStrings(ticks[0][1], 1.0, 1.0) if ticks else []
-
-
-class ViterbiHeatmaps(QWidget):
+class ViterbiHeatmaps(FollowMixin, QWidget):
     """S^d and S^D of one result, with colour bars, the row choice, the marks strip and the repair list."""
 
     clicked = Signal(float, int)  # time (s), state id
@@ -211,6 +122,8 @@ class ViterbiHeatmaps(QWidget):
             cbar.getAxis("right").setWidth(30)
             self.glw.addItem(cbar, row=r, col=1)
             p.vb.sigRangeChangedManually.connect(self._manual_range)
+            if key == "d":
+                p.vb.sigResized.connect(self._resized)  # (after the deferred layout of a resize)
             self.heat[key] = {"plot": p, "image": img, "path": path, "playhead": playhead, "sel": sel,
                               "repairs": [], "bar": cbar, "axis": axis}
         d, D = self.heat["d"]["plot"], self.heat["D"]["plot"]
@@ -360,82 +273,6 @@ class ViterbiHeatmaps(QWidget):
     def _show_repairs(self, on: bool) -> None:
         self.repair_label.setVisible(on)
         self.repair_list.setVisible(on)
-
-    # ---- the view: following the path, or the whole matrix -------------------------------
-    def _duration(self) -> float:
-        return len(self._trace.state_path) / self._fps if self._trace is not None else 1.0
-
-    def _rows_that_fit(self) -> float:
-        return max(self.heat["d"]["plot"].vb.height() / ROW_PX, 4.0)
-
-    def follow(self, t: float, *, force: bool = False) -> None:
-        """Show the stretch around ``t`` and the rows of the path there, one labelled row each."""
-        if self._trace is None or not len(self.rows):
-            return
-        dur = self._duration()
-        if not force and self._window is not None:
-            a, b = self._window
-            f = int(np.clip(t * self._fps, 0, len(self._path_rows) - 1))
-            y0, y1 = self.visible_rows()
-            if a + 0.15 * (b - a) <= t <= b - 0.15 * (b - a) and y0 <= self._path_rows[f] <= y1:
-                return  # the playhead and its state are well inside: the view stays (it pages)
-        fit = self._rows_that_fit()
-        n_path = max(len(np.unique(self._path_rows)), 1)
-        w = float(np.clip(dur * fit / n_path * 0.8, min(0.4, dur), dur))
-        shortest = min(0.25, dur)
-        while True:  # narrow the stretch until the rows the path takes in it fit at ROW_PX each
-            a = float(np.clip(t - 0.4 * w, 0.0, max(dur - w, 0.0)))
-            b = a + w
-            f0, f1 = int(a * self._fps), int(np.ceil(b * self._fps))
-            r = self._path_rows[max(f0, 0):max(f1, f0 + 1)]
-            lo, hi = (float(r.min()), float(r.max())) if len(r) else (0.0, 0.0)
-            if hi - lo + 1 <= fit or w <= shortest:
-                break
-            w = max(0.7 * w, shortest)
-        half = fit / 2  # rows stay legible; when the path's rows there do not all fit, the view centres
-        # on the playhead's state (a drag or the wheel shows the rest)
-        f = int(np.clip(t * self._fps, 0, len(self._path_rows) - 1))
-        c = (lo + hi) / 2 if hi - lo + 1 <= fit else float(self._path_rows[f])
-        n = len(self.rows)
-        y0 = float(np.clip(c - half, -0.5, max(n - 0.5 - 2 * half, -0.5)))
-        y1 = min(y0 + 2 * half, n - 0.5)
-        self._window = (a, b)
-        self._set_range((a, b), (y0, y1))
-
-    def show_all(self, *, keep_following: bool = False) -> None:
-        """The whole matrix: every row and frame."""
-        if not keep_following:
-            self.follow_box.blockSignals(True)
-            self.follow_box.setChecked(False)
-            self.follow_box.blockSignals(False)
-        self._window = None
-        self._set_range((0.0, self._duration()), (-0.5, max(len(self.rows), 1) - 0.5))
-
-    def _set_range(self, x, y) -> None:
-        self._setting_range = True
-        try:
-            self.heat["d"]["plot"].setRange(xRange=x, yRange=y, padding=0)
-        finally:
-            self._setting_range = False
-
-    def _follow_toggled(self, on: bool) -> None:
-        if on:
-            self.follow(self._time, force=True)
-        else:
-            self._window = None
-
-    def _manual_range(self, *_a) -> None:
-        """The user zoomed or panned: the view stays where they put it."""
-        if not self._setting_range and self.following:
-            self.follow_box.blockSignals(True)
-            self.follow_box.setChecked(False)
-            self.follow_box.blockSignals(False)
-            self._window = None
-
-    def resizeEvent(self, ev) -> None:  # noqa: N802 - Qt's name
-        super().resizeEvent(ev)
-        if self.following and self._trace is not None:
-            self.follow(self._time, force=True)
 
     # ---- marks -----------------------------------------------------------------------------
     def _set_contact(self, contact, fps: float) -> None:

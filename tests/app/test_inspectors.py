@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from _apphelpers import settle
 from PySide6.QtCore import Qt
 
@@ -96,14 +97,18 @@ def test_heatmaps_follow_the_path_with_a_label_on_every_row(loaded, small_result
     assert img.shape == (tr.Sd.shape[0], len(rows))
     _, y = sv.heat["d"]["path"].getData()
     np.testing.assert_array_equal(rows[y.astype(int)], tr.state_path)  # the path follows the real state ids
-    # legible: rows at least ROW_PX tall, every row in view labelled with its state id, the path in view
-    assert vt.row_height_px() >= ROW_PX - 0.5
+    # legible: rows ROW_PX tall with every row labelled where the path's rows around the playhead fit;
+    # where the path jumps further, smaller rows (labels on every few rows, never piled up) so the whole
+    # path stays in view (tests/app/test_debugger_path.py)
     lo, hi = vt.visible_rows()
     f = s.frame
     assert lo <= vt.row_of(int(tr.state_path[f])) <= hi
-    shown = vt.heat["d"]["axis"].labels_shown()
-    in_view = [str(int(rows[i])) for i in range(len(rows)) if lo <= i <= hi]
-    assert shown == in_view and len(shown) >= 5
+    axis = vt.heat["d"]["axis"]
+    step = axis.row_step(lo, hi, sv.heat["d"]["plot"].vb.height())
+    assert step == 1 if vt.row_height_px() >= ROW_PX - 0.5 else step >= 2
+    shown = axis.labels_shown()
+    in_view = [str(int(rows[i])) for i in range(len(rows)) if lo <= i <= hi and i % step == 0]
+    assert shown == in_view and len(shown) >= 3
     # one colour bar per heatmap, inside the panel, levels = the finite log10 range
     view = vt.glw.viewport().rect()
     for key, S in (("d", tr.Sd), ("D", tr.SD)):
@@ -125,7 +130,7 @@ def test_heatmaps_follow_the_path_with_a_label_on_every_row(loaded, small_result
     qtbot.mouseClick(vt.all_button, Qt.LeftButton)
     assert not vt.following and vt.visible_rows() == (-0.5, len(rows) - 0.5)
     qtbot.mouseClick(vt.follow_box, Qt.LeftButton, pos=vt.follow_box.rect().center())
-    assert vt.following and vt.row_height_px() >= ROW_PX - 0.5
+    assert vt.following and vt.visible_rows() == pytest.approx((lo, hi))  # back where it was
     # ordered by manifold position: the same rows, sorted by the centroids' first dim
     vt.rows_box.setCurrentIndex(vt.rows_box.findData("manifold"))
     pos = loaded.session.model.states.centroids_[:, 0]
