@@ -5,8 +5,8 @@ When a result is shown its weights are solved in a worker thread (superqt ``crea
 prepared curves are swapped into the row on the UI thread, in a deferred step of their own
 (:mod:`app.views._defer`).  The row draws the :data:`N_CURVES` weights that move most (largest
 range over the utterance) as curves on a weight axis (0 to the largest weight shown), each named
-by a label in its colour at its peak, or just after it where names would collide (a legend would
-not fit a timeline row); every weight stays
+by a label in its colour at its peak, or just after it where names would collide, and never past the
+row's right edge (a legend would not fit a timeline row); every weight stays
 available in :attr:`ArkitTrack.weights`.  Showing the same result again reuses its
 weights; a newer result cancels the solve of the previous one.
 """
@@ -66,6 +66,8 @@ class ArkitTrack:
         self._worker = None
         self._for = None  # weak reference to the result the row shows (or is solving)
         self._cache: tuple | None = None  # (weak reference to a result, its prepared row)
+        plot.vb.sigXRangeChanged.connect(self._place)
+        plot.vb.sigResized.connect(self._place)
         session.events.utterance.connect(self._on_utterance)
         self._on_utterance(session.utterance)
 
@@ -147,23 +149,39 @@ class ArkitTrack:
                 c.setData(t, y)
                 f = int(np.argmax(y))
                 self.labels[i].setText(names[top[i]])
+                self.labels[i]._peak_x = float(t[f])
                 self.labels[i].setPos(float(t[f]), min(float(y[f]), 0.8 * hi))
                 self.labels[i].show()
             else:
                 c.setData([], [])
-        self._dodge(hi)
         self.hint.hide()
         self.plot.setYRange(0.0, hi, padding=0.05)
+        self._place()
         self.plot.getAxis("left").setTicks([[(0.0, "0"), (hi, f"{hi:.2f}")]])
 
-    def _dodge(self, hi: float, char_px: float = 5.5) -> None:
-        """A name that would cover the one before it (peaks close in time) moves right, past it (a timeline
-        row is too low to stack names), so none covers another at the current zoom."""
-        s_per_px = self.plot.vb.viewPixelSize()[0] or 0.0
-        end = -np.inf
-        for lab in sorted((lab for lab in self.labels if lab.isVisible()), key=lambda lab: lab.pos().x()):
-            px = lab.textItem.boundingRect().width() or len(lab.toPlainText()) * char_px  # the text's width
-            half = px / 2 * s_per_px
-            x = max(lab.pos().x(), end + half)
+    def _place(self, *_a, char_px: float = 5.5) -> None:
+        """Each name at its curve's peak; one that would cover the name before it (peaks close in time)
+        moves right, past it (a timeline row is too low to stack names), and the names near the end move
+        back left so that none is cut at the row's right edge -- at the current zoom and width (again
+        when either changes)."""
+        vb = self.plot.vb
+        s_per_px = vb.viewPixelSize()[0] or 0.0
+        lo, hi = vb.viewRange()[0]
+        names = [lab for lab in self.labels if lab.isVisible()]
+        for lab in names:
+            lab.setPos(lab._peak_x, lab.pos().y())
+        # the names whose peaks are in view (the others stay at their peaks, out of sight)
+        shown = sorted((lab for lab in names if lo <= lab._peak_x <= hi), key=lambda lab: lab._peak_x)
+        if not shown or s_per_px <= 0:
+            return
+        half = [(lab.textItem.boundingRect().width() or len(lab.toPlainText()) * char_px) / 2 * s_per_px
+                for lab in shown]  # the text's half width, in seconds
+        xs = [lab._peak_x for lab in shown]
+        for i in range(1, len(xs)):  # past the one before
+            xs[i] = max(xs[i], xs[i - 1] + half[i - 1] + half[i])
+        right = hi
+        for i in range(len(xs) - 1, -1, -1):  # inside the right edge, and before the one after
+            xs[i] = min(xs[i], right - half[i])
+            right = xs[i] - half[i]
+        for lab, x in zip(shown, xs):
             lab.setPos(x, lab.pos().y())
-            end = x + half

@@ -41,7 +41,8 @@ def test_arkit_row_shows_the_shown_results_weights(loaded, small_result, small_m
     for c, lab, i in zip(track.curves, track.labels, top):
         x, y = c.getData()
         assert np.allclose(y, want[:, i]) and abs(x[-1] - (small_result.n_frames - 0.5) / small_result.fps) < 1e-9
-        assert lab.isVisible() and lab.pos().x() >= x[np.argmax(y)] - 1e-9  # named at its peak (or after it)
+        # named at its peak (or after it), or as near it as the row's right edge allows
+        assert lab.isVisible() and lab.pos().x() >= min(x[np.argmax(y)], lab_edge(tl, lab)) - 1e-9
     boxes = sorted(tl.plots["ARKit"].vb.mapSceneToView(lab.mapToScene(lab.boundingRect())).boundingRect().getCoords()
                    for lab in track.labels)
     assert all(a[2] <= b[0] + 1e-6 for a, b in zip(boxes, boxes[1:]))  # no name covers another
@@ -61,6 +62,59 @@ def test_arkit_row_shows_the_shown_results_weights(loaded, small_result, small_m
     loaded.session.show_result()
     settle(qtbot, loaded)
     assert track.solves == solves and np.allclose(track.weights, want)
+
+
+def lab_edge(tl, lab) -> float:
+    """The right-most centre a name can have without being cut at the row's right edge (seconds)."""
+    vb = tl.plots["ARKit"].vb
+    return vb.viewRange()[0][1] - lab.textItem.boundingRect().width() / 2 * vb.viewPixelSize()[0]
+
+
+@pytest.mark.parametrize("size", [(1280, 800), (1600, 1000), (800, 600)])
+def test_arkit_names_are_never_cut_at_the_rows_edges(loaded, small_result, qtbot, size):
+    from PySide6.QtTest import QTest
+
+    tl = loaded.timeline
+    loaded.resize(*size)
+    loaded.session.show_result(small_result)
+    settle(qtbot, loaded)
+    vb = tl.plots["ARKit"].vb
+
+    def cut() -> list[str]:
+        view = vb.sceneBoundingRect()
+        return [lab.toPlainText() for lab in tl.arkit.labels if lab.isVisible()
+                and (lab.sceneBoundingRect().right() > view.right() + 0.5
+                     or lab.sceneBoundingRect().left() < view.left() - 0.5)
+                and view.left() <= vb.mapViewToScene(lab.pos()).x() <= view.right()]
+
+    assert tl.arkit.labels[0].isVisible() and cut() == []
+    # the user zooms in with the wheel near the row's right end: still no name cut at an edge
+    pos = tl.glw.mapFromScene(vb.mapViewToScene(pg_point(0.9 * small_result.duration, 0.5)))
+    span = np.ptp(vb.viewRange()[0])
+    for _ in range(3):
+        QTest.mouseMove(tl.glw.viewport(), pos)
+        wheel(tl.glw.viewport(), pos, 120)
+        settle(qtbot, loaded)
+        assert cut() == []
+    assert np.ptp(vb.viewRange()[0]) < 0.8 * span  # it did zoom
+
+
+def pg_point(x, y):
+    from PySide6.QtCore import QPointF
+
+    return QPointF(float(x), float(y))
+
+
+def wheel(widget, pos, delta: int) -> None:
+    """A real wheel event (one notch = 120) at ``pos`` in ``widget``."""
+    from PySide6.QtCore import QPoint, QPointF, Qt
+    from PySide6.QtGui import QWheelEvent
+    from PySide6.QtWidgets import QApplication
+
+    p = QPointF(pos)
+    ev = QWheelEvent(p, QPointF(widget.mapToGlobal(pos)), QPoint(0, 0), QPoint(0, delta), Qt.NoButton,
+                     Qt.NoModifier, Qt.NoScrollPhase, False)
+    QApplication.sendEvent(widget, ev)
 
 
 @pytest.fixture
