@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from vsynth.jobs import checkpoint
+from vsynth.threads import one_blas_thread
 
 __all__ = ["kmeans_restarts", "KMeansFit", "STEPPED"]
 
@@ -51,7 +52,6 @@ def kmeans_restarts(X: np.ndarray, n_clusters: int, *, n_init: int, random_state
     if not STEPPED:  # pragma: no cover
         return _restarts_whole(X, n_clusters, n_init, rng, max_iter, tol)
     from sklearn.utils.extmath import row_norms
-    from threadpoolctl import threadpool_limits
 
     X = np.array(X, dtype=np.float64, order="C")  # KMeans's own copy, centred in place as it does
     tol_abs = float(np.mean(np.var(X, axis=0)) * tol) if tol else 0.0
@@ -64,8 +64,9 @@ def kmeans_restarts(X: np.ndarray, n_clusters: int, *, n_init: int, random_state
     for _ in range(n_init):
         checkpoint()
         centres = _seed(X, n_clusters, norms, weights, rng)
-        # KMeans runs the iterations with BLAS on one thread (nested parallelism): so do we
-        with threadpool_limits(limits=1, user_api="blas"):
+        # KMeans runs the iterations with BLAS on one thread (nested parallelism): so do we, through the
+        # process-wide counted limit (plain nested limits from several threads undo each other)
+        with one_blas_thread():
             fit = _lloyd(X, weights, centres, max_iter, tol_abs, n_threads)
         if best is None or (fit.inertia_ < best.inertia_ and not _same_clustering(fit.labels_, best.labels_)):
             best = fit
