@@ -243,6 +243,11 @@ def test_the_closure_guard_keeps_live_lips_open_away_from_closing_phones(small_m
             far = cm.open_frames(sp.segments, fps=live.fps, n_frames=len(V), margin=3)
             shut[guard] += int((pair_gaps(V, cm.pairs).max(1)[far] <= CLOSURE_MM).sum())
             n_open += int(far.sum()) if guard else 0
+            if guard:  # the path stays out of the closed-lip states wherever the guard applies
+                closed = live._prep.closed_states
+                assert closed.any() and not closed[np.asarray(live.states)[far]].any()
     assert n_open > 0
-    assert shut[True] < shut[False] or shut[False] == 0
+    # at the meshes: never more closed frames, and few (MLPG's smoothing next to a closure can still shut the
+    # lips a frame beyond the margin: 2 and 2 on generator 4 with the one-frame front end)
+    assert shut[True] <= shut[False]
     assert shut[True] <= 0.05 * n_open
