@@ -79,13 +79,11 @@ def test_round_trip_follows_the_opening_and_removes_head_motion(imported, captur
         n = min(len(ap), len(op))
         assert abs(len(ap) - len(op)) <= 2
         assert np.corrcoef(ap[:n], op[:n])[0, 1] >= 0.95, s.id
-    # the head turns by 4 degrees and moves by 3 % of the frame; after normalisation the upper lip
-    # (which the warp leaves in place) moves far less than the lower lip.  FaceMesh's own coupling of the
-    # lips leaves 0.20 with a still head (generator 4; 0.17 on generator 3, whose opening, scaled to 0..1,
-    # has more mid-range motion: RMS 0.25 against 0.22); the head motion adds 0.07 on both (0.27, 0.24).  The
-    # head's leak itself is no larger on generator 4: sqrt(0.27^2 - 0.20^2) x RMS 0.22 = 0.039 of the full
-    # opening against sqrt(0.24^2 - 0.17^2) x 0.25 = 0.042; the ratio grows with the smaller denominator
-    assert _lip_motion_ratio(c) < 0.28
+    # the head turns by 4 degrees and moves by 3 % of the frame; after normalisation the upper lip (which the
+    # warp leaves in place: its true motion here is 0) moves far less than the lower lip.  What is left is
+    # FaceMesh's own coupling of the lips (0.18 with a still head) and the head's leak through the pose fit.
+    # Generator 4: 0.234 (0.269 before the pose fit weighed each coordinate by its inverse variance)
+    assert _lip_motion_ratio(c) < 0.25
     # millimetres: the mouth is some 40-60 mm wide for a 63 mm inter-pupillary distance
     corners = c.frames[:, r["mouth_corners"]].mean(0)
     assert 35 < np.linalg.norm(corners[0] - corners[1]) < 75
@@ -111,10 +109,38 @@ def _lip_motion_ratio(corpus) -> float:
     return float(np.sqrt((np.concatenate(ups) ** 2).sum(1).mean() / (np.concatenate(lows) ** 2).sum(1).mean()))
 
 
+def test_weighted_pose_fit_trusts_the_steadier_coordinates():
+    """The head-pose fit weighs each landmark coordinate by its inverse variance: with the depth (z) of half the
+    points ten times noisier than the rest, the weighted fit finds the head's rotation closer than Umeyama's
+    fit, and with equal weights it is Umeyama's fit."""
+    from scipy.spatial.transform import Rotation
+
+    from vsynth.corpus.importers.facemesh import similarity_fit, weighted_similarity_fit
+
+    rng = np.random.default_rng(3)
+    ref = rng.normal(size=(40, 3)) * [30.0, 40.0, 15.0]
+    R0 = Rotation.from_rotvec(rng.normal(size=(200, 3)) * 0.05).as_matrix()
+    s0, t0 = rng.uniform(0.8, 1.2, 200), rng.normal(size=(200, 3)) * 5
+    pts = np.einsum("tji,tkj->tki", R0, (ref - t0[:, None]) / s0[:, None, None])  # ref = s0 R0 pts + t0
+    sd = np.full((40, 3), 0.3)
+    sd[::2, 2] = 3.0
+    noisy = pts + rng.normal(size=pts.shape) * sd
+    plain, weighted = similarity_fit(noisy, ref), weighted_similarity_fit(noisy, ref, 1.0 / sd ** 2)
+
+    def angle_error(R):
+        return np.degrees(Rotation.from_matrix(np.einsum("tji,tjk->tik", R0, R)).magnitude()).mean()
+
+    assert angle_error(weighted[1]) < 0.6 * angle_error(plain[1])
+    assert np.abs(weighted[0] - s0).mean() < np.abs(plain[0] - s0).mean()
+    same = weighted_similarity_fit(noisy, ref, np.ones((40, 3)))
+    for a, b in zip(same, plain):
+        assert np.allclose(a, b, atol=1e-9)
+
+
 def test_twice_the_head_motion_stays_out_of_the_lips(small_corpus, tmp_path):
-    """Turns of 8 degrees and shifts of 6 %: the pose fit on the landmarks that move least keeps the upper lip
-    under 0.31 x the lower lip's motion (generator 4: 0.30, a still head 0.20; on generator 3 the bar was 0.25 and
-    the fixed nose-and-eyes set gave 0.253)."""
+    """Turns of 8 degrees and shifts of 6 %: the weighted pose fit on the landmarks that move least keeps the
+    upper lip under 0.28 x the lower lip's motion (generator 4: 0.259, 0.300 with the unweighted fit; issue 25's
+    bar on generator 3 was 0.25)."""
     folder = tmp_path / "capture"
     rows = ["id,text"]
     for i in range(3):
@@ -122,7 +148,7 @@ def test_twice_the_head_motion_stays_out_of_the_lips(small_corpus, tmp_path):
         rows.append(f'{small_corpus.sentences[i].id},"{text}"')
     (folder / "texts.csv").write_text("\n".join(rows) + "\n")
     c = load_corpus(run(import_corpus("video", folder, tmp_path / "corpus")))
-    assert _lip_motion_ratio(c) < 0.31
+    assert _lip_motion_ratio(c) < 0.28
 
 
 def test_a_model_builds_and_synthesis_runs(imported, tmp_path):

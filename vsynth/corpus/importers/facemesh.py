@@ -32,6 +32,7 @@ __all__ = [
     "lower_face_triangles",
     "require_mediapipe",
     "similarity_fit",
+    "weighted_similarity_fit",
 ]
 
 # The lower face: the 209 mesh points at or below the nose tip on a frontal portrait (scikit-image's
@@ -172,6 +173,47 @@ def similarity_fit(points: np.ndarray, ref: np.ndarray):
     var = (Pc ** 2).sum(axis=(1, 2))
     scale = (S * D).sum(1) / np.maximum(var, 1e-12)
     t = mq - scale[:, None] * np.einsum("tij,tj->ti", R, mp_[:, 0])
+    return scale, R, t
+
+
+def weighted_similarity_fit(points: np.ndarray, ref: np.ndarray, weights: np.ndarray, *, iterations: int = 6):
+    """Per-frame similarity transforms mapping ``points`` onto ``ref``, each coordinate of each point
+    weighted: the least-squares estimate when the points' x, y and z errors have different variances
+    (weights their inverses).  Gauss-Newton from :func:`similarity_fit`'s solution, on the rotation
+    vector, the log scale and the translation.
+
+    Parameters
+    ----------
+    points : np.ndarray [shape=(T, k, 3)]
+    ref : np.ndarray [shape=(k, 3)]
+    weights : np.ndarray [shape=(k, 3)]
+        Non-negative; equal weights give :func:`similarity_fit`'s result.
+
+    Returns
+    -------
+    scale, R, t : as :func:`similarity_fit`.
+    """
+    from scipy.spatial.transform import Rotation
+
+    P = np.asarray(points, np.float64)
+    Q = np.asarray(ref, np.float64)
+    W = np.asarray(weights, np.float64)
+    scale, R, t = similarity_fit(P, Q)
+    eye = np.broadcast_to(np.eye(3), P.shape + (3,))
+    for _ in range(iterations):
+        Y = scale[:, None, None] * np.einsum("tij,tkj->tki", R, P)
+        r = Y + t[:, None] - Q
+        # d(residual) / d(rotation vector, log scale, translation): -[Y]x, Y, I
+        cross = np.zeros(P.shape + (3,))
+        cross[..., 0, 1], cross[..., 0, 2], cross[..., 1, 2] = Y[..., 2], -Y[..., 1], Y[..., 0]
+        cross[..., 1, 0], cross[..., 2, 0], cross[..., 2, 1] = -Y[..., 2], Y[..., 1], -Y[..., 0]
+        J = np.concatenate([cross, Y[..., None], eye], -1)
+        A = np.einsum("tkdi,kd,tkdj->tij", J, W, J)
+        b = -np.einsum("tkdi,kd,tkd->ti", J, W, r)
+        step = np.linalg.solve(A, b[..., None])[..., 0]
+        R = np.einsum("tij,tjk->tik", Rotation.from_rotvec(step[:, :3]).as_matrix(), R)
+        scale = scale * np.exp(step[:, 3])
+        t = t + step[:, 4:]
     return scale, R, t
 
 

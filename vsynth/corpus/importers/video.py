@@ -19,7 +19,9 @@ Per frame (decoded with PyAV, streamed: one sentence in memory at a time):
 3. **Head pose.**  A similarity Procrustes fit (Umeyama) of stable landmarks to the corpus reference
    removes head motion and distance to the camera.  The stable set is chosen on the first sentence:
    the upper-face landmarks that vary least once the head is removed (see ``_Pose``), never the
-   lower face, whose articulation would leak into the head pose.  The reference is the mean face of
+   lower face, whose articulation would leak into the head pose.  Each coordinate of each stable landmark
+   weighs by the inverse of its variance over the first sentence (the tracker holds some points, and some
+   axes, steadier than others; :func:`.facemesh.weighted_similarity_fit`).  The reference is the mean face of
    the first sentence, turned upright and frontal (x between the inner eye corners, y up, z towards the
    camera, origin the nose tip).
 4. **Scale.**  Millimetres: the reference's inter-pupillary distance is ``ipd_mm`` (default 63).
@@ -82,6 +84,7 @@ MIN_IPD_PX = 12.0
 N_EXTREME = 5
 STABLE_SHARE = 0.35
 MIN_STABLE = 24
+WEIGHT_ROUNDS = 3
 
 
 def _savgol(x: np.ndarray, rate: float, smooth_s: float) -> np.ndarray:
@@ -106,7 +109,9 @@ class _Pose:
     what of their motion follows the mouth's opening (:data:`STABLE_SHARE` of them, at least
     :data:`MIN_STABLE`), become the set, three times over.  Blinking lids, raised brows, the tracker's
     noisier points and those it drags along with the jaw drop out; the many that are left average its
-    jitter out of the head pose, and the nose, near the mouth, holds its pitch.
+    jitter out of the head pose, and the nose, near the mouth, holds its pitch.  The fit then weighs each
+    of their coordinates by the inverse of its variance about the reference (:data:`WEIGHT_ROUNDS` rounds of
+    fit and variance): the maximum-likelihood pose when the tracker's errors are independent.
     """
 
     def __init__(self, faces: np.ndarray, ipd_mm: float):
@@ -133,6 +138,16 @@ class _Pose:
             keep = max(MIN_STABLE, int(STABLE_SHARE * len(candidates)))
             stable = sorted(candidates[np.argsort(spread)[:keep]].tolist())
         self.stable = stable
+        # the tracker's error differs from landmark to landmark and from axis to axis (depth is inferred
+        # otherwise than the image position): each coordinate weighs by the inverse of its variance about the
+        # reference once the head is removed, so the pose follows the coordinates the tracker holds steadiest
+        self.weights = np.ones((len(stable), 3))
+        for _ in range(WEIGHT_ROUNDS):
+            X = _apply(fmesh.weighted_similarity_fit(faces[:, stable], ref[stable], self.weights), faces)
+            ref = X.mean(0)
+            var = ((X[:, stable] - ref[stable]) ** 2).mean(0)
+            self.weights = 1.0 / np.maximum(var, 1e-6 * var.mean())
+            self.weights /= self.weights.mean()
         self.ref_stable = ref[stable]
         self.F, self.origin = fmesh.frontal_frame(ref)
         ipd = float(np.linalg.norm(ref[fmesh.PUPILS[0]] - ref[fmesh.PUPILS[1]]))
@@ -141,9 +156,14 @@ class _Pose:
 
     def normalise(self, faces: np.ndarray) -> np.ndarray:
         """[T, 478, 3] pixels -> [T, 478, 3] mm in the frontal reference frame."""
-        s, R, t = fmesh.similarity_fit(faces[:, self.stable], self.ref_stable)
-        X = s[:, None, None] * np.einsum("tij,tkj->tki", R, faces) + t[:, None]
+        X = _apply(fmesh.weighted_similarity_fit(faces[:, self.stable], self.ref_stable, self.weights), faces)
         return (X - self.origin) @ self.F.T * self.mm
+
+
+def _apply(pose, faces: np.ndarray) -> np.ndarray:
+    """Per-frame similarity transforms (scale, R, t) applied to points [T, n, 3]."""
+    s, R, t = pose
+    return s[:, None, None] * np.einsum("tij,tkj->tki", R, faces) + t[:, None]
 
 
 def _regions(mean: np.ndarray) -> dict[str, np.ndarray]:
