@@ -81,8 +81,8 @@ def test_round_trip_follows_the_opening_and_removes_head_motion(imported, captur
         assert np.corrcoef(ap[:n], op[:n])[0, 1] >= 0.95, s.id
     # the head turns by 4 degrees and moves by 3 % of the frame; after normalisation the upper lip (which the
     # warp leaves in place: its true motion here is 0) moves far less than the lower lip.  What is left is
-    # FaceMesh's own coupling of the lips (0.18 with a still head) and the head's leak through the pose fit.
-    # Generator 4: 0.234 (0.269 before the pose fit weighed each coordinate by its inverse variance)
+    # FaceMesh's own coupling of the lips (0.18 with a still head) and the head's leak.  Generator 4: 0.203
+    # (0.269 with one tracking pass and the unweighted pose fit, 0.234 with the weighted fit alone)
     assert _lip_motion_ratio(c) < 0.25
     # millimetres: the mouth is some 40-60 mm wide for a 63 mm inter-pupillary distance
     corners = c.frames[:, r["mouth_corners"]].mean(0)
@@ -137,10 +137,43 @@ def test_weighted_pose_fit_trusts_the_steadier_coordinates():
         assert np.allclose(a, b, atol=1e-9)
 
 
+def test_steadying_keeps_the_face_still_in_the_picture():
+    """The first tracking pass: similarities that take each frame's landmarks onto their mean position (frames
+    without a face interpolated), and the warp that moves the picture the same way."""
+    from vsynth.corpus.importers.steady import image_similarities, steady_frame
+
+    rng = np.random.default_rng(5)
+    mean = rng.uniform(40, 120, size=(12, 2))
+    T = 30
+    ang, scale = 0.08 * np.sin(np.arange(T) / 4), 1 + 0.05 * np.cos(np.arange(T) / 5)
+    shift = rng.normal(size=(T, 2)) * 4
+    rot = np.stack([np.stack([np.cos(ang), -np.sin(ang)], -1), np.stack([np.sin(ang), np.cos(ang)], -1)], -2)
+    pts = scale[:, None, None] * np.einsum("tij,kj->tki", rot, mean - mean.mean(0)) + mean.mean(0) + shift[:, None]
+    pts[7:9] = np.nan  # the face lost for two frames
+    sims = image_similarities(pts, 25.0, smooth_s=0)
+    a, b, t = sims[:, 0], sims[:, 1], sims[:, 2:]
+    steadied = np.einsum("tij,tkj->tki", np.stack([np.stack([a, -b], -1), np.stack([b, a], -1)], -2), pts) + t[:, None]
+    ok = np.isfinite(pts).all(axis=(1, 2))
+    assert np.abs(steadied[ok] - steadied[ok].mean(0)).max() < 1e-9  # every frame's face at one place
+    assert np.ptp(pts[ok], axis=0).max() > 10  # which it was not
+    assert np.all(np.isfinite(sims)) and np.allclose(sims[7:9], [(2 * sims[6] + sims[9]) / 3,
+                                                                   (sims[6] + 2 * sims[9]) / 3], atol=1e-12)
+    assert np.array_equal(image_similarities(np.full((4, 12, 2), np.nan), 25.0), np.tile([1.0, 0, 0, 0], (4, 1)))
+    # the warp: a bright dot at (x, y) = (30, 50) lands where the similarity sends it
+    img = np.zeros((100, 120, 3), np.uint8)
+    img[49:52, 29:32] = 255
+    sim = np.array([0.95 * np.cos(0.1), 0.95 * np.sin(0.1), 6.0, -3.0])
+    out = steady_frame(img, sim)[..., 0].astype(float)
+    ys, xs = np.mgrid[:100, :120]
+    centre = np.array([(out * xs).sum(), (out * ys).sum()]) / out.sum()
+    want = np.array([[sim[0], -sim[1]], [sim[1], sim[0]]]) @ [30.0, 50.0] + sim[2:]
+    assert np.linalg.norm(centre - want) < 0.5
+
+
 def test_twice_the_head_motion_stays_out_of_the_lips(small_corpus, tmp_path):
-    """Turns of 8 degrees and shifts of 6 %: the weighted pose fit on the landmarks that move least keeps the
-    upper lip under 0.28 x the lower lip's motion (generator 4: 0.259, 0.300 with the unweighted fit; issue 25's
-    bar on generator 3 was 0.25)."""
+    """Turns of 8 degrees and shifts of 6 %: the steadied video and the weighted pose fit keep the upper lip
+    under 0.25 x the lower lip's motion, issue 25's bar (generator 4: 0.222; 0.300 with one tracking pass and
+    the unweighted fit, 0.259 with the weighted fit alone)."""
     folder = tmp_path / "capture"
     rows = ["id,text"]
     for i in range(3):
@@ -148,7 +181,7 @@ def test_twice_the_head_motion_stays_out_of_the_lips(small_corpus, tmp_path):
         rows.append(f'{small_corpus.sentences[i].id},"{text}"')
     (folder / "texts.csv").write_text("\n".join(rows) + "\n")
     c = load_corpus(run(import_corpus("video", folder, tmp_path / "corpus")))
-    assert _lip_motion_ratio(c) < 0.28
+    assert _lip_motion_ratio(c) < 0.25
 
 
 def test_a_model_builds_and_synthesis_runs(imported, tmp_path):

@@ -11,7 +11,9 @@ through the forced aligner :func:`vsynth.align.align_text`.
 
 Per frame (decoded with PyAV, streamed: one sentence in memory at a time):
 
-1. **Landmarks.**  FaceMesh in tracking mode, 478 points (:class:`.facemesh.FaceTracker`).
+1. **Landmarks.**  FaceMesh in tracking mode, 478 points (:class:`.facemesh.FaceTracker`), in two passes:
+   the first steadies the video (each frame turned, scaled and shifted in the image plane so the face
+   keeps still, :mod:`.steady`), the second tracks the steadied frames.
 2. **Checks.**  A frame with several faces, or a face whose pupils are less than
    :data:`MIN_IPD_PX` pixels apart, is an error naming the frame ranges.  Frames without a face
    are filled by linear interpolation when the gap lasts at most ``max_gap_s`` (default 0.25 s;
@@ -48,6 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from vsynth.corpus.importers import facemesh as fmesh
+from vsynth.corpus.importers import steady
 from vsynth.corpus.importers.common import (
     SentenceData,
     frame_tolerance_s,
@@ -314,6 +317,7 @@ class _VideoSentences:
             if items[0][1] is not None and items[0][1].start < 0:
                 cuts = silence_cuts(audio_path, len(items))
                 items = [(sid, Cue(a, b, c.text)) for (sid, c), a, b in zip(items, cuts[:-1], cuts[1:])]
+            sims = yield from self.steadying(video, items)
             frames = decode_frames(video)
             rate = fps_video = next(frames)
             k = 0
@@ -322,6 +326,8 @@ class _VideoSentences:
                 for num, t, rgb in frames:
                     if rate is None:
                         rate = fps_video = 25.0
+                    if num < len(sims):
+                        rgb = steady.steady_frame(rgb, sims[num])
                     while k < len(items) and items[k][1] is not None and t >= items[k][1].end:
                         yield self.finish(video, items[k][0], items[k][1], recs, rate, audio_path)
                         recs, k = [], k + 1
@@ -339,6 +345,24 @@ class _VideoSentences:
                     recs, k = [], k + 1
             if audio_path.parent == tmp:
                 audio_path.unlink()
+
+    def steadying(self, video: Path, items: list):
+        """The first tracking pass (:mod:`.steady`): the image similarities that steady each frame of
+        ``video`` (up to its last cue's end), yielding progress on the way."""
+        end = items[-1][1].end if items[-1][1] is not None and items[-1][1].end >= 0 else np.inf
+        frames = decode_frames(video)
+        rate = next(frames) or 25.0
+        pts = []
+        with fmesh.FaceTracker() as tracker:
+            for num, t, rgb in frames:
+                if t >= end:
+                    break
+                pts.append(steady.stable_points(tracker.process(rgb)))
+                if num % 100 == 0:
+                    yield Progress("import", 0.97 * self.state.get("done", 0) / max(self.total, 1),
+                                   f"{video.name}: steadying, frame {num} ({t:.0f} s)")
+        frames.close()
+        return steady.image_similarities(np.array(pts).reshape(-1, len(fmesh.STABLE), 2), rate)
 
     def finish(self, video: Path, sid: str, cue: Cue | None, recs: list, rate: float,
                audio_path: Path) -> SentenceData:
