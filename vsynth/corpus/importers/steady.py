@@ -4,11 +4,12 @@ tracking passes (see :mod:`.video`).
 FaceMesh's landmarks of a still face depend on where, how large and how turned the face is in the
 picture: a head that moves leaves a non-rigid error in them that no rigid pose fit removes, and that
 reaches the upper lip.  So each video is tracked twice.  The first pass keeps only the image positions
-of :data:`.facemesh.STABLE` (nose bridge, forehead, eye corners); from them, a similarity in the image
-plane (turn, scale, shift) per frame maps the face onto its mean position over the video, smoothed along
-time (Savitzky-Golay, order 2, :data:`SMOOTH_S`).  The second pass tracks each frame warped by its
-similarity (bicubic), so FaceMesh sees an upright face that keeps still; the pose fit then removes what
-is left (turns out of the image plane, the smoothing's residue).
+of :data:`.facemesh.STABLE` (nose bridge, forehead, eye corners), on about :data:`FIRST_PASS_HZ` frames
+a second; from them, a similarity in the image plane (turn, scale, shift) per frame maps the face onto
+its mean position over the video, interpolated between the frames tracked and smoothed along time
+(Savitzky-Golay, order 2, :data:`SMOOTH_S`).  The second pass tracks each frame warped by its similarity
+(bicubic), so FaceMesh sees an upright face that keeps still; the pose fit then removes what is left
+(turns out of the image plane, the smoothing's residue).
 """
 
 from __future__ import annotations
@@ -17,10 +18,20 @@ import numpy as np
 
 from vsynth.corpus.importers import facemesh as fmesh
 
-__all__ = ["SMOOTH_S", "image_similarities", "stable_points", "steady_frame"]
+__all__ = ["FIRST_PASS_HZ", "SMOOTH_S", "UNSEEN", "first_pass_step", "image_similarities", "stable_points",
+           "steady_frame"]
 
 SMOOTH_S = 0.6
 """Savitzky-Golay window of the per-frame similarities, in seconds."""
+FIRST_PASS_HZ = 12.5
+"""The first pass tracks frames at about this rate (every 2nd at 25 or 30 fps); the rest are interpolated."""
+UNSEEN = np.full((len(fmesh.STABLE), 2), np.nan)
+""":func:`stable_points` of a frame the first pass skips."""
+
+
+def first_pass_step(rate: float) -> int:
+    """Track every ``step``-th frame in the first pass (:data:`FIRST_PASS_HZ`)."""
+    return max(1, int(rate // FIRST_PASS_HZ))
 
 
 def image_similarities(points: np.ndarray, rate: float, smooth_s: float = SMOOTH_S) -> np.ndarray:
@@ -69,20 +80,18 @@ def image_similarities(points: np.ndarray, rate: float, smooth_s: float = SMOOTH
 
 
 def steady_frame(rgb: np.ndarray, sim: np.ndarray) -> np.ndarray:
-    """An RGB frame warped by one of :func:`image_similarities`' similarities (bicubic, same size)."""
-    from PIL import Image
+    """An RGB frame warped by one of :func:`image_similarities`' similarities (bicubic, same size).
+
+    OpenCV's warp (``opencv-contrib-python`` comes with mediapipe): PIL's takes as long as FaceMesh."""
+    import cv2
 
     a, b, tx, ty = (float(v) for v in sim)
-    # PIL maps output pixels to input ones: the inverse similarity
-    d = a * a + b * b
-    ia, ib = a / d, -b / d
-    coeffs = (ia, -ib, -(ia * tx - ib * ty), ib, ia, -(ib * tx + ia * ty))
     h, w = rgb.shape[:2]
     rgb = np.ascontiguousarray(rgb[..., :3])
     # what the warp brings in from outside the picture takes the colour of its edge, not a hard black border
     edge = np.concatenate([rgb[0], rgb[-1], rgb[:, 0], rgb[:, -1]]).mean(0)
-    return np.asarray(Image.fromarray(rgb).transform((w, h), Image.AFFINE, coeffs, resample=Image.BICUBIC,
-                                                     fillcolor=tuple(int(round(v)) for v in edge)))
+    return cv2.warpAffine(rgb, np.array([[a, -b, tx], [b, a, ty]]), (w, h), flags=cv2.INTER_CUBIC,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=tuple(float(v) for v in edge))
 
 
 def stable_points(faces: np.ndarray) -> np.ndarray:

@@ -352,12 +352,13 @@ class _VideoSentences:
         end = items[-1][1].end if items[-1][1] is not None and items[-1][1].end >= 0 else np.inf
         frames = decode_frames(video)
         rate = next(frames) or 25.0
+        step = steady.first_pass_step(rate)
         pts = []
         with fmesh.FaceTracker() as tracker:
             for num, t, rgb in frames:
                 if t >= end:
                     break
-                pts.append(steady.stable_points(tracker.process(rgb)))
+                pts.append(steady.stable_points(tracker.process(rgb)) if num % step == 0 else steady.UNSEEN)
                 if num % 100 == 0:
                     yield Progress("import", 0.97 * self.state.get("done", 0) / max(self.total, 1),
                                    f"{video.name}: steadying, frame {num} ({t:.0f} s)")
