@@ -172,7 +172,7 @@ def test_steadying_keeps_the_face_still_in_the_picture():
 
 def test_twice_the_head_motion_stays_out_of_the_lips(small_corpus, tmp_path):
     """Turns of 8 degrees and shifts of 6 %: the steadied video and the weighted pose fit keep the upper lip
-    under 0.25 x the lower lip's motion, issue 25's bar (generator 4: 0.222; 0.300 with one tracking pass and
+    under 0.25 x the lower lip's motion, issue 25's bar (generator 4: 0.230; 0.300 with one tracking pass and
     the unweighted fit, 0.259 with the weighted fit alone)."""
     folder = tmp_path / "capture"
     rows = ["id,text"]
