@@ -11,7 +11,9 @@ through the forced aligner :func:`vsynth.align.align_text`.
 
 Per frame (decoded with PyAV, streamed: one sentence in memory at a time):
 
-1. **Landmarks.**  FaceMesh in tracking mode, 478 points (:class:`.facemesh.FaceTracker`).
+1. **Landmarks.**  FaceMesh in tracking mode, 478 points (:class:`.facemesh.FaceTracker`), in two passes:
+   the first steadies the video (each frame turned, scaled and shifted in the image plane so the face
+   keeps still, :mod:`.steady`), the second tracks the steadied frames.
 2. **Checks.**  A frame with several faces, or a face whose pupils are less than
    :data:`MIN_IPD_PX` pixels apart, is an error naming the frame ranges.  Frames without a face
    are filled by linear interpolation when the gap lasts at most ``max_gap_s`` (default 0.25 s;
@@ -19,7 +21,9 @@ Per frame (decoded with PyAV, streamed: one sentence in memory at a time):
 3. **Head pose.**  A similarity Procrustes fit (Umeyama) of stable landmarks to the corpus reference
    removes head motion and distance to the camera.  The stable set is chosen on the first sentence:
    the upper-face landmarks that vary least once the head is removed (see ``_Pose``), never the
-   lower face, whose articulation would leak into the head pose.  The reference is the mean face of
+   lower face, whose articulation would leak into the head pose.  Each coordinate of each stable landmark
+   weighs by the inverse of its variance over the first sentence (the tracker holds some points, and some
+   axes, steadier than others; :func:`.facemesh.weighted_similarity_fit`).  The reference is the mean face of
    the first sentence, turned upright and frontal (x between the inner eye corners, y up, z towards the
    camera, origin the nose tip).
 4. **Scale.**  Millimetres: the reference's inter-pupillary distance is ``ipd_mm`` (default 63).
@@ -46,6 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from vsynth.corpus.importers import facemesh as fmesh
+from vsynth.corpus.importers import steady
 from vsynth.corpus.importers.common import (
     SentenceData,
     frame_tolerance_s,
@@ -82,6 +87,7 @@ MIN_IPD_PX = 12.0
 N_EXTREME = 5
 STABLE_SHARE = 0.35
 MIN_STABLE = 24
+WEIGHT_ROUNDS = 3
 
 
 def _savgol(x: np.ndarray, rate: float, smooth_s: float) -> np.ndarray:
@@ -106,7 +112,9 @@ class _Pose:
     what of their motion follows the mouth's opening (:data:`STABLE_SHARE` of them, at least
     :data:`MIN_STABLE`), become the set, three times over.  Blinking lids, raised brows, the tracker's
     noisier points and those it drags along with the jaw drop out; the many that are left average its
-    jitter out of the head pose, and the nose, near the mouth, holds its pitch.
+    jitter out of the head pose, and the nose, near the mouth, holds its pitch.  The fit then weighs each
+    of their coordinates by the inverse of its variance about the reference (:data:`WEIGHT_ROUNDS` rounds of
+    fit and variance): the maximum-likelihood pose when the tracker's errors are independent.
     """
 
     def __init__(self, faces: np.ndarray, ipd_mm: float):
@@ -133,6 +141,16 @@ class _Pose:
             keep = max(MIN_STABLE, int(STABLE_SHARE * len(candidates)))
             stable = sorted(candidates[np.argsort(spread)[:keep]].tolist())
         self.stable = stable
+        # the tracker's error differs from landmark to landmark and from axis to axis (depth is inferred
+        # otherwise than the image position): each coordinate weighs by the inverse of its variance about the
+        # reference once the head is removed, so the pose follows the coordinates the tracker holds steadiest
+        self.weights = np.ones((len(stable), 3))
+        for _ in range(WEIGHT_ROUNDS):
+            X = _apply(fmesh.weighted_similarity_fit(faces[:, stable], ref[stable], self.weights), faces)
+            ref = X.mean(0)
+            var = ((X[:, stable] - ref[stable]) ** 2).mean(0)
+            self.weights = 1.0 / np.maximum(var, 1e-6 * var.mean())
+            self.weights /= self.weights.mean()
         self.ref_stable = ref[stable]
         self.F, self.origin = fmesh.frontal_frame(ref)
         ipd = float(np.linalg.norm(ref[fmesh.PUPILS[0]] - ref[fmesh.PUPILS[1]]))
@@ -141,9 +159,14 @@ class _Pose:
 
     def normalise(self, faces: np.ndarray) -> np.ndarray:
         """[T, 478, 3] pixels -> [T, 478, 3] mm in the frontal reference frame."""
-        s, R, t = fmesh.similarity_fit(faces[:, self.stable], self.ref_stable)
-        X = s[:, None, None] * np.einsum("tij,tkj->tki", R, faces) + t[:, None]
+        X = _apply(fmesh.weighted_similarity_fit(faces[:, self.stable], self.ref_stable, self.weights), faces)
         return (X - self.origin) @ self.F.T * self.mm
+
+
+def _apply(pose, faces: np.ndarray) -> np.ndarray:
+    """Per-frame similarity transforms (scale, R, t) applied to points [T, n, 3]."""
+    s, R, t = pose
+    return s[:, None, None] * np.einsum("tij,tkj->tki", R, faces) + t[:, None]
 
 
 def _regions(mean: np.ndarray) -> dict[str, np.ndarray]:
@@ -294,6 +317,7 @@ class _VideoSentences:
             if items[0][1] is not None and items[0][1].start < 0:
                 cuts = silence_cuts(audio_path, len(items))
                 items = [(sid, Cue(a, b, c.text)) for (sid, c), a, b in zip(items, cuts[:-1], cuts[1:])]
+            sims = yield from self.steadying(video, items)
             frames = decode_frames(video)
             rate = fps_video = next(frames)
             k = 0
@@ -302,6 +326,8 @@ class _VideoSentences:
                 for num, t, rgb in frames:
                     if rate is None:
                         rate = fps_video = 25.0
+                    if num < len(sims):
+                        rgb = steady.steady_frame(rgb, sims[num])
                     while k < len(items) and items[k][1] is not None and t >= items[k][1].end:
                         yield self.finish(video, items[k][0], items[k][1], recs, rate, audio_path)
                         recs, k = [], k + 1
@@ -319,6 +345,25 @@ class _VideoSentences:
                     recs, k = [], k + 1
             if audio_path.parent == tmp:
                 audio_path.unlink()
+
+    def steadying(self, video: Path, items: list):
+        """The first tracking pass (:mod:`.steady`): the image similarities that steady each frame of
+        ``video`` (up to its last cue's end), yielding progress on the way."""
+        end = items[-1][1].end if items[-1][1] is not None and items[-1][1].end >= 0 else np.inf
+        frames = decode_frames(video)
+        rate = next(frames) or 25.0
+        step = steady.first_pass_step(rate)
+        pts = []
+        with fmesh.FaceTracker() as tracker:
+            for num, t, rgb in frames:
+                if t >= end:
+                    break
+                pts.append(steady.stable_points(tracker.process(rgb)) if num % step == 0 else steady.UNSEEN)
+                if num % 100 == 0:
+                    yield Progress("import", 0.97 * self.state.get("done", 0) / max(self.total, 1),
+                                   f"{video.name}: steadying, frame {num} ({t:.0f} s)")
+        frames.close()
+        return steady.image_similarities(np.array(pts).reshape(-1, len(fmesh.STABLE), 2), rate)
 
     def finish(self, video: Path, sid: str, cue: Cue | None, recs: list, rate: float,
                audio_path: Path) -> SentenceData:
