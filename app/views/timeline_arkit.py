@@ -127,6 +127,7 @@ class ArkitTrack:
         """Swap the prepared ``data`` (or nothing, with a ``hint``) into the row (UI thread)."""
         for lab in self.labels:
             lab.setText("")
+            lab._left_out = False
             lab.hide()
         if data is None:
             self.names, self.weights, self.shown = (), None, np.zeros(0, int)
@@ -162,13 +163,16 @@ class ArkitTrack:
     def _place(self, *_a, char_px: float = 5.5) -> None:
         """Each name at its curve's peak; one that would cover the name before it (peaks close in time)
         moves right, past it (a timeline row is too low to stack names), and the names near the end move
-        back left so that none is cut at the row's right edge -- at the current zoom and width (again
-        when either changes)."""
+        back left so that none is cut at the row's right edge; a name that still does not fit inside the
+        row (more names in view than the row is wide) is left out until it fits -- at the current zoom and
+        width (again when either changes)."""
         vb = self.plot.vb
         s_per_px = vb.viewPixelSize()[0] or 0.0
         lo, hi = vb.viewRange()[0]
-        names = [lab for lab in self.labels if lab.isVisible()]
+        names = [lab for lab in self.labels if lab.isVisible() or getattr(lab, "_left_out", False)]
         for lab in names:
+            lab._left_out = False
+            lab.show()
             lab.setPos(lab._peak_x, lab.pos().y())
         # the names whose peaks are in view (the others stay at their peaks, out of sight)
         shown = sorted((lab for lab in names if lo <= lab._peak_x <= hi), key=lambda lab: lab._peak_x)
@@ -183,5 +187,8 @@ class ArkitTrack:
         for i in range(len(xs) - 1, -1, -1):  # inside the right edge, and before the one after
             xs[i] = min(xs[i], right - half[i])
             right = xs[i] - half[i]
-        for lab, x in zip(shown, xs):
+        for lab, x, h in zip(shown, xs, half):
             lab.setPos(x, lab.pos().y())
+            if x - h < lo:  # no room left of it: cut at the left edge otherwise
+                lab._left_out = True
+                lab.hide()
