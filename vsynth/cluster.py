@@ -172,6 +172,22 @@ class Runner:
             return obj
         return self.client.scatter(obj, broadcast=True, hash=False)
 
+    def submit(self, fn, *args, **kwargs):
+        """``fn(*args, **kwargs)`` as one task; returns its future (``.result()``, ``.done()``).  In-process
+        it runs now (an exception is raised here)."""
+        if self.client is None:
+            return _Done(fn(*args, **kwargs))
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", "Sending large graph", UserWarning)
+            return self.client.submit(fn, *args, retries=_RETRIES, pure=False, **kwargs)
+
+    def cancel(self, futures) -> None:
+        """Cancel the tasks of ``futures`` (from :meth:`submit`) that have not finished."""
+        if self.client is not None:
+            self.client.cancel([f for f in futures if not f.done()])
+
     def map(self, fn, items, *args, message: str = "tasks", step: str = "tasks", **kwargs):
         """``[fn(item, *args, **kwargs) for item in items]`` (a job: yields Progress as tasks finish,
         returns the results in order).  A task that raises stops the job with its exception."""
@@ -227,3 +243,16 @@ class Runner:
         finally:
             if pending:
                 self.client.cancel(list(pending))
+
+
+class _Done:
+    """The future of a task that ran in-process."""
+
+    def __init__(self, value):
+        self._value = value
+
+    def done(self) -> bool:
+        return True
+
+    def result(self):
+        return self._value

@@ -7,6 +7,8 @@ import functools
 import hashlib
 import io
 import json
+import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -14,12 +16,46 @@ import numpy as np
 from vsynth.corpus.format import FORMAT, FORMAT_VERSION, PHONE_SET, Sentence, load_corpus
 from vsynth.errors import CorpusError, VSynthError
 from vsynth.io.audio import write_wav
-from vsynth.io.files import NpyStreamWriter, atomic_directory, os_error
+from vsynth.io.files import NpyStreamWriter, atomic_directory, os_error, write_npy_rows
 from vsynth.io.labels import Segments
 from vsynth.io.paths import safe_name
 from vsynth.phones import PHONES
 
-__all__ = ["CorpusWriter"]
+__all__ = ["CorpusWriter", "FrameTarget", "frames_digest"]
+
+
+def frames_digest(frames: np.ndarray) -> bytes:
+    """BLAKE2b-128 of one sentence's frames as stored (float32, C order); the corpus fingerprint hashes these
+    digests in sentence order, so whoever writes a sentence's frames can compute its part."""
+    return hashlib.blake2b(memoryview(np.ascontiguousarray(frames, np.float32)).cast("B"), digest_size=16).digest()
+
+
+@dataclass(frozen=True)
+class FrameTarget:
+    """Where the frames of reserved sentences go (:meth:`CorpusWriter.reserve_sentence`): the ``frames.npy``
+    being written, in the corpus's temporary folder, and the mark that identifies this writer's file.
+    Small and picklable: a Dask task receives it and writes its sentences' rows itself (:meth:`write`)."""
+
+    path: str
+    mark: bytes
+    n_vertices: int
+
+    def write(self, start: int, frames: np.ndarray, *, where: str = "") -> bytes:
+        """Check ``frames`` as :meth:`CorpusWriter.add_sentence` does, write them as rows ``start...``;
+        returns their :func:`frames_digest` (give it to :meth:`CorpusWriter.fill_sentence`)."""
+        frames = _checked_frames(frames, self.n_vertices, where)
+        write_npy_rows(self.path, start, frames, mark=self.mark, error=CorpusError)
+        return frames_digest(frames)
+
+
+def _checked_frames(frames, n_vertices: int, where: str) -> np.ndarray:
+    frames = np.asarray(frames, dtype=np.float32)
+    if frames.ndim != 3 or frames.shape[1:] != (n_vertices, 3):
+        raise CorpusError(f"{where}: frames of shape {frames.shape}, expected (T, {n_vertices}, 3)")
+    if not np.all(np.isfinite(frames)):
+        bad = int(np.flatnonzero(~np.isfinite(frames).all(axis=(1, 2)))[0])
+        raise CorpusError(f"{where}: frame {bad} holds NaN or infinite vertices")
+    return frames
 
 
 def _os_guard(method):
@@ -45,6 +81,12 @@ class CorpusWriter:
     The corpus is built in a temporary directory beside ``path`` and renamed into place by
     :meth:`close` (or on leaving the ``with`` block without an exception); a failure or a
     cancellation leaves nothing behind.  An existing ``path`` is replaced only with ``force``.
+
+    A sentence is added whole (:meth:`add_sentence`), or in two steps so that other processes write the
+    meshes: :meth:`reserve_sentence` (its audio, labels and length: the rows are set aside in
+    ``frames.npy``), then :meth:`FrameTarget.write` of :meth:`frame_target` anywhere that sees the
+    temporary folder, then :meth:`fill_sentence` here with the digest it returned, in the order reserved.
+    Either way the files are the same, byte for byte.
 
     Parameters
     ----------
@@ -77,9 +119,11 @@ class CorpusWriter:
         self._ctx = atomic_directory(self.path, force=force, error=CorpusError)
         self.tmp: Path = self._ctx.__enter__()
         (self.tmp / "audio").mkdir()
-        self._frames = NpyStreamWriter(self.tmp / "frames.npy", (self.n_vertices, 3))
+        self._mark = b"vsynth frames being written " + os.urandom(16).hex().encode()
+        self._frames = NpyStreamWriter(self.tmp / "frames.npy", (self.n_vertices, 3), mark=self._mark)
         self._extras: dict[str, NpyStreamWriter] = {}
         self._hash = hashlib.blake2b(digest_size=16)
+        self._filled = 0  # sentences whose frames are written (the rest were reserved)
         self.sentences: list[Sentence] = []
         self.segments: list[Segments] = []
         self._closed = False
@@ -108,33 +152,62 @@ class CorpusWriter:
             Phone segments in seconds, in the project phone set.
         extras : dict of str to np.ndarray [shape=(T, ...)], optional
         """
-        frames = np.asarray(frames, dtype=np.float32)
         where = f"sentence {sentence_id}"
-        if frames.ndim != 3 or frames.shape[1:] != (self.n_vertices, 3):
-            raise CorpusError(f"{where}: frames of shape {frames.shape}, expected (T, {self.n_vertices}, 3)")
-        if not np.all(np.isfinite(frames)):
-            bad = int(np.flatnonzero(~np.isfinite(frames).all(axis=(1, 2)))[0])
-            raise CorpusError(f"{where}: frame {bad} holds NaN or infinite vertices")
+        frames = _checked_frames(frames, self.n_vertices, where)
+        if self._filled < len(self.sentences):
+            raise CorpusError(f"{where}: added before the frames of the sentences reserved earlier were filled")
+        self._sentence(sentence_id, text, len(frames), audio, sr, segments, split)
+        self._frames.append(frames)
+        self._fill(frames_digest(frames), extras)
+
+    @_os_guard
+    def reserve_sentence(self, sentence_id: str, text: str, n_frames: int, audio: np.ndarray, sr: int,
+                         segments: Segments, *, split: str = "train") -> int:
+        """Append one sentence whose ``n_frames`` frames another process writes; returns the first row
+        (for :meth:`FrameTarget.write`).  Its extras come with :meth:`fill_sentence`."""
+        n_frames = int(n_frames)
+        if n_frames < 1:
+            raise CorpusError(f"sentence {sentence_id}: {n_frames} frames; a sentence needs at least 1")
+        self._sentence(sentence_id, text, n_frames, audio, sr, segments, split)
+        return self._frames.reserve(n_frames)
+
+    def frame_target(self) -> FrameTarget:
+        """Where :meth:`reserve_sentence`'s rows are written, for the processes that write them."""
+        return FrameTarget(str(self._frames.path), self._mark, self.n_vertices)
+
+    @_os_guard
+    def fill_sentence(self, digest: bytes, extras: dict[str, np.ndarray] | None = None) -> None:
+        """The frames of the first reserved sentence not yet filled are written: their digest
+        (:meth:`FrameTarget.write`) and the sentence's extras (``(n_frames, ...)`` arrays)."""
+        if self._filled >= len(self.sentences):
+            raise CorpusError("fill_sentence: no reserved sentence is waiting for its frames", path=self.path)
+        self._fill(bytes(digest), extras)
+
+    def _sentence(self, sentence_id, text, n_frames, audio, sr, segments, split) -> None:
+        where = f"sentence {sentence_id}"
         safe_name(sentence_id, what="sentence id", error=CorpusError)  # it names audio/<id>.wav
         if any(s.id == sentence_id for s in self.sentences):
             raise CorpusError(f"{where}: duplicate sentence id")
         audio_name = f"audio/{sentence_id}.wav"
         write_wav(self.tmp / audio_name, audio, sr)
-        start = self._frames.n_rows
-        self._frames.append(frames)
-        self._hash.update(frames.tobytes())
+        self.sentences.append(Sentence(sentence_id, text, self._frames.n_rows, n_frames, audio_name, split))
+        self.segments.append(segments)
+
+    def _fill(self, digest: bytes, extras) -> None:
+        s = self.sentences[self._filled]
+        where = f"sentence {s.id}"
         for key, arr in (extras or {}).items():
             arr = np.asarray(arr, dtype=np.float32)
-            if len(arr) != len(frames):
-                raise CorpusError(f"{where}: extra {key!r} has {len(arr)} rows for {len(frames)} frames")
+            if len(arr) != s.n_frames:
+                raise CorpusError(f"{where}: extra {key!r} has {len(arr)} rows for {s.n_frames} frames")
             if key not in self._extras:
-                if start:
+                if s.frame_start:
                     raise CorpusError(f"{where}: extra {key!r} missing from earlier sentences")
                 (self.tmp / "extra").mkdir(exist_ok=True)
                 self._extras[key] = NpyStreamWriter(self.tmp / "extra" / f"{key}.npy", arr.shape[1:])
             self._extras[key].append(arr)
-        self.sentences.append(Sentence(sentence_id, text, start, len(frames), audio_name, split))
-        self.segments.append(segments)
+        self._hash.update(digest)
+        self._filled += 1
 
     @_os_guard
     def set_regions(self, regions: dict[str, np.ndarray]) -> None:
@@ -172,6 +245,10 @@ class CorpusWriter:
         if not self.sentences:
             self.abort()
             raise CorpusError("no sentences were written", path=self.path)
+        if self._filled < len(self.sentences):
+            self.abort()
+            raise CorpusError(f"the frames of sentence {self.sentences[self._filled].id} were never written",
+                              path=self.path)
         self._frames.close()
         for w in self._extras.values():
             w.close()

@@ -20,7 +20,7 @@ from vsynth.errors import VSynthError
 
 __all__ = ["read_rows", "os_error", "check_output_path", "rename_noreplace", "file_lock", "atomic_file",
            "atomic_write_bytes", "atomic_write_text", "make_parent", "remove_created", "atomic_write_json",
-           "atomic_save_npy", "atomic_directory", "NpyStreamWriter", "save_npz", "load_npz"]
+           "atomic_save_npy", "atomic_directory", "NpyStreamWriter", "write_npy_rows", "save_npz", "load_npz"]
 
 
 def read_rows(X: np.ndarray, start: int, stop: int) -> np.ndarray:
@@ -380,20 +380,32 @@ class NpyStreamWriter:
 
     HEADER = 256
 
-    def __init__(self, path, row_shape, dtype=np.float32):
+    def __init__(self, path, row_shape, dtype=np.float32, *, mark: bytes = b""):
         self.path = Path(path)
         self.row_shape = tuple(int(s) for s in row_shape)
         self.dtype = np.dtype(dtype)
+        self.row_bytes = int(np.prod(self.row_shape, dtype=np.int64)) * self.dtype.itemsize
         self.n_rows = 0
+        if len(mark) > self.HEADER:
+            raise VSynthError(f"a mark of {len(mark)} bytes does not fit the {self.HEADER}-byte header", path=path)
         self._f = open(self.path, "wb")
-        self._f.write(b"\0" * self.HEADER)
+        self._f.write(mark + b"\0" * (self.HEADER - len(mark)))
+        self._f.flush()  # the mark is on disk before anyone is told to write rows (see :meth:`reserve`)
 
     def append(self, rows: np.ndarray) -> None:
         rows = np.ascontiguousarray(rows, dtype=self.dtype)
         if rows.shape[1:] != self.row_shape:
             raise VSynthError(f"rows of shape {rows.shape[1:]} do not match {self.row_shape}", path=self.path)
-        self._f.write(rows.tobytes())
+        self._f.write(memoryview(rows).cast("B"))
         self.n_rows += len(rows)
+
+    def reserve(self, n: int) -> int:
+        """Leave room for ``n`` rows that another process writes (:func:`write_npy_rows`); returns the first
+        row's index.  Later :meth:`append` calls go after them."""
+        start = self.n_rows
+        self.n_rows += int(n)
+        self._f.seek(self.HEADER + self.n_rows * self.row_bytes)
+        return start
 
     def close(self) -> None:
         if self._f.closed:
@@ -407,11 +419,33 @@ class NpyStreamWriter:
         blob = b"\x93NUMPY\x01\x00" + int(self.HEADER - 10).to_bytes(2, "little") + text + b" " * pad + b"\n"
         self._f.seek(0)
         self._f.write(blob)
+        self._f.truncate(self.HEADER + self.n_rows * self.row_bytes)  # reserved rows at the end: exact length
         self._f.close()
 
     def abort(self) -> None:
         self._f.close()
         self.path.unlink(missing_ok=True)
+
+
+def write_npy_rows(path, start: int, rows: np.ndarray, *, mark: bytes, header: int = NpyStreamWriter.HEADER,
+                   error=VSynthError) -> None:
+    """Write ``rows`` as rows ``start...`` of the ``.npy`` file an :class:`NpyStreamWriter` reserved them in
+    (possibly in another process, on another machine sharing the folder).
+
+    The file must exist and begin with ``mark`` (the writer's, unique to one job), checked on the open file
+    before anything is written: a task of a job that was cancelled, whose folder is gone or was recreated
+    by a later job, writes nothing.  Raises ``error`` when the file is missing or not the one marked."""
+    rows = np.ascontiguousarray(rows)
+    try:
+        f = open(path, "r+b")
+    except FileNotFoundError:
+        raise error("not found here: the folder being written must be on storage this process shares "
+                    "with the one writing it", path=path) from None
+    with f:
+        if f.read(len(mark)) != mark:
+            raise error("is not the file this task was asked to write (its job ended)", path=path)
+        f.seek(header + int(start) * (rows.nbytes // max(len(rows), 1)))
+        f.write(memoryview(rows).cast("B"))
 
 
 def save_npz(path, header: dict, arrays: dict, *, force: bool = True) -> Path:

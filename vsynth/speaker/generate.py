@@ -10,6 +10,7 @@ is added.  The same seed gives the same corpus, byte for byte.
 from __future__ import annotations
 
 import itertools
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -49,6 +50,7 @@ GENERATOR_VERSION = 3  # 2: a mix of eSpeak NG and flite voices, audio at CORPUS
 FPS = 60.0
 DEFAULT_MINUTES = 8.0
 CHUNK = 32  # sentences per eSpeak NG batch (part of what a seed means: a batch's voices share one eSpeak run)
+ARTICULATE = 8  # sentences per meshes task of a corpus (a worker writes their frames itself)
 NOISE_MM = 0.03  # measurement noise, standard deviation per coordinate
 _STRESS = {"ˈ": 1, "ˌ": 2}
 
@@ -395,60 +397,114 @@ def _speak_into(writer: CorpusWriter, texts: list[SentenceText], *, seed: int, f
     """Speak sentences into ``writer``, ``chunk`` at a time, until ``target_s`` seconds and ``limit`` sentences
     (a job: yields Progress, returns the seconds and the number of sentences written).
 
-    Each chunk is one task of ``runner`` (:class:`vsynth.cluster.Runner`; in-process when None); the
-    results are written in order and the same stopping rule applies, so the corpus is byte-identical
-    however many workers speak it."""
+    Two kinds of task of ``runner`` (:class:`vsynth.cluster.Runner`; in-process when None): a chunk's speech
+    (:func:`speak_chunk_audio`: one eSpeak NG batch; small results, in order), which fixes every sentence's
+    length, so this process writes its audio and labels, applies the stopping rule and reserves its rows in
+    ``frames.npy``; then the meshes of ``ARTICULATE`` sentences at a time (:func:`articulate_into`), which
+    the task writes into the corpus's temporary folder itself and returns only their articulation and a
+    digest.  The corpus is byte-identical however many workers speak it."""
     from vsynth.cluster import Runner
 
     runner = runner or Runner()
-    done_s, count = 0.0, 0
+    done_s, count = 0.0, 0  # reserved (spoken)
+    made_s, made = 0.0, 0  # frames written
     plan = _plan(len(texts), limit)
     chunks = iter(lambda: list(itertools.islice(plan, chunk)), [])
     strings = [t.text for t in texts]
+    target = writer.frame_target()
+    pending = deque()  # (future, sentence texts), in reservation order
+    backlog = 2 * runner.n_workers
 
     def enough() -> bool:
         return target_s is not None and done_s >= target_s and (limit is None or count >= limit)
 
     def fraction() -> float:
         if target_s and np.isfinite(target_s):
-            return 0.97 * min(done_s / target_s, 1.0)
-        return 0.97 * count / max(limit or 1, 1)
+            return 0.97 * min(made_s / target_s, 1.0)
+        return 0.97 * made / max(limit or 1, 1)
 
-    results = runner.imap(speak_chunk, chunks, strings, seed=seed, fps=fps, voices=voices)
+    def collect(keep: int):
+        """Fill the sentences of the finished tasks at the head of the queue (waiting while more than
+        ``keep`` tasks are queued)."""
+        nonlocal made_s, made
+        while pending and (len(pending) > keep or pending[0][0].done()):
+            future, said = pending.popleft()
+            for (articulation, digest), text in zip(future.result(), said):
+                writer.fill_sentence(digest, extras={"articulation": articulation})
+                made_s += len(articulation) / fps
+                made += 1
+                yield Progress("speak", fraction(), f"sentence {made}: {text}")
+
+    def submit(group):
+        pending.append((runner.submit(articulate_into, group, target, fps=fps), [g[2] for g in group]))
+
+    said = runner.imap(speak_chunk_audio, chunks, strings, seed=seed, voices=voices)
     try:
         while not enough():
             yield Progress("speak", fraction(), f"speaking sentences {count + 1}-{count + chunk}")
-            batch = next(results, None)
+            batch = next(said, None)
             if batch is None:
                 break
-            for (idx, rep), spoken in batch:
+            group = []
+            for (idx, rep), audio, segments, stress, voice, state in batch:
                 if enough():
                     break
                 st = texts[idx]
                 sid = st.id if rep == 0 else f"{st.id}-r{rep + 1}"
-                writer.add_sentence(sid, st.text, spoken.frames, spoken.audio, spoken.sr, spoken.segments,
-                                    split=split, extras={"articulation": spoken.articulation})
-                speaker["sentences"][sid] = spoken.voice
-                done_s += len(spoken.frames) / fps
+                n_frames = int(round(len(audio) / CORPUS_SR * fps))
+                start = writer.reserve_sentence(sid, st.text, n_frames, audio, CORPUS_SR, segments, split=split)
+                speaker["sentences"][sid] = voice
+                group.append((start, sid, st.text, audio, segments, stress, voice, state, n_frames))
+                done_s += n_frames / fps
                 count += 1
-                yield Progress("speak", fraction(), f"sentence {count}: {st.text}")
+                if len(group) == ARTICULATE:
+                    submit(group)
+                    group = []
+            if group:
+                submit(group)
+            yield from collect(backlog)
+        said.close()  # cancels the chunks spoken ahead that are no longer needed
+        yield from collect(0)
     finally:
-        results.close()  # cancels the chunks spoken ahead that are no longer needed
+        said.close()
+        runner.cancel([f for f, _ in pending])
     return done_s, count
 
 
-def speak_chunk(chunk, texts, *, seed: int, fps: float, voices):
-    """One task: the sentences ``chunk`` (``(index, repetition)`` pairs into ``texts``) spoken in one batch;
-    returns ``[((index, repetition), SpokenSentence), ...]``.
-
-    BLAS runs on one thread, as on every Dask worker: a threaded product can round differently, and the
-    corpus must not depend on where it was made (sentences, not matrix products, are the parallel unit)."""
+def speak_chunk_audio(chunk, texts, *, seed: int, voices):
+    """One task: the speech of the sentences ``chunk`` (``(index, repetition)`` pairs into ``texts``) in one
+    batch; returns ``[((index, repetition), audio, segments, stress, voice, rng_state), ...]``, the state of
+    each sentence's generator after its voice was drawn (the articulation goes on from there)."""
     from vsynth.threads import one_blas_thread
 
     rngs = [_sentence_rng(seed, idx, rep) for idx, rep in chunk]
     with one_blas_thread():
-        spoken = speak_many([texts[idx] for idx, _ in chunk], rngs=rngs, fps=fps, mix=voices)
-    return list(zip(chunk, spoken))
+        said = speak_audio([texts[idx] for idx, _ in chunk], rngs=rngs, mix=voices)
+    return [(key, audio, segments, stress, voice, rng.bit_generator.state)
+            for key, rng, (audio, segments, stress, voice) in zip(chunk, rngs, said)]
+
+
+def articulate_into(group, target, *, fps: float):
+    """One task: the meshes of the sentences of ``group`` (``(first row, sentence id, text, audio, segments, stress,
+    voice, rng_state, n_frames)`` each), written into the corpus being made (``target``, a
+    :class:`vsynth.corpus.writer.FrameTarget`: its temporary folder must be on storage this worker sees);
+    returns ``[(articulation, frames digest), ...]``.
+
+    BLAS runs on one thread, as on every Dask worker: a threaded product can round differently, and the
+    corpus must not depend on where it was made (sentences, not matrix products, are the parallel unit).
+    A retried task writes the same rows again."""
+    from vsynth.threads import one_blas_thread
+
+    out = []
+    with one_blas_thread():
+        for start, sid, text, audio, segments, stress, voice, state, n_frames in group:
+            rng = np.random.Generator(getattr(np.random, state["bit_generator"])())
+            rng.bit_generator.state = state  # a fresh generator: a retry starts from the same state
+            spoken = _articulate(text, audio, CORPUS_SR, segments, stress, n_frames, fps, rng, 1.0, NOISE_MM, voice)
+            digest = target.write(start, spoken.frames, where=f"sentence {sid}")
+            out.append((spoken.articulation, digest))
+            del spoken
+    return out
 
 
 def _plan(n_texts: int, limit: int | None):
