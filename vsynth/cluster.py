@@ -24,7 +24,7 @@ from pathlib import Path
 from vsynth.errors import ParameterError, VSynthError
 
 __all__ = ["ENV", "ClusterError", "ClusterSpec", "parse_cluster", "cluster_spec", "connect", "Runner",
-           "one_blas_thread_plugin", "worker_peak_rss_gb"]
+           "one_blas_thread_plugin", "reuse_freed_memory", "worker_peak_rss_gb"]
 
 ENV = "VSYNTH_CLUSTER"
 _ADDRESS = re.compile(r"^(tcp|tls|ws|wss|inproc)://[^\s/]+$")
@@ -71,7 +71,8 @@ def cluster_spec(value: str | None = None) -> ClusterSpec | None:
 def one_blas_thread_plugin():
     """A Dask worker plugin: BLAS/OpenMP pools of one thread in every worker (threadpoolctl), whatever
     started the worker (the nanny already sets ``OMP_NUM_THREADS=1``; a ``--no-nanny`` worker does not),
-    and one compute thread (:func:`vsynth.threads.set_compute_threads`)."""
+    one compute thread (:func:`vsynth.threads.set_compute_threads`), and freed memory kept for reuse
+    (:func:`reuse_freed_memory`)."""
     from distributed import WorkerPlugin
 
     class OneBlasThread(WorkerPlugin):
@@ -84,8 +85,37 @@ def one_blas_thread_plugin():
 
             self._limits = threadpool_limits(limits=1)
             set_compute_threads(1)  # a worker per core: synthesis spreads nothing over threads there
+            reuse_freed_memory()
 
     return OneBlasThread()
+
+
+MALLOC_TUNED = False  # set in a worker by reuse_freed_memory
+
+
+def reuse_freed_memory() -> bool:
+    """Let glibc's malloc keep freed blocks of up to 32 MB for reuse, as it does by default; True if it did.
+
+    A Dask nanny starts its worker with ``MALLOC_TRIM_THRESHOLD_=65536``, which also switches off glibc's
+    adaptive mmap threshold: every numpy temporary above 128 KB is then a fresh mapping, page-faulted in
+    and returned at once, and vsynth's tasks (meshes of a few MB per sentence, ranking and MLPG arrays)
+    ran about 1.5x slower on a worker than in-process (a corpus's meshes: 1.46 s in-process, 2.27-2.50 s
+    under that setting, 1.46-1.65 s with this; same machine, one run).  The limits set here are glibc's
+    own defaults' ceiling (mmap threshold 32 MB, trim threshold 64 MB).  A no-op elsewhere."""
+    global MALLOC_TUNED
+    import ctypes
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):  # musl and other C libraries: nothing to undo
+        return False
+    m_trim_threshold, m_mmap_threshold = -1, -3  # <malloc.h>
+    MALLOC_TUNED = bool(mallopt(m_mmap_threshold, 32 * 2 ** 20)) and bool(mallopt(m_trim_threshold, 64 * 2 ** 20))
+    return MALLOC_TUNED
 
 
 def worker_peak_rss_gb() -> float:

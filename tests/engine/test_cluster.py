@@ -94,6 +94,29 @@ def test_workers_run_blas_on_one_thread(runner):
     assert len(threads) == 2 and all(t == [1] for t in threads.values())
 
 
+def _page_faults_of_reused_arrays() -> int:
+    """Minor page faults while an 8 MB array is made and freed 20 times (after one warm-up)."""
+    import resource
+
+    a = np.ones(1_000_000)
+    del a
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for _ in range(20):
+        a = np.ones(1_000_000)
+        del a
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's malloc")
+def test_workers_reuse_freed_memory_despite_the_nannys_malloc_setting(runner):
+    # the nanny starts workers with MALLOC_TRIM_THRESHOLD_=65536: without the plugin's mallopt every such
+    # array is a fresh mapping (about 18,000 faults here), and a task's numpy temporaries cost 1.5x the time
+    env = runner.client.run(lambda: os.environ.get("MALLOC_TRIM_THRESHOLD_"))
+    faults = runner.client.run(_page_faults_of_reused_arrays)
+    assert len(faults) == 2 and set(env.values()) == {"65536"}
+    assert max(faults.values()) < 2000, faults
+
+
 def test_unreachable_scheduler_is_one_error_naming_the_address():
     with pytest.raises(ClusterError, match=r"cannot reach the Dask scheduler at tcp://127\.0\.0\.1:9"):
         with connect("tcp://127.0.0.1:9", timeout_s=1):

@@ -79,8 +79,8 @@ def test_a_reserved_sentence_never_filled_is_an_error_and_leaves_nothing(tmp_pat
     sentences = _sentences(2)
     with pytest.raises(CorpusError, match="frames of sentence s1 were never written"):
         with _writer(tmp_path / "c") as w:
-            for sid, text, frames, audio, sr, seg, art in sentences:
-                start = w.reserve_sentence(sid, text, len(frames), audio, sr, seg)
+            for sid, text, frames, audio, sr, seg, _ in sentences:
+                w.reserve_sentence(sid, text, len(frames), audio, sr, seg)
             w.fill_sentence(w.frame_target().write(0, sentences[0][2]), extras={"articulation": sentences[0][6]})
     assert list(tmp_path.iterdir()) == []
 
