@@ -10,7 +10,6 @@ import subprocess
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 from _reliability import assert_clean_failure, cli_command, cli_env, leftovers, run_cli
 
@@ -59,8 +58,10 @@ def test_full_disk_during_corpus_demo(tmp_path, capsys, monkeypatch):
 
 @pytest.mark.parametrize("fail, needle", [(_full_disk, "the disk is full"), (_read_only, "read-only")])
 def test_os_failure_during_synth(fail, needle, small_model_path, synth_inputs, tmp_path, capsys, monkeypatch):
+    import vsynth.io.files as files
+
     wav, lab = synth_inputs
-    monkeypatch.setattr(np, "savez", fail)
+    monkeypatch.setattr(files, "_savez", fail)  # every .npz vsynth writes goes through it
     out = tmp_path / "r.npz"
     rc, err = _main(["synth", small_model_path, wav, "--phones", lab, "-o", out, "-q"], capsys)
     assert_clean_failure(rc, err, needle=needle)

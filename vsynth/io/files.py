@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import io
 import json
 import os
 import shutil
@@ -455,8 +456,31 @@ def save_npz(path, header: dict, arrays: dict, *, force: bool = True) -> Path:
     """
     path = Path(path)
     with atomic_file(path, force=force, parents=True) as tmp, open(tmp, "wb") as f:
-        np.savez(f, header=np.array(json.dumps(header)), **arrays)
+        _savez(f, {"header": np.array(json.dumps(header)), **arrays})
     return path
+
+
+def _savez(f, arrays: dict) -> None:
+    """``np.savez(f, **arrays)`` (the same members, each a ``.npy`` stored uncompressed, zip64), writing each
+    contiguous array's memory straight into the archive: numpy copies it into a bytes object first, and a
+    synthesis result (16 MB: meshes, basis) spent a third of its writing time in that copy."""
+    import zipfile
+
+    with zipfile.ZipFile(f, mode="w", compression=zipfile.ZIP_STORED, allowZip64=True) as zipf:
+        for key, val in arrays.items():
+            val = np.asanyarray(val)
+            with zipf.open(key + ".npy", "w", force_zip64=True) as fid:
+                if val.dtype.hasobject or not val.flags.c_contiguous or val.size == 0 or type(val) is not np.ndarray:
+                    np.lib.format.write_array(fid, val, allow_pickle=False)
+                    continue
+                head = io.BytesIO()
+                try:
+                    np.lib.format.write_array_header_1_0(head, np.lib.format.header_data_from_array_1_0(val))
+                except ValueError:  # too long for a version 1.0 header (huge structured dtypes): numpy's way
+                    np.lib.format.write_array(fid, val, allow_pickle=False)
+                    continue
+                fid.write(head.getvalue())
+                fid.write(memoryview(val.reshape(-1).view(np.uint8)))
 
 
 def load_npz(path, *, fmt: str, version: int, what: str, error=VSynthError, hint: str = "", check=None, keep=None):
