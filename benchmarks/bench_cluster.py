@@ -130,6 +130,7 @@ def part_batch(a) -> dict:
     folder = batch_folder(a.batch, CACHE / f"batch-{a.batch}")
     audio_s = None
     times = {}
+    warm_up(model, folder)
     for workers in a.order:
         out = Path(tempfile.mkdtemp(prefix="bench-batch-", dir=CACHE))
         try:
@@ -140,13 +141,28 @@ def part_batch(a) -> dict:
             shutil.rmtree(out, ignore_errors=True)
         ok = [r for r in rows if r["status"] == "ok"]
         audio_s = sum(float(r["audio_s"]) for r in ok)
-        times[workers] = seconds
+        times.setdefault(workers, []).append(seconds)
         print(f"batch {len(rows)} utterances ({audio_s:.0f} s of audio, {len(ok)} ok), {workers} worker(s): "
               f"{seconds:.1f} s = {audio_s / seconds:.0f}x real time (worker peak {max(mem):.2f} GB)  [{load()}]",
               flush=True)
-    print(f"batch ratio {times[1] / times[2]:.2f}x", flush=True)
+    t1, t2 = float(np.median(times[1])), float(np.median(times[2]))
+    print(f"batch ratio {t1 / t2:.2f}x (median of {len(times[1])} and {len(times[2])} runs)", flush=True)
     return {"utterances": a.batch, "audio_s": audio_s, "one_worker_s": times[1], "two_workers_s": times[2],
-            "ratio": times[1] / times[2]}
+            "ratio": t1 / t2}
+
+
+def warm_up(model, folder: Path, n: int = 16) -> None:
+    """An untimed batch of ``n`` rows on one worker: the first cluster a process starts ran 20-35 % slower
+    (measured: the same 200-row batch, 17.7-19.9 s first, 13.2 s later), whatever its worker count."""
+    from vsynth.cluster import connect
+    from vsynth.jobs import run
+    from vsynth.synthesis.batch import batch_job
+
+    with tempfile.TemporaryDirectory(dir=CACHE) as tmp:
+        rows = sorted(folder.glob("*.wav"))[:n]
+        (Path(tmp) / "list.csv").write_text("audio,labels\n" + "".join(f"{w},{w.with_suffix('.lab')}\n" for w in rows))
+        with connect("local:1") as runner:
+            run(batch_job(model, Path(tmp) / "list.csv", Path(tmp) / "out", runner=runner))
 
 
 def part_choose(a) -> dict:
@@ -162,8 +178,10 @@ def part_choose(a) -> dict:
             raise SystemExit("choose_synthesis failed")
         times[workers] = float(m.group(1))
         print(f"choose_synthesis stage 1, {workers} worker(s): {times[workers]:.1f} s  [{load()}]", flush=True)
-    print(f"choose_synthesis stage 1 ratio {times[1] / times[2]:.2f}x", flush=True)
-    return {"one_worker_s": times[1], "two_workers_s": times[2], "ratio": times[1] / times[2]}
+    if 1 in times and 2 in times:
+        print(f"choose_synthesis stage 1 ratio {times[1] / times[2]:.2f}x", flush=True)
+    return {"one_worker_s": times.get(1), "two_workers_s": times.get(2),
+            "ratio": times[1] / times[2] if 1 in times and 2 in times else None}
 
 
 def part_build(a) -> dict:
