@@ -7,8 +7,10 @@ processes on this machine), ``--cluster tcp://HOST:PORT`` (an existing ``dask sc
 Jobs are written once against a :class:`Runner`: :meth:`Runner.map` and :meth:`Runner.imap` run a
 function over items (in-process one after the other, or as Dask tasks), :meth:`Runner.put` ships a large
 object (a model, a corpus path) to the workers once.  Dask reschedules the tasks of a worker that dies, so a
-job survives losing one; the results come back to the caller, which writes every file itself (temporary
-name, then rename), so nothing is left half-written.  Every worker runs BLAS on one thread
+job survives losing one; the results come back to the caller, which writes the files itself (temporary
+name, then rename), so nothing is left half-written.  (Two exceptions write on the workers: batch results, each
+atomically, and a generated corpus's meshes, as rows of ``frames.npy`` in the corpus's temporary folder, which
+must then be on storage the workers share.)  Every worker runs BLAS on one thread
 (:func:`one_blas_thread_plugin`): small matrix products on many threads only fight for shared cores.
 """
 

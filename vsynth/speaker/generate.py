@@ -338,8 +338,10 @@ def generate_corpus(path, *, seed: int = 0, n_sentences: int | None = None, minu
         The voice mix (``espeak:en,flite:slt,...``); each sentence gets one, drawn with its seed.
         ``UNSEEN_VOICE`` is refused for a training corpus.
     runner : vsynth.cluster.Runner, optional
-        Where the sentences are spoken (``chunk`` at a time, one task each); in-process when None.  The
-        corpus is the same, byte for byte, for any runner.
+        Where the sentences are spoken (``chunk`` at a time, one task each) and their meshes made (the
+        workers write the frames into the temporary folder beside ``path``, which must be on storage they
+        share: on a LocalCluster, any local folder); in-process when None.  The corpus is the same, byte for
+        byte, for any runner.
     chunk : int
         Sentences per eSpeak NG batch (they share one eSpeak run, so this is part of the corpus's recipe).
     """
