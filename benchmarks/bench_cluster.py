@@ -76,14 +76,25 @@ def same_files(a: Path, b: Path) -> bool:
 def part_generate(a) -> dict:
     scratch = Path(tempfile.mkdtemp(prefix="bench-cluster-", dir=CACHE))
     try:
-        t1, m1 = generate(a.hours, 1, scratch / "w1")
-        print(f"generate {a.hours:g} h, 1 worker: {t1:.1f} s (worker peak {max(m1):.2f} GB)  [{load()}]", flush=True)
-        t2, m2 = generate(a.hours, 2, scratch / "w2")
-        same = same_files(scratch / "w1", scratch / "w2")
-        print(f"generate {a.hours:g} h, 2 workers: {t2:.1f} s (worker peaks {', '.join(f'{x:.2f}' for x in m2)} GB); "
-              f"ratio {t1 / t2:.2f}x; corpora byte-identical: {same}  [{load()}]", flush=True)
-        return {"hours": a.hours, "one_worker_s": t1, "two_workers_s": t2, "ratio": t1 / t2, "identical": same,
-                "worker_peak_gb": max(m1 + m2)}
+        generate(2 / 60, 1, scratch / "warm-up")  # untimed: the first cluster of a process runs slower
+        shutil.rmtree(scratch / "warm-up")
+        times, mems = {}, {}
+        for workers in a.order:
+            out = scratch / f"w{workers}"
+            if out.exists():
+                shutil.rmtree(out)
+            t, m = generate(a.hours, workers, out)
+            times.setdefault(workers, []).append(t)
+            mems[workers] = m
+            print(f"generate {a.hours:g} h, {workers} worker(s): {t:.1f} s (worker peaks "
+                  f"{', '.join(f'{x:.2f}' for x in m)} GB)  [{load()}]", flush=True)
+        same = same_files(scratch / "w1", scratch / "w2") if {1, 2} <= set(times) else None
+        t1, t2 = (float(np.median(times[w])) if w in times else None for w in (1, 2))
+        if t1 and t2:
+            print(f"generate ratio {t1 / t2:.2f}x; corpora byte-identical: {same}", flush=True)
+        return {"hours": a.hours, "one_worker_s": times.get(1), "two_workers_s": times.get(2),
+                "ratio": t1 / t2 if t1 and t2 else None, "identical": same,
+                "worker_peak_gb": max(x for m in mems.values() for x in m)}
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
 
@@ -130,7 +141,8 @@ def part_batch(a) -> dict:
     folder = batch_folder(a.batch, CACHE / f"batch-{a.batch}")
     audio_s = None
     times = {}
-    for workers in (1, 2):
+    warm_up(model, folder)
+    for workers in a.order:
         out = Path(tempfile.mkdtemp(prefix="bench-batch-", dir=CACHE))
         try:
             with connect(f"local:{workers}") as runner:
@@ -140,18 +152,33 @@ def part_batch(a) -> dict:
             shutil.rmtree(out, ignore_errors=True)
         ok = [r for r in rows if r["status"] == "ok"]
         audio_s = sum(float(r["audio_s"]) for r in ok)
-        times[workers] = seconds
+        times.setdefault(workers, []).append(seconds)
         print(f"batch {len(rows)} utterances ({audio_s:.0f} s of audio, {len(ok)} ok), {workers} worker(s): "
               f"{seconds:.1f} s = {audio_s / seconds:.0f}x real time (worker peak {max(mem):.2f} GB)  [{load()}]",
               flush=True)
-    print(f"batch ratio {times[1] / times[2]:.2f}x", flush=True)
+    t1, t2 = float(np.median(times[1])), float(np.median(times[2]))
+    print(f"batch ratio {t1 / t2:.2f}x (median of {len(times[1])} and {len(times[2])} runs)", flush=True)
     return {"utterances": a.batch, "audio_s": audio_s, "one_worker_s": times[1], "two_workers_s": times[2],
-            "ratio": times[1] / times[2]}
+            "ratio": t1 / t2}
+
+
+def warm_up(model, folder: Path, n: int = 16) -> None:
+    """An untimed batch of ``n`` rows on one worker: the first cluster a process starts ran 20-35 % slower
+    (measured: the same 200-row batch, 17.7-19.9 s first, 13.2 s later), whatever its worker count."""
+    from vsynth.cluster import connect
+    from vsynth.jobs import run
+    from vsynth.synthesis.batch import batch_job
+
+    with tempfile.TemporaryDirectory(dir=CACHE) as tmp:
+        rows = sorted(folder.glob("*.wav"))[:n]
+        (Path(tmp) / "list.csv").write_text("audio,labels\n" + "".join(f"{w},{w.with_suffix('.lab')}\n" for w in rows))
+        with connect("local:1") as runner:
+            run(batch_job(model, Path(tmp) / "list.csv", Path(tmp) / "out", runner=runner))
 
 
 def part_choose(a) -> dict:
     times = {}
-    for workers in (1, 2):
+    for workers in a.order:
         with tempfile.TemporaryDirectory(dir=CACHE) as tmp:
             out = subprocess.run([sys.executable, str(ROOT / "scripts" / "choose_synthesis.py"), "--stage", "1",
                                   "--cluster", f"local:{workers}", "--out", str(Path(tmp) / "stage1.json")],
@@ -162,8 +189,10 @@ def part_choose(a) -> dict:
             raise SystemExit("choose_synthesis failed")
         times[workers] = float(m.group(1))
         print(f"choose_synthesis stage 1, {workers} worker(s): {times[workers]:.1f} s  [{load()}]", flush=True)
-    print(f"choose_synthesis stage 1 ratio {times[1] / times[2]:.2f}x", flush=True)
-    return {"one_worker_s": times[1], "two_workers_s": times[2], "ratio": times[1] / times[2]}
+    if 1 in times and 2 in times:
+        print(f"choose_synthesis stage 1 ratio {times[1] / times[2]:.2f}x", flush=True)
+    return {"one_worker_s": times.get(1), "two_workers_s": times.get(2),
+            "ratio": times[1] / times[2] if 1 in times and 2 in times else None}
 
 
 def part_build(a) -> dict:
@@ -232,8 +261,12 @@ def main() -> None:
     ap.add_argument("--hours", type=float, default=1.0, help="hours of speech generated by 1 and 2 workers")
     ap.add_argument("--batch", type=int, default=200, help="utterances of the batch")
     ap.add_argument("--build-hours", default="0.133,1,3", help="corpus sizes built through the cluster (hours)")
+    ap.add_argument("--order", default="1,2", help="the worker counts of the generate, batch and choose parts, "
+                    "in the order run "
+                    "(2,1 checks that running second is no advantage; 1,2,1,2 repeats)")
     ap.add_argument("--json", help="write the figures here")
     a = ap.parse_args()
+    a.order = [int(x) for x in a.order.split(",")]
     a.build_hours = [float(x) for x in a.build_hours.split(",") if x]
     CACHE.mkdir(parents=True, exist_ok=True)
     print(f"bench_cluster on {os.cpu_count()} cores  [{load()}]", flush=True)

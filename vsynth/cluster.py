@@ -7,8 +7,10 @@ processes on this machine), ``--cluster tcp://HOST:PORT`` (an existing ``dask sc
 Jobs are written once against a :class:`Runner`: :meth:`Runner.map` and :meth:`Runner.imap` run a
 function over items (in-process one after the other, or as Dask tasks), :meth:`Runner.put` ships a large
 object (a model, a corpus path) to the workers once.  Dask reschedules the tasks of a worker that dies, so a
-job survives losing one; the results come back to the caller, which writes every file itself (temporary
-name, then rename), so nothing is left half-written.  Every worker runs BLAS on one thread
+job survives losing one; the results come back to the caller, which writes the files itself (temporary
+name, then rename), so nothing is left half-written.  (Two exceptions write on the workers: batch results, each
+atomically, and a generated corpus's meshes, as rows of ``frames.npy`` in the corpus's temporary folder, which
+must then be on storage the workers share.)  Every worker runs BLAS on one thread
 (:func:`one_blas_thread_plugin`): small matrix products on many threads only fight for shared cores.
 """
 
@@ -24,7 +26,7 @@ from pathlib import Path
 from vsynth.errors import ParameterError, VSynthError
 
 __all__ = ["ENV", "ClusterError", "ClusterSpec", "parse_cluster", "cluster_spec", "connect", "Runner",
-           "one_blas_thread_plugin", "worker_peak_rss_gb"]
+           "one_blas_thread_plugin", "reuse_freed_memory", "worker_peak_rss_gb"]
 
 ENV = "VSYNTH_CLUSTER"
 _ADDRESS = re.compile(r"^(tcp|tls|ws|wss|inproc)://[^\s/]+$")
@@ -71,7 +73,8 @@ def cluster_spec(value: str | None = None) -> ClusterSpec | None:
 def one_blas_thread_plugin():
     """A Dask worker plugin: BLAS/OpenMP pools of one thread in every worker (threadpoolctl), whatever
     started the worker (the nanny already sets ``OMP_NUM_THREADS=1``; a ``--no-nanny`` worker does not),
-    and one compute thread (:func:`vsynth.threads.set_compute_threads`)."""
+    one compute thread (:func:`vsynth.threads.set_compute_threads`), and freed memory kept for reuse
+    (:func:`reuse_freed_memory`)."""
     from distributed import WorkerPlugin
 
     class OneBlasThread(WorkerPlugin):
@@ -84,8 +87,37 @@ def one_blas_thread_plugin():
 
             self._limits = threadpool_limits(limits=1)
             set_compute_threads(1)  # a worker per core: synthesis spreads nothing over threads there
+            reuse_freed_memory()
 
     return OneBlasThread()
+
+
+MALLOC_TUNED = False  # set in a worker by reuse_freed_memory
+
+
+def reuse_freed_memory() -> bool:
+    """Let glibc's malloc keep freed blocks of up to 32 MB for reuse, as it does by default; True if it did.
+
+    A Dask nanny starts its worker with ``MALLOC_TRIM_THRESHOLD_=65536``, which also switches off glibc's
+    adaptive mmap threshold: every numpy temporary above 128 KB is then a fresh mapping, page-faulted in
+    and returned at once, and vsynth's tasks (meshes of a few MB per sentence, ranking and MLPG arrays)
+    ran about 1.5x slower on a worker than in-process (a corpus's meshes: 1.46 s in-process, 2.27-2.50 s
+    under that setting, 1.46-1.65 s with this; same machine, one run).  The limits set here are glibc's
+    own defaults' ceiling (mmap threshold 32 MB, trim threshold 64 MB).  A no-op elsewhere."""
+    global MALLOC_TUNED
+    import ctypes
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):  # musl and other C libraries: nothing to undo
+        return False
+    m_trim_threshold, m_mmap_threshold = -1, -3  # <malloc.h>
+    MALLOC_TUNED = bool(mallopt(m_mmap_threshold, 32 * 2 ** 20)) and bool(mallopt(m_trim_threshold, 64 * 2 ** 20))
+    return MALLOC_TUNED
 
 
 def worker_peak_rss_gb() -> float:
@@ -172,6 +204,22 @@ class Runner:
             return obj
         return self.client.scatter(obj, broadcast=True, hash=False)
 
+    def submit(self, fn, *args, **kwargs):
+        """``fn(*args, **kwargs)`` as one task; returns its future (``.result()``, ``.done()``).  In-process
+        it runs now (an exception is raised here)."""
+        if self.client is None:
+            return _Done(fn(*args, **kwargs))
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", "Sending large graph", UserWarning)
+            return self.client.submit(fn, *args, retries=_RETRIES, pure=False, **kwargs)
+
+    def cancel(self, futures) -> None:
+        """Cancel the tasks of ``futures`` (from :meth:`submit`) that have not finished."""
+        if self.client is not None:
+            self.client.cancel([f for f in futures if not f.done()])
+
     def map(self, fn, items, *args, message: str = "tasks", step: str = "tasks", **kwargs):
         """``[fn(item, *args, **kwargs) for item in items]`` (a job: yields Progress as tasks finish,
         returns the results in order).  A task that raises stops the job with its exception."""
@@ -227,3 +275,16 @@ class Runner:
         finally:
             if pending:
                 self.client.cancel(list(pending))
+
+
+class _Done:
+    """The future of a task that ran in-process."""
+
+    def __init__(self, value):
+        self._value = value
+
+    def done(self) -> bool:
+        return True
+
+    def result(self):
+        return self._value

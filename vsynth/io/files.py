@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import io
 import json
 import os
 import shutil
@@ -20,7 +21,7 @@ from vsynth.errors import VSynthError
 
 __all__ = ["read_rows", "os_error", "check_output_path", "rename_noreplace", "file_lock", "atomic_file",
            "atomic_write_bytes", "atomic_write_text", "make_parent", "remove_created", "atomic_write_json",
-           "atomic_save_npy", "atomic_directory", "NpyStreamWriter", "save_npz", "load_npz"]
+           "atomic_save_npy", "atomic_directory", "NpyStreamWriter", "write_npy_rows", "save_npz", "load_npz"]
 
 
 def read_rows(X: np.ndarray, start: int, stop: int) -> np.ndarray:
@@ -380,20 +381,32 @@ class NpyStreamWriter:
 
     HEADER = 256
 
-    def __init__(self, path, row_shape, dtype=np.float32):
+    def __init__(self, path, row_shape, dtype=np.float32, *, mark: bytes = b""):
         self.path = Path(path)
         self.row_shape = tuple(int(s) for s in row_shape)
         self.dtype = np.dtype(dtype)
+        self.row_bytes = int(np.prod(self.row_shape, dtype=np.int64)) * self.dtype.itemsize
         self.n_rows = 0
+        if len(mark) > self.HEADER:
+            raise VSynthError(f"a mark of {len(mark)} bytes does not fit the {self.HEADER}-byte header", path=path)
         self._f = open(self.path, "wb")
-        self._f.write(b"\0" * self.HEADER)
+        self._f.write(mark + b"\0" * (self.HEADER - len(mark)))
+        self._f.flush()  # the mark is on disk before anyone is told to write rows (see :meth:`reserve`)
 
     def append(self, rows: np.ndarray) -> None:
         rows = np.ascontiguousarray(rows, dtype=self.dtype)
         if rows.shape[1:] != self.row_shape:
             raise VSynthError(f"rows of shape {rows.shape[1:]} do not match {self.row_shape}", path=self.path)
-        self._f.write(rows.tobytes())
+        self._f.write(memoryview(rows).cast("B"))
         self.n_rows += len(rows)
+
+    def reserve(self, n: int) -> int:
+        """Leave room for ``n`` rows that another process writes (:func:`write_npy_rows`); returns the first
+        row's index.  Later :meth:`append` calls go after them."""
+        start = self.n_rows
+        self.n_rows += int(n)
+        self._f.seek(self.HEADER + self.n_rows * self.row_bytes)
+        return start
 
     def close(self) -> None:
         if self._f.closed:
@@ -407,11 +420,33 @@ class NpyStreamWriter:
         blob = b"\x93NUMPY\x01\x00" + int(self.HEADER - 10).to_bytes(2, "little") + text + b" " * pad + b"\n"
         self._f.seek(0)
         self._f.write(blob)
+        self._f.truncate(self.HEADER + self.n_rows * self.row_bytes)  # reserved rows at the end: exact length
         self._f.close()
 
     def abort(self) -> None:
         self._f.close()
         self.path.unlink(missing_ok=True)
+
+
+def write_npy_rows(path, start: int, rows: np.ndarray, *, mark: bytes, header: int = NpyStreamWriter.HEADER,
+                   error=VSynthError) -> None:
+    """Write ``rows`` as rows ``start...`` of the ``.npy`` file an :class:`NpyStreamWriter` reserved them in
+    (possibly in another process, on another machine sharing the folder).
+
+    The file must exist and begin with ``mark`` (the writer's, unique to one job), checked on the open file
+    before anything is written: a task of a job that was cancelled, whose folder is gone or was recreated
+    by a later job, writes nothing.  Raises ``error`` when the file is missing or not the one marked."""
+    rows = np.ascontiguousarray(rows)
+    try:
+        f = open(path, "r+b")
+    except FileNotFoundError:
+        raise error("not found here: the folder being written must be on storage this process shares "
+                    "with the one writing it", path=path) from None
+    with f:
+        if f.read(len(mark)) != mark:
+            raise error("is not the file this task was asked to write (its job ended)", path=path)
+        f.seek(header + int(start) * (rows.nbytes // max(len(rows), 1)))
+        f.write(memoryview(rows).cast("B"))
 
 
 def save_npz(path, header: dict, arrays: dict, *, force: bool = True) -> Path:
@@ -421,8 +456,31 @@ def save_npz(path, header: dict, arrays: dict, *, force: bool = True) -> Path:
     """
     path = Path(path)
     with atomic_file(path, force=force, parents=True) as tmp, open(tmp, "wb") as f:
-        np.savez(f, header=np.array(json.dumps(header)), **arrays)
+        _savez(f, {"header": np.array(json.dumps(header)), **arrays})
     return path
+
+
+def _savez(f, arrays: dict) -> None:
+    """``np.savez(f, **arrays)`` (the same members, each a ``.npy`` stored uncompressed, zip64), writing each
+    contiguous array's memory straight into the archive: numpy copies it into a bytes object first, and a
+    synthesis result (16 MB: meshes, basis) spent a third of its writing time in that copy."""
+    import zipfile
+
+    with zipfile.ZipFile(f, mode="w", compression=zipfile.ZIP_STORED, allowZip64=True) as zipf:
+        for key, val in arrays.items():
+            val = np.asanyarray(val)
+            with zipf.open(key + ".npy", "w", force_zip64=True) as fid:
+                if val.dtype.hasobject or not val.flags.c_contiguous or val.size == 0 or type(val) is not np.ndarray:
+                    np.lib.format.write_array(fid, val, allow_pickle=False)
+                    continue
+                head = io.BytesIO()
+                try:
+                    np.lib.format.write_array_header_1_0(head, np.lib.format.header_data_from_array_1_0(val))
+                except ValueError:  # too long for a version 1.0 header (huge structured dtypes): numpy's way
+                    np.lib.format.write_array(fid, val, allow_pickle=False)
+                    continue
+                fid.write(head.getvalue())
+                fid.write(memoryview(val.reshape(-1).view(np.uint8)))
 
 
 def load_npz(path, *, fmt: str, version: int, what: str, error=VSynthError, hint: str = "", check=None, keep=None):
