@@ -43,13 +43,12 @@ def mean_lve(r: dict) -> float:
 
 
 def main(argv=None) -> int:
-    import numpy as np
 
     from vsynth.corpus import load_corpus
-    from vsynth.evaluation.validation import mean_scores, split_by_text
+    from vsynth.evaluation.validation import mean_scores, split_by_text, spoken_takes
     from vsynth.jobs import run
     from vsynth.model import BuildConfig, build
-    from vsynth.speaker.generate import demo_corpus, speak_many
+    from vsynth.speaker.generate import demo_corpus
     from vsynth.stages.features import FeatureConfig
     from vsynth.synthesis import SynthesisConfig
 
@@ -60,9 +59,7 @@ def main(argv=None) -> int:
     t0 = time.time()
     corpus = load_corpus(run(demo_corpus()))
     split = split_by_text(corpus, every=a.every)
-    rngs = [np.random.default_rng(np.random.SeedSequence([0, 4343, int(i)])) for i in split.validation]
-    spoken = speak_many([corpus.sentences[int(i)].text for i in split.validation], rngs=rngs, mix=(DIPHONE_VOICE,))
-    split.sets["diphone"] = [((sp.audio, sp.sr), sp.segments, sp.frames) for sp in spoken]
+    split.sets["diphone"] = spoken_takes(corpus, split.validation, voice=DIPHONE_VOICE, stream=4343)
     sub = corpus.subset(split.train)
     print(f"{len(split.train)} training / {len(split.validation)} validation sentences; sets {', '.join(SETS)}")
     rows = []

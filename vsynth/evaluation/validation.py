@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ValidationSplit", "mean_scores", "split_by_text", "takes_of"]
+__all__ = ["ValidationSplit", "mean_scores", "split_by_text", "spoken_takes", "takes_of"]
 
 
 @dataclass
@@ -41,7 +41,7 @@ def split_by_text(corpus, *, every: int = 6, unseen_voice: str | None = None, se
     seed : int
     """
     from vsynth.errors import ParameterError
-    from vsynth.speaker.generate import UNSEEN_VOICE, speak_many
+    from vsynth.speaker.generate import UNSEEN_VOICE
 
     if every < 2:
         raise ParameterError(f"every={every} must be at least 2")
@@ -54,10 +54,18 @@ def split_by_text(corpus, *, every: int = 6, unseen_voice: str | None = None, se
     sets = {"same": takes_of(corpus, val)}
     voice = UNSEEN_VOICE if unseen_voice is None else unseen_voice
     if voice:
-        rngs = [np.random.default_rng(np.random.SeedSequence([seed, 4242, int(i)])) for i in val]
-        spoken = speak_many([corpus.sentences[int(i)].text for i in val], rngs=rngs, mix=(voice,))
-        sets["unseen"] = [((sp.audio, sp.sr), sp.segments, sp.frames) for sp in spoken]
+        sets["unseen"] = spoken_takes(corpus, val, voice=voice, stream=4242, seed=seed)
     return ValidationSplit(train=train, validation=val, sets=sets)
+
+
+def spoken_takes(corpus, sentences, *, voice: str, stream: int, seed: int = 0) -> list:
+    """The texts of ``corpus``'s ``sentences`` spoken again by ``voice``, each from its own seeded
+    generator (``seed``, ``stream``, the sentence index), as ``((audio, sr), segments, truth)``."""
+    from vsynth.speaker.generate import speak_many
+
+    rngs = [np.random.default_rng(np.random.SeedSequence([seed, stream, int(i)])) for i in sentences]
+    spoken = speak_many([corpus.sentences[int(i)].text for i in sentences], rngs=rngs, mix=(voice,))
+    return [((sp.audio, sp.sr), sp.segments, sp.frames) for sp in spoken]
 
 
 def takes_of(corpus, sentences) -> list:
