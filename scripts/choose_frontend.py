@@ -42,13 +42,27 @@ def mean_lve(r: dict) -> float:
     return sum(r[s]["lve_mm2"] for s in SETS) / len(SETS)
 
 
+def validation_split(every: int):
+    """The default virtual speaker, its training texts split by text (every ``every``-th held back), and the
+    held-back texts' three sets (:data:`SETS`: their own take, the unseen voice, :data:`DIPHONE_VOICE`);
+    returns ``(corpus, split, training subset)``."""
+    from vsynth.corpus import load_corpus
+    from vsynth.evaluation.validation import split_by_text, spoken_takes
+    from vsynth.jobs import run
+    from vsynth.speaker.generate import demo_corpus
+
+    corpus = load_corpus(run(demo_corpus()))
+    split = split_by_text(corpus, every=every)
+    split.sets["diphone"] = spoken_takes(corpus, split.validation, voice=DIPHONE_VOICE, stream=4343)
+    sub = corpus.subset(split.train)
+    print(f"{len(split.train)} training / {len(split.validation)} validation sentences; sets {', '.join(SETS)}")
+    return corpus, split, sub
+
+
 def main(argv=None) -> int:
 
-    from vsynth.corpus import load_corpus
-    from vsynth.evaluation.validation import mean_scores, split_by_text, spoken_takes
-    from vsynth.jobs import run
+    from vsynth.evaluation.validation import mean_scores
     from vsynth.model import BuildConfig, build
-    from vsynth.speaker.generate import demo_corpus
     from vsynth.stages.features import FeatureConfig
     from vsynth.synthesis import SynthesisConfig
 
@@ -57,11 +71,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(ROOT / "docs" / "evaluation" / "validation_frontend.json"))
     a = ap.parse_args(argv)
     t0 = time.time()
-    corpus = load_corpus(run(demo_corpus()))
-    split = split_by_text(corpus, every=a.every)
-    split.sets["diphone"] = spoken_takes(corpus, split.validation, voice=DIPHONE_VOICE, stream=4343)
-    sub = corpus.subset(split.train)
-    print(f"{len(split.train)} training / {len(split.validation)} validation sentences; sets {', '.join(SETS)}")
+    corpus, split, sub = validation_split(a.every)
     rows = []
 
     def row(frontend, method, prior_weight, model):

@@ -27,9 +27,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-KEYS = ("lve_mm2", "vel_rmse_mm_s", "closure_rate", "false_closure_rate", "lip_open_r")
-SETS = ("same", "unseen", "diphone")
-DIPHONE_VOICE = "festival:ked"
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from choose_frontend import KEYS, SETS, validation_split  # noqa: E402  (the same validation as choose_frontend.py)
 
 
 def live_vertices(model, y, sr, segments, *, lag: int, chunk_ms: float, window_lookahead=None) -> np.ndarray:
@@ -68,11 +67,7 @@ def paired(a, b) -> tuple[float, float]:
 
 
 def main(argv=None) -> int:
-    from vsynth.corpus import load_corpus
-    from vsynth.evaluation.validation import split_by_text, spoken_takes
-    from vsynth.jobs import run
     from vsynth.model import BuildConfig, build
-    from vsynth.speaker.generate import demo_corpus
     from vsynth.stages.features import FeatureConfig
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -85,11 +80,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path)
     a = ap.parse_args(argv)
     t0 = time.time()
-    corpus = load_corpus(run(demo_corpus()))
-    split = split_by_text(corpus, every=a.every)
-    split.sets["diphone"] = spoken_takes(corpus, split.validation, voice=DIPHONE_VOICE, stream=4343)
-    sub = corpus.subset(split.train)
-    print(f"{len(split.train)} training / {len(split.validation)} validation sentences; sets {', '.join(SETS)}")
+    corpus, split, sub = validation_split(a.every)
     runs = {"offline": None, f"live lag {a.lag}": {"lag": a.lag, "chunk_ms": a.chunk_ms}}
     for k in a.live_lookahead:
         runs[f"live lag {a.lag}, window look-ahead {k}"] = {"lag": a.lag, "chunk_ms": a.chunk_ms, "window_lookahead": k}
