@@ -7,7 +7,7 @@ import zipfile
 
 import numpy as np
 
-from vsynth.io.files import _savez, load_npz, save_npz
+from vsynth.io.npfiles import _savez, load_npz, save_npz
 
 
 def test_members_equal_numpys_savez_for_every_kind_of_array():

@@ -47,7 +47,7 @@ def _main(args, capsys):
 
 # ----------------------------------------------------------------------------- in-process OS failures
 def test_full_disk_during_corpus_demo(tmp_path, capsys, monkeypatch):
-    from vsynth.io.files import NpyStreamWriter
+    from vsynth.io.npfiles import NpyStreamWriter
 
     monkeypatch.setattr(NpyStreamWriter, "append", _full_disk)
     out = tmp_path / "c"
@@ -58,7 +58,7 @@ def test_full_disk_during_corpus_demo(tmp_path, capsys, monkeypatch):
 
 @pytest.mark.parametrize("fail, needle", [(_full_disk, "the disk is full"), (_read_only, "read-only")])
 def test_os_failure_during_synth(fail, needle, small_model_path, synth_inputs, tmp_path, capsys, monkeypatch):
-    import vsynth.io.files as files
+    import vsynth.io.npfiles as files
 
     wav, lab = synth_inputs
     monkeypatch.setattr(files, "_savez", fail)  # every .npz vsynth writes goes through it

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from vsynth.phones import PHONES
-from vsynth.speaker.generate import espeak_segments, face_model, load_sentences, rearticulate, speak, speak_many
+from vsynth.speaker.generate import face_model, load_sentences, rearticulate, speak, speak_many
+from vsynth.speech.espeak import espeak_segments
 from vsynth.stages.pca import ShapePCA
 
 

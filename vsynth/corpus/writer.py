@@ -16,8 +16,9 @@ import numpy as np
 from vsynth.corpus.format import FORMAT, FORMAT_VERSION, PHONE_SET, Sentence, load_corpus
 from vsynth.errors import CorpusError, VSynthError
 from vsynth.io.audio import write_wav
-from vsynth.io.files import NpyStreamWriter, atomic_directory, os_error, write_npy_rows
+from vsynth.io.files import atomic_directory, os_error
 from vsynth.io.labels import Segments
+from vsynth.io.npfiles import NpyStreamWriter, write_npy_rows
 from vsynth.io.paths import safe_name
 from vsynth.phones import PHONES
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from vsynth.checks.model_file import MODEL_INTS, MODEL_SCHEMA, check_model_arrays, check_model_headers
 from vsynth.errors import ModelError
-from vsynth.io.files import load_npz, save_npz
+from vsynth.io.npfiles import load_npz, save_npz
 from vsynth.io.paths import input_file, output_file
 from vsynth.model.config import BuildConfig
 from vsynth.stages.features import Normaliser

@@ -1,4 +1,4 @@
-"""eSpeak NG front end: text -> speech audio with timed phoneme events.
+"""eSpeak NG front end: text -> speech audio with timed phoneme events, and those events as phone segments.
 
 eSpeak NG is loaded through the ``espeakng-loader`` wheel, which ships the shared
 library and its voice data, so nothing has to be installed system-wide.  The library
@@ -14,8 +14,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from vsynth.errors import VSynthError
+from vsynth.io.labels import Segments
+from vsynth.phone_maps import espeak_phoneme
 
-__all__ = ["Utterance", "synthesize", "synthesize_fresh", "DEFAULT_VOICE"]
+__all__ = ["Utterance", "synthesize", "synthesize_fresh", "espeak_segments", "DEFAULT_VOICE"]
 
 DEFAULT_VOICE = "en"  # eSpeak NG's British English (keeps the RP centring diphthongs, e.g. tour /tʊə/)
 
@@ -198,3 +200,76 @@ def synthesize_fresh(requests: list[dict]) -> list[Utterance]:
     meta = json.loads(str(z["meta"][()]))
     return [Utterance(audio=z[f"audio{i}"], sr=int(m["sr"]), onsets=z[f"onsets{i}"], names=tuple(m["names"]),
                       words=tuple(tuple(w) for w in m["words"])) for i, m in enumerate(meta)]
+
+
+_STRESS = {"ˈ": 1, "ˌ": 2}  # eSpeak NG's primary and secondary stress marks
+
+
+def espeak_segments(onsets: np.ndarray, names, n_samples: int, sr: int, *, min_duration: float = 0.01):
+    """Turn eSpeak NG phoneme events into contiguous project-phone segments.
+
+    Events sharing an onset (zero-length phones) split the time to the next distinct onset
+    equally; pauses become ``sil``; a phoneme that maps to two project phones is split in half;
+    segments shorter than ``min_duration`` are merged into a neighbour.
+
+    Returns
+    -------
+    segments : Segments
+    stress : np.ndarray [shape=(p,)], int
+    """
+    total = n_samples / sr
+    items = []  # (time, label, stress)
+    for onset, name in zip(onsets, names):
+        st = 0
+        base = name
+        while base and base[0] in _STRESS:
+            st = max(st, _STRESS[base[0]])
+            base = base[1:]
+        base = base.strip()
+        labels = ["sil"] if base in ("", "_", "_:", "||", "|") else espeak_phoneme(base)
+        items.append((onset / sr, labels, st))
+    # distinct onsets: equal split among events sharing one
+    times, labels, stresses = [], [], []
+    i = 0
+    onset_t = [t for t, _, _ in items]
+    while i < len(items):
+        j = i
+        while j + 1 < len(items) and onset_t[j + 1] <= onset_t[i] + 1e-9:
+            j += 1
+        t0 = onset_t[i]
+        t1 = onset_t[j + 1] if j + 1 < len(items) else total
+        group = [(lab, st) for _, labs, st in items[i:j + 1] for lab in labs]
+        for k, (lab, st) in enumerate(group):
+            times.append(t0 + (t1 - t0) * k / len(group))
+            labels.append(lab)
+            stresses.append(st)
+        i = j + 1
+    if not times or times[0] > 1e-9:
+        times.insert(0, 0.0)
+        labels.insert(0, "sil")
+        stresses.insert(0, 0)
+    starts = np.array(times, float)
+    ends = np.append(starts[1:], total)
+    # merge consecutive silences and drop too-short pieces into the previous segment
+    out_s, out_e, out_l, out_st = [], [], [], []
+    for a, b, lab, st in zip(starts, ends, labels, stresses):
+        if b - a <= 0:
+            continue
+        if out_l and (lab == "sil" and out_l[-1] == "sil"):
+            out_e[-1] = b
+            continue
+        if out_l and b - a < min_duration:
+            out_e[-1] = b
+            continue
+        if out_l and out_e[-1] - out_s[-1] < min_duration:  # previous too short: absorb it
+            out_e.pop()
+            s0 = out_s.pop()
+            out_l.pop()
+            out_st.pop()
+            a = s0
+        out_s.append(a)
+        out_e.append(b)
+        out_l.append(lab)
+        out_st.append(st)
+    return (Segments(starts=np.array(out_s), ends=np.array(out_e), labels=tuple(out_l)),
+            np.array(out_st, dtype=np.int64))

@@ -173,7 +173,7 @@ class AcousticModel:
 
     def save(self, path) -> None:
         """Write the weights (plain float32 arrays) and the provenance (a JSON header) to ``path``."""
-        from vsynth.io.files import save_npz
+        from vsynth.io.npfiles import save_npz
 
         arrays = {f"W{k}": W for k, W in enumerate(self.weights)} | {f"b{k}": b for k, b in enumerate(self.biases)}
         header = {**self.meta, "fps": self.fps, "n_mels": self.n_mels, "articulators": list(self.articulators),

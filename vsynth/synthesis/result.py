@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from vsynth.errors import VSynthError
-from vsynth.io.files import load_npz, save_npz
 from vsynth.io.labels import Segments
+from vsynth.io.npfiles import load_npz, save_npz
 from vsynth.version import __version__
 
 __all__ = ["Selection", "Repair", "Trace", "Result", "RESULT_FORMAT_VERSION"]
