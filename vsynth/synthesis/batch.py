@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from vsynth.errors import ParameterError, VSynthError
-from vsynth.io.files import atomic_write_text, check_output_path
+from vsynth.io.files import atomic_write_text, check_output_path, stale_temporaries
 from vsynth.io.kinds import AUDIO_SUFFIXES, LABEL_SUFFIXES, TEXT_SUFFIXES, find_by_stem
 from vsynth.io.read import read_text
 from vsynth.jobs import Progress
@@ -162,6 +162,9 @@ def batch_job(model, source, out_dir, *, config=None, runner=None, force: bool =
     fresh = yield from runner.map(synthesise_row, todo, ref, config, str(out_dir), message="utterances",
                                   step="batch")
     fresh = {r["id"]: r for r in fresh}
+    for r in todo:  # a worker killed while writing a row left its temporary file; every writer has ended now
+        for tmp in stale_temporaries(out_dir / f"{r.id}.npz"):
+            tmp.unlink(missing_ok=True)
     summary = []
     for r in rows:  # a row not run now has its result from before (its timings too, if the summary had them)
         rec = fresh.get(r.id) or {**before.get(r.id, {}), "id": r.id, "status": "done before", "error": "",
