@@ -48,6 +48,8 @@ def floor_covariances(covariances: np.ndarray, *, rel: float = 1e-9) -> np.ndarr
     scale = float(np.trace(C, axis1=1, axis2=2).mean() / d) if len(C) else 0.0
     floor = rel * scale if scale > 0 else 1e-12
     C = 0.5 * (C + np.swapaxes(C, 1, 2))
+    if len(C) and _above(C, floor):  # the usual case, decided by Cholesky factors (a tenth of the eigenvalues' work)
+        return np.asarray(covariances, np.float32)
     w, V = np.empty(C.shape[:2]), np.empty_like(C)
     for a in range(0, len(C), 16):  # 16 eigendecompositions at a time, a cancel check between them
         checkpoint()
@@ -56,6 +58,20 @@ def floor_covariances(covariances: np.ndarray, *, rel: float = 1e-9) -> np.ndarr
         return np.asarray(covariances, np.float32)
     w = np.maximum(w, floor)
     return ((V * w[:, None, :]) @ np.swapaxes(V, 1, 2)).astype(np.float32)
+
+
+def _above(C: np.ndarray, floor: float) -> bool:
+    """Whether every matrix of ``C`` [shape=(N, d, d)], symmetric, has all its eigenvalues above ``floor``: the
+    Cholesky factorisation of ``C - floor I`` exists (False also when rounding leaves it undecided: the caller
+    then computes the eigenvalues)."""
+    shifted = C - floor * np.eye(C.shape[-1])
+    for a in range(0, len(C), 64):
+        checkpoint()
+        try:
+            np.linalg.cholesky(shifted[a:a + 64])
+        except np.linalg.LinAlgError:
+            return False
+    return True
 
 
 def check_usable(states, coupled_dims: int = 30) -> None:

@@ -18,31 +18,54 @@ import numpy as np
 
 from vsynth.errors import ParameterError
 from vsynth.jobs import checkpoint
-from vsynth.stages.pca import column_sums
 
-__all__ = ["velocities", "StateScaling", "Manifold", "chunked_lstsq", "pairwise_distances", "MANIFOLD_MODES"]
+__all__ = ["velocities", "StateScaling", "Manifold", "chunked_lstsq", "pairwise_distances", "SymmetricDistances",
+           "MANIFOLD_MODES"]
 
 MANIFOLD_MODES = ("exact", "landmark", "auto")
 """How :class:`Manifold` embeds the distance matrix (``auto``: exact up to ``max_exact`` frames)."""
 
 
-def chunked_lstsq(A: np.ndarray, B: np.ndarray, *, block: int = 2048) -> np.ndarray:
+def chunked_lstsq(A: np.ndarray, B: np.ndarray, *, block: int = 2048, groups: int = 2) -> np.ndarray:
     """The minimum-norm least-squares solution of ``A X = B`` [shape=(n, m) and (n, k)] -> [shape=(m, k)],
     float64, with ``A`` read in row blocks: a QR factor ``R`` and ``Q' B`` are updated block by block
-    (a cancel check between blocks), then ``R X = Q' B`` is solved as ``numpy.linalg.lstsq`` would
-    solve the whole system (the same solution: ``|A X - B|`` and ``|R X - Q' B|`` differ by a constant)."""
+    (a cancel check between rounds of blocks), then ``R X = Q' B`` is solved as ``numpy.linalg.lstsq`` would
+    solve the whole system (the same solution: ``|A X - B|`` and ``|R X - Q' B|`` differ by a constant).
+
+    The blocks are dealt to ``groups`` independent factorisations (block ``i`` to group ``i % groups``), run
+    on :func:`vsynth.threads.parallel_map`'s threads with BLAS on one thread (LAPACK's QR gains nothing from
+    a second BLAS thread at this size, two factorisations at once take half the time), and their factors are
+    stacked and factorised once more (a tall-skinny QR tree): the result does not depend on the number of
+    threads."""
     import scipy.linalg as sl
 
+    from vsynth.threads import one_blas_thread, parallel_map
+
     m, k = A.shape[1], B.shape[1]
-    R = np.zeros((0, m))
-    QtB = np.zeros((0, k))
-    for a in range(0, len(A), block):
-        checkpoint()
+    parts = [[np.zeros((0, m)), np.zeros((0, k))] for _ in range(max(1, groups))]
+
+    def update(part, a):
+        R, QtB = part
         stacked = np.vstack([R, np.asarray(A[a:a + block], np.float64)])
         rhs = np.vstack([QtB, np.asarray(B[a:a + block], np.float64)])
         # Q' rhs without forming Q (LAPACK ormqr): half the work of qr(mode="economic") and Q.T @ rhs
-        BtQ, R = sl.qr_multiply(stacked, rhs.T, mode="right", overwrite_a=True)
-        QtB = BtQ.T
+        BtQ, part[0] = sl.qr_multiply(stacked, rhs.T, mode="right", overwrite_a=True)
+        part[1] = BtQ.T
+
+    starts = list(range(0, len(A), block))
+    G = len(parts)
+    with one_blas_thread():
+        for r in range(0, len(starts), G):
+            checkpoint()
+            parallel_map(lambda g, r=r: update(parts[g], starts[r + g]), range(min(G, len(starts) - r)))
+        used = [p for p in parts if len(p[0])]
+        if len(used) > 1:
+            checkpoint()
+            R, QtB = np.vstack([p[0] for p in used]), np.vstack([p[1] for p in used])
+            BtQ, R = sl.qr_multiply(R, QtB.T, mode="right", overwrite_a=True)
+            QtB = BtQ.T
+        else:
+            R, QtB = used[0] if used else (np.zeros((0, m)), np.zeros((0, k)))
     checkpoint()
     X, *_ = np.linalg.lstsq(R, QtB, rcond=np.finfo(np.float64).eps * max(A.shape))
     return X
@@ -105,18 +128,6 @@ def _finish_distances(d, aa, bb):  # pragma: no cover - compiled
             d[i, j] = np.sqrt(t if t > zero else zero)
 
 
-@numba.njit(cache=True, nogil=True, fastmath={"reassoc"})
-def _centre_rows(D, mean):  # pragma: no cover - compiled
-    # D -= mean in place (float32, as numpy does it) and the sum of squares of the result in float64
-    s = 0.0
-    for i in range(D.shape[0]):
-        for j in range(D.shape[1]):
-            t = D[i, j] - mean[j]
-            D[i, j] = t
-            s += np.float64(t) * np.float64(t)
-    return s
-
-
 def pairwise_distances(A: np.ndarray, B: np.ndarray, *, out: np.ndarray | None = None,
                        block: int | None = None) -> np.ndarray:
     """Euclidean distances [shape=(len(A), len(B))], float32, computed in row blocks (a cancel
@@ -148,6 +159,189 @@ def pairwise_distances(A: np.ndarray, B: np.ndarray, *, out: np.ndarray | None =
     return out
 
 
+@numba.njit(cache=True, nogil=True, fastmath={"reassoc"})
+def _finish_tile(S, P, sq_rows, sq_cols, c0, c1, rows, cols):  # pragma: no cover - compiled
+    # S [shape=(rows, c1 - c0)] holds the products a_i.a_j; P[:, c0:c1] gets, float32, the operations of
+    # _finish_distances, sqrt(max(-2 d + |a_i|^2 + |a_j|^2, 0)); each row's and column's sum (float64) added to
+    # rows and cols ("reassoc": float64 sums in any order); returns the tile's sum of squares (float64)
+    m2 = np.float32(-2.0)
+    zero = np.float32(0.0)
+    s = 0.0
+    for i in range(P.shape[0]):
+        r = 0.0
+        a = sq_rows[i]
+        for j in range(c0, c1):
+            t = (S[i, j - c0] * m2 + a) + sq_cols[j]
+            v = np.sqrt(t if t > zero else zero)
+            P[i, j] = v
+            x = np.float64(v)
+            r += x
+            cols[j - c0] += x
+            s += x * x
+        rows[i] += r
+    return s
+
+
+@numba.njit(cache=True, nogil=True, fastmath={"reassoc"})
+def _finish_diagonal_tile(S, P, sq_rows, rows):  # pragma: no cover - compiled
+    # as _finish_tile for the tile P[:, :b] on the diagonal, from the upper triangle of S, mirrored: exactly symmetric.
+    # In 32 x 32 blocks, so that the mirrored writes (down a column) stay within 32 rows of the panel.
+    m2 = np.float32(-2.0)
+    zero = np.float32(0.0)
+    s = 0.0
+    b = P.shape[0]
+    for bi in range(0, b, 32):
+        for bj in range(bi, b, 32):
+            for i in range(bi, min(bi + 32, b)):
+                a = sq_rows[i]
+                for j in range(max(bj, i), min(bj + 32, b)):
+                    t = (S[i, j] * m2 + a) + sq_rows[j]
+                    v = np.sqrt(t if t > zero else zero)
+                    P[i, j] = v
+                    P[j, i] = v
+                    x = np.float64(v)
+                    rows[i] += x
+                    if j != i:
+                        rows[j] += x
+                        s += 2.0 * x * x
+                    else:
+                        s += x * x
+    return s
+
+
+class SymmetricDistances:
+    """The Euclidean distances among the rows of ``A`` [shape=(n, d)], stored as their upper triangle of square
+    tiles, float32: for each tile row ``I`` (``tile`` rows), the panel ``D[I, I0:]`` of the tiles from the
+    diagonal on (about half the memory of the full matrix).
+
+    Every product ``D @ Q`` reads each stored tile once and uses it twice, ``D[I, J] Q[J]`` and
+    ``D[I, J]' Q[I]`` (``D' Q = D Q``), while the tile is in cache.  Tiles on the diagonal are exactly
+    symmetric (their upper triangle, mirrored).  The tiles are formed in one pass that also takes the column
+    sums, the sum of squares and, optionally, a first product ``D @ sketch``, so D is read fewer times than it
+    would be formed, centred and multiplied.  The values are :func:`pairwise_distances`'s (the same
+    operations on each element; the products' sums may run in another order).  Tile rows are spread over
+    :func:`vsynth.threads.parallel_map`'s threads in a fixed number of groups, each with its own
+    accumulators summed in a fixed order, BLAS on one thread per call: the results do not depend on the
+    number of threads; a cancel is checked between rounds of tile rows.
+
+    Attributes
+    ----------
+    shape : tuple[int, int]
+    panels : list of np.ndarray
+        ``panels[r]`` [shape=(rows of tile row r, n - its first row)] = ``D[I, I0:]``.
+    col_sums_ : np.ndarray [shape=(n,)], float64
+        Column (= row) sums of the full matrix.
+    sum_squares_ : float
+        Sum of the squares of every element of the full matrix.
+    sketch_ : np.ndarray [shape=(n, w)] or None
+        ``D @ sketch``, float64.
+    """
+
+    GROUPS = 4
+    """Accumulator groups (tile rows ``g, g + GROUPS, ...`` in group ``g``): the threads' share of the work."""
+
+    def __init__(self, A: np.ndarray, *, tile: int = 1024, sketch: np.ndarray | None = None):
+        A = np.ascontiguousarray(A, np.float32)
+        n = len(A)
+        self.shape = (n, n)
+        self.tile = int(tile)
+        self._A = A
+        self._sq = (A.astype(np.float64) ** 2).sum(1).astype(np.float32)  # as pairwise_distances's aa, bb
+        self.panels = [None] * len(self._bounds())
+        parts = self._by_rows(self._form_row, None if sketch is None else np.ascontiguousarray(
+            np.asarray(sketch).T, np.float32))
+        self.col_sums_ = _ordered_sum([p[0] for p in parts])
+        self.sum_squares_ = float(sum(p[1] for p in parts))
+        self.sketch_ = None if sketch is None else _ordered_sum([p[2] for p in parts]).T
+        self._A = self._sq = None
+
+    @property
+    def nbytes(self) -> int:
+        return sum(p.nbytes for p in self.panels)
+
+    def _bounds(self) -> list[tuple[int, int]]:
+        n = self.shape[0]
+        return [(a, min(a + self.tile, n)) for a in range(0, n, self.tile)]
+
+    def _by_rows(self, work, Qt):
+        """``work(row, Qt, acc)`` for every tile row, the rows in groups (see the class); returns the groups'
+        accumulators ``[column sums, sum of squares, (D Q)']``."""
+        from vsynth.threads import one_blas_thread, parallel_map
+
+        n = self.shape[0]
+        rows = len(self._bounds())
+        G = self.GROUPS
+        w = 0 if Qt is None else Qt.shape[0]
+        accs = [[np.zeros(n), 0.0, np.zeros((w, n))] for _ in range(min(G, rows))]
+        with one_blas_thread():
+            for r0 in range(0, rows, G):
+                checkpoint()
+                parallel_map(lambda g, r0=r0: work(r0 + g, Qt, accs[g]), range(min(G, rows - r0)))
+        return accs
+
+    # The products are taken as Q' D[I, J]' and Q' D[I, J] (w x tile by tile x tile, into (D Q)'): OpenBLAS runs
+    # these 20-25 % faster than D[I, J] Q for a width of 20.  Each tile is multiplied in a contiguous scratch
+    # tile and finished from there into its panel (strided output slows the product by 15-20 %).
+
+    def _form_row(self, r: int, omega_t, acc) -> None:
+        bounds = self._bounds()
+        i0, i1 = bounds[r]
+        A, sums, yt = self._A, acc[0], acc[2]
+        P = self.panels[r] = np.empty((i1 - i0, self.shape[0] - i0), np.float32)
+        S = np.empty((i1 - i0, self.tile), np.float32)
+        sq_rows, sq_cols = self._sq[i0:i1], self._sq[i0:]
+        for j0, j1 in bounds[r:]:
+            c0, c1 = j0 - i0, j1 - i0
+            scratch = S[:, :j1 - j0]
+            np.matmul(A[i0:i1], A[j0:j1].T, out=scratch)
+            rows, cols = np.zeros(i1 - i0), np.zeros(j1 - j0)
+            if j0 == i0:
+                acc[1] += _finish_diagonal_tile(scratch, P, sq_rows, rows)
+            else:  # an upper tile stands for itself and its mirror image
+                acc[1] += 2.0 * _finish_tile(scratch, P, sq_rows, sq_cols, c0, c1, rows, cols)
+                sums[j0:j1] += cols
+            sums[i0:i1] += rows
+            if omega_t is not None:
+                blk = P[:, c0:c1]
+                yt[:, i0:i1] += omega_t[:, j0:j1] @ blk.T
+                if j0 != i0:
+                    yt[:, j0:j1] += omega_t[:, i0:i1] @ blk
+
+    def _product_row(self, r: int, Qt, acc) -> None:
+        bounds = self._bounds()
+        i0, i1 = bounds[r]
+        P, yt = self.panels[r], acc[2]
+        for j0, j1 in bounds[r:]:
+            blk = P[:, j0 - i0:j1 - i0]
+            yt[:, i0:i1] += Qt[:, j0:j1] @ blk.T
+            if j0 != i0:
+                yt[:, j0:j1] += Qt[:, i0:i1] @ blk
+
+    def matmul(self, Q: np.ndarray) -> np.ndarray:
+        """``D @ Q`` (= ``D' @ Q``) [shape=(n, k)], float64, from float32 tile products."""
+        Qt = np.ascontiguousarray(np.asarray(Q).T, np.float32)
+        return _ordered_sum([acc[2] for acc in self._by_rows(self._product_row, Qt)]).T
+
+    def full(self) -> np.ndarray:
+        """The full matrix (for tests: n^2 memory)."""
+        out = np.empty(self.shape, np.float32)
+        for (i0, i1), P in zip(self._bounds(), self.panels):
+            out[i0:i1, i0:] = P
+            out[i0:, i0:i1] = P.T
+        return out
+
+
+def _symmetric_product(D: SymmetricDistances, B: np.ndarray) -> np.ndarray:
+    return D.matmul(B)
+
+
+def _ordered_sum(parts: list) -> np.ndarray:
+    out = parts[0].copy()
+    for p in parts[1:]:
+        out += p
+    return out
+
+
 class Manifold:
     """PCA of the state distance matrix.
 
@@ -159,6 +353,8 @@ class Manifold:
         ``auto`` is exact up to ``max_exact`` states, landmark beyond.
     n_landmarks : int
     max_exact : int
+    power_iterations : int
+        Of the range finder on D (each costs two passes over D).
     random_state : int
 
     Attributes
@@ -171,8 +367,9 @@ class Manifold:
     """
 
     def __init__(self, n_dims: int = 10, *, mode: str = "auto", n_landmarks: int = 2000, max_exact: int = 40_000,
-                 random_state: int | None = 0):
+                 power_iterations: int = 3, random_state: int | None = 0):
         self.n_dims = n_dims
+        self.power_iterations = power_iterations
         self.mode = mode
         self.n_landmarks = n_landmarks
         self.max_exact = max_exact
@@ -181,7 +378,7 @@ class Manifold:
     def fit(self, M: np.ndarray, *, progress=None, transform=None) -> Manifold:
         """Fit on the state matrix ``M`` [shape=(n, 2k)].  ``transform`` (optional) computes the landmark mode's
         coordinates of every state in place of :meth:`transform` (e.g. blockwise on a cluster)."""
-        from vsynth.stages.pca import chunked_matmul, randomized_pca
+        from vsynth.stages.pca import randomized_pca, sketch_matrix, sketch_width
 
         if self.mode not in MANIFOLD_MODES:
             raise ParameterError(f"mode={self.mode!r} is not one of exact, landmark, auto")
@@ -198,21 +395,21 @@ class Manifold:
         else:
             idx = np.arange(n)
         L = np.asarray(M[idx], np.float32)
-        D = pairwise_distances(L, L)
-        col_mean = np.zeros(D.shape[1])
-        for a in range(0, len(D), 2048):  # column means, centring and the sum of squares in row blocks
-            checkpoint()
-            col_mean += column_sums(D[a:a + 2048])
-        col_mean = (col_mean / len(D)).astype(np.float32)
-        total = 0.0
-        for a in range(0, len(D), 2048):
-            checkpoint()
-            total += _centre_rows(D[a:a + 2048], col_mean)
-        total /= max(len(L) - 1, 1)
-        # randomized SVD of the centred D (vsynth's range finder: its LAPACK calls release the GIL)
-        Vt, var = randomized_pca(D, np.zeros(D.shape[1]), self.n_dims, n_iter=3, random_state=self.random_state)
-        S = np.sqrt(var * max(len(L) - 1, 1))
-        US = chunked_matmul(D, Vt.T.astype(np.float32))   # = U S
+        m = len(L)
+        # D's tiles, its column sums, sum of squares and the range finder's first product in one pass
+        omega = sketch_matrix(m, sketch_width((m, m), self.n_dims), self.random_state)
+        D = SymmetricDistances(L, sketch=omega)
+        col_mean = (D.col_sums_ / m).astype(np.float32)
+        # the sum of squares of D - 1 mean' (D is never centred: the range finder subtracts the mean from its
+        # products), from the sums: sum(D^2) - 2 mean . sums + m |mean|^2
+        mu = col_mean.astype(np.float64)
+        total = max(D.sum_squares_ - 2.0 * float(mu @ D.col_sums_) + m * float(mu @ mu), 0.0)
+        total /= max(m - 1, 1)
+        # randomized SVD of the centred D (vsynth's range finder: its LAPACK calls release the GIL); D' Q = D Q
+        Vt, var = randomized_pca(D, mu, self.n_dims, n_iter=self.power_iterations, random_state=self.random_state,
+                                 matmul=_symmetric_product, tmatmul=_symmetric_product, sketch=D.sketch_)
+        S = np.sqrt(var * max(m - 1, 1))
+        US = D.matmul(Vt.T.astype(np.float32)) - (mu @ Vt.T)[None]   # = U S
         del D
         # deterministic signs
         signs = np.sign(Vt[np.arange(len(Vt)), np.abs(Vt).argmax(1)])

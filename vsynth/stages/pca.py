@@ -16,7 +16,8 @@ from vsynth.errors import ParameterError
 from vsynth.io.files import read_rows
 from vsynth.jobs import checkpoint
 
-__all__ = ["CHUNK_WORK", "chunk_rows", "chunked_matmul", "column_sums", "ShapePCA", "em_pca"]
+__all__ = ["CHUNK_WORK", "chunk_rows", "chunked_matmul", "column_sums", "ShapePCA", "em_pca", "randomized_pca",
+           "sketch_matrix", "sketch_width"]
 
 _SOLVERS = ("em", "randomized", "full")
 
@@ -124,14 +125,32 @@ def _chunked_tmatmul(X, Z, chunk: int | None = None) -> np.ndarray:
     return out
 
 
+def sketch_matrix(d: int, width: int, random_state: int | None = 0) -> np.ndarray:
+    """The range finder's Gaussian test matrix [shape=(d, width)], float32, as :func:`randomized_pca` draws it
+    (so a caller can form ``X @ omega`` while it forms ``X``, and pass it as ``sketch``)."""
+    return np.random.default_rng(random_state).standard_normal((d, width)).astype(np.float32)
+
+
+def sketch_width(shape: tuple[int, int], k: int, n_oversamples: int = 10) -> int:
+    """Columns of :func:`randomized_pca`'s test matrix for ``k`` components of an ``shape`` matrix."""
+    return min(k + n_oversamples, shape[0], shape[1])
+
+
 def randomized_pca(X, mean: np.ndarray, k: int, *, n_oversamples: int = 10, n_iter: int = 3,
-                   random_state: int | None = 0) -> tuple[np.ndarray, np.ndarray]:
+                   random_state: int | None = 0, matmul=None, tmatmul=None,
+                   sketch: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Top-``k`` principal axes of ``X - mean`` by the randomized range finder (Halko et al. 2011).
 
     The same algorithm as scikit-learn's randomized PCA, written over chunked products with the
     un-centred (possibly memory-mapped) ``X``, so the data is never copied or centred in memory, and
     with LAPACK calls that release the GIL (an app running a build in a worker thread stays
-    responsive).
+    responsive).  The products are float32 (``X``'s precision; the QR steps are float64).
+
+    ``matmul(X, B)`` and ``tmatmul(X, B)`` compute ``X @ B`` and ``X' @ B`` (default: chunked over rows;
+    for a symmetric ``X`` both may be one product, :class:`vsynth.stages.manifold.SymmetricDistances`);
+    ``sketch``, if given, is ``X @ sketch_matrix(d, width, random_state)`` computed by the caller.
+    Each power iteration costs two passes over ``X``; ``n_iter`` of them, the first product and the last
+    make ``2 n_iter + 2`` passes.
 
     Returns
     -------
@@ -140,19 +159,20 @@ def randomized_pca(X, mean: np.ndarray, k: int, *, n_oversamples: int = 10, n_it
     """
     import scipy.linalg as sl
 
-    rng = np.random.default_rng(random_state)
+    matmul = matmul or chunked_matmul
+    tmatmul = tmatmul or _chunked_tmatmul
     n, d = X.shape
-    width = min(k + n_oversamples, n, d)
+    width = sketch_width((n, d), k, n_oversamples)
     mu = mean.astype(np.float64)
-    omega = rng.standard_normal((d, width)).astype(np.float32)
-    Y = chunked_matmul(X, omega) - (mu @ omega)[None]
+    omega = sketch_matrix(d, width, random_state)
+    Y = (matmul(X, omega) if sketch is None else sketch) - (mu @ omega)[None]
     Q, _ = sl.qr(Y, mode="economic", check_finite=False)
     for _ in range(n_iter):  # power iterations sharpen the spectrum
-        Z = _chunked_tmatmul(X, Q.astype(np.float32)) - np.outer(mu, Q.sum(0))
+        Z = tmatmul(X, Q.astype(np.float32)) - np.outer(mu, Q.sum(0))
         Z, _ = sl.qr(Z, mode="economic", check_finite=False)
-        Y = chunked_matmul(X, Z.astype(np.float32)) - (mu @ Z)[None]
+        Y = matmul(X, Z.astype(np.float32)) - (mu @ Z)[None]
         Q, _ = sl.qr(Y, mode="economic", check_finite=False)
-    B = (_chunked_tmatmul(X, Q.astype(np.float32)) - np.outer(mu, Q.sum(0))).T
+    B = (tmatmul(X, Q.astype(np.float32)) - np.outer(mu, Q.sum(0))).T
     _, sv, Vt = np.linalg.svd(B, full_matrices=False)
     return Vt[:k], sv[:k] ** 2 / max(n - 1, 1)
 
@@ -168,6 +188,8 @@ class ShapePCA:
     max_fit_frames : int
         Fit on at most this many frames (an evenly spread sample); all frames are projected.
     max_iter, tol : EM settings.
+    power_iterations : int
+        Power iterations of the randomized solver (each costs two passes over the fitted frames).
     random_state : int
 
     Attributes
@@ -182,8 +204,9 @@ class ShapePCA:
     """
 
     def __init__(self, n_components: int = 100, *, solver: str = "randomized", max_fit_frames: int = 40_000,
-                 max_iter: int = 100, tol: float = 1e-5, random_state: int | None = 0):
+                 max_iter: int = 100, tol: float = 1e-5, power_iterations: int = 3, random_state: int | None = 0):
         self.n_components = n_components
+        self.power_iterations = power_iterations
         self.solver = solver
         self.max_fit_frames = max_fit_frames
         self.max_iter = max_iter
@@ -209,7 +232,9 @@ class ShapePCA:
                 checkpoint()
                 sel = idx[(idx >= a) & (idx < a + step)] - a
                 if len(sel):
-                    np.take(read_rows(X, a, a + step), sel, axis=0, out=sample[done:done + len(sel)])
+                    # mode="clip": the indices are in range, and numpy buffers an `out` in the default mode="raise"
+                    # (0.06 s against 0.015 s a chunk of the default corpus)
+                    np.take(read_rows(X, a, a + step), sel, axis=0, out=sample[done:done + len(sel)], mode="clip")
                     done += len(sel)
             X = sample
             n = len(X)
@@ -239,7 +264,8 @@ class ShapePCA:
             comps = (V[:, order].T @ basis)
             var = w[order]
         elif self.solver == "randomized":
-            comps, var = randomized_pca(X, mean, self.n_components, random_state=self.random_state)
+            comps, var = randomized_pca(X, mean, self.n_components, n_iter=self.power_iterations,
+                                        random_state=self.random_state)
         else:
             from sklearn.decomposition import PCA
 
