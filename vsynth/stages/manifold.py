@@ -159,30 +159,51 @@ def pairwise_distances(A: np.ndarray, B: np.ndarray, *, out: np.ndarray | None =
     return out
 
 
-@numba.njit(cache=True, nogil=True, fastmath={"reassoc"})
+@numba.njit(cache=True, nogil=True)
 def _finish_tile(S, P, sq_rows, sq_cols, c0, c1, rows, cols):  # pragma: no cover - compiled
     # S [shape=(rows, c1 - c0)] holds the products a_i.a_j; P[:, c0:c1] gets, float32, the operations of
     # _finish_distances, sqrt(max(-2 d + |a_i|^2 + |a_j|^2, 0)); each row's and column's sum (float64) added to
-    # rows and cols ("reassoc": float64 sums in any order); returns the tile's sum of squares (float64)
+    # rows and cols; returns the tile's sum of squares (float64).  The sums run in 16 lanes by column (j mod 16),
+    # added in a fixed order: vector units without sums that depend on the data's alignment in memory.
     m2 = np.float32(-2.0)
     zero = np.float32(0.0)
-    s = 0.0
+    w = c1 - c0
+    lane = np.zeros(16)
+    sl = np.zeros(16)
+    tail = 0.0
     for i in range(P.shape[0]):
-        r = 0.0
         a = sq_rows[i]
-        for j in range(c0, c1):
-            t = (S[i, j - c0] * m2 + a) + sq_cols[j]
+        lane[:] = 0.0
+        j = 0
+        while j + 16 <= w:
+            for k in range(16):
+                t = (S[i, j + k] * m2 + a) + sq_cols[c0 + j + k]
+                v = np.sqrt(t if t > zero else zero)
+                P[i, c0 + j + k] = v
+                x = np.float64(v)
+                lane[k] += x
+                cols[j + k] += x
+                sl[k] += x * x
+            j += 16
+        r = 0.0
+        for k in range(16):
+            r += lane[k]
+        for jj in range(j, w):
+            t = (S[i, jj] * m2 + a) + sq_cols[c0 + jj]
             v = np.sqrt(t if t > zero else zero)
-            P[i, j] = v
+            P[i, c0 + jj] = v
             x = np.float64(v)
             r += x
-            cols[j - c0] += x
-            s += x * x
+            cols[jj] += x
+            tail += x * x
         rows[i] += r
-    return s
+    s = 0.0
+    for k in range(16):
+        s += sl[k]
+    return s + tail
 
 
-@numba.njit(cache=True, nogil=True, fastmath={"reassoc"})
+@numba.njit(cache=True, nogil=True)
 def _finish_diagonal_tile(S, P, sq_rows, rows):  # pragma: no cover - compiled
     # as _finish_tile for the tile P[:, :b] on the diagonal, from the upper triangle of S, mirrored: exactly symmetric.
     # In 32 x 32 blocks, so that the mirrored writes (down a column) stay within 32 rows of the panel.
