@@ -111,3 +111,27 @@ def test_randomized_pca_takes_a_precomputed_sketch_and_products(rng):
     got = randomized_pca(X, mean, 5, random_state=3, matmul=matmul, tmatmul=tmatmul, sketch=sketch)
     assert np.allclose(got[0], ref[0], atol=1e-5) and np.allclose(got[1], ref[1], rtol=1e-5)
     assert calls == ["X' B", "X B"] * 3 + ["X' B"]  # the sketch replaces the first product
+
+
+def _floor_by_eigenvalues(C, rel=1e-9):
+    """floor_covariances as the plain algorithm states it: every matrix's eigenvalues, floored if any is low."""
+    C = np.asarray(C, np.float64)
+    floor = rel * float(np.trace(C, axis1=1, axis2=2).mean() / C.shape[-1])
+    C = 0.5 * (C + np.swapaxes(C, 1, 2))
+    w, V = np.linalg.eigh(C)
+    if w.min() >= floor:
+        return None
+    return ((V * np.maximum(w, floor)[:, None, :]) @ np.swapaxes(V, 1, 2)).astype(np.float32)
+
+
+def test_floor_covariances_decides_by_cholesky_as_by_eigenvalues(rng):
+    from vsynth.model.guards import floor_covariances
+
+    X = rng.normal(size=(70, 30, 12))
+    C = np.einsum("nki,nkj->nij", X, X) / 30          # positive definite
+    assert _floor_by_eigenvalues(C) is None
+    assert np.array_equal(floor_covariances(C), C.astype(np.float32))   # returned as they are
+    low = C.copy()
+    v = rng.normal(size=12)
+    low[40] = np.outer(v, v)                          # rank one: eigenvalues at 0, below the floor
+    np.testing.assert_array_equal(floor_covariances(low), _floor_by_eigenvalues(low))
