@@ -8,12 +8,14 @@ numba-compiled; all candidates of one phone are scored in one call.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numba
 import numpy as np
 
-__all__ = ["dtw_cost", "dtw_path", "dtw_costs", "dtw_costs_direct", "dtw_costs_of", "candidate_frames",
-           "frame_index", "local_distances", "aligned_band", "aligned_ranges", "dtw_aligned_ranges",
-           "dtw_aligned_frames"]
+__all__ = ["dtw_cost", "dtw_path", "dtw_costs", "dtw_costs_direct", "dtw_costs_of", "dtw_costs_one_by_one",
+           "candidate_frames", "CandidateFrames", "frame_index", "local_distances", "aligned_band", "aligned_ranges",
+           "dtw_aligned_ranges", "dtw_aligned_frames"]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -115,6 +117,87 @@ def _dtw_costs_of_products(G, x, Y, x_sq, y_sq, ptr):  # pragma: no cover - comp
     return out
 
 
+@numba.njit(cache=True, nogil=True)
+def _dtw_costs_of_lanes(G, x, Y, x_sq, y_sq, perm, off, order, lengths):  # pragma: no cover - compiled
+    # _dtw_costs_of_products with the recursion run on the candidates side by side: the cells of frame j of
+    # every candidate at least j + 1 frames long are contiguous (lanes off[j]:off[j + 1], longest candidates
+    # first; lane q is column perm[q] of G), so the step of frame j is one loop over candidates without a
+    # dependency between its iterations (the vector units do several at a time), where frame by frame within
+    # one candidate each cell waits for the one before.  Every distance and cell gets the same operations in
+    # the same order as in _dtw_costs_of_products, so the costs are the same to the bit.
+    n, M = G.shape
+    J = off.shape[0] - 1
+    C = order.shape[0]
+    d = np.empty(M)
+    dl = np.empty(M)
+    prev = np.empty(M)
+    cur = np.empty(M)
+    for i in range(n):
+        xi = x_sq[i]
+        near = 0
+        for j in range(M):  # one pass the vector units can do; near matches are rare
+            v = xi + y_sq[j] - 2.0 * G[i, j]
+            near += v < 1e-6 * (xi + y_sq[j])
+            d[j] = np.sqrt(max(v, 0.0))
+        if near:
+            for j in range(M):
+                if xi + y_sq[j] - 2.0 * G[i, j] < 1e-6 * (xi + y_sq[j]):
+                    s = 0.0
+                    for k in range(x.shape[1]):
+                        t = x[i, k] - Y[j, k]
+                        s += t * t
+                    d[j] = np.sqrt(max(s, 0.0))
+        for q in range(M):
+            dl[q] = d[perm[q]]
+        if i == 0:
+            for q in range(off[0], off[1]):
+                cur[q] = 2.0 * dl[q]
+            for j in range(1, J):
+                a, p = off[j], off[j - 1]
+                for c in range(off[j + 1] - a):
+                    cur[a + c] = cur[p + c] + dl[a + c]
+        else:
+            for q in range(off[0], off[1]):
+                cur[q] = prev[q] + dl[q]
+            for j in range(1, J):
+                a, p = off[j], off[j - 1]
+                for c in range(off[j + 1] - a):
+                    e = dl[a + c]
+                    cur[a + c] = min(min(prev[a + c] + e, cur[p + c] + e), prev[p + c] + 2.0 * e)
+        prev, cur = cur, prev
+    out = np.empty(C)
+    for c in range(C):
+        m = lengths[order[c]]
+        out[order[c]] = prev[off[m - 1] + c] / (n + m)
+    return out
+
+
+class CandidateFrames(NamedTuple):
+    """What :func:`dtw_costs_of` needs of candidates ``features[starts[c]:stops[c]]`` (:func:`candidate_frames`).
+
+    Attributes
+    ----------
+    Y : np.ndarray [shape=(M, d)], float64
+        Their frames side by side (candidate ``c`` in rows ``ptr[c]:ptr[c + 1]``).
+    y_sq : np.ndarray [shape=(M,)]
+        The frames' squared norms.
+    ptr : np.ndarray [shape=(c + 1,)], int
+        Where each candidate begins in ``Y``.
+    perm, off, order : np.ndarray, int
+        The recursion's layout: frame ``j`` of the candidates at least ``j + 1`` frames long, longest first
+        (``order``), is in lanes ``off[j]:off[j + 1]``; lane ``q`` holds row ``perm[q]`` of ``Y``.
+    lengths : np.ndarray [shape=(c,)], int
+    """
+
+    Y: np.ndarray
+    y_sq: np.ndarray
+    ptr: np.ndarray
+    perm: np.ndarray
+    off: np.ndarray
+    order: np.ndarray
+    lengths: np.ndarray
+
+
 def frame_index(starts: np.ndarray, stops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The frames of candidates ``starts[c]:stops[c]`` side by side [shape=(M,)] and where each one
     begins in that list [shape=(c + 1,)]."""
@@ -153,23 +236,42 @@ def local_distances(x: np.ndarray, y: np.ndarray, y_sq: np.ndarray | None = None
 
 
 def candidate_frames(features: np.ndarray, starts: np.ndarray, stops: np.ndarray, *,
-                     squared_norms: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """What :func:`dtw_costs_of` needs of candidates ``features[starts[c]:stops[c]]``: their frames side by
-    side [shape=(M, d)], float64, the frames' squared norms [shape=(M,)] and where each candidate begins
-    [shape=(c + 1,)] (synthesis keeps them per phone: :func:`vsynth.synthesis.prepare.Prepared.candidates`)."""
+                     squared_norms: np.ndarray | None = None) -> CandidateFrames:
+    """What :func:`dtw_costs_of` needs of candidates ``features[starts[c]:stops[c]]`` (each at least one frame):
+    their frames side by side, the frames' squared norms and the recursion's layout (synthesis keeps them per
+    phone: :func:`vsynth.synthesis.prepare.Prepared.candidates`)."""
     idx, ptr = frame_index(starts, stops)
+    lengths = np.diff(ptr)
+    if (lengths < 1).any():
+        raise ValueError("every DTW candidate needs at least one frame")
     Y = np.asarray(features, np.float64)[idx]
     y_sq = np.einsum("ij,ij->i", Y, Y) if squared_norms is None else np.asarray(squared_norms, np.float64)[idx]
-    return Y, y_sq, ptr
+    order = np.argsort(-lengths, kind="stable")
+    J = int(lengths.max(initial=0))
+    counts = (lengths[order][None, :] > np.arange(J)[:, None]).sum(1)   # candidates with a frame j
+    off = np.zeros(J + 1, np.int64)
+    np.cumsum(counts, out=off[1:])
+    perm = np.concatenate([ptr[order[:k]] + j for j, k in enumerate(counts)]) if J else np.zeros(0, np.int64)
+    return CandidateFrames(Y, y_sq, ptr, perm.astype(np.int64), off, order.astype(np.int64), lengths)
 
 
-def dtw_costs_of(x: np.ndarray, frames: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray:
+def dtw_costs_of(x: np.ndarray, frames: CandidateFrames) -> np.ndarray:
     """:func:`dtw_costs` of ``x`` against :func:`candidate_frames`."""
-    Y, y_sq, ptr = frames
-    if len(ptr) <= 1:
+    if len(frames.ptr) <= 1:
         return np.zeros(0)
     x = np.ascontiguousarray(x, np.float64)
-    return _dtw_costs_of_products(x @ Y.T, x, Y, np.einsum("ij,ij->i", x, x), y_sq, ptr)
+    return _dtw_costs_of_lanes(x @ frames.Y.T, x, frames.Y, np.einsum("ij,ij->i", x, x), frames.y_sq, frames.perm,
+                               frames.off, frames.order, frames.lengths)
+
+
+def dtw_costs_one_by_one(x: np.ndarray, frames: CandidateFrames) -> np.ndarray:
+    """:func:`dtw_costs_of` with the recursion run candidate by candidate, frame by frame (the reference for
+    its side-by-side layout: the same costs to the bit)."""
+    if len(frames.ptr) <= 1:
+        return np.zeros(0)
+    x = np.ascontiguousarray(x, np.float64)
+    return _dtw_costs_of_products(x @ frames.Y.T, x, frames.Y, np.einsum("ij,ij->i", x, x), frames.y_sq,
+                                  frames.ptr)
 
 
 def dtw_costs(x: np.ndarray, features: np.ndarray, starts: np.ndarray, stops: np.ndarray, *,

@@ -30,9 +30,10 @@ from vsynth.synthesis.stages import (
     target_features,
     trajectory,
 )
-from vsynth.threads import one_blas_thread
+from vsynth.threads import compute_threads, one_blas_thread, parallel_map
 
-__all__ = ["synthesis_job", "synthesise", "resynthesis_job", "resynthesise", "synthesise_file", "file_job"]
+__all__ = ["synthesis_job", "synthesise", "resynthesis_job", "resynthesise", "synthesise_file", "file_job",
+           "mesh_product"]
 
 
 def _fit_truth(truth: np.ndarray, L: int) -> np.ndarray:
@@ -128,11 +129,70 @@ def finite_meshes(model, positions: np.ndarray) -> np.ndarray:
     """``model.meshes(positions)`` [shape=(L, V, 3)], refused when not finite (checked here, so the model is
     blamed: its state Gaussians or shape PCA are degenerate)."""
     with np.errstate(all="ignore"):
-        meshes = model.meshes(positions)
+        meshes = mesh_product(model, positions)
     if not (np.isfinite(positions).all() and (_bounded(model, positions) or np.isfinite(meshes).all())):
         raise ModelError("the model gives non-finite meshes for this input (its state Gaussians or shape PCA are "
                          "degenerate); rebuild it", path=model.meta.get("path"))
     return meshes
+
+
+MESH_ROWS = 24
+"""Frames per granule of :func:`mesh_product`'s pieces: a multiple of every BLAS kernel's tile height
+(OpenBLAS's Haswell ``sgemm`` works on our frames 12 at a time; its AVX-512 kernels on any split)."""
+
+
+def mesh_product(model, positions: np.ndarray) -> np.ndarray:
+    """``model.meshes(positions)`` [shape=(L, V, 3)], float32, on one BLAS thread, the same to the bit, with the
+    product ``positions @ basis + mean`` split by frames over :func:`~vsynth.threads.parallel_map`'s threads.
+
+    BLAS's kernels compute a tile of frames at a time, and how a frame's dot products are accumulated may
+    depend on where it falls in its tile (with OpenBLAS's Haswell kernel the first 6 frames of every 12 are
+    summed differently from the rest, and its multi-threaded product differs again).  Pieces that start at
+    multiples of :data:`MESH_ROWS` keep every frame where it was.  That this holds for the BLAS in use is
+    checked once per process on a probe (:func:`_row_split_exact`); where it does not, one product.
+    """
+    z = np.asarray(positions, np.float32)
+    L = len(z)
+    n = min(compute_threads(), L // MESH_ROWS)
+    if n <= 1 or not _row_split_exact(model):
+        with one_blas_thread():
+            return model.meshes(positions)
+    pca = model.pca
+    basis = pca.components_[:z.shape[1]]
+    out = np.empty((L, basis.shape[1]), np.result_type(z, basis))
+    step = -(-L // (n * MESH_ROWS)) * MESH_ROWS
+
+    def piece(span: tuple[int, int]) -> None:
+        rows = slice(*span)
+        np.matmul(z[rows], basis, out=out[rows])
+        out[rows] += pca.mean_
+
+    starts = list(range(0, L, step))
+    if L - starts[-1] < MESH_ROWS:  # no short last piece (a single frame would be a matrix-vector product)
+        starts.pop()
+    bounds = starts[1:] + [L]
+    with one_blas_thread():
+        parallel_map(piece, zip(starts, bounds))
+    return out.reshape(L, -1, 3)
+
+
+_SPLIT_EXACT: dict = {}
+
+
+def _row_split_exact(model) -> bool:
+    """Whether a product split at :data:`MESH_ROWS` gives the unsplit product's bits with this BLAS (checked once
+    per process and basis width, on random coefficients of the model's basis, every piece's start offset)."""
+    k, D = model.pca.components_.shape
+    if (k, D) not in _SPLIT_EXACT:
+        basis = model.pca.components_
+        rng = np.random.default_rng(0)
+        z = rng.normal(size=(3 * MESH_ROWS + 7, k)).astype(basis.dtype)
+        with one_blas_thread():
+            whole = z @ basis
+            parts = np.concatenate([z[:MESH_ROWS] @ basis, z[MESH_ROWS:3 * MESH_ROWS] @ basis,
+                                    z[3 * MESH_ROWS:] @ basis])
+        _SPLIT_EXACT[(k, D)] = bool(np.array_equal(whole, parts))
+    return _SPLIT_EXACT[(k, D)]
 
 
 def _bounded(model, positions: np.ndarray) -> bool:

@@ -60,6 +60,29 @@ class Prepared:
         return cache[phone]
 
 
+    def phones_available(self) -> tuple[set, dict]:
+        """The phones the model has units of, and the fallback for each phone it lacks found so far
+        (:func:`vsynth.phones.fallback_phone`; the caller fills it in), once per model."""
+        c = self.model.__dict__.setdefault("_synthesis_cache", {})
+        if "phones_available" not in c:
+            c["phones_available"] = (set(np.unique(self.model.units.phone).tolist()), {})
+        return c["phones_available"]
+
+    def context_codes(self, distance: int) -> tuple[tuple[np.ndarray, ...], dict]:
+        """Each unit's neighbour phones ``distance`` away, left and right, and their visual classes
+        (:meth:`~vsynth.stages.units.UnitDatabase.neighbours`, ``neighbour_visemes``) as integer codes
+        [shape=(u,)] each, and the code of each name (one vocabulary for the four), once per model: the context
+        cost compares codes, not strings."""
+        c = self.model.__dict__.setdefault("_synthesis_cache", {}).setdefault("context_codes", {})
+        if distance not in c:
+            units = self.model.units
+            arrays = (*units.neighbours(distance), *units.neighbour_visemes(distance))
+            names, inv = np.unique(np.concatenate([np.asarray(a, str) for a in arrays]), return_inverse=True)
+            codes = np.split(inv.reshape(-1).astype(np.int64), np.cumsum([len(a) for a in arrays])[:-1])
+            c[distance] = (tuple(codes), {str(n): k for k, n in enumerate(names)})
+        return c[distance]
+
+
 def prepare(model, config) -> Prepared:
     """The precomputations for ``model`` and ``config`` (cached on the model: computed once)."""
     c = model.__dict__.setdefault("_synthesis_cache", {})

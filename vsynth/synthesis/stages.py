@@ -57,13 +57,17 @@ def _median(x: np.ndarray) -> float:
     return float(s[n // 2] if n % 2 else 0.5 * (s[n // 2 - 1] + s[n // 2]))
 
 
-def _context_cost(units, segments: Segments, config: SynthesisConfig):
-    """Per-distance context tables: (weight, unit neighbours, unit neighbour visemes, target neighbours,
-    target neighbour visemes)."""
+def _context_cost(prep: Prepared, segments: Segments, config: SynthesisConfig):
+    """Per-distance context tables: (weight, unit neighbour codes, unit neighbour viseme codes, target
+    neighbour codes, target neighbour viseme codes), the codes from :meth:`Prepared.context_codes` (equal
+    codes are equal names, a name the corpus lacks is -1)."""
     ctx = []
     for d in range(1, config.context_width + 1):
+        units, vocab = prep.context_codes(d)
         tl, tr = neighbours(segments.labels, distance=d)
-        ctx.append((1.0 / d, units.neighbours(d), units.neighbour_visemes(d), (tl, tr), (visemes(tl), visemes(tr))))
+        targets = tuple(np.array([vocab.get(str(p), -1) for p in a], np.int64)
+                        for a in (tl, tr, visemes(tl), visemes(tr)))
+        ctx.append((1.0 / d, units[:2], units[2:], targets[:2], targets[2:]))
     return ctx
 
 
@@ -84,34 +88,40 @@ def rank_units(model, prep: Prepared, feats: np.ndarray, segments: Segments, *, 
     L = len(feats)
     first, stop = unit_spans(segments.starts, segments.ends, fps=model.fps, n_frames=L)
     units = model.units
-    allowed = np.ones(len(units), bool)
+    allowed = None  # every unit
     if config.exclude_sentences:
-        allowed &= ~np.isin(units.sentence, np.asarray(config.exclude_sentences, np.int64))
-    available = set(np.unique(units.phone[allowed]).tolist())
-    ctx = _context_cost(units, segments, config) if config.context_weight > 0 else []
+        allowed = ~np.isin(units.sentence, np.asarray(config.exclude_sentences, np.int64))
+        available = set(np.unique(units.phone[allowed]).tolist())
+        fallbacks: dict[str, str] = {}
+    else:
+        available, fallbacks = prep.phones_available()
+    ctx = _context_cost(prep, segments, config) if config.context_weight > 0 else []
     picks = []
     for ph, a, b in zip(segments.labels, first, stop):
         unit_phone, fb = ph, False
         if ph not in available:
-            unit_phone, fb = fallback_phone(ph, available), True
+            if ph not in fallbacks:
+                fallbacks[ph] = fallback_phone(ph, available)
+            unit_phone, fb = fallbacks[ph], True
         cand, frames = prep.candidates(unit_phone)
         picks.append((ph, int(a), int(b), unit_phone, fb, cand, frames))
     if config.selection == "dtw":  # every unit of the phone is scored (cheaper than gathering the allowed)
         dtw = parallel_map(lambda p: dtw_costs_of(feats[p[1]:p[2]], p[6]), picks)  # the kernels release the GIL
     selections: list[Selection] = []
     for i, (ph, a, b, unit_phone, fb, cand, _) in enumerate(picks):
-        keep = allowed[cand]
-        cand = cand[keep]
+        keep = None if allowed is None else allowed[cand]
+        if keep is not None:
+            cand = cand[keep]
         if config.selection == "dtw":
-            costs = dtw[i][keep]
+            costs = dtw[i] if keep is None else dtw[i][keep]
         else:  # duration only: how far the unit's length is from the target's, in frames
             costs = np.abs((units.stop[cand] - units.start[cand]) - (b - a)).astype(np.float64)
         if ctx and len(cand):
             costs = costs / max(_median(costs), 1e-12)
             for w, (ul, ur), (vl, vr), (tl, tr), (tvl, tvr) in ctx:
                 costs = costs + w * config.context_weight * (
-                    context_mismatch(str(tl[i]), ul[cand], target_viseme=str(tvl[i]), candidate_visemes=vl[cand])
-                    + context_mismatch(str(tr[i]), ur[cand], target_viseme=str(tvr[i]), candidate_visemes=vr[cand]))
+                    context_mismatch(tl[i], ul[cand], target_viseme=tvl[i], candidate_visemes=vl[cand])
+                    + context_mismatch(tr[i], ur[cand], target_viseme=tvr[i], candidate_visemes=vr[cand]))
         order = np.argsort(costs, kind="stable")
         f = forced.get(i)
         if f is not None and f not in set(cand.tolist()):
