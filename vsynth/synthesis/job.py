@@ -33,7 +33,7 @@ from vsynth.synthesis.stages import (
 from vsynth.threads import compute_threads, one_blas_thread, parallel_map
 
 __all__ = ["synthesis_job", "synthesise", "resynthesis_job", "resynthesise", "synthesise_file", "file_job",
-           "mesh_product"]
+           "mesh_product", "meshes_and_trace"]
 
 
 def _fit_truth(truth: np.ndarray, L: int) -> np.ndarray:
@@ -106,11 +106,10 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments | PhoneC
         positions, velocities, contact = trajectory(model, prep, path, segments, config=config)
         timings["mlpg"] = time.perf_counter() - t
         t = time.perf_counter()
-        meshes = finite_meshes(model, positions)
-        timings["meshes"] = time.perf_counter() - t
-        t = time.perf_counter()
-        manifold = model.to_manifold(positions, velocities, fast=True)
-    timings["trace_manifold"] = time.perf_counter() - t
+        # the manifold trace runs beside the mesh product; each stage's time is what it adds to the wall time
+        meshes, manifold, done = meshes_and_trace(model, positions, velocities)
+        timings["meshes"] = done["meshes"] - t
+    timings["trace_manifold"] = max(done["manifold"] - done["meshes"], 0.0)
     yield Progress("trajectory", 0.85, "trajectory and meshes")
 
     meta.update({"model": model.meta.get("path"), "model_fingerprint": model.corpus_fingerprint,
@@ -125,11 +124,13 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments | PhoneC
     return result
 
 
-def finite_meshes(model, positions: np.ndarray) -> np.ndarray:
-    """``model.meshes(positions)`` [shape=(L, V, 3)], refused when not finite (checked here, so the model is
-    blamed: its state Gaussians or shape PCA are degenerate)."""
-    with np.errstate(all="ignore"):
-        meshes = mesh_product(model, positions)
+def finite_meshes(model, positions: np.ndarray, meshes: np.ndarray | None = None) -> np.ndarray:
+    """``model.meshes(positions)`` [shape=(L, V, 3)] (:func:`mesh_product`; ``meshes``: already computed),
+    refused when not finite (checked here, so the model is blamed: its state Gaussians or shape PCA are
+    degenerate)."""
+    if meshes is None:
+        with np.errstate(all="ignore"):
+            meshes = mesh_product(model, positions)
     if not (np.isfinite(positions).all() and (_bounded(model, positions) or np.isfinite(meshes).all())):
         raise ModelError("the model gives non-finite meshes for this input (its state Gaussians or shape PCA are "
                          "degenerate); rebuild it", path=model.meta.get("path"))
@@ -139,6 +140,9 @@ def finite_meshes(model, positions: np.ndarray) -> np.ndarray:
 MESH_ROWS = 24
 """Frames per granule of :func:`mesh_product`'s pieces: a multiple of every BLAS kernel's tile height
 (OpenBLAS's Haswell ``sgemm`` works on our frames 12 at a time; its AVX-512 kernels on any split)."""
+TRACE_SHARE = 0.25
+"""The manifold trace's cost in frames of the mesh product, per frame (measured on the default model; it only
+balances :func:`meshes_and_trace`'s pieces, the results do not depend on it)."""
 
 
 def mesh_product(model, positions: np.ndarray) -> np.ndarray:
@@ -151,29 +155,66 @@ def mesh_product(model, positions: np.ndarray) -> np.ndarray:
     multiples of :data:`MESH_ROWS` keep every frame where it was.  That this holds for the BLAS in use is
     checked once per process on a probe (:func:`_row_split_exact`); where it does not, one product.
     """
+    return _pieces(model, positions, None)[0]
+
+
+def meshes_and_trace(model, positions: np.ndarray, velocities: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
+    """:func:`finite_meshes` and ``model.to_manifold(positions, velocities, fast=True)`` (the trace's manifold
+    coordinates), the latter on one of the threads beside the pieces of the mesh product; and when each was done
+    (``time.perf_counter()``: ``{"meshes": ..., "manifold": ...}``)."""
+    def trace() -> np.ndarray:
+        return model.to_manifold(positions, velocities, fast=True)
+
+    with np.errstate(all="ignore"):
+        meshes, manifold, done = _pieces(model, positions, trace)
+    return finite_meshes(model, positions, meshes), manifold, done
+
+
+def _pieces(model, positions: np.ndarray, beside) -> tuple[np.ndarray, object, dict]:
+    """The mesh product in pieces of frames and ``beside()`` (when given) over the compute threads: the meshes,
+    what ``beside`` returned and when each was done."""
     z = np.asarray(positions, np.float32)
     L = len(z)
     n = min(compute_threads(), L // MESH_ROWS)
+    done: dict[str, float] = {}
     if n <= 1 or not _row_split_exact(model):
         with one_blas_thread():
-            return model.meshes(positions)
+            meshes = model.meshes(positions)
+            done["meshes"] = time.perf_counter()
+            other = None if beside is None else beside()
+        done["manifold"] = time.perf_counter()
+        return meshes, other, done
     pca = model.pca
     basis = pca.components_[:z.shape[1]]
     out = np.empty((L, basis.shape[1]), np.result_type(z, basis))
-    step = -(-L // (n * MESH_ROWS)) * MESH_ROWS
+    # n pieces of equal work, counting the task beside as TRACE_SHARE of a frame each in the last piece's thread,
+    # cut at the nearest multiples of MESH_ROWS; no piece shorter than MESH_ROWS (a single frame would be a
+    # matrix-vector product)
+    work = L * (1.0 + (TRACE_SHARE if beside is not None else 0.0)) / n
+    cuts = sorted({int(round(work * i / MESH_ROWS)) * MESH_ROWS for i in range(1, n)})
+    cuts = [c for c in cuts if MESH_ROWS <= c <= L - MESH_ROWS]
+    spans = list(zip([0, *cuts], [*cuts, L]))
+    # the task beside goes before the last piece: the thread that finishes it takes that piece
+    tasks = spans[:-1] + ([None] if beside is not None else []) + spans[-1:]
+    ends: list[float] = []
 
-    def piece(span: tuple[int, int]) -> None:
-        rows = slice(*span)
+    def run(task):
+        if task is None:
+            value = beside()
+            done["manifold"] = time.perf_counter()
+            return value
+        rows = slice(*task)
         np.matmul(z[rows], basis, out=out[rows])
         out[rows] += pca.mean_
+        ends.append(time.perf_counter())
+        return None
 
-    starts = list(range(0, L, step))
-    if L - starts[-1] < MESH_ROWS:  # no short last piece (a single frame would be a matrix-vector product)
-        starts.pop()
-    bounds = starts[1:] + [L]
     with one_blas_thread():
-        parallel_map(piece, zip(starts, bounds))
-    return out.reshape(L, -1, 3)
+        results = parallel_map(run, tasks)
+    done["meshes"] = max(ends)
+    done.setdefault("manifold", done["meshes"])
+    other = results[len(spans) - 1] if beside is not None else None
+    return out.reshape(L, -1, 3), other, done
 
 
 _SPLIT_EXACT: dict = {}
