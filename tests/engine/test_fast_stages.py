@@ -1,8 +1,9 @@
 """The optimised synthesis stages against straightforward references on small inputs.
 
-Each fast path (one matrix product for the DTW's local distances, runs of relevant example frames for
-``S^d``, per-state banded columns for MLPG) must give what the plain formulation gives, within the
-tolerance its docstring states.
+Each fast path (one matrix product for the DTW's local distances and the recursion on the candidates side by
+side, runs of relevant example frames for ``S^d``, per-state banded columns for MLPG, the mesh product in
+pieces of frames, integer codes for the context cost) must give what the plain formulation gives, within the
+tolerance its docstring states (most: the same bits).
 """
 
 import numpy as np
@@ -10,10 +11,13 @@ import numpy as np
 from vsynth.stages.mlpg import Contact, StatePrecisions, mlpg
 from vsynth.stages.ranking import (
     aligned_band,
+    candidate_frames,
     dtw_aligned_frames,
     dtw_aligned_ranges,
     dtw_costs,
     dtw_costs_direct,
+    dtw_costs_of,
+    dtw_costs_one_by_one,
     dtw_path,
     local_distances,
 )
@@ -51,6 +55,29 @@ def test_dtw_costs_by_one_product_equal_the_double_loop(rng):
     # a unit that is the target itself costs exactly 0 (the near-match distances are recomputed directly)
     assert dtw_costs(feats[40:47], feats, np.array([40]), np.array([47]))[0] == 0.0
     assert len(dtw_costs(x, feats, np.zeros(0, int), np.zeros(0, int))) == 0
+
+
+def test_dtw_costs_side_by_side_are_the_one_by_one_costs_to_the_bit(rng):
+    feats = rng.normal(size=(400, 7)) * 2.0 + 3.0
+    for lengths in ([1], [5, 5, 5], [1, 30, 2, 30, 7, 1, 12], list(rng.integers(1, 25, 60))):
+        starts = rng.integers(0, 400 - max(lengths), len(lengths))
+        stops = starts + np.asarray(lengths)
+        frames = candidate_frames(feats, starts, stops)
+        for n in (1, 2, 9):
+            x = rng.normal(size=(n, 7)) * 2.0 + 3.0
+            got = dtw_costs_of(x, frames)
+            assert np.array_equal(got, dtw_costs_one_by_one(x, frames))
+            want = np.array([_dtw_loop(x, feats[a:b]) for a, b in zip(starts, stops)])
+            assert np.allclose(got, want, rtol=1e-9, atol=0)
+    # a candidate that is the target itself costs exactly 0 wherever it sits among the others
+    starts, stops = np.array([0, 40, 100, 40]), np.array([30, 47, 103, 41])
+    assert dtw_costs_of(feats[40:47], candidate_frames(feats, starts, stops))[1] == 0.0
+    try:
+        candidate_frames(feats, np.array([3]), np.array([3]))
+    except ValueError as exc:
+        assert "at least one frame" in str(exc)
+    else:
+        raise AssertionError("an empty candidate was accepted")
 
 
 def test_local_distances_are_accurate_for_near_matches(rng):
@@ -197,6 +224,7 @@ def test_synthesis_does_not_depend_on_the_compute_threads(small_model, small_cor
     for name in ("default", "paper", "leave-one-out"):
         a, b = out[1, name], out[3, name]
         assert np.array_equal(a.meshes, b.meshes) and np.array_equal(a.trace.Sd, b.trace.Sd)
+        assert np.array_equal(a.trace.manifold, b.trace.manifold)
         for sa, sb in zip(a.trace.selections, b.trace.selections):
             assert np.array_equal(sa.candidates, sb.candidates) and np.array_equal(sa.costs, sb.costs)
     # leaving the sentence out removes its units from every candidate list, and only those
@@ -204,3 +232,44 @@ def test_synthesis_does_not_depend_on_the_compute_threads(small_model, small_cor
     for sa, sb in zip(out[1, "default"].trace.selections, out[1, "leave-one-out"].trace.selections):
         assert not (units.sentence[sb.candidates] == 3).any()
         assert set(sb.candidates) == {c for c in sa.candidates if units.sentence[c] != 3}
+
+
+def test_mesh_product_in_pieces_is_the_one_product(small_model, rng):
+    from vsynth.synthesis.job import mesh_product, meshes_and_trace
+    from vsynth.threads import one_blas_thread, set_compute_threads
+
+    k = small_model.pca.components_.shape[0]
+    try:
+        for L in (2, 23, 24, 49, 157, 301):
+            z = (rng.normal(size=(L, k)) * 3.0).astype(np.float32)
+            v = np.diff(z, axis=0, prepend=z[:1])
+            with one_blas_thread():   # as synthesis computes them
+                want = small_model.meshes(z)
+                trace = small_model.to_manifold(z, v, fast=True)
+            for n in (1, 2, 3):
+                set_compute_threads(n)
+                got = mesh_product(small_model, z)
+                assert got.dtype == want.dtype and np.array_equal(got, want), (L, n)
+                meshes, manifold, done = meshes_and_trace(small_model, z, v)
+                assert np.array_equal(meshes, want) and np.array_equal(manifold, trace), (L, n)
+                assert set(done) == {"meshes", "manifold"}
+    finally:
+        set_compute_threads(None)
+
+
+def test_context_codes_compare_like_the_names(small_model):
+    from vsynth.synthesis import SynthesisConfig
+    from vsynth.synthesis.prepare import prepare
+
+    prep = prepare(small_model, SynthesisConfig())
+    units = small_model.units
+    for d in (1, 2):
+        codes, vocab = prep.context_codes(d)
+        names = (*units.neighbours(d), *units.neighbour_visemes(d))
+        for c, a in zip(codes, names):
+            assert c.shape == a.shape and all(vocab[str(x)] == y for x, y in zip(a, c))
+        # equal codes are equal names, across the four arrays
+        flat_c, flat_a = np.concatenate(codes), np.concatenate([np.asarray(a, str) for a in names])
+        for code in np.unique(flat_c):
+            assert len(set(flat_a[flat_c == code])) == 1
+        assert "no such phone" not in vocab
