@@ -15,7 +15,8 @@ import numpy as np
 
 __all__ = ["dtw_cost", "dtw_path", "dtw_costs", "dtw_costs_direct", "dtw_costs_of", "dtw_costs_one_by_one",
            "candidate_frames", "CandidateFrames", "frame_index", "local_distances", "aligned_band", "aligned_ranges",
-           "dtw_aligned_ranges", "dtw_aligned_frames"]
+           "dtw_aligned_ranges", "dtw_aligned_frames",
+           "dtw_aligned_frames_of"]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -378,6 +379,36 @@ def dtw_aligned_ranges(x: np.ndarray, y: np.ndarray, tolerance: int) -> tuple[np
     """:func:`aligned_ranges` of the DTW path of ``x`` against ``y`` (:func:`dtw_path`), in one compiled call."""
     return _aligned_ranges(np.ascontiguousarray(x, np.float64), np.ascontiguousarray(y, np.float64),
                            int(tolerance))
+
+
+@numba.njit(cache=True, nogil=True)
+def _aligned_ranges_pairs(x, rows, feats, starts, stops, tolerance):  # pragma: no cover - compiled
+    # pair p: target rows rows[p, 0]:rows[p, 1] of x against feats[starts[p]:stops[p]], the rows' first and last
+    # frames one after the other (pair p's from ptr[p])
+    P = starts.shape[0]
+    ptr = np.zeros(P + 1, np.int64)
+    for p in range(P):
+        ptr[p + 1] = ptr[p] + rows[p, 1] - rows[p, 0]
+    lo = np.empty(ptr[P], np.int64)
+    hi = np.empty(ptr[P], np.int64)
+    for p in range(P):
+        a, b = _aligned_ranges(x[rows[p, 0]:rows[p, 1]], feats[starts[p]:stops[p]], tolerance)
+        for r in range(a.shape[0]):
+            lo[ptr[p] + r] = a[r] + starts[p]
+            hi[ptr[p] + r] = b[r] + starts[p]
+    return lo, hi, ptr
+
+
+def dtw_aligned_frames_of(x: np.ndarray, rows: np.ndarray, features: np.ndarray, starts: np.ndarray,
+                          stops: np.ndarray, tolerance: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """:func:`dtw_aligned_frames` of many (target rows, candidate) pairs in one compiled call: pair ``p`` aligns
+    ``x[rows[p, 0]:rows[p, 1]]`` with ``features[starts[p]:stops[p]]``; its first and last frames [shape=(n_p,)]
+    each."""
+    rows = np.asarray(rows, np.int64).reshape(-1, 2)
+    lo, hi, ptr = _aligned_ranges_pairs(np.ascontiguousarray(x, np.float64), rows,
+                                        np.ascontiguousarray(features, np.float64), np.asarray(starts, np.int64),
+                                        np.asarray(stops, np.int64), int(tolerance))
+    return [(lo[a:b], hi[a:b]) for a, b in zip(ptr[:-1], ptr[1:])]
 
 
 def dtw_aligned_frames(x: np.ndarray, features: np.ndarray, starts: np.ndarray, stops: np.ndarray,

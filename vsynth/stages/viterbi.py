@@ -16,7 +16,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["gaussian_window", "windowed", "segment_state_distances", "range_state_distances", "combine", "accumulate",
+__all__ = ["gaussian_window", "windowed", "segment_state_distances", "range_state_distances",
+           "range_state_distances_many", "combine", "accumulate",
            "backtrack", "first_break"]
 
 
@@ -128,6 +129,40 @@ def range_state_distances(U: np.ndarray, V: np.ndarray, labels: np.ndarray, n_st
         raise ValueError(f"example ranges reach outside the {len(V)} examples")
     return _range_state_minima(np.ascontiguousarray(U, np.float32), np.ascontiguousarray(V, np.float32),
                                np.ascontiguousarray(labels), lo, hi, out)
+
+
+@numba.njit(cache=True, nogil=True)
+def _range_state_minima_many(U, V, labels, rows, runs, lo, hi, optr, out, rptr):  # pragma: no cover - compiled
+    # block s: _range_state_minima of target rows rows[s, 0]:rows[s, 1] with runs[s] runs per row (flattened in
+    # lo/hi from optr[s]) into out[rptr[s]:rptr[s + 1]]
+    for s in range(rows.shape[0]):
+        n = rows[s, 1] - rows[s, 0]
+        _range_state_minima(U[rows[s, 0]:rows[s, 1]], V, labels, lo[optr[s]:optr[s + 1]].reshape((runs[s], n)),
+                            hi[optr[s]:optr[s + 1]].reshape((runs[s], n)), out[rptr[s]:rptr[s + 1]])
+    return out
+
+
+def range_state_distances_many(U: np.ndarray, V: np.ndarray, labels: np.ndarray, n_states: int,
+                               blocks: list[tuple[int, int, np.ndarray, np.ndarray]]) -> list[np.ndarray]:
+    """:func:`range_state_distances` of several blocks of target rows in one compiled call: block ``(a, b, lo,
+    hi)`` is ``range_state_distances(U[a:b], V, labels, n_states, lo, hi)`` (the same values to the bit)."""
+    rows = np.array([(a, b) for a, b, _, _ in blocks], np.int64).reshape(-1, 2)
+    los = [np.asarray(lo, np.int64).reshape(-1, b - a) for a, b, lo, _ in blocks]
+    his = [np.asarray(hi, np.int64).reshape(-1, b - a) for a, b, _, hi in blocks]
+    runs = np.array([len(x) for x in los], np.int64)
+    sizes = np.array([x.size for x in los], np.int64)
+    optr = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    rptr = np.concatenate([[0], np.cumsum(rows[:, 1] - rows[:, 0])]).astype(np.int64)
+    lo = np.concatenate([x.ravel() for x in los]) if blocks else np.zeros(0, np.int64)
+    hi = np.concatenate([x.ravel() for x in his]) if blocks else np.zeros(0, np.int64)
+    if lo.size and (lo.min() < 0 or hi.max() >= len(V)):
+        raise ValueError(f"example ranges reach outside the {len(V)} examples")
+    if len(rows) and (rows.min() < 0 or rows.max() > len(U) or (rows[:, 1] < rows[:, 0]).any()):
+        raise ValueError(f"target rows reach outside the {len(U)} rows")
+    out = np.full((int(rptr[-1]), n_states), np.inf, np.float32)
+    _range_state_minima_many(np.ascontiguousarray(U, np.float32), np.ascontiguousarray(V, np.float32),
+                             np.ascontiguousarray(labels), rows, runs, lo, hi, optr, out, rptr)
+    return [out[a:b] for a, b in zip(rptr[:-1], rptr[1:])]
 
 
 def combine(L: int, n_states: int, spans, blocks) -> np.ndarray:

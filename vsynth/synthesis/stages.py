@@ -22,14 +22,14 @@ from vsynth.phones import fallback_phone
 from vsynth.stages.contact import LABIODENTAL, contact_frames
 from vsynth.stages.features import features
 from vsynth.stages.mlpg import Contact, mlpg
-from vsynth.stages.ranking import dtw_aligned_frames, dtw_costs_of
+from vsynth.stages.ranking import dtw_aligned_frames_of, dtw_costs_of
 from vsynth.stages.units import context_mismatch, neighbours, unit_spans, visemes
 from vsynth.stages.viterbi import (
     accumulate,
     backtrack,
     combine,
     first_break,
-    range_state_distances,
+    range_state_distances_many,
     segment_state_distances,
     windowed,
 )
@@ -206,36 +206,43 @@ class StateDistances:
         self.U = windowed(feats, np.array([0, L]), width=config.window, sigma=config.window_sigma)
         self.spans = [(s.start, s.stop) for s in selections]
         self._bands: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+        self._feats64 = np.ascontiguousarray(feats, np.float64)
         self.blocks = None if config.relevance == "all" else self._blocks(range(len(selections)))
 
-    def _ranges(self, i: int, used: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The relevant example frames of each target row of segment ``i``: per used unit, a run of
-        frames (first and last, inclusive, [shape=(len(used), rows)]).  With ``relevance='aligned'``
-        the unit's frames its DTW alignment maps to the row, widened by ``align_tolerance``; with
-        ``'units'``, all of them."""
-        units, (a, b) = self.model.units, self.spans[i]
-        starts, stops = units.start[used], units.stop[used]
+    def _ranges(self, segments: list[int]) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The relevant example frames of each target row of each of ``segments``: per used unit, a run of
+        frames (first and last, inclusive, [shape=(len(used), rows)]).  With ``relevance='aligned'`` the unit's
+        frames its DTW alignment maps to the row, widened by ``align_tolerance`` (the alignments not made yet
+        in one compiled call); with ``'units'``, all of them."""
+        units = self.model.units
+        used = [self.selections[i].used for i in segments]
         if self.config.relevance != "aligned":
-            return np.repeat(starts[:, None], b - a, 1), np.repeat(stops[:, None] - 1, b - a, 1)
-        new = [k for k, u in enumerate(used) if (i, int(u)) not in self._bands]
+            out = []
+            for i, u in zip(segments, used):
+                n = self.spans[i][1] - self.spans[i][0]
+                out.append((np.repeat(units.start[u][:, None], n, 1), np.repeat(units.stop[u][:, None] - 1, n, 1)))
+            return out
+        new = [(i, int(u)) for i, us in zip(segments, used) for u in us if (i, int(u)) not in self._bands]
         if new:
-            lo, hi = dtw_aligned_frames(self.feats[a:b], self.prep.mfcc64, starts[new], stops[new],
-                                        self.config.align_tolerance)
-            for r, k in enumerate(new):
-                self._bands[(i, int(used[k]))] = (lo[r], hi[r])
-        parts = [self._bands[(i, int(u))] for u in used]
-        return np.array([p[0] for p in parts]), np.array([p[1] for p in parts])
+            idx = np.array([u for _, u in new], np.int64)
+            rows = np.array([self.spans[i] for i, _ in new], np.int64)
+            bands = dtw_aligned_frames_of(self._feats64, rows, self.prep.mfcc64, units.start[idx], units.stop[idx],
+                                          self.config.align_tolerance)
+            self._bands.update(zip(new, bands))
+        out = []
+        for i, us in zip(segments, used):
+            parts = [self._bands[(i, int(u))] for u in us]
+            n = self.spans[i][1] - self.spans[i][0]
+            out.append((np.array([p[0] for p in parts], np.int64).reshape(-1, n),
+                        np.array([p[1] for p in parts], np.int64).reshape(-1, n)))
+        return out
 
     def _blocks(self, segments) -> list[np.ndarray]:
-        """:meth:`_block` of each of ``segments``, spread over threads (the kernels release the GIL)."""
-        return parallel_map(self._block, segments)
-
-    def _block(self, i: int) -> np.ndarray:
-        """S^d rows of segment i from its relevant examples."""
-        a, b = self.spans[i]
-        lo, hi = self._ranges(i, self.selections[i].used)
-        return range_state_distances(self.U[a:b], self.prep.V, self.model.states.labels_,
-                                     self.model.states.n_states, lo, hi)
+        """S^d rows of each of ``segments`` from its relevant examples (one compiled call)."""
+        segments = list(segments)
+        ranges = self._ranges(segments)
+        return range_state_distances_many(self.U, self.prep.V, self.model.states.labels_, self.model.states.n_states,
+                                          [(*self.spans[i], lo, hi) for i, (lo, hi) in zip(segments, ranges)])
 
     def matrix(self) -> np.ndarray:
         """``S^d`` [shape=(L, N)], float32, inf where a state has no relevant example (prior weighed in,
@@ -254,16 +261,17 @@ class StateDistances:
     def widen(self, segments: list[int]) -> int:
         """Add the next-ranked unit to each of ``segments`` that has one left (and is not forced);
         returns how many were added."""
-        added = 0
+        added = []
         if self.blocks is None:
             return 0
         for i in segments:
             sel = self.selections[i]
             if sel.forced is None and sel.n_used < len(sel.candidates):
                 sel.n_used += 1
-                added += 1
-                self.blocks[i] = self._block(i)
-        return added
+                added.append(i)
+        for i, block in zip(added, self._blocks(added) if added else []):
+            self.blocks[i] = block
+        return len(added)
 
 
 def state_path(model, prep: Prepared, distances: StateDistances, Sd: np.ndarray, *, config: SynthesisConfig):
