@@ -16,10 +16,10 @@ from __future__ import annotations
 
 import os
 import threading
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
 
-__all__ = ["one_blas_thread", "compute_threads", "set_compute_threads", "parallel_map"]
+__all__ = ["one_blas_thread", "compute_threads", "set_compute_threads", "parallel_map", "submit"]
 
 _LIMITER = None
 _LOCK = threading.Lock()
@@ -88,24 +88,43 @@ def set_compute_threads(n: int | None) -> None:
     _THREADS = None if n is None else max(int(n), 1)
 
 
-def parallel_map(fn, items) -> list:
-    """``[fn(x) for x in items]``, the calls spread over :func:`compute_threads` threads, results in order.
-
-    For pieces that spend their time outside the GIL.  A call from inside one of the pool's own threads
-    (or with one thread, or one item) runs on the calling thread, so nesting never waits on itself; the
-    first exception is raised after every call has ended."""
+def _pool(n: int) -> ThreadPoolExecutor:
     global _POOL
-    items = list(items)
-    n = compute_threads()
-    if n <= 1 or len(items) <= 1 or getattr(_IN_POOL, "active", False):
-        return [fn(x) for x in items]
     with _POOL_LOCK:
         if _POOL is None or _POOL._max_workers != n:
             if _POOL is not None:
                 _POOL.shutdown(wait=False)
             _POOL = ThreadPoolExecutor(max_workers=n, thread_name_prefix="vsynth-compute",
                                        initializer=_mark_pool_thread)
-        pool = _POOL
+        return _POOL
+
+
+def submit(fn, *args, **kwargs) -> Future:
+    """``fn(*args, **kwargs)`` on one of :func:`parallel_map`'s threads, while the caller goes on (a piece of work
+    that does not depend on what the caller does next); ``.result()`` waits for it.  With one thread, or from
+    inside a pool thread, it runs on the calling thread before this returns (a finished future)."""
+    n = compute_threads()
+    if n <= 1 or getattr(_IN_POOL, "active", False):
+        f: Future = Future()
+        try:
+            f.set_result(fn(*args, **kwargs))
+        except BaseException as exc:  # noqa: BLE001 - raised again by f.result()
+            f.set_exception(exc)
+        return f
+    return _pool(n).submit(fn, *args, **kwargs)
+
+
+def parallel_map(fn, items) -> list:
+    """``[fn(x) for x in items]``, the calls spread over :func:`compute_threads` threads, results in order.
+
+    For pieces that spend their time outside the GIL.  A call from inside one of the pool's own threads
+    (or with one thread, or one item) runs on the calling thread, so nesting never waits on itself; the
+    first exception is raised after every call has ended."""
+    items = list(items)
+    n = compute_threads()
+    if n <= 1 or len(items) <= 1 or getattr(_IN_POOL, "active", False):
+        return [fn(x) for x in items]
+    pool = _pool(n)
     futures = [pool.submit(fn, x) for x in items]
     out, error = [], None
     for f in futures:

@@ -30,7 +30,7 @@ from vsynth.synthesis.stages import (
     target_features,
     trajectory,
 )
-from vsynth.threads import compute_threads, one_blas_thread, parallel_map
+from vsynth.threads import compute_threads, one_blas_thread, parallel_map, submit
 
 __all__ = ["synthesis_job", "synthesise", "resynthesis_job", "resynthesise", "synthesise_file", "file_job",
            "mesh_product", "meshes_and_trace"]
@@ -83,8 +83,14 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments | PhoneC
     yield Progress("features", 0.1, f"{L} frames of acoustic features")
 
     t = time.perf_counter()
+
+    def weigh_evidence():
+        with one_blas_thread():  # held while it runs, whatever the caller's contexts do meanwhile
+            return evidence(model, feats, segments, config=config)
+
     with one_blas_thread():
         prep = prepare(model, config)
+        pending = submit(weigh_evidence)  # the phonetic prior does not depend on the units: beside the ranking
         selections = rank_units(model, prep, feats, segments, config=config, forced=forced)
     timings["selection"] = time.perf_counter() - t
     yield Progress("selection", 0.35, f"ranked units for {len(selections)} phones")
@@ -92,7 +98,7 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments | PhoneC
     t = time.perf_counter()
     with one_blas_thread():
         guarded = closure_guard_frames(prep, segments, config=config, fps=fps, n_frames=L)
-        ev = evidence(model, feats, segments, config=config)
+        ev = pending.result()
         distances = StateDistances(model, prep, feats, selections, config=config, guarded=guarded, evidence=ev)
         Sd = distances.matrix()
         timings["state_distances"] = time.perf_counter() - t
