@@ -115,24 +115,43 @@ def submit(fn, *args, **kwargs) -> Future:
 
 
 def parallel_map(fn, items) -> list:
-    """``[fn(x) for x in items]``, the calls spread over :func:`compute_threads` threads, results in order.
+    """``[fn(x) for x in items]``, the calls spread over :func:`compute_threads` threads (the calling thread is one
+    of them), results in order.
 
-    For pieces that spend their time outside the GIL.  A call from inside one of the pool's own threads
-    (or with one thread, or one item) runs on the calling thread, so nesting never waits on itself; the
-    first exception is raised after every call has ended."""
+    For pieces that spend their time outside the GIL.  The threads take the items in order, each the next one
+    not taken yet.  A call from inside one of the pool's threads, or from inside ``fn`` on the calling thread
+    (or with one thread, or one item) runs on the calling thread, so nesting never waits on itself; the first
+    exception (in the order of the items) is raised after every call has ended."""
     items = list(items)
-    n = compute_threads()
-    if n <= 1 or len(items) <= 1 or getattr(_IN_POOL, "active", False):
+    n = min(compute_threads(), len(items))
+    if n <= 1 or getattr(_IN_POOL, "active", False):
         return [fn(x) for x in items]
-    pool = _pool(n)
-    futures = [pool.submit(fn, x) for x in items]
-    out, error = [], None
-    for f in futures:
-        try:
-            out.append(f.result())
-        except BaseException as exc:  # noqa: BLE001 - re-raised below, after the others have finished
-            error = error or exc
-            out.append(None)
+    out: list = [None] * len(items)
+    errors: list = [None] * len(items)
+    order = iter(range(len(items)))
+    lock = threading.Lock()
+
+    def work() -> None:
+        while True:
+            with lock:
+                i = next(order, None)
+            if i is None:
+                return
+            try:
+                out[i] = fn(items[i])
+            except BaseException as exc:  # noqa: BLE001 - re-raised below, after the others have finished
+                errors[i] = exc
+
+    pool = _pool(compute_threads())
+    helpers = [pool.submit(work) for _ in range(n - 1)]
+    _IN_POOL.active = True  # nested calls from fn on this thread run inline
+    try:
+        work()
+    finally:
+        _IN_POOL.active = False
+        for h in helpers:
+            h.result()
+    error = next((e for e in errors if e is not None), None)
     if error is not None:
         raise error
     return out
