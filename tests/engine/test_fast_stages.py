@@ -206,6 +206,44 @@ def test_parallel_map_keeps_order_raises_and_nests(monkeypatch):
     assert compute_threads() == 3
 
 
+def test_submit_runs_beside_the_caller_and_parallel_map_uses_the_caller():
+    import threading
+
+    from vsynth.threads import parallel_map, set_compute_threads, submit
+
+    me = threading.current_thread().name
+    set_compute_threads(2)
+    try:
+        started, release = threading.Semaphore(0), threading.Event()
+
+        def blocker():
+            started.release()
+            release.wait(10)
+            return threading.current_thread().name
+
+        pending = [submit(blocker), submit(blocker)]          # both pool threads busy
+        assert started.acquire(timeout=10) and started.acquire(timeout=10)
+        assert not any(p.done() for p in pending)             # they run while the caller goes on
+        # with every pool thread busy the map still finishes: the caller takes the items itself
+        names = parallel_map(lambda x: threading.current_thread().name, range(8))
+        assert names == [me] * 8
+        release.set()
+        assert all(p.result().startswith("vsynth-compute") for p in pending)
+        failing = submit(lambda: 1 / 0)
+        try:
+            failing.result()
+        except ZeroDivisionError:
+            pass
+        else:
+            raise AssertionError("the exception was lost")
+        set_compute_threads(1)                                # inline, finished when it returns
+        inline = submit(lambda: threading.current_thread().name)
+        assert inline.done() and inline.result() == me
+    finally:
+        release.set()
+        set_compute_threads(None)
+
+
 def test_synthesis_does_not_depend_on_the_compute_threads(small_model, small_corpus):
     from vsynth.synthesis import SynthesisConfig, synthesise
     from vsynth.threads import set_compute_threads

@@ -51,7 +51,11 @@ def phonetic_prior(model, segments: Segments, n_frames: int) -> np.ndarray:
     from scipy.interpolate import PchipInterpolator
 
     means = phone_means(model)
-    keys = [p if p in means else fallback_phone(p, means) for p in segments.labels]
+    fallbacks = model.__dict__.setdefault("_prior_cache", {}).setdefault("fallbacks", {})
+    for p in segments.labels:
+        if p not in means and p not in fallbacks:
+            fallbacks[p] = fallback_phone(p, means)
+    keys = [p if p in means else fallbacks[p] for p in segments.labels]
     t = segments.centres * model.fps
     Z = np.stack([means[k] for k in keys])
     if len(t) == 1:
@@ -67,7 +71,7 @@ def _frame_classes(segments: Segments, n_frames: int, fps: float, classes) -> np
     idx = np.clip(np.searchsorted(segments.ends, t, side="right"), 0, len(segments.labels) - 1)
     vis = visemes(segments.labels)
     lookup = {c: i for i, c in enumerate(classes)}
-    return np.array([lookup.get(str(vis[i]), -1) for i in idx], np.int64)
+    return np.array([lookup.get(str(v), -1) for v in vis], np.int64)[idx]
 
 
 def confidence(model, feats: np.ndarray, segments: Segments, *, window: int = 5, sigma: float = 1.0):

@@ -106,7 +106,12 @@ def rank_units(model, prep: Prepared, feats: np.ndarray, segments: Segments, *, 
         cand, frames = prep.candidates(unit_phone)
         picks.append((ph, int(a), int(b), unit_phone, fb, cand, frames))
     if config.selection == "dtw":  # every unit of the phone is scored (cheaper than gathering the allowed)
-        dtw = parallel_map(lambda p: dtw_costs_of(feats[p[1]:p[2]], p[6]), picks)  # the kernels release the GIL
+        # the kernels release the GIL; the largest first, so the threads finish together
+        big = sorted(range(len(picks)), key=lambda i: -(picks[i][2] - picks[i][1]) * len(picks[i][6].Y))
+        ranked = parallel_map(lambda i: dtw_costs_of(feats[picks[i][1]:picks[i][2]], picks[i][6]), big)
+        dtw = [None] * len(picks)
+        for i, c in zip(big, ranked):
+            dtw[i] = c
     selections: list[Selection] = []
     for i, (ph, a, b, unit_phone, fb, cand, _) in enumerate(picks):
         keep = None if allowed is None else allowed[cand]
