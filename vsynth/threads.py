@@ -4,11 +4,13 @@ Two kinds of threads, two rules:
 
 * BLAS's own pool (:func:`one_blas_thread`): one thread for the small per-frame algebra of synthesis.
   OpenBLAS threads spin while they wait, so on shared cores they thrash.
-* Independent pieces of one synthesis (the units of each phone, the relevant examples of each segment,
-  the row slices of the distance matrix in a build) are spread over :func:`compute_threads` ordinary threads
-  (:func:`parallel_map`) when the work releases the GIL (compiled kernels, BLAS calls).  These block
-  instead of spinning, so a busy core costs them its share and no more; the results do not depend on
-  the number of threads.  ``$VSYNTH_THREADS`` sets the number (``1``: everything on the calling thread);
+* Independent pieces of one synthesis (the units of each phone, the frames of the mesh product and the
+  manifold trace beside them, the row slices of the distance matrix in a build) are spread over
+  :func:`compute_threads` ordinary threads, the caller one of them (:func:`parallel_map`), and a piece that
+  does not depend on what comes next runs beside the caller (:func:`submit`: the phonetic prior beside the
+  unit ranking), when the work releases the GIL (compiled kernels, BLAS calls).  These block instead of
+  spinning, so a busy core costs them its share and no more; the results do not depend on the number of
+  threads.  ``$VSYNTH_THREADS`` sets the number (``1``: everything on the calling thread);
   Dask workers use one (:func:`set_compute_threads`).
 """
 

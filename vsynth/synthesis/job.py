@@ -83,14 +83,9 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments | PhoneC
     yield Progress("features", 0.1, f"{L} frames of acoustic features")
 
     t = time.perf_counter()
-
-    def weigh_evidence():
-        with one_blas_thread():  # held while it runs, whatever the caller's contexts do meanwhile
-            return evidence(model, feats, segments, config=config)
-
     with one_blas_thread():
         prep = prepare(model, config)
-        pending = submit(weigh_evidence)  # the phonetic prior does not depend on the units: beside the ranking
+        pending = submit(_evidence, model, feats, segments, config)  # needs no units: beside the ranking
         selections = rank_units(model, prep, feats, segments, config=config, forced=forced)
     timings["selection"] = time.perf_counter() - t
     yield Progress("selection", 0.35, f"ranked units for {len(selections)} phones")
@@ -128,6 +123,13 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments | PhoneC
                     truth=None if truth is None else np.asarray(_fit_truth(truth, L), np.float32))
     yield Progress("done", 1.0, "synthesis done")
     return result
+
+
+def _evidence(model, feats: np.ndarray, segments: Segments, config: SynthesisConfig):
+    """:func:`~vsynth.synthesis.prior.evidence` in its own one-BLAS-thread context (held while it runs on a
+    compute thread, whatever the caller's contexts do meanwhile)."""
+    with one_blas_thread():
+        return evidence(model, feats, segments, config=config)
 
 
 def finite_meshes(model, positions: np.ndarray, meshes: np.ndarray | None = None) -> np.ndarray:
