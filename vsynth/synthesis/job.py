@@ -85,15 +85,13 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments | PhoneC
     t = time.perf_counter()
     with one_blas_thread():
         prep = prepare(model, config)
-        pending = submit(_evidence, model, feats, segments, config)  # needs no units: beside the ranking
-        selections = rank_units(model, prep, feats, segments, config=config, forced=forced)
+        selections, ev = _rank_and_weigh(model, prep, feats, segments, config, forced)
     timings["selection"] = time.perf_counter() - t
     yield Progress("selection", 0.35, f"ranked units for {len(selections)} phones")
 
     t = time.perf_counter()
     with one_blas_thread():
         guarded = closure_guard_frames(prep, segments, config=config, fps=fps, n_frames=L)
-        ev = pending.result()
         distances = StateDistances(model, prep, feats, selections, config=config, guarded=guarded, evidence=ev)
         Sd = distances.matrix()
         timings["state_distances"] = time.perf_counter() - t
@@ -125,11 +123,21 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments | PhoneC
     return result
 
 
-def _evidence(model, feats: np.ndarray, segments: Segments, config: SynthesisConfig):
-    """:func:`~vsynth.synthesis.prior.evidence` in its own one-BLAS-thread context (held while it runs on a
-    compute thread, whatever the caller's contexts do meanwhile)."""
-    with one_blas_thread():
-        return evidence(model, feats, segments, config=config)
+def _rank_and_weigh(model, prep, feats: np.ndarray, segments: Segments, config: SynthesisConfig, forced: dict):
+    """:func:`rank_units` and, on a compute thread beside it (it needs no units), the
+    :func:`~vsynth.synthesis.prior.evidence`.  Called within a :func:`one_blas_thread` context, which the task
+    nests in and ends within: threadpoolctl lets only the thread that first set OpenBLAS's limit change it, so the
+    task must never be the one that sets or restores it."""
+    def weigh():
+        with one_blas_thread():
+            return evidence(model, feats, segments, config=config)
+
+    pending = submit(weigh)
+    try:
+        selections = rank_units(model, prep, feats, segments, config=config, forced=forced)
+    finally:
+        pending.exception()  # wait for it, whatever happened here
+    return selections, pending.result()
 
 
 def finite_meshes(model, positions: np.ndarray, meshes: np.ndarray | None = None) -> np.ndarray:
