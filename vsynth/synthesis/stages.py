@@ -105,21 +105,16 @@ def rank_units(model, prep: Prepared, feats: np.ndarray, segments: Segments, *, 
             unit_phone, fb = fallbacks[ph], True
         cand, frames = prep.candidates(unit_phone)
         picks.append((ph, int(a), int(b), unit_phone, fb, cand, frames))
-    if config.selection == "dtw":  # every unit of the phone is scored (cheaper than gathering the allowed)
-        # the kernels release the GIL; the largest first, so the threads finish together
-        big = sorted(range(len(picks)), key=lambda i: -(picks[i][2] - picks[i][1]) * len(picks[i][6].Y))
-        ranked = parallel_map(lambda i: dtw_costs_of(feats[picks[i][1]:picks[i][2]], picks[i][6]), big)
-        dtw = [None] * len(picks)
-        for i, c in zip(big, ranked):
-            dtw[i] = c
-    selections: list[Selection] = []
-    for i, (ph, a, b, unit_phone, fb, cand, _) in enumerate(picks):
+
+    def select(i: int) -> Selection | ParameterError:
+        ph, a, b, unit_phone, fb, cand, frames = picks[i]
         keep = None if allowed is None else allowed[cand]
-        if keep is not None:
-            cand = cand[keep]
-        if config.selection == "dtw":
-            costs = dtw[i] if keep is None else dtw[i][keep]
+        if config.selection == "dtw":  # every unit of the phone is scored (cheaper than gathering the allowed)
+            costs = dtw_costs_of(feats[a:b], frames)
+            if keep is not None:
+                cand, costs = cand[keep], costs[keep]
         else:  # duration only: how far the unit's length is from the target's, in frames
+            cand = cand if keep is None else cand[keep]
             costs = np.abs((units.stop[cand] - units.start[cand]) - (b - a)).astype(np.float64)
         if ctx and len(cand):
             costs = costs / max(_median(costs), 1e-12)
@@ -130,10 +125,19 @@ def rank_units(model, prep: Prepared, feats: np.ndarray, segments: Segments, *, 
         order = np.argsort(costs, kind="stable")
         f = forced.get(i)
         if f is not None and f not in set(cand.tolist()):
-            raise ParameterError(f"unit {f} is not a candidate for segment {i} ({ph})")
-        selections.append(Selection(phone=ph, unit_phone=unit_phone, fallback=fb, start=a, stop=b,
-                                    candidates=cand[order], costs=costs[order],
-                                    n_used=min(config.n_units, len(cand)), forced=f))
+            return ParameterError(f"unit {f} is not a candidate for segment {i} ({ph})")
+        return Selection(phone=ph, unit_phone=unit_phone, fallback=fb, start=a, stop=b, candidates=cand[order],
+                         costs=costs[order], n_used=min(config.n_units, len(cand)), forced=f)
+
+    # the DTW kernels release the GIL, and one thread's Python runs while another's kernel does; the largest
+    # phones first, so the threads finish together
+    big = sorted(range(len(picks)), key=lambda i: -(picks[i][2] - picks[i][1]) * len(picks[i][6].Y))
+    selections: list = [None] * len(picks)
+    for i, sel in zip(big, parallel_map(select, big)):
+        selections[i] = sel
+    error = next((e for e in selections if isinstance(e, ParameterError)), None)  # the first segment's
+    if error is not None:
+        raise error
     return selections
 
 
