@@ -30,9 +30,10 @@ from vsynth.synthesis.stages import (
     target_features,
     trajectory,
 )
-from vsynth.threads import one_blas_thread
+from vsynth.threads import compute_threads, one_blas_thread, parallel_map, submit
 
-__all__ = ["synthesis_job", "synthesise", "resynthesis_job", "resynthesise", "synthesise_file", "file_job"]
+__all__ = ["synthesis_job", "synthesise", "resynthesis_job", "resynthesise", "synthesise_file", "file_job",
+           "mesh_product", "meshes_and_trace"]
 
 
 def _fit_truth(truth: np.ndarray, L: int) -> np.ndarray:
@@ -84,14 +85,13 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments | PhoneC
     t = time.perf_counter()
     with one_blas_thread():
         prep = prepare(model, config)
-        selections = rank_units(model, prep, feats, segments, config=config, forced=forced)
+        selections, ev = _rank_and_weigh(model, prep, feats, segments, config, forced)
     timings["selection"] = time.perf_counter() - t
     yield Progress("selection", 0.35, f"ranked units for {len(selections)} phones")
 
     t = time.perf_counter()
     with one_blas_thread():
         guarded = closure_guard_frames(prep, segments, config=config, fps=fps, n_frames=L)
-        ev = evidence(model, feats, segments, config=config)
         distances = StateDistances(model, prep, feats, selections, config=config, guarded=guarded, evidence=ev)
         Sd = distances.matrix()
         timings["state_distances"] = time.perf_counter() - t
@@ -105,11 +105,10 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments | PhoneC
         positions, velocities, contact = trajectory(model, prep, path, segments, config=config)
         timings["mlpg"] = time.perf_counter() - t
         t = time.perf_counter()
-        meshes = finite_meshes(model, positions)
-        timings["meshes"] = time.perf_counter() - t
-        t = time.perf_counter()
-        manifold = model.to_manifold(positions, velocities, fast=True)
-    timings["trace_manifold"] = time.perf_counter() - t
+        # the manifold trace runs beside the mesh product; each stage's time is what it adds to the wall time
+        meshes, manifold, done = meshes_and_trace(model, positions, velocities)
+        timings["meshes"] = done["meshes"] - t
+    timings["trace_manifold"] = max(done["manifold"] - done["meshes"], 0.0)
     yield Progress("trajectory", 0.85, "trajectory and meshes")
 
     meta.update({"model": model.meta.get("path"), "model_fingerprint": model.corpus_fingerprint,
@@ -124,15 +123,133 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments | PhoneC
     return result
 
 
-def finite_meshes(model, positions: np.ndarray) -> np.ndarray:
-    """``model.meshes(positions)`` [shape=(L, V, 3)], refused when not finite (checked here, so the model is
-    blamed: its state Gaussians or shape PCA are degenerate)."""
-    with np.errstate(all="ignore"):
-        meshes = model.meshes(positions)
+def _rank_and_weigh(model, prep, feats: np.ndarray, segments: Segments, config: SynthesisConfig, forced: dict):
+    """:func:`rank_units` and, on a compute thread beside it (it needs no units), the
+    :func:`~vsynth.synthesis.prior.evidence`.  Called within a :func:`one_blas_thread` context, which the task
+    nests in and ends within: threadpoolctl lets only the thread that first set OpenBLAS's limit change it, so the
+    task must never be the one that sets or restores it."""
+    def weigh():
+        with one_blas_thread():
+            return evidence(model, feats, segments, config=config)
+
+    pending = submit(weigh)
+    try:
+        selections = rank_units(model, prep, feats, segments, config=config, forced=forced)
+    finally:
+        pending.exception()  # wait for it, whatever happened here
+    return selections, pending.result()
+
+
+def finite_meshes(model, positions: np.ndarray, meshes: np.ndarray | None = None) -> np.ndarray:
+    """``model.meshes(positions)`` [shape=(L, V, 3)] (:func:`mesh_product`; ``meshes``: already computed),
+    refused when not finite (checked here, so the model is blamed: its state Gaussians or shape PCA are
+    degenerate)."""
+    if meshes is None:
+        with np.errstate(all="ignore"):
+            meshes = mesh_product(model, positions)
     if not (np.isfinite(positions).all() and (_bounded(model, positions) or np.isfinite(meshes).all())):
         raise ModelError("the model gives non-finite meshes for this input (its state Gaussians or shape PCA are "
                          "degenerate); rebuild it", path=model.meta.get("path"))
     return meshes
+
+
+MESH_ROWS = 24
+"""Frames per granule of :func:`mesh_product`'s pieces: a multiple of every BLAS kernel's tile height
+(OpenBLAS's Haswell ``sgemm`` works on our frames 12 at a time; its AVX-512 kernels on any split)."""
+TRACE_SHARE = 0.25
+"""The manifold trace's cost in frames of the mesh product, per frame (measured on the default model; it only
+balances :func:`meshes_and_trace`'s pieces, the results do not depend on it)."""
+
+
+def mesh_product(model, positions: np.ndarray) -> np.ndarray:
+    """``model.meshes(positions)`` [shape=(L, V, 3)], float32, on one BLAS thread, the same to the bit, with the
+    product ``positions @ basis + mean`` split by frames over :func:`~vsynth.threads.parallel_map`'s threads.
+
+    BLAS's kernels compute a tile of frames at a time, and how a frame's dot products are accumulated may
+    depend on where it falls in its tile (with OpenBLAS's Haswell kernel the first 6 frames of every 12 are
+    summed differently from the rest, and its multi-threaded product differs again).  Pieces that start at
+    multiples of :data:`MESH_ROWS` keep every frame where it was.  That this holds for the BLAS in use is
+    checked once per process on a probe (:func:`_row_split_exact`); where it does not, one product.
+    """
+    return _pieces(model, positions, None)[0]
+
+
+def meshes_and_trace(model, positions: np.ndarray, velocities: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
+    """:func:`finite_meshes` and ``model.to_manifold(positions, velocities, fast=True)`` (the trace's manifold
+    coordinates), the latter on one of the threads beside the pieces of the mesh product; and when each was done
+    (``time.perf_counter()``: ``{"meshes": ..., "manifold": ...}``)."""
+    def trace() -> np.ndarray:
+        return model.to_manifold(positions, velocities, fast=True)
+
+    with np.errstate(all="ignore"):
+        meshes, manifold, done = _pieces(model, positions, trace)
+    return finite_meshes(model, positions, meshes), manifold, done
+
+
+def _pieces(model, positions: np.ndarray, beside) -> tuple[np.ndarray, object, dict]:
+    """The mesh product in pieces of frames and ``beside()`` (when given) over the compute threads: the meshes,
+    what ``beside`` returned and when each was done."""
+    z = np.asarray(positions, np.float32)
+    L = len(z)
+    n = min(compute_threads(), L // MESH_ROWS)
+    done: dict[str, float] = {}
+    if n <= 1 or not _row_split_exact(model):
+        with one_blas_thread():
+            meshes = model.meshes(positions)
+            done["meshes"] = time.perf_counter()
+            other = None if beside is None else beside()
+        done["manifold"] = time.perf_counter()
+        return meshes, other, done
+    pca = model.pca
+    basis = pca.components_[:z.shape[1]]
+    out = np.empty((L, basis.shape[1]), np.result_type(z, basis))
+    # n pieces of equal work, counting the task beside as TRACE_SHARE of a frame each in the last piece's thread,
+    # cut at the nearest multiples of MESH_ROWS; no piece shorter than MESH_ROWS (a single frame would be a
+    # matrix-vector product)
+    work = L * (1.0 + (TRACE_SHARE if beside is not None else 0.0)) / n
+    cuts = sorted({int(round(work * i / MESH_ROWS)) * MESH_ROWS for i in range(1, n)})
+    cuts = [c for c in cuts if MESH_ROWS <= c <= L - MESH_ROWS]
+    spans = list(zip([0, *cuts], [*cuts, L]))
+    # the task beside goes before the last piece: the thread that finishes it takes that piece
+    tasks = spans[:-1] + ([None] if beside is not None else []) + spans[-1:]
+    ends: list[float] = []
+
+    def run(task):
+        if task is None:
+            value = beside()
+            done["manifold"] = time.perf_counter()
+            return value
+        rows = slice(*task)
+        np.matmul(z[rows], basis, out=out[rows])
+        out[rows] += pca.mean_
+        ends.append(time.perf_counter())
+        return None
+
+    with one_blas_thread():
+        results = parallel_map(run, tasks)
+    done["meshes"] = max(ends)
+    done.setdefault("manifold", done["meshes"])
+    other = results[len(spans) - 1] if beside is not None else None
+    return out.reshape(L, -1, 3), other, done
+
+
+_SPLIT_EXACT: dict = {}
+
+
+def _row_split_exact(model) -> bool:
+    """Whether a product split at :data:`MESH_ROWS` gives the unsplit product's bits with this BLAS (checked once
+    per process and basis width, on random coefficients of the model's basis, every piece's start offset)."""
+    k, D = model.pca.components_.shape
+    if (k, D) not in _SPLIT_EXACT:
+        basis = model.pca.components_
+        rng = np.random.default_rng(0)
+        z = rng.normal(size=(3 * MESH_ROWS + 7, k)).astype(basis.dtype)
+        with one_blas_thread():
+            whole = z @ basis
+            parts = np.concatenate([z[:MESH_ROWS] @ basis, z[MESH_ROWS:3 * MESH_ROWS] @ basis,
+                                    z[3 * MESH_ROWS:] @ basis])
+        _SPLIT_EXACT[(k, D)] = bool(np.array_equal(whole, parts))
+    return _SPLIT_EXACT[(k, D)]
 
 
 def _bounded(model, positions: np.ndarray) -> bool:

@@ -22,14 +22,14 @@ from vsynth.phones import fallback_phone
 from vsynth.stages.contact import LABIODENTAL, contact_frames
 from vsynth.stages.features import features
 from vsynth.stages.mlpg import Contact, mlpg
-from vsynth.stages.ranking import dtw_aligned_frames, dtw_costs_of
+from vsynth.stages.ranking import dtw_aligned_frames_of, dtw_costs_of
 from vsynth.stages.units import context_mismatch, neighbours, unit_spans, visemes
 from vsynth.stages.viterbi import (
     accumulate,
     backtrack,
     combine,
     first_break,
-    range_state_distances,
+    range_state_distances_many,
     segment_state_distances,
     windowed,
 )
@@ -57,13 +57,17 @@ def _median(x: np.ndarray) -> float:
     return float(s[n // 2] if n % 2 else 0.5 * (s[n // 2 - 1] + s[n // 2]))
 
 
-def _context_cost(units, segments: Segments, config: SynthesisConfig):
-    """Per-distance context tables: (weight, unit neighbours, unit neighbour visemes, target neighbours,
-    target neighbour visemes)."""
+def _context_cost(prep: Prepared, segments: Segments, config: SynthesisConfig):
+    """Per-distance context tables: (weight, unit neighbour codes, unit neighbour viseme codes, target
+    neighbour codes, target neighbour viseme codes), the codes from :meth:`Prepared.context_codes` (equal
+    codes are equal names, a name the corpus lacks is -1)."""
     ctx = []
     for d in range(1, config.context_width + 1):
+        units, vocab = prep.context_codes(d)
         tl, tr = neighbours(segments.labels, distance=d)
-        ctx.append((1.0 / d, units.neighbours(d), units.neighbour_visemes(d), (tl, tr), (visemes(tl), visemes(tr))))
+        targets = tuple(np.array([vocab.get(str(p), -1) for p in a], np.int64)
+                        for a in (tl, tr, visemes(tl), visemes(tr)))
+        ctx.append((1.0 / d, units[:2], units[2:], targets[:2], targets[2:]))
     return ctx
 
 
@@ -84,41 +88,56 @@ def rank_units(model, prep: Prepared, feats: np.ndarray, segments: Segments, *, 
     L = len(feats)
     first, stop = unit_spans(segments.starts, segments.ends, fps=model.fps, n_frames=L)
     units = model.units
-    allowed = np.ones(len(units), bool)
+    allowed = None  # every unit
     if config.exclude_sentences:
-        allowed &= ~np.isin(units.sentence, np.asarray(config.exclude_sentences, np.int64))
-    available = set(np.unique(units.phone[allowed]).tolist())
-    ctx = _context_cost(units, segments, config) if config.context_weight > 0 else []
+        allowed = ~np.isin(units.sentence, np.asarray(config.exclude_sentences, np.int64))
+        available = set(np.unique(units.phone[allowed]).tolist())
+        fallbacks: dict[str, str] = {}
+    else:
+        available, fallbacks = prep.phones_available()
+    ctx = _context_cost(prep, segments, config) if config.context_weight > 0 else []
     picks = []
     for ph, a, b in zip(segments.labels, first, stop):
         unit_phone, fb = ph, False
         if ph not in available:
-            unit_phone, fb = fallback_phone(ph, available), True
+            if ph not in fallbacks:
+                fallbacks[ph] = fallback_phone(ph, available)
+            unit_phone, fb = fallbacks[ph], True
         cand, frames = prep.candidates(unit_phone)
         picks.append((ph, int(a), int(b), unit_phone, fb, cand, frames))
-    if config.selection == "dtw":  # every unit of the phone is scored (cheaper than gathering the allowed)
-        dtw = parallel_map(lambda p: dtw_costs_of(feats[p[1]:p[2]], p[6]), picks)  # the kernels release the GIL
-    selections: list[Selection] = []
-    for i, (ph, a, b, unit_phone, fb, cand, _) in enumerate(picks):
-        keep = allowed[cand]
-        cand = cand[keep]
-        if config.selection == "dtw":
-            costs = dtw[i][keep]
+
+    def select(i: int) -> Selection | ParameterError:
+        ph, a, b, unit_phone, fb, cand, frames = picks[i]
+        keep = None if allowed is None else allowed[cand]
+        if config.selection == "dtw":  # every unit of the phone is scored (cheaper than gathering the allowed)
+            costs = dtw_costs_of(feats[a:b], frames)
+            if keep is not None:
+                cand, costs = cand[keep], costs[keep]
         else:  # duration only: how far the unit's length is from the target's, in frames
+            cand = cand if keep is None else cand[keep]
             costs = np.abs((units.stop[cand] - units.start[cand]) - (b - a)).astype(np.float64)
         if ctx and len(cand):
             costs = costs / max(_median(costs), 1e-12)
             for w, (ul, ur), (vl, vr), (tl, tr), (tvl, tvr) in ctx:
                 costs = costs + w * config.context_weight * (
-                    context_mismatch(str(tl[i]), ul[cand], target_viseme=str(tvl[i]), candidate_visemes=vl[cand])
-                    + context_mismatch(str(tr[i]), ur[cand], target_viseme=str(tvr[i]), candidate_visemes=vr[cand]))
+                    context_mismatch(tl[i], ul[cand], target_viseme=tvl[i], candidate_visemes=vl[cand])
+                    + context_mismatch(tr[i], ur[cand], target_viseme=tvr[i], candidate_visemes=vr[cand]))
         order = np.argsort(costs, kind="stable")
         f = forced.get(i)
         if f is not None and f not in set(cand.tolist()):
-            raise ParameterError(f"unit {f} is not a candidate for segment {i} ({ph})")
-        selections.append(Selection(phone=ph, unit_phone=unit_phone, fallback=fb, start=a, stop=b,
-                                    candidates=cand[order], costs=costs[order],
-                                    n_used=min(config.n_units, len(cand)), forced=f))
+            return ParameterError(f"unit {f} is not a candidate for segment {i} ({ph})")
+        return Selection(phone=ph, unit_phone=unit_phone, fallback=fb, start=a, stop=b, candidates=cand[order],
+                         costs=costs[order], n_used=min(config.n_units, len(cand)), forced=f)
+
+    # the DTW kernels release the GIL, and one thread's Python runs while another's kernel does; the largest
+    # phones first, so the threads finish together
+    big = sorted(range(len(picks)), key=lambda i: -(picks[i][2] - picks[i][1]) * len(picks[i][6].Y))
+    selections: list = [None] * len(picks)
+    for i, sel in zip(big, parallel_map(select, big)):
+        selections[i] = sel
+    error = next((e for e in selections if isinstance(e, ParameterError)), None)  # the first segment's
+    if error is not None:
+        raise error
     return selections
 
 
@@ -196,36 +215,43 @@ class StateDistances:
         self.U = windowed(feats, np.array([0, L]), width=config.window, sigma=config.window_sigma)
         self.spans = [(s.start, s.stop) for s in selections]
         self._bands: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+        self._feats64 = np.ascontiguousarray(feats, np.float64)
         self.blocks = None if config.relevance == "all" else self._blocks(range(len(selections)))
 
-    def _ranges(self, i: int, used: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The relevant example frames of each target row of segment ``i``: per used unit, a run of
-        frames (first and last, inclusive, [shape=(len(used), rows)]).  With ``relevance='aligned'``
-        the unit's frames its DTW alignment maps to the row, widened by ``align_tolerance``; with
-        ``'units'``, all of them."""
-        units, (a, b) = self.model.units, self.spans[i]
-        starts, stops = units.start[used], units.stop[used]
+    def _ranges(self, segments: list[int]) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The relevant example frames of each target row of each of ``segments``: per used unit, a run of
+        frames (first and last, inclusive, [shape=(len(used), rows)]).  With ``relevance='aligned'`` the unit's
+        frames its DTW alignment maps to the row, widened by ``align_tolerance`` (the alignments not made yet
+        in one compiled call); with ``'units'``, all of them."""
+        units = self.model.units
+        used = [self.selections[i].used for i in segments]
         if self.config.relevance != "aligned":
-            return np.repeat(starts[:, None], b - a, 1), np.repeat(stops[:, None] - 1, b - a, 1)
-        new = [k for k, u in enumerate(used) if (i, int(u)) not in self._bands]
+            out = []
+            for i, u in zip(segments, used):
+                n = self.spans[i][1] - self.spans[i][0]
+                out.append((np.repeat(units.start[u][:, None], n, 1), np.repeat(units.stop[u][:, None] - 1, n, 1)))
+            return out
+        new = [(i, int(u)) for i, us in zip(segments, used) for u in us if (i, int(u)) not in self._bands]
         if new:
-            lo, hi = dtw_aligned_frames(self.feats[a:b], self.prep.mfcc64, starts[new], stops[new],
-                                        self.config.align_tolerance)
-            for r, k in enumerate(new):
-                self._bands[(i, int(used[k]))] = (lo[r], hi[r])
-        parts = [self._bands[(i, int(u))] for u in used]
-        return np.array([p[0] for p in parts]), np.array([p[1] for p in parts])
+            idx = np.array([u for _, u in new], np.int64)
+            rows = np.array([self.spans[i] for i, _ in new], np.int64)
+            bands = dtw_aligned_frames_of(self._feats64, rows, self.prep.mfcc64, units.start[idx], units.stop[idx],
+                                          self.config.align_tolerance)
+            self._bands.update(zip(new, bands))
+        out = []
+        for i, us in zip(segments, used):
+            parts = [self._bands[(i, int(u))] for u in us]
+            n = self.spans[i][1] - self.spans[i][0]
+            out.append((np.array([p[0] for p in parts], np.int64).reshape(-1, n),
+                        np.array([p[1] for p in parts], np.int64).reshape(-1, n)))
+        return out
 
     def _blocks(self, segments) -> list[np.ndarray]:
-        """:meth:`_block` of each of ``segments``, spread over threads (the kernels release the GIL)."""
-        return parallel_map(self._block, segments)
-
-    def _block(self, i: int) -> np.ndarray:
-        """S^d rows of segment i from its relevant examples."""
-        a, b = self.spans[i]
-        lo, hi = self._ranges(i, self.selections[i].used)
-        return range_state_distances(self.U[a:b], self.prep.V, self.model.states.labels_,
-                                     self.model.states.n_states, lo, hi)
+        """S^d rows of each of ``segments`` from its relevant examples (one compiled call)."""
+        segments = list(segments)
+        ranges = self._ranges(segments)
+        return range_state_distances_many(self.U, self.prep.V, self.model.states.labels_, self.model.states.n_states,
+                                          [(*self.spans[i], lo, hi) for i, (lo, hi) in zip(segments, ranges)])
 
     def matrix(self) -> np.ndarray:
         """``S^d`` [shape=(L, N)], float32, inf where a state has no relevant example (prior weighed in,
@@ -244,16 +270,17 @@ class StateDistances:
     def widen(self, segments: list[int]) -> int:
         """Add the next-ranked unit to each of ``segments`` that has one left (and is not forced);
         returns how many were added."""
-        added = 0
+        added = []
         if self.blocks is None:
             return 0
         for i in segments:
             sel = self.selections[i]
             if sel.forced is None and sel.n_used < len(sel.candidates):
                 sel.n_used += 1
-                added += 1
-                self.blocks[i] = self._block(i)
-        return added
+                added.append(i)
+        for i, block in zip(added, self._blocks(added) if added else []):
+            self.blocks[i] = block
+        return len(added)
 
 
 def state_path(model, prep: Prepared, distances: StateDistances, Sd: np.ndarray, *, config: SynthesisConfig):
