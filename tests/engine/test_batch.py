@@ -53,7 +53,8 @@ def test_batch_writes_a_result_per_row_and_a_summary_and_resumes(small_model, ba
     assert all(s[f"s{i}"]["status"] == "ok" and float(s[f"s{i}"]["realtime_x"]) > 0 for i in range(3))
     r0 = Result.load(out / "s0.npz")
     assert r0.n_frames == int(s["s0"]["frames"]) and r0.meta["phone_source"]
-    assert sorted(p.name for p in out.iterdir()) == ["s0.npz", "s1.npz", "s2.npz", "summary.csv"]
+    names = sorted(p.name for p in out.iterdir())
+    assert names[1:] == ["s0.npz", "s1.npz", "s2.npz", "summary.csv"] and names[0].startswith("basis-")
     before = (out / "s1.npz").stat().st_mtime_ns
     (out / "s0.npz").unlink()
     rows = run(batch_job(small_model, batch_folder, out))  # resumes: only s0 (and the failing row) run again

@@ -205,7 +205,8 @@ def test_batch_survives_a_killed_worker_and_leaves_no_partial_file(runner, small
     assert killed
     assert sorted(r["status"] for r in rows) == ["error"] + ["ok"] * 5
     names = sorted(p.name for p in (tmp_path / "out").iterdir())
-    assert names == [f"s{i}.npz" for i in range(5)] + ["summary.csv"]  # no temporary file beside them
+    assert names[1:] == [f"s{i}.npz" for i in range(5)] + ["summary.csv"]  # no temporary file beside them
+    assert names[0].startswith("basis-") and names[0].endswith(".npy")  # the one shared basis
 
 
 def test_evaluate_on_the_cluster_equals_in_process(runner, small_model):

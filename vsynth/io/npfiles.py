@@ -136,11 +136,14 @@ def _savez(f, arrays: dict) -> None:
                 fid.write(memoryview(val.reshape(-1).view(np.uint8)))
 
 
-def load_npz(path, *, fmt: str, version: int, what: str, error=VSynthError, hint: str = "", check=None, keep=None):
+def load_npz(path, *, fmt: str, version: int | tuple, what: str, error=VSynthError, hint: str = "", check=None,
+             keep=None):
     """Open an ``.npz`` written by :func:`save_npz`; check its format name and version.
 
     Parameters
     ----------
+    version : int or tuple of int
+        The format version(s) this vsynth reads.
     check : callable, optional
         ``check(headers, header)`` is called with every member's declared ``(shape, dtype)``
         and the JSON header *before* any array data is read (so shapes that disagree with the
@@ -171,9 +174,11 @@ def load_npz(path, *, fmt: str, version: int, what: str, error=VSynthError, hint
                         path=path, what=f"the {what} header", error=error)
     if header.get("format") != fmt:
         raise error(f"not a vsynth {what} (format={_short(header.get('format'))})", path=path)
-    if header.get("format_version") != version:
+    versions = (version,) if isinstance(version, int) else tuple(version)
+    if header.get("format_version") not in versions or isinstance(header.get("format_version"), bool):
+        reads = f"version {versions[0]}" if len(versions) == 1 else "versions " + ", ".join(map(str, versions))
         raise error(f"{what} format version {_short(header.get('format_version'))} (written by vsynth "
-                    f"{_short(header.get('vsynth_version'))}); this vsynth {__version__} reads version {version}{hint}",
+                    f"{_short(header.get('vsynth_version'))}); this vsynth {__version__} reads {reads}{hint}",
                     path=path)
     if check is not None:
         check(headers, header)

@@ -5,7 +5,9 @@
 ``.txt`` transcript of the same name beside it, or neither: phones recognised).  :func:`batch_job` sends the
 model to the workers once, synthesises every row that has no result yet (so a re-run resumes), writes each
 result atomically as ``OUT/ID.npz`` and ``OUT/summary.csv`` (timings and errors, one row per utterance).
-One bad row is an error in the summary, never the end of the batch.
+One bad row is an error in the summary, never the end of the batch.  The model's shape basis is written once,
+as ``OUT/basis-DIGEST.npy`` (:func:`vsynth.synthesis.result.share_basis`), and each row's file names it rather
+than holding a copy.
 """
 
 from __future__ import annotations
@@ -102,9 +104,10 @@ def _csv_rows(path: Path) -> list[BatchRow]:
     return rows
 
 
-def synthesise_row(row: BatchRow, model, config, out_dir: str) -> dict:
+def synthesise_row(row: BatchRow, model, config, out_dir: str, basis=None) -> dict:
     """One task: synthesise ``row`` and write ``out_dir/ID.npz`` atomically; returns its summary row (an error
-    is reported in it, not raised)."""
+    is reported in it, not raised).  ``basis`` (:class:`~vsynth.synthesis.result.SharedBasis` in ``out_dir``):
+    the row names that file instead of holding the model's basis."""
     from vsynth.jobs import run
     from vsynth.synthesis.job import file_job
     from vsynth.threads import one_blas_thread
@@ -116,7 +119,7 @@ def synthesise_row(row: BatchRow, model, config, out_dir: str) -> dict:
     try:
         with one_blas_thread():
             result = run(file_job(model, row.audio, labels=row.labels, text=row.text, config=config))
-        result.save(out, force=True)
+        result.save(out, force=True, basis=basis)
     except Exception as exc:  # one bad row is a line in the summary, never the end of the batch
         msg = str(exc) if isinstance(exc, VSynthError) else f"{type(exc).__name__}: {exc}"
         return {**rec, "status": "error", "error": " ".join(msg.split())[:500], "output": "",
@@ -142,10 +145,12 @@ def batch_job(model, source, out_dir, *, config=None, runner=None, force: bool =
 
     Rows whose ``ID.npz`` exists are skipped (``force``: done again), so an interrupted batch resumes; every
     output is written under a temporary name and renamed, so none is ever half-written.  ``runner``
-    (:class:`vsynth.cluster.Runner`) says where the rows run; the model is sent to each worker once.
+    (:class:`vsynth.cluster.Runner`) says where the rows run; the model is sent to each worker once.  The
+    model's shape basis is written once into ``out_dir`` (``basis-DIGEST.npy``), before any row names it.
     """
     from vsynth.cluster import Runner
     from vsynth.synthesis.config import SynthesisConfig
+    from vsynth.synthesis.result import share_basis
 
     runner = runner or Runner()
     config = config or SynthesisConfig()
@@ -158,8 +163,9 @@ def batch_job(model, source, out_dir, *, config=None, runner=None, force: bool =
     todo = [r for r in rows if force or not (out_dir / f"{r.id}.npz").is_file()]
     yield Progress("batch", 0.0, f"{len(todo)} of {len(rows)} utterances to synthesise ({len(rows) - len(todo)} done "
                    "before)")
+    basis = share_basis(out_dir, model.pca.components_) if todo else None
     ref = runner.put(model)
-    fresh = yield from runner.map(synthesise_row, todo, ref, config, str(out_dir), message="utterances",
+    fresh = yield from runner.map(synthesise_row, todo, ref, config, str(out_dir), basis, message="utterances",
                                   step="batch")
     fresh = {r["id"]: r for r in fresh}
     for r in todo:  # a worker killed while writing a row left its temporary file; every writer has ended now

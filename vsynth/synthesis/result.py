@@ -1,10 +1,18 @@
 """The result of a synthesis, with its trace: everything the app needs to show *why*.
 
-Saved as one ``.npz`` of plain arrays plus a JSON header (no pickle).
+Saved as one ``.npz`` of plain arrays plus a JSON header (no pickle).  A result on its own (``vsynth synth``)
+holds everything (format version 1).  The rows of a batch share the model's shape basis (``k x 3V`` float32,
+a third of a row's bytes): it is written once into the results' folder as ``basis-DIGEST.npy``
+(:func:`share_basis`), named by its content, and each row's file names that file and its digest instead of
+copying it (format version 2); :meth:`Result.load` reads it from beside the row and refuses, in one line, a row
+whose basis file is missing or holds another basis.
 """
 
 from __future__ import annotations
 
+import hashlib
+import re
+import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -15,10 +23,84 @@ from vsynth.io.labels import Segments
 from vsynth.io.npfiles import load_npz, save_npz
 from vsynth.version import __version__
 
-__all__ = ["Selection", "Repair", "Trace", "Result", "RESULT_FORMAT_VERSION"]
+__all__ = ["Selection", "Repair", "Trace", "Result", "RESULT_FORMAT_VERSION", "SharedBasis", "share_basis",
+           "basis_digest"]
 
 RESULT_FORMAT = "vsynth-result"
-RESULT_FORMAT_VERSION = 1
+RESULT_FORMAT_VERSION = 1  # what a result holding its basis is written as (older vsynth reads it)
+SHARED_BASIS_VERSION = 2  # a result naming a shared basis file beside it (vsynth before this refuses it in one line)
+_READS = (RESULT_FORMAT_VERSION, SHARED_BASIS_VERSION)
+_BASIS_NAME = re.compile(r"^basis-[0-9a-f]{32}\.npy$")
+
+
+def basis_digest(basis: np.ndarray) -> str:
+    """BLAKE2b-128 (hex) of a shape basis: its dtype, shape and values (C order)."""
+    a = np.ascontiguousarray(basis)
+    h = hashlib.blake2b(digest_size=16)
+    h.update(f"{a.dtype.str}{a.shape}".encode())
+    h.update(memoryview(a.reshape(-1).view(np.uint8)))
+    return h.hexdigest()
+
+
+_DIGESTS: dict[int, tuple] = {}  # id(array) -> (weak reference, digest): a worker hashes its model's basis once
+
+
+def _digest_of(basis: np.ndarray) -> str:
+    """:func:`basis_digest`, remembered for the array object (a model's basis, never changed in place)."""
+    hit = _DIGESTS.get(id(basis))
+    if hit is not None and hit[0]() is basis:
+        return hit[1]
+    digest = basis_digest(basis)
+    key = id(basis)
+    try:
+        ref = weakref.ref(basis, lambda _r: _DIGESTS.pop(key, None))
+    except TypeError:  # not a weak-referenceable array: hashed every time
+        return digest
+    _DIGESTS[id(basis)] = (ref, digest)
+    return digest
+
+
+@dataclass(frozen=True)
+class SharedBasis:
+    """A shape basis written once into a folder of results (:func:`share_basis`): ``name`` is its file there
+    (``basis-DIGEST.npy``), ``digest`` its :func:`basis_digest`.  Small and picklable: batch tasks get it."""
+
+    name: str
+    digest: str
+
+
+def share_basis(folder, basis: np.ndarray) -> SharedBasis:
+    """Write ``basis`` into ``folder`` as ``basis-DIGEST.npy`` (atomically; kept when a file of that name
+    already holds it) for the results saved there with ``Result.save(..., basis=...)``."""
+    from vsynth.checks.validate import check_finite
+    from vsynth.io.files import atomic_save_npy
+
+    target_dir = Path(folder)
+    if basis.ndim != 2:
+        raise VSynthError(f"a shape basis has 2 dimensions (k x 3V); got shape {basis.shape}", path=target_dir)
+    check_finite("basis", basis, path=target_dir)  # once here, for every row saved against it
+    digest = _digest_of(basis)
+    shared = SharedBasis(f"basis-{digest}.npy", digest)
+    target = target_dir / shared.name
+    try:
+        if target.is_file() and basis_digest(_read_basis(target)) == digest:
+            return shared
+    except VSynthError:
+        pass  # damaged: written again
+    atomic_save_npy(target, np.ascontiguousarray(basis))
+    return shared
+
+
+def _read_basis(path: Path, row: Path | None = None) -> np.ndarray:
+    """The array of a shared basis file (errors name ``row``, the result that needs it, when given)."""
+    from vsynth.io.read import load_npy
+
+    try:
+        return load_npy(path, kind="npy", what="a shared shape basis")
+    except VSynthError as exc:
+        if row is None:
+            raise
+        raise VSynthError(f"its shape basis file {path.name} cannot be read ({exc.message})", path=row) from None
 
 
 @dataclass
@@ -230,14 +312,24 @@ class Result:
         return "\n".join(lines)
 
     # ------------------------------------------------------------------ persistence
-    def save(self, path, *, force: bool = True) -> Path:
+    def save(self, path, *, force: bool = True, basis: SharedBasis | None = None) -> Path:
         """Write ``.npz`` + JSON header atomically, to exactly ``path`` (the CLI applies :mod:`vsynth._paths`;
-        ``force=False``: never replace a file that appeared there meanwhile)."""
+        ``force=False``: never replace a file that appeared there meanwhile).
+
+        ``basis`` (from :func:`share_basis` on ``path``'s folder): the shape basis is not copied into the file,
+        which names that basis file and its digest instead; it must hold this result's basis."""
         path = Path(path)
-        _check_loaded(self, path, what="the result to write")  # validated before it is written: it must load
+        _check_loaded(self, path, what="the result to write", basis_checked=basis is not None)
         tr = self.trace
+        version = RESULT_FORMAT_VERSION
+        if basis is not None:
+            if _digest_of(self.basis) != basis.digest:
+                raise VSynthError(f"the result's shape basis is not the one shared as {basis.name}", path=path)
+            if not (path.parent / basis.name).is_file():
+                raise VSynthError(f"the shared shape basis {basis.name} is not in the result's folder", path=path)
+            version = SHARED_BASIS_VERSION
         header = {
-            "format": RESULT_FORMAT, "format_version": RESULT_FORMAT_VERSION, "vsynth_version": __version__,
+            "format": RESULT_FORMAT, "format_version": version, "vsynth_version": __version__,
             "fps": self.fps, "sr": self.sr, "meta": self.meta, "labels": list(self.segments.labels),
             "selections": [{"phone": s.phone, "unit_phone": s.unit_phone, "fallback": bool(s.fallback),
                             "start": int(s.start), "stop": int(s.stop), "n_used": int(s.n_used),
@@ -246,12 +338,15 @@ class Result:
                          "method": r.method} for r in tr.repairs],
             "timings": tr.timings,
         }
+        if basis is not None:
+            header["basis_file"] = {"name": basis.name, "digest": basis.digest}
         arrays = {"meshes": self.meshes, "faces": self.faces,
                   "audio": self.audio, "seg_starts": self.segments.starts, "seg_ends": self.segments.ends,
                   "Sd": tr.Sd, "SD": tr.SD, "state_path": tr.state_path, "positions": tr.positions,
                   "velocities": tr.velocities, "manifold": tr.manifold, "mfcc": tr.mfcc, "contact": tr.contact,
-                  "guarded": tr.guarded, "confidence": tr.confidence, "shed": tr.shed, "basis_mean": self.basis_mean,
-                  "basis": self.basis}
+                  "guarded": tr.guarded, "confidence": tr.confidence, "shed": tr.shed, "basis_mean": self.basis_mean}
+        if basis is None:
+            arrays["basis"] = self.basis
         for i, s in enumerate(tr.selections):
             arrays[f"sel{i}_candidates"] = s.candidates
             arrays[f"sel{i}_costs"] = s.costs
@@ -264,8 +359,9 @@ class Result:
         from vsynth.io.paths import input_file
 
         path = input_file(path, suffix=".npz")  # "out" finds out.npz (the rule of vsynth._paths)
-        z, h = load_npz(path, fmt=RESULT_FORMAT, version=RESULT_FORMAT_VERSION, what="result")
+        z, h = load_npz(path, fmt=RESULT_FORMAT, version=_READS, what="result")
         _check_header(h, path)
+        shared = _shared_basis(h, z, path)
         try:
             sels = [Selection(candidates=z[f"sel{i}_candidates"], costs=z[f"sel{i}_costs"], **s)
                     for i, s in enumerate(h["selections"])]
@@ -278,8 +374,9 @@ class Result:
                           shed=z["shed"] if "shed" in z.files else None)
             segs = Segments(starts=z["seg_starts"], ends=z["seg_ends"], labels=tuple(h["labels"]))
             result = cls(meshes=z["meshes"], faces=z["faces"], fps=float(h["fps"]), audio=z["audio"],
-                         sr=int(h["sr"]), segments=segs, trace=trace, basis_mean=z["basis_mean"], basis=z["basis"],
-                         meta=h["meta"], truth=z["truth"] if "truth" in z.files else None)
+                         sr=int(h["sr"]), segments=segs, trace=trace, basis_mean=z["basis_mean"],
+                         basis=z["basis"] if shared is None else shared, meta=h["meta"],
+                         truth=z["truth"] if "truth" in z.files else None)
         except VSynthError as exc:
             if exc.path is None:  # e.g. segments that disagree: still name the file
                 raise VSynthError(exc.message, path=path, row=exc.row) from None
@@ -288,6 +385,28 @@ class Result:
             raise VSynthError(f"the result file is incomplete or damaged ({str(exc)[:200]})", path=path) from None
         _check_loaded(result, path)
         return result
+
+
+def _shared_basis(h: dict, z, path: Path) -> np.ndarray | None:
+    """The shape basis a version-2 result names (None for a result that holds its own), read from beside
+    ``path`` and checked against the digest the row recorded; one line when it is missing or another."""
+    if h.get("format_version") != SHARED_BASIS_VERSION:
+        return None
+    ref = h.get("basis_file")
+    name = ref.get("name") if isinstance(ref, dict) else None
+    digest = ref.get("digest") if isinstance(ref, dict) else None
+    if "basis" in z.files or not isinstance(name, str) or not _BASIS_NAME.match(name) or not isinstance(digest, str):
+        raise VSynthError("the result header's 'basis_file' is malformed (a row of a batch names its shared "
+                          "basis-DIGEST.npy)", path=path)
+    target = path.parent / name
+    if not target.is_file():
+        raise VSynthError(f"its shape basis file {name} is missing from {path.parent} (the rows of a batch share "
+                          "the model's basis in their folder: keep that file beside them)", path=path)
+    basis = _read_basis(target, path)
+    if basis_digest(basis) != digest:
+        raise VSynthError(f"its shape basis file {name} holds another basis than the one this row was made with "
+                          f"(digest {basis_digest(basis)[:12]}..., expected {digest[:12]}...)", path=path)
+    return basis
 
 
 def _check_header(h: dict, path) -> None:
@@ -302,9 +421,10 @@ def _check_header(h: dict, path) -> None:
         raise VSynthError("the result header's labels, selections or repairs are malformed", path=path)
 
 
-def _check_loaded(r: Result, path, *, what: str = "") -> None:
+def _check_loaded(r: Result, path, *, what: str = "", basis_checked: bool = False) -> None:
     """Shapes, finiteness and index ranges of a loaded result (what export and the app rely on), and
-    rates that agree with the lengths (the audio lasts as long as the meshes)."""
+    rates that agree with the lengths (the audio lasts as long as the meshes).  ``basis_checked``: the
+    basis's values were checked once for all the rows that share it (its shape still is, every time)."""
     from vsynth.checks.validate import (
         LIMITS,
         bounded_float,
@@ -325,7 +445,7 @@ def _check_loaded(r: Result, path, *, what: str = "") -> None:
                                  "basis": ("k", "D"), "positions": ("L", "k"), "state_path": ("L",)}, path=path)
     if dims["D"] != 3 * dims["V"] or dims["L"] < 1:
         raise VSynthError(f"member 'basis' has {dims['D']} columns; expected 3 x {dims['V']} vertices", path=path)
-    for name in ("meshes", "audio", "basis_mean", "basis", "positions"):
+    for name in ("meshes", "audio", "basis_mean", "positions") + (() if basis_checked else ("basis",)):
         check_finite(name, arrays[name], path=path)
     check_float_range("meshes", r.meshes, -1e6, 1e6, path=path, what="vertex coordinates")
     check_index("faces", r.faces, dims["V"], path=path, what=f"the meshes have {dims['V']} vertices")
