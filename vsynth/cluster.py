@@ -199,9 +199,14 @@ class Runner:
         return max(len(self.client.scheduler_info().get("workers", {})), 1)
 
     def put(self, obj):
-        """Ship ``obj`` to every worker once; pass what this returns to :meth:`map` as an argument."""
+        """Ship ``obj`` to every worker once; pass what this returns to :meth:`map` as an argument.
+
+        Every worker first imports the module of ``obj``'s class, all at once: Dask's broadcast sends the
+        object to one worker and then copies it worker to worker, one after another, and a fresh worker
+        unpickling a model would import vsynth's model and synthesis modules then (about 1 s each, in turn)."""
         if self.client is None:
             return obj
+        self.client.run(_import_module, type(obj).__module__)
         return self.client.scatter(obj, broadcast=True, hash=False)
 
     def submit(self, fn, *args, **kwargs):
@@ -220,18 +225,23 @@ class Runner:
         if self.client is not None:
             self.client.cancel([f for f in futures if not f.done()])
 
-    def map(self, fn, items, *args, message: str = "tasks", step: str = "tasks", **kwargs):
+    def map(self, fn, items, *args, message: str = "tasks", step: str = "tasks", sizes=None, **kwargs):
         """``[fn(item, *args, **kwargs) for item in items]`` (a job: yields Progress as tasks finish,
-        returns the results in order).  A task that raises stops the job with its exception."""
+        returns the results in order).  A task that raises stops the job with its exception.  ``sizes``
+        (optional, one number per item): what the progress counts, e.g. the rows in each item."""
         from vsynth.jobs import Progress
 
         items = list(items)
-        n = max(len(items), 1)
+        sizes = [1] * len(items) if sizes is None else [int(x) for x in sizes]
+        total = sum(sizes)
+        n = max(total, 1)
+        done = 0
         if self.client is None:
             out = []
             for i, item in enumerate(items):
                 out.append(fn(item, *args, **kwargs))
-                yield Progress(step, (i + 1) / n, f"{message}: {i + 1}/{len(items)}")
+                done += sizes[i]
+                yield Progress(step, done / n, f"{message}: {done}/{total}")
             return out
         import warnings
 
@@ -243,9 +253,11 @@ class Runner:
         index = {f.key: i for i, f in enumerate(futures)}
         out = [None] * len(items)
         try:
-            for k, fut in enumerate(as_completed(futures, loop=self.client.loop), 1):
-                out[index[fut.key]] = fut.result()
-                yield Progress(step, k / n, f"{message}: {k}/{len(items)} on {self.n_workers} workers")
+            for fut in as_completed(futures, loop=self.client.loop):
+                i = index[fut.key]
+                out[i] = fut.result()
+                done += sizes[i]
+                yield Progress(step, done / n, f"{message}: {done}/{total} on {self.n_workers} workers")
         finally:
             self.client.cancel([f for f in futures if not f.done()])
         return out
@@ -275,6 +287,13 @@ class Runner:
         finally:
             if pending:
                 self.client.cancel(list(pending))
+
+
+def _import_module(name: str) -> None:
+    """Import ``name`` here (run on every worker by :meth:`Runner.put`)."""
+    import importlib
+
+    importlib.import_module(name)
 
 
 class _Done:

@@ -21,7 +21,7 @@ from vsynth.errors import VSynthError
 
 __all__ = ["read_rows", "os_error", "check_output_path", "rename_noreplace", "file_lock", "atomic_file",
            "atomic_write_bytes", "atomic_write_text", "make_parent", "remove_created", "atomic_write_json",
-           "atomic_save_npy", "atomic_directory", "stale_temporaries"]
+           "atomic_save_npy", "atomic_directory", "stale_temporaries", "stale_temporary_prefix"]
 
 
 def read_rows(X: np.ndarray, start: int, stop: int) -> np.ndarray:
@@ -167,6 +167,11 @@ def file_lock(path, *, error=VSynthError):
 
 def _tmp_name(path: Path) -> Path:
     return path.with_name(f".{path.name}.tmp-{os.getpid()}")
+
+
+def stale_temporary_prefix(path) -> str:
+    """How the names of :func:`atomic_file`'s temporary files for ``path`` begin (the writer's pid follows)."""
+    return _tmp_name(Path(path)).name.rsplit("-", 1)[0] + "-"
 
 
 def stale_temporaries(path) -> list[Path]:

@@ -21,12 +21,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from vsynth.errors import ParameterError, VSynthError
-from vsynth.io.files import atomic_write_text, check_output_path, stale_temporaries
-from vsynth.io.kinds import AUDIO_SUFFIXES, LABEL_SUFFIXES, TEXT_SUFFIXES, find_by_stem
+from vsynth.io.files import atomic_write_text, check_output_path, stale_temporary_prefix
+from vsynth.io.kinds import AUDIO_SUFFIXES, LABEL_SUFFIXES, TEXT_SUFFIXES
 from vsynth.io.read import read_text
 from vsynth.jobs import Progress
 
-__all__ = ["BatchRow", "read_batch", "synthesise_row", "batch_job", "SUMMARY", "SUMMARY_COLUMNS"]
+__all__ = ["BatchRow", "read_batch", "synthesise_row", "synthesise_rows", "batch_job", "SUMMARY", "SUMMARY_COLUMNS"]
 
 SUMMARY = "summary.csv"
 SUMMARY_COLUMNS = ("id", "status", "audio", "phones", "audio_s", "synthesis_s", "realtime_x", "frames", "output",
@@ -67,13 +67,24 @@ def read_batch(source) -> list[BatchRow]:
 
 
 def _folder_rows(folder: Path) -> list[BatchRow]:
+    """The audio files of ``folder``, each with the label file (or else transcript) of its stem, as
+    :func:`~vsynth.io.kinds.find_by_stem` finds them, from one listing of the folder (not one per file)."""
+    entries = sorted(folder.iterdir())
+    by_stem: dict[str, dict[str, Path]] = {}
+    for p in entries:
+        by_stem.setdefault(p.stem, {}).setdefault(p.suffix.lower(), p)
+
+    def beside(stem: str, suffixes) -> Path | None:
+        found = by_stem.get(stem, {})
+        return next((found[s.lower()] for s in suffixes if s.lower() in found), None)
+
     rows = []
-    for p in sorted(folder.iterdir()):
-        if p.is_file() and p.suffix.lower() in AUDIO_SUFFIXES:
-            labels = find_by_stem(p.stem, [folder], LABEL_SUFFIXES)
+    for p in entries:
+        if p.suffix.lower() in AUDIO_SUFFIXES and p.is_file():
+            labels = beside(p.stem, LABEL_SUFFIXES)
             text = None
             if labels is None:
-                t = find_by_stem(p.stem, [folder], TEXT_SUFFIXES)
+                t = beside(p.stem, TEXT_SUFFIXES)
                 text = read_text(t, kind="text", error=ParameterError).strip() or None if t else None
             rows.append(BatchRow(p.stem, str(p.resolve()), str(labels.resolve()) if labels else None, text))
     return rows
@@ -129,6 +140,19 @@ def synthesise_row(row: BatchRow, model, config, out_dir: str, basis=None) -> di
             "realtime_x": round(result.duration / max(seconds, 1e-9), 1), "frames": result.n_frames, "error": ""}
 
 
+def synthesise_rows(rows: list[BatchRow], model, config, out_dir: str, basis=None) -> list[dict]:
+    """One task: :func:`synthesise_row` for each of a few rows (fewer, longer tasks: the scheduler's work per
+    task is then shared by the rows)."""
+    return [synthesise_row(row, model, config, out_dir, basis) for row in rows]
+
+
+ROWS_PER_TASK = 4  # at most; fewer when the batch is small, so that every worker gets at least 8 tasks
+
+
+def rows_per_task(n_rows: int, n_workers: int) -> int:
+    return max(1, min(ROWS_PER_TASK, n_rows // (8 * max(n_workers, 1))))
+
+
 def _previous_summary(out_dir: Path) -> dict[str, dict]:
     p = out_dir / SUMMARY
     if not p.is_file():
@@ -165,12 +189,12 @@ def batch_job(model, source, out_dir, *, config=None, runner=None, force: bool =
                    "before)")
     basis = share_basis(out_dir, model.pca.components_) if todo else None
     ref = runner.put(model)
-    fresh = yield from runner.map(synthesise_row, todo, ref, config, str(out_dir), basis, message="utterances",
-                                  step="batch")
-    fresh = {r["id"]: r for r in fresh}
-    for r in todo:  # a worker killed while writing a row left its temporary file; every writer has ended now
-        for tmp in stale_temporaries(out_dir / f"{r.id}.npz"):
-            tmp.unlink(missing_ok=True)
+    k = rows_per_task(len(todo), runner.n_workers)
+    groups = [todo[i:i + k] for i in range(0, len(todo), k)]
+    fresh = yield from runner.map(synthesise_rows, groups, ref, config, str(out_dir), basis, message="utterances",
+                                  step="batch", sizes=[len(g) for g in groups])
+    fresh = {r["id"]: r for group in fresh for r in group}
+    _remove_stale_temporaries(out_dir, todo)
     summary = []
     for r in rows:  # a row not run now has its result from before (its timings too, if the summary had them)
         rec = fresh.get(r.id) or {**before.get(r.id, {}), "id": r.id, "status": "done before", "error": "",
@@ -179,6 +203,16 @@ def batch_job(model, source, out_dir, *, config=None, runner=None, force: bool =
     write_summary(out_dir / SUMMARY, summary)
     yield Progress("done", 1.0, f"{sum(r['status'] == 'ok' for r in summary)} synthesised")
     return summary
+
+
+def _remove_stale_temporaries(out_dir: Path, rows: list[BatchRow]) -> None:
+    """A worker killed while writing a row left its temporary file (:func:`~vsynth.io.files.stale_temporaries`);
+    every writer has ended now.  One listing of the folder, not one per row."""
+    prefixes = {stale_temporary_prefix(out_dir / f"{r.id}.npz") for r in rows}
+    for p in out_dir.iterdir():
+        head, sep, pid = p.name.rpartition(".tmp-")
+        if sep and head + sep in prefixes and pid.isdigit():
+            p.unlink(missing_ok=True)
 
 
 def write_summary(path: Path, rows: list[dict]) -> None:
