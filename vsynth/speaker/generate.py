@@ -199,8 +199,20 @@ def _articulate(text, audio, sr, segments, stress, n_frames, fps, rng, variation
                      rng=rng, variation=variation, gain=gain)
     frames = face_model().deform(art.values, residual_motion(len(art.values), fps, rng, variation))
     if noise_mm > 0:
-        frames += rng.normal(0.0, noise_mm, frames.shape).astype(np.float32)
+        add_noise(frames, rng, noise_mm)
     return SpokenSentence(text, audio, sr, segments, stress, art.values.astype(np.float32), frames, voice)
+
+
+NOISE_BLOCK = 16  # frames of measurement noise drawn at a time
+
+
+def add_noise(frames: np.ndarray, rng: np.random.Generator, noise_mm: float) -> None:
+    """``frames += rng.normal(0, noise_mm, frames.shape).astype(np.float32)``, in place, with the same numbers:
+    drawn ``NOISE_BLOCK`` frames at a time, which consumes the generator's stream in the same order, so the
+    float64 draws of a block stay in the cache (a whole sentence's are 17 MB, written and read back)."""
+    for a in range(0, len(frames), NOISE_BLOCK):
+        block = frames[a:a + NOISE_BLOCK]
+        block += rng.normal(0.0, noise_mm, block.shape).astype(np.float32)
 
 
 RESIDUAL_MM = 0.25  # RMS (mm) of the largest idiosyncratic mode
