@@ -104,3 +104,30 @@ def test_cli_batch(small_model_path, batch_folder, tmp_path, capsys):
     assert "1 error, 3 ok" in cap.out and "bad" in cap.err
     assert main(["synth", str(small_model_path), "--batch", str(batch_folder), "-q"]) == 2
     assert "--out DIR" in capsys.readouterr().err
+
+
+def test_a_folder_batch_pairs_each_audio_file_as_find_by_stem_does(tmp_path):
+    """The folder is listed once; each audio file gets the label file (in LABEL_SUFFIXES order, any case) or else
+    the transcript of its stem, exactly as :func:`vsynth.io.kinds.find_by_stem` finds them one by one."""
+    from vsynth.io.kinds import AUDIO_SUFFIXES, LABEL_SUFFIXES, TEXT_SUFFIXES, find_by_stem
+    from vsynth.synthesis.batch import read_batch
+
+    for name in ("a.wav", "a.lab", "b.WAV", "b.txt", "c.flac", "d.wav", "d.lab", "d.TextGrid", "e.txt", "f.wav",
+                 "f.LAB", "f.txt"):
+        (tmp_path / name).write_text("Hello there.\n" if name.endswith(".txt") else "x")
+    expected = []
+    for p in sorted(tmp_path.iterdir()):
+        if p.suffix.lower() in AUDIO_SUFFIXES:
+            labels = find_by_stem(p.stem, [tmp_path], LABEL_SUFFIXES)
+            text = find_by_stem(p.stem, [tmp_path], TEXT_SUFFIXES) if labels is None else None
+            expected.append((p.stem, p.name, labels and labels.name, text and "Hello there."))
+    got = [(r.id, Path(r.audio).name, r.labels and Path(r.labels).name, r.text) for r in read_batch(tmp_path)]
+    assert got == expected and [g[0] for g in got] == ["a", "b", "c", "d", "f"]
+
+
+def test_rows_go_a_few_to_a_task_with_progress_in_utterances():
+    from vsynth.synthesis.batch import rows_per_task
+
+    assert rows_per_task(200, 1) == rows_per_task(200, 2) == 4  # the same tasks for 1 and 2 workers
+    assert rows_per_task(5, 2) == rows_per_task(0, 2) == 1  # a small batch: a row a task, spread over the workers
+    assert rows_per_task(40, 2) == 2

@@ -165,6 +165,10 @@ def test_map_returns_results_in_order_and_reports_progress(runner):
     out = run(runner.map(np.square, [3, 1, 2], message="squares"), progress.append)
     assert out == [9, 1, 4]
     assert progress[-1].fraction == 1.0 and "2 workers" in progress[-1].message
+    progress = []
+    assert run(runner.map(np.square, [3, 1], sizes=[4, 1], message="rows"), progress.append) == [9, 1]
+    assert progress[-1].message.startswith("rows: 5/5") and sorted(p.fraction for p in progress) in (
+        [0.2, 1.0], [0.8, 1.0])  # counted in rows, whichever task finished first
 
 
 @pytest.fixture(scope="module")
