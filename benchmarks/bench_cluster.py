@@ -44,6 +44,46 @@ def load() -> str:
     return "load average " + ", ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
+def _busy_s() -> float:
+    """CPU seconds the whole machine has spent busy (user, nice, system, irq, softirq; /proc/stat)."""
+    try:
+        v = [int(x) for x in Path("/proc/stat").read_text().splitlines()[0].split()[1:8]]
+    except OSError:
+        return float("nan")
+    return (sum(v) - v[3] - v[4]) / os.sysconf("SC_CLK_TCK")
+
+
+def _proc_cpu_s(pid: int) -> float:
+    """CPU seconds of process ``pid`` and of its children it has waited for (eSpeak NG, flite)."""
+    try:
+        f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return sum(int(x) for x in f[11:15]) / os.sysconf("SC_CLK_TCK")
+
+
+class CpuAccount:
+    """How much CPU the machine spent during a run, and how much of it was not this benchmark's (its process,
+    its workers and their subprocesses): ``others`` near 0 means the run had the machine to itself."""
+
+    def __init__(self, runner):
+        import resource
+
+        self._res = resource
+        self.pids = list(runner.client.run(os.getpid).values())
+        self.start = (_busy_s(), self._own(), sum(_proc_cpu_s(p) for p in self.pids))
+
+    def _own(self) -> float:
+        r = self._res.getrusage(self._res.RUSAGE_SELF)
+        return r.ru_utime + r.ru_stime
+
+    def stop(self) -> str:
+        busy, own, workers = (_busy_s(), self._own(), sum(_proc_cpu_s(p) for p in self.pids))
+        b, o, w = busy - self.start[0], own - self.start[1], workers - self.start[2]
+        self.figures = {"machine_cpu_s": b, "client_cpu_s": o, "workers_cpu_s": w, "others_cpu_s": b - o - w}
+        return f"CPU: machine {b:.1f} s, this process {o:.1f} s, workers {w:.1f} s, others {b - o - w:.1f} s"
+
+
 def timed(fn, *args, **kwargs):
     t = time.perf_counter()
     out = fn(*args, **kwargs)
@@ -62,8 +102,9 @@ def generate(hours: float, workers: int, out: Path) -> tuple[float, list[float]]
     from vsynth.speaker.generate import generate_corpus
 
     with connect(f"local:{workers}") as runner:
+        account = CpuAccount(runner)
         seconds, _ = timed(run, generate_corpus(out, minutes=60 * hours, runner=runner))
-        return seconds, peaks(runner)
+        return seconds, peaks(runner), account.stop()
 
 
 def same_files(a: Path, b: Path) -> bool:
@@ -83,11 +124,11 @@ def part_generate(a) -> dict:
             out = scratch / f"w{workers}"
             if out.exists():
                 shutil.rmtree(out)
-            t, m = generate(a.hours, workers, out)
+            t, m, cpu = generate(a.hours, workers, out)
             times.setdefault(workers, []).append(t)
             mems[workers] = m
             print(f"generate {a.hours:g} h, {workers} worker(s): {t:.1f} s (worker peaks "
-                  f"{', '.join(f'{x:.2f}' for x in m)} GB)  [{load()}]", flush=True)
+                  f"{', '.join(f'{x:.2f}' for x in m)} GB; {cpu})  [{load()}]", flush=True)
         same = same_files(scratch / "w1", scratch / "w2") if {1, 2} <= set(times) else None
         t1, t2 = (float(np.median(times[w])) if w in times else None for w in (1, 2))
         if t1 and t2:
@@ -146,7 +187,9 @@ def part_batch(a) -> dict:
         out = Path(tempfile.mkdtemp(prefix="bench-batch-", dir=CACHE))
         try:
             with connect(f"local:{workers}") as runner:
+                account = CpuAccount(runner)
                 seconds, rows = timed(run, batch_job(model, folder, out, runner=runner))
+                cpu = account.stop()
                 mem = peaks(runner)
         finally:
             shutil.rmtree(out, ignore_errors=True)
@@ -154,8 +197,8 @@ def part_batch(a) -> dict:
         audio_s = sum(float(r["audio_s"]) for r in ok)
         times.setdefault(workers, []).append(seconds)
         print(f"batch {len(rows)} utterances ({audio_s:.0f} s of audio, {len(ok)} ok), {workers} worker(s): "
-              f"{seconds:.1f} s = {audio_s / seconds:.0f}x real time (worker peak {max(mem):.2f} GB)  [{load()}]",
-              flush=True)
+              f"{seconds:.1f} s = {audio_s / seconds:.0f}x real time (worker peak {max(mem):.2f} GB; {cpu})  "
+              f"[{load()}]", flush=True)
     t1, t2 = float(np.median(times[1])), float(np.median(times[2]))
     print(f"batch ratio {t1 / t2:.2f}x (median of {len(times[1])} and {len(times[2])} runs)", flush=True)
     return {"utterances": a.batch, "audio_s": audio_s, "one_worker_s": times[1], "two_workers_s": times[2],
