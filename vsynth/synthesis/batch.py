@@ -5,7 +5,9 @@
 ``.txt`` transcript of the same name beside it, or neither: phones recognised).  :func:`batch_job` sends the
 model to the workers once, synthesises every row that has no result yet (so a re-run resumes), writes each
 result atomically as ``OUT/ID.npz`` and ``OUT/summary.csv`` (timings and errors, one row per utterance).
-One bad row is an error in the summary, never the end of the batch.
+One bad row is an error in the summary, never the end of the batch.  The model's shape basis is written once,
+as ``OUT/basis-DIGEST.npy`` (:func:`vsynth.synthesis.result.share_basis`), and each row's file names it rather
+than holding a copy.
 """
 
 from __future__ import annotations
@@ -19,12 +21,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from vsynth.errors import ParameterError, VSynthError
-from vsynth.io.files import atomic_write_text, check_output_path, stale_temporaries
-from vsynth.io.kinds import AUDIO_SUFFIXES, LABEL_SUFFIXES, TEXT_SUFFIXES, find_by_stem
+from vsynth.io.files import atomic_write_text, check_output_path, stale_temporary_prefix
+from vsynth.io.kinds import AUDIO_SUFFIXES, LABEL_SUFFIXES, TEXT_SUFFIXES
 from vsynth.io.read import read_text
 from vsynth.jobs import Progress
 
-__all__ = ["BatchRow", "read_batch", "synthesise_row", "batch_job", "SUMMARY", "SUMMARY_COLUMNS"]
+__all__ = ["BatchRow", "read_batch", "synthesise_row", "synthesise_rows", "batch_job", "SUMMARY", "SUMMARY_COLUMNS"]
 
 SUMMARY = "summary.csv"
 SUMMARY_COLUMNS = ("id", "status", "audio", "phones", "audio_s", "synthesis_s", "realtime_x", "frames", "output",
@@ -65,13 +67,24 @@ def read_batch(source) -> list[BatchRow]:
 
 
 def _folder_rows(folder: Path) -> list[BatchRow]:
+    """The audio files of ``folder``, each with the label file (or else transcript) of its stem, as
+    :func:`~vsynth.io.kinds.find_by_stem` finds them, from one listing of the folder (not one per file)."""
+    entries = sorted(folder.iterdir())
+    by_stem: dict[str, dict[str, Path]] = {}
+    for p in entries:
+        by_stem.setdefault(p.stem, {}).setdefault(p.suffix.lower(), p)
+
+    def beside(stem: str, suffixes) -> Path | None:
+        found = by_stem.get(stem, {})
+        return next((found[s.lower()] for s in suffixes if s.lower() in found), None)
+
     rows = []
-    for p in sorted(folder.iterdir()):
-        if p.is_file() and p.suffix.lower() in AUDIO_SUFFIXES:
-            labels = find_by_stem(p.stem, [folder], LABEL_SUFFIXES)
+    for p in entries:
+        if p.suffix.lower() in AUDIO_SUFFIXES and p.is_file():
+            labels = beside(p.stem, LABEL_SUFFIXES)
             text = None
             if labels is None:
-                t = find_by_stem(p.stem, [folder], TEXT_SUFFIXES)
+                t = beside(p.stem, TEXT_SUFFIXES)
                 text = read_text(t, kind="text", error=ParameterError).strip() or None if t else None
             rows.append(BatchRow(p.stem, str(p.resolve()), str(labels.resolve()) if labels else None, text))
     return rows
@@ -102,9 +115,10 @@ def _csv_rows(path: Path) -> list[BatchRow]:
     return rows
 
 
-def synthesise_row(row: BatchRow, model, config, out_dir: str) -> dict:
+def synthesise_row(row: BatchRow, model, config, out_dir: str, basis=None) -> dict:
     """One task: synthesise ``row`` and write ``out_dir/ID.npz`` atomically; returns its summary row (an error
-    is reported in it, not raised)."""
+    is reported in it, not raised).  ``basis`` (:class:`~vsynth.synthesis.result.SharedBasis` in ``out_dir``):
+    the row names that file instead of holding the model's basis."""
     from vsynth.jobs import run
     from vsynth.synthesis.job import file_job
     from vsynth.threads import one_blas_thread
@@ -116,7 +130,7 @@ def synthesise_row(row: BatchRow, model, config, out_dir: str) -> dict:
     try:
         with one_blas_thread():
             result = run(file_job(model, row.audio, labels=row.labels, text=row.text, config=config))
-        result.save(out, force=True)
+        result.save(out, force=True, basis=basis)
     except Exception as exc:  # one bad row is a line in the summary, never the end of the batch
         msg = str(exc) if isinstance(exc, VSynthError) else f"{type(exc).__name__}: {exc}"
         return {**rec, "status": "error", "error": " ".join(msg.split())[:500], "output": "",
@@ -124,6 +138,19 @@ def synthesise_row(row: BatchRow, model, config, out_dir: str) -> dict:
     seconds = time.perf_counter() - t
     return {**rec, "status": "ok", "audio_s": round(result.duration, 3), "synthesis_s": round(seconds, 4),
             "realtime_x": round(result.duration / max(seconds, 1e-9), 1), "frames": result.n_frames, "error": ""}
+
+
+def synthesise_rows(rows: list[BatchRow], model, config, out_dir: str, basis=None) -> list[dict]:
+    """One task: :func:`synthesise_row` for each of a few rows (fewer, longer tasks: the scheduler's work per
+    task is then shared by the rows)."""
+    return [synthesise_row(row, model, config, out_dir, basis) for row in rows]
+
+
+ROWS_PER_TASK = 4  # at most; fewer when the batch is small, so that every worker gets at least 8 tasks
+
+
+def rows_per_task(n_rows: int, n_workers: int) -> int:
+    return max(1, min(ROWS_PER_TASK, n_rows // (8 * max(n_workers, 1))))
 
 
 def _previous_summary(out_dir: Path) -> dict[str, dict]:
@@ -142,10 +169,12 @@ def batch_job(model, source, out_dir, *, config=None, runner=None, force: bool =
 
     Rows whose ``ID.npz`` exists are skipped (``force``: done again), so an interrupted batch resumes; every
     output is written under a temporary name and renamed, so none is ever half-written.  ``runner``
-    (:class:`vsynth.cluster.Runner`) says where the rows run; the model is sent to each worker once.
+    (:class:`vsynth.cluster.Runner`) says where the rows run; the model is sent to each worker once.  The
+    model's shape basis is written once into ``out_dir`` (``basis-DIGEST.npy``), before any row names it.
     """
     from vsynth.cluster import Runner
     from vsynth.synthesis.config import SynthesisConfig
+    from vsynth.synthesis.result import share_basis
 
     runner = runner or Runner()
     config = config or SynthesisConfig()
@@ -158,13 +187,14 @@ def batch_job(model, source, out_dir, *, config=None, runner=None, force: bool =
     todo = [r for r in rows if force or not (out_dir / f"{r.id}.npz").is_file()]
     yield Progress("batch", 0.0, f"{len(todo)} of {len(rows)} utterances to synthesise ({len(rows) - len(todo)} done "
                    "before)")
+    basis = share_basis(out_dir, model.pca.components_) if todo else None
     ref = runner.put(model)
-    fresh = yield from runner.map(synthesise_row, todo, ref, config, str(out_dir), message="utterances",
-                                  step="batch")
-    fresh = {r["id"]: r for r in fresh}
-    for r in todo:  # a worker killed while writing a row left its temporary file; every writer has ended now
-        for tmp in stale_temporaries(out_dir / f"{r.id}.npz"):
-            tmp.unlink(missing_ok=True)
+    k = rows_per_task(len(todo), runner.n_workers)
+    groups = [todo[i:i + k] for i in range(0, len(todo), k)]
+    fresh = yield from runner.map(synthesise_rows, groups, ref, config, str(out_dir), basis, message="utterances",
+                                  step="batch", sizes=[len(g) for g in groups])
+    fresh = {r["id"]: r for group in fresh for r in group}
+    _remove_stale_temporaries(out_dir, todo)
     summary = []
     for r in rows:  # a row not run now has its result from before (its timings too, if the summary had them)
         rec = fresh.get(r.id) or {**before.get(r.id, {}), "id": r.id, "status": "done before", "error": "",
@@ -173,6 +203,16 @@ def batch_job(model, source, out_dir, *, config=None, runner=None, force: bool =
     write_summary(out_dir / SUMMARY, summary)
     yield Progress("done", 1.0, f"{sum(r['status'] == 'ok' for r in summary)} synthesised")
     return summary
+
+
+def _remove_stale_temporaries(out_dir: Path, rows: list[BatchRow]) -> None:
+    """A worker killed while writing a row left its temporary file (:func:`~vsynth.io.files.stale_temporaries`);
+    every writer has ended now.  One listing of the folder, not one per row."""
+    prefixes = {stale_temporary_prefix(out_dir / f"{r.id}.npz") for r in rows}
+    for p in out_dir.iterdir():
+        head, sep, pid = p.name.rpartition(".tmp-")
+        if sep and head + sep in prefixes and pid.isdigit():
+            p.unlink(missing_ok=True)
 
 
 def write_summary(path: Path, rows: list[dict]) -> None:
