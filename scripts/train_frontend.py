@@ -4,7 +4,11 @@
 
 The bundled front ends are this recipe with ``--utterances 700`` and seed 0: ``articulatory_1f.npz`` (the default,
 ``--offsets=-12,-9,-6,-4,-2,-1,0,1``: one frame of look-ahead) and ``articulatory.npz`` (``OFFSETS``: three frames,
-the default until 2026-12-24).  ``--data`` keeps the generated utterances, so both train from the same speech.
+the default until 2026-12-24).  ``--data`` keeps the generated utterances, so both train from the same speech;
+utterance ``i`` depends only on the data seed and ``i``, so a cache of 700 is extended to 1500 by generating the
+other 800, and ``--utterances 700`` reads the first 700 of a cache of 1500.  The cache records its seed, voices and
+``GENERATOR_VERSION`` (the articulators are the truth of that generator) and is refused for any other.
+``--voices`` changes the training mix, ``--seed`` the initial weights and batch order (``--data-seed`` the speech).
 
 The virtual speaker says *training* texts (never the 22 held-out test sentences) in many voices: eSpeak NG
 accents and variants with their pitch and rate drawn, flite's ``slt`` and ``rms`` (statistical-parametric
@@ -39,7 +43,7 @@ from vsynth.io.audio import resample  # noqa: E402
 from vsynth.phones import PHONES, load_phone_table  # noqa: E402
 from vsynth.speaker.articulation import PARAMETERS, articulate, is_vowel  # noqa: E402
 from vsynth.speaker.channel import augment  # noqa: E402
-from vsynth.speaker.generate import CORPUS_SR, FPS, load_sentences, speak_audio  # noqa: E402
+from vsynth.speaker.generate import CORPUS_SR, FPS, GENERATOR_VERSION, load_sentences, speak_audio  # noqa: E402
 from vsynth.speaker.prosody import articulation_gain, syllable_prosody  # noqa: E402
 from vsynth.speech.voices import draw_voice  # noqa: E402
 from vsynth.stages.frontend import AcousticModel, log_mel, stack  # noqa: E402
@@ -47,6 +51,12 @@ from vsynth.stages.frontend import AcousticModel, log_mel, stack  # noqa: E402
 TRAIN_VOICES = ("espeak:en", "espeak:en-us", "espeak:en-gb-x-rp", "espeak:en-gb-x-gbclan", "espeak:en+f3",
                 "espeak:en+m3", "espeak:en-us+f2", "flite:slt", "flite:rms", "festival:kal")
 HELD_OUT_VOICES = ("flite:awb", "festival:ked")
+MORE_VOICES = TRAIN_VOICES + ("espeak:en-gb-scotland", "espeak:en-gb-x-gbcwmd", "espeak:en-us-nyc", "espeak:en-029",
+                              "espeak:en+f1", "espeak:en+f4", "espeak:en+m1", "espeak:en+m4", "espeak:en+klatt4",
+                              "espeak:en-us+m7") + ("flite:slt", "flite:rms", "festival:kal") * 2
+"""``--voices more``: ten more eSpeak NG accents and variants, and the three voices built from recordings of real
+people drawn three times as often, so they keep about a third of the utterances (9 of 26 draws; 3 of 10 before)."""
+VOICE_MIXES = {"default": TRAIN_VOICES, "more": MORE_VOICES}
 OFFSETS = (-12, -9, -6, -4, -2, -1, 0, 1, 2, 3)  # frames at 60 fps: 200 ms of history, 50 ms of look-ahead
 OFFSETS_1F = (-12, -9, -6, -4, -2, -1, 0, 1)  # the default since 2026-12-24: 17 ms of look-ahead
 CLASSES = ("bilabial", "labiodental", "dental", "alveolar", "rounded", "postalveolar", "velar", "spread", "open",
@@ -79,23 +89,44 @@ def utterance(audio, segments, stress, rng, *, perturb: bool = True, channel: bo
     return db.astype(np.float32), art.astype(np.float32), labels
 
 
-def make_set(texts, voices, n, seed, *, perturb=True, channel=True, batch=40):
-    """``n`` utterances of ``texts`` in the mix ``voices``: lists of per-utterance arrays."""
+def make_set(texts, voices, n, seed, *, perturb=True, channel=True, batch=40, start=0):
+    """Utterances ``start`` .. ``n - 1`` of ``texts`` in the mix ``voices``: lists of per-utterance arrays.
+
+    Utterance ``i`` depends only on ``(seed, i)`` and the mix (its text is the ``i``-th draw of the seed's
+    generator, its voice and everything else come from its own generator) and on the utterances before it in
+    its batch of ``batch``: one eSpeak NG process speaks a batch, and it carries state from one sentence to the
+    next (the same sentence alone or after two others: phone ends up to 4 ms apart).  So batches always start
+    at multiples of ``batch``, the first ``m`` utterances of a larger set are the set of ``m``, and a cache can
+    be extended (``start``: the batch it falls in is spoken again from its first utterance)."""
     out = []
     rng0 = np.random.default_rng(seed)
-    for b0 in range(0, n, batch):
+    chosen_all = [texts[int(rng0.integers(len(texts)))] for _ in range(n)]
+    for b0 in range(start - start % batch, n, batch):
         m = min(batch, n - b0)
         rngs = [np.random.default_rng(np.random.SeedSequence([seed, b0 + k])) for k in range(m)]
-        chosen = [texts[int(rng0.integers(len(texts)))] for _ in range(m)]
+        chosen = chosen_all[b0:b0 + m]
         vs = [draw_voice(r, voices) for r in rngs]
-        for (audio, seg, stress, _v), r in zip(speak_audio(chosen, rngs=rngs, voices=vs, mix=voices), rngs):
-            out.append(utterance(audio, seg, stress, r, perturb=perturb, channel=channel))
+        said = speak_audio(chosen, rngs=rngs, voices=vs, mix=voices)
+        for k, ((audio, seg, stress, _v), r) in enumerate(zip(said, rngs)):
+            if b0 + k >= start:
+                out.append(utterance(audio, seg, stress, r, perturb=perturb, channel=channel))
         print(f"  {b0 + m}/{n} utterances", flush=True)
     return out
 
 
-def inputs(sets, offsets=OFFSETS):
-    X = np.concatenate([stack(db - db.mean(0), offsets) for db, _, _ in sets]).astype(np.float32)
+def running_mean(db: np.ndarray) -> np.ndarray:
+    """Each band's mean over frames ``0 .. i`` at frame ``i``: what live mode subtracts
+    (:class:`vsynth.live.frontend.CausalFrontEnd`), where the utterance's mean is not known yet."""
+    return np.cumsum(db, axis=0, dtype=np.float64) / np.arange(1, len(db) + 1)[:, None]
+
+
+def inputs(sets, offsets=OFFSETS, *, live_share: float = 0.0, seed: int = 0):
+    """Stacked inputs, articulators and classes of ``sets``; a ``live_share`` of the utterances (drawn with
+    ``seed``) has the running mean subtracted instead of the utterance mean, so the network also learns the
+    input live mode gives it."""
+    live = np.random.default_rng(np.random.SeedSequence([seed, 7])).random(len(sets)) < live_share
+    X = np.concatenate([stack(db - (running_mean(db) if k else db.mean(0)), offsets)
+                        for (db, _, _), k in zip(sets, live)]).astype(np.float32)
     A = np.concatenate([a for _, a, _ in sets]).astype(np.float32)
     C = np.concatenate([c for _, _, c in sets])
     return X, A, C
@@ -167,16 +198,48 @@ def scores_frames(model, X, A, C, a_mean, a_std):
     return {"class_accuracy": float((pc.argmax(1) == C).mean()), "articulator_r": dict(zip(PARAMETERS, r))}
 
 
-def _save_sets(path, sets) -> None:
-    """Utterances (log-mel, articulators, classes) as three concatenated arrays and their lengths."""
+def _save_sets(path, sets, about: dict | None = None) -> None:
+    """Utterances (log-mel, articulators, classes) as three concatenated arrays and their lengths; ``about``
+    (the seed, the voices, the generator version) as a JSON string beside them."""
     np.savez(path, D=np.concatenate([s[0] for s in sets]), A=np.concatenate([s[1] for s in sets]),
-             C=np.concatenate([s[2] for s in sets]), lengths=np.array([len(s[0]) for s in sets]))
+             C=np.concatenate([s[2] for s in sets]), lengths=np.array([len(s[0]) for s in sets]),
+             about=np.array(json.dumps(about or {})))
 
 
-def _load_sets(path) -> list:
+def _load_sets(path, with_about: bool = False):
     with np.load(path) as z:
         cuts = np.cumsum(z["lengths"])[:-1]
-        return list(zip(*(np.split(z[k], cuts) for k in ("D", "A", "C"))))
+        sets = list(zip(*(np.split(z[k], cuts) for k in ("D", "A", "C"))))
+        about = json.loads(str(z["about"])) if "about" in z.files else {}
+    return (sets, about) if with_about else sets
+
+
+def _voices(text: str) -> tuple:
+    """The training mix from ``--voices`` (names separated by commas; a name given twice is drawn twice as
+    often); the held-out voices are refused."""
+    voices = VOICE_MIXES.get(text) or tuple(v.strip() for v in text.split(",") if v.strip())
+    held = sorted(set(voices) & set(HELD_OUT_VOICES))
+    if not voices or held:
+        raise SystemExit(f"--voices {text!r} must name training voices, not the held-out {', '.join(held) or 'none'}")
+    return voices
+
+
+def _cached_set(path, texts, voices, n, seed) -> list:
+    """The first ``n`` utterances of ``(seed, voices)``: read from the cache ``path`` when it has them,
+    extended (and rewritten) when it has fewer, generated when there is none."""
+    about = {"seed": seed, "voices": list(voices), "generator": GENERATOR_VERSION}
+    have = []
+    if path and Path(path).exists():
+        have, cached = _load_sets(path, with_about=True)
+        if cached != about:  # a cache written before 2026-12-24 evening records nothing: its truth may be stale
+            raise SystemExit(f"--data {path} holds utterances of {cached or 'unrecorded seed, voices and generator'}, "
+                             f"not of {about}: give another file")
+        print(f"read {len(have)} utterances from {path}")
+    if len(have) < n:
+        have = have + make_set(texts, voices, n, seed, start=len(have))
+        if path:
+            _save_sets(path, have, about)
+    return have[:n]
 
 
 def _offsets(text: str) -> tuple:
@@ -200,23 +263,33 @@ def main(argv=None) -> int:
                     help="frame offsets of the stacked input at 60 fps (the largest is the look-ahead)")
     ap.add_argument("--data", help="cache of the generated utterances, training and held-out (.npz, unstacked log-mel: "
                                    "any --offsets can train from it): read when it exists, else written")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--voices", default="default",
+                    help="the training mix: 'default', 'more' (MORE_VOICES) or voice names separated by commas (a "
+                         "name given twice is drawn twice as often; never a held-out voice)")
+    ap.add_argument("--live-share", type=float, default=0.0,
+                    help="share of the utterances normalised with the running band mean, as live mode does")
+    ap.add_argument("--seed", type=int, default=0, help="the training seed (initial weights, batch order)")
+    ap.add_argument("--data-seed", type=int, help="the seed of the generated speech (default: --seed)")
     ap.add_argument("--out", default=str(ROOT / "resources" / "frontend" / "articulatory_1f.npz"))
+    ap.add_argument("--score", nargs="+", metavar="WEIGHTS",
+                    help="train nothing: print these networks' held-out-voice scores on this generator's truth")
     a = ap.parse_args(argv)
     offsets = _offsets(a.offsets)
+    voices = _voices(a.voices)
+    a.data_seed = a.seed if a.data_seed is None else a.data_seed
     t0 = time.time()
     texts = [s.text for s in load_sentences("train")]
-    print(f"training set: {a.utterances} utterances of {len(texts)} training texts in {len(TRAIN_VOICES)} voices, "
-          f"offsets {offsets}")
+    print(f"training set: {a.utterances} utterances of {len(texts)} training texts in {len(set(voices))} voices, "
+          f"offsets {offsets}, generator {GENERATOR_VERSION}")
     held_path = Path(a.data).with_suffix(".held.npz") if a.data else None
-    if a.data and Path(a.data).exists():
-        sets = _load_sets(a.data)
-        print(f"read the training set from {a.data}")
-    else:
-        sets = make_set(texts, TRAIN_VOICES, a.utterances, a.seed)
-        if a.data:
-            _save_sets(a.data, sets)
-    X, A, C = inputs(sets, offsets)
+    if a.score:
+        from vsynth.stages.frontend import load_acoustic_model
+
+        held = _cached_set(held_path, texts, HELD_OUT_VOICES, 60, a.data_seed + 1)
+        print(json.dumps({w: scores(load_acoustic_model(str(Path(w).resolve())), held) for w in a.score}, indent=1))
+        return 0
+    sets = _cached_set(a.data, texts, voices, a.utterances, a.data_seed)
+    X, A, C = inputs(sets, offsets, live_share=a.live_share, seed=a.data_seed)
     lengths = np.array([len(s[0]) for s in sets])
     a_mean, a_std = A.mean(0), np.maximum(A.std(0), 1e-6)
     x_mean, x_std = X.mean(0), np.maximum(X.std(0), 1e-3)
@@ -230,19 +303,16 @@ def main(argv=None) -> int:
                           input_std=x_std.astype(np.float32), offsets=np.array(offsets, np.int64), fps=FPS, n_mels=40,
                           articulators=PARAMETERS, classes=CLASSES, meta={})
     print("held-out voices (training texts, channel-augmented):", flush=True)
-    if held_path is not None and held_path.exists():
-        held = _load_sets(held_path)
-    else:
-        held = make_set(texts, HELD_OUT_VOICES, 60, a.seed + 1)
-        if held_path is not None:
-            _save_sets(held_path, held)
+    held = _cached_set(held_path, texts, HELD_OUT_VOICES, 60, a.data_seed + 1)
     held_scores = scores(model, held)
     train_scores = scores_frames(model, X[:lengths[:60].sum()], A[:lengths[:60].sum()], C[:lengths[:60].sum()],
                                  a_mean, a_std)
     print(json.dumps({"held_out": held_scores, "training": train_scores}, indent=1))
     meta = {"trained_by": "scripts/train_frontend.py", "utterances": a.utterances, "hours": round(hours, 3),
-            "seed": a.seed, "epochs": a.epochs, "hidden": a.hidden, "offsets": list(offsets),
-            "train_voices": list(TRAIN_VOICES),
+            "seed": a.seed, "data_seed": a.data_seed, "generator": GENERATOR_VERSION, "epochs": a.epochs,
+            "hidden": a.hidden, "offsets": list(offsets), "live_share": a.live_share,
+            "train_voices": sorted(set(voices)),
+            "voice_mix": list(voices),
             "held_out_voices": list(HELD_OUT_VOICES), "texts": "resources/sentences.tsv split=train",
             "articulator_mean": a_mean.tolist(), "articulator_std": a_std.tolist(),
             "held_out_scores": held_scores, "training_scores": train_scores,
