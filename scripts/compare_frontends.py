@@ -11,7 +11,9 @@ phones, ``--lag`` frames, ``--chunk-ms`` chunks, no shedding), so the live quali
 first front end is the reference: for every other one the script prints the paired difference of each metric
 over the validation sentences with its standard error (a difference within about two standard errors is
 within the noise of this validation set).  ``--live-lookahead`` also streams with a shorter feature-window
-look-ahead (:class:`~vsynth.live.LiveSynthesiser`'s ``window_lookahead``) for every front end.
+look-ahead (:class:`~vsynth.live.LiveSynthesiser`'s ``window_lookahead``) for every front end.  ``--also
+EARLIER.json`` puts the front ends of an earlier run's ``--out`` (same split, lag and chunks: the validation is
+deterministic) before the new ones, so a reference measured once serves later comparisons.
 """
 
 from __future__ import annotations
@@ -71,7 +73,9 @@ def main(argv=None) -> int:
     from vsynth.stages.features import FeatureConfig
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("frontends", nargs="+", help="weights files (.npz); the first is the reference")
+    ap.add_argument("frontends", nargs="*", help="weights files (.npz); the first is the reference")
+    ap.add_argument("--also", type=Path, nargs="*", default=[],
+                    help="earlier --out files whose front ends come first in the table (the first is the reference)")
     ap.add_argument("--every", type=int, default=6)
     ap.add_argument("--lag", type=int, default=2)
     ap.add_argument("--chunk-ms", type=float, default=50.0)
@@ -80,11 +84,19 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path)
     a = ap.parse_args(argv)
     t0 = time.time()
-    corpus, split, sub = validation_split(a.every)
     runs = {"offline": None, f"live lag {a.lag}": {"lag": a.lag, "chunk_ms": a.chunk_ms}}
     for k in a.live_lookahead:
         runs[f"live lag {a.lag}, window look-ahead {k}"] = {"lag": a.lag, "chunk_ms": a.chunk_ms, "window_lookahead": k}
     results = {}
+    for earlier in a.also:
+        d = json.loads(earlier.read_text())
+        if (d["about"]["every"], d["about"]["lag"], d["about"]["chunk_ms"]) != (a.every, a.lag, a.chunk_ms):
+            raise SystemExit(f"{earlier} was measured with other --every/--lag/--chunk-ms: {d['about']}")
+        results.update({fe: {s: {name: r[s][name] for name in runs} for s in SETS}
+                        for fe, r in d["per_sentence"].items()})
+    if not results and not a.frontends:
+        raise SystemExit("give weights files to compare (or --also an earlier run)")
+    corpus, split, sub = validation_split(a.every) if a.frontends else (None, None, None)
     for path in a.frontends:
         t = time.time()
         model = build(sub, BuildConfig(features=FeatureConfig(kind="articulatory", frontend=str(Path(path).resolve()))))
@@ -100,10 +112,12 @@ def main(argv=None) -> int:
                                               for s in SETS)
                   + "  false " + " / ".join(f"{100 * np.nanmean(results[path][s][name]['false_closure_rate']):.1f}"
                                             for s in SETS), flush=True)
-    print(markdown(results, a.frontends, runs))
+    print(markdown(results, list(results), runs))
     if a.out:
-        about = {"every": a.every, "train": len(split.train), "validation": len(split.validation), "lag": a.lag,
-                 "chunk_ms": a.chunk_ms, "seconds": round(time.time() - t0)}
+        about = {"every": a.every, "lag": a.lag, "chunk_ms": a.chunk_ms, "seconds": round(time.time() - t0),
+                 "also": [str(p) for p in a.also]}
+        if split is not None:
+            about |= {"train": len(split.train), "validation": len(split.validation)}
         a.out.write_text(json.dumps({"about": about, "per_sentence": results}, indent=1) + "\n")
     return 0
 
