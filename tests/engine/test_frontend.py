@@ -182,3 +182,56 @@ def test_log_mel_frame_i_is_centred_on_i_over_fps():
     y[8000:8100] = 1.0  # a click at 0.5 s
     db = log_mel(y, sr=sr, fps=fps)
     assert abs(int(np.argmax(db.sum(1))) - 30) <= 1
+
+
+def test_the_trainer_extends_its_cache_with_the_same_utterances(tmp_path):
+    """Utterance i depends only on (seed, i): a cache of 2 extended to 3 is the set of 3 generated at once,
+    and a cache of other speech (another seed, or one that does not say whose it is) is refused."""
+    spec = importlib.util.spec_from_file_location("train_frontend", ROOT / "scripts" / "train_frontend.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["train_frontend"] = mod
+    spec.loader.exec_module(mod)
+    texts = ["Maybe the baby sees a map.", "Wash the dishes, then go."]
+    voices = ("espeak:en", "espeak:en+f3")
+    cache = tmp_path / "set.npz"
+    two = mod._cached_set(cache, texts, voices, 2, 5)
+    three = mod._cached_set(cache, texts, voices, 3, 5)
+    once = mod.make_set(texts, voices, 3, 5)
+    assert len(two) == 2 and len(three) == 3 and len(mod._load_sets(cache)) == 3
+    for got, want in zip(three, once):
+        for x, y in zip(got, want):
+            np.testing.assert_array_equal(x, y)
+    assert all(np.array_equal(x, y) for s, t in zip(two, three) for x, y in zip(s, t))
+    with pytest.raises(SystemExit, match="give another file"):
+        mod._cached_set(cache, texts, voices, 3, 6)
+    mod._save_sets(tmp_path / "old.npz", once)
+    np.savez(tmp_path / "old.npz", **{k: v for k, v in np.load(tmp_path / "old.npz").items() if k != "about"})
+    with pytest.raises(SystemExit, match="unrecorded seed"):
+        mod._cached_set(tmp_path / "old.npz", texts, voices, 3, 5)
+    with pytest.raises(SystemExit, match="not the held-out flite:awb"):
+        mod._voices("espeak:en,flite:awb")
+
+
+def test_a_model_built_with_other_weights_of_its_front_end_is_refused(small_model, tmp_path, monkeypatch):
+    """The corpus features in a model file are the front end's output when it was built: after the weights are
+    retrained, loading it says to rebuild instead of mixing two networks' features."""
+    import copy
+
+    from vsynth.model import load_model
+    from vsynth.stages import frontend
+
+    now = small_model.config.features.acoustic_model().digest
+    assert small_model.meta["frontend_digest"] == now
+    load_model(small_model.save(tmp_path / "ok.npz"))
+    stale = copy.copy(small_model)
+    stale.meta = {**small_model.meta, "frontend_digest": "0123456789abcdef"}
+    with pytest.raises(ModelError, match="built with other weights of the front end 'articulatory_1f'.*rebuild it"):
+        load_model(stale.save(tmp_path / "stale.npz"))
+    old = copy.copy(small_model)  # built before models recorded the digest: BUILT_WITH says which weights
+    old.meta = {k: v for k, v in small_model.meta.items() if k != "frontend_digest"}
+    path = old.save(tmp_path / "old.npz")
+    monkeypatch.setitem(frontend.BUILT_WITH, "articulatory_1f", now)
+    load_model(path)
+    monkeypatch.setitem(frontend.BUILT_WITH, "articulatory_1f", "0123456789abcdef")
+    with pytest.raises(ModelError, match="rebuild it with 'vsynth build'"):
+        load_model(path)

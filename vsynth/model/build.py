@@ -110,6 +110,8 @@ def build_job(corpus, config: BuildConfig | None = None, *, runner=None):
                    "sentence_ids": [s.id for s in corpus.sentences]},
         "timings": timings, "state_report": states.report(), "built": time.strftime("%Y-%m-%d %H:%M:%S"),
     }
+    if config.features.kind == "articulatory":  # the corpus features are this network's: load_model checks it
+        meta["frontend_digest"] = config.features.acoustic_model().digest
     model = Model(config=config, meta=meta, pca=pca, normaliser=normaliser, mfcc=feats, positions=positions,
                   velocities=vel, scaling=scaling, manifold=manifold, states=states, units=units,
                   offsets=corpus.offsets, frame_phone=frame_phone, faces=np.asarray(corpus.faces),

@@ -190,6 +190,7 @@ def load_model(path, *, corpus=None) -> Model:
     except (KeyError, TypeError, ValueError) as exc:
         raise ModelError(f"the model file is incomplete or damaged ({exc})", path=path) from None
     _check_usable(model, path)
+    _check_frontend(model, path)
     if corpus is not None and corpus.fingerprint != model.corpus_fingerprint:
         raise ModelError(f"this model was built from another corpus ({meta['corpus'].get('name')!r}, "
                          f"fingerprint {model.corpus_fingerprint[:12]}), not {corpus.name!r} "
@@ -217,6 +218,26 @@ def _parse_config(header: dict, path) -> BuildConfig:
 def _expect(config: BuildConfig) -> dict:
     return {"n_features": config.features.n_features, "n_states": config.n_states,
             "n_components": config.n_components, "n_dims": config.n_dims}
+
+
+def _check_frontend(model: Model, path) -> None:
+    """The articulatory front end installed now is the one the model's corpus features were computed with
+    (``meta.frontend_digest``; a model that recorded none was built with
+    :data:`vsynth.stages.frontend.BUILT_WITH` of its front end's name)."""
+    from vsynth.stages.frontend import BUILT_WITH
+
+    f = model.config.features
+    if f.kind != "articulatory":
+        return
+    built = model.meta.get("frontend_digest") or BUILT_WITH.get(f.frontend)
+    try:
+        now = f.acoustic_model().digest
+    except ModelError:  # a weights file of the user's that is gone: synthesis says so when it needs it
+        return
+    if built is not None and built != now:
+        raise ModelError(f"this model was built with other weights of the front end {f.frontend or 'articulatory'!r} "
+                         f"(digest {built}; installed: {now}), so its corpus features do not match what synthesis "
+                         "would compute: rebuild it with 'vsynth build'", path=path)
 
 
 def _check_usable(model: Model, path) -> None:

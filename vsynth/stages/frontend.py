@@ -29,8 +29,8 @@ from vsynth.errors import ModelError, ParameterError
 from vsynth.io.audio import resample
 from vsynth.threads import one_blas_thread
 
-__all__ = ["AcousticModel", "load_acoustic_model", "log_mel", "stack", "feature_rate", "BUNDLED", "DEFAULT_FRONTEND",
-           "DEFAULT_RESOURCE", "TOP_DB"]
+__all__ = ["AcousticModel", "load_acoustic_model", "log_mel", "stack", "feature_rate", "BUNDLED", "BUILT_WITH",
+           "DEFAULT_FRONTEND", "DEFAULT_RESOURCE", "TOP_DB"]
 
 TOP_DB = 80.0
 """The log-mel floor below the utterance's peak (librosa's ``power_to_db`` default, as the MFCCs use)."""
@@ -39,6 +39,10 @@ BUNDLED = {"articulatory_1f": "frontend/articulatory_1f.npz", "articulatory": "f
 2026-12-24) and ``articulatory`` (three frames, 50 ms: the default before, and what ``""`` names - a model
 built then recorded ``frontend=""`` and keeps its front end).  The same recipe and seed
 (``scripts/train_frontend.py``), with other input offsets; validated alike (``docs/evaluation.md``)."""
+BUILT_WITH = {"articulatory_1f": "43f176d013d37540", "articulatory": "64ecaf55b485d03b", "": "64ecaf55b485d03b"}
+"""The digest of the weights a model was built with when it recorded none (models built before 2026-12-24
+evening): ``articulatory_1f`` was then trained on generator-3 articulation.  ``load_model`` refuses a model whose
+front end has been retrained since (its corpus features would not match the target's)."""
 DEFAULT_FRONTEND = "articulatory_1f"
 DEFAULT_RESOURCE = BUNDLED[DEFAULT_FRONTEND]
 
