@@ -2,9 +2,11 @@
 
     flock -s /tmp/vsynth-heavy.lock nice -n 5 python scripts/train_frontend.py [--utterances 1500] [--epochs 30]
 
-The bundled front ends are this recipe with ``--utterances 700`` and seed 0: ``articulatory_1f.npz`` (the default,
-``--offsets=-12,-9,-6,-4,-2,-1,0,1``: one frame of look-ahead) and ``articulatory.npz`` (``OFFSETS``: three frames,
-the default until 2026-12-24).  ``--data`` keeps the generated utterances, so both train from the same speech;
+The bundled default ``articulatory_1f.npz`` (one frame of look-ahead, offsets -12 ... +1) is this recipe on
+generator-4 articulation with ``--utterances 3000 --hidden 256,256 --live-share 0.5`` and seed 0 (chosen on
+validation data, docs/evaluation.md).  ``articulatory.npz`` (``OFFSETS``: three frames of look-ahead, the default
+until 2026-12-24) is the generator-3 network of ``--utterances 700`` and seed 0, kept for the models built with it.
+``--data`` keeps the generated utterances, so several networks train from the same speech;
 utterance ``i`` depends only on the data seed and ``i``, so a cache of 700 is extended to 1500 by generating the
 other 800, and ``--utterances 700`` reads the first 700 of a cache of 1500.  The cache records its seed, voices and
 ``GENERATOR_VERSION`` (the articulators are the truth of that generator) and is refused for any other.
@@ -51,11 +53,12 @@ from vsynth.stages.frontend import AcousticModel, log_mel, stack  # noqa: E402
 TRAIN_VOICES = ("espeak:en", "espeak:en-us", "espeak:en-gb-x-rp", "espeak:en-gb-x-gbclan", "espeak:en+f3",
                 "espeak:en+m3", "espeak:en-us+f2", "flite:slt", "flite:rms", "festival:kal")
 HELD_OUT_VOICES = ("flite:awb", "festival:ked")
-MORE_VOICES = TRAIN_VOICES + ("espeak:en-gb-scotland", "espeak:en-gb-x-gbcwmd", "espeak:en-us-nyc", "espeak:en-029",
-                              "espeak:en+f1", "espeak:en+f4", "espeak:en+m1", "espeak:en+m4", "espeak:en+klatt4",
-                              "espeak:en-us+m7") + ("flite:slt", "flite:rms", "festival:kal") * 2
-"""``--voices more``: ten more eSpeak NG accents and variants, and the three voices built from recordings of real
-people drawn three times as often, so they keep about a third of the utterances (9 of 26 draws; 3 of 10 before)."""
+MORE_VOICES = TRAIN_VOICES + ("espeak:en-gb-x-gbcwmd", "espeak:en+f1", "espeak:en+f4", "espeak:en+m1", "espeak:en+m4",
+                              "espeak:en+klatt4", "espeak:en-us+m7") + ("flite:slt", "flite:rms", "festival:kal") * 2
+"""``--voices more``: seven more eSpeak NG accents and variants, and the three voices built from recordings of real
+people drawn three times as often (9 of 23 draws; 3 of 10 in the default mix).  eSpeak NG's ``en-gb-scotland``,
+``en-us-nyc`` and ``en-029`` are left out: they speak phonemes the phone table does not map (``ʲ``, ``əɪ``, ``oə``:
+11, 20 and 60 of the 137 training texts fail)."""
 VOICE_MIXES = {"default": TRAIN_VOICES, "more": MORE_VOICES}
 OFFSETS = (-12, -9, -6, -4, -2, -1, 0, 1, 2, 3)  # frames at 60 fps: 200 ms of history, 50 ms of look-ahead
 OFFSETS_1F = (-12, -9, -6, -4, -2, -1, 0, 1)  # the default since 2026-12-24: 17 ms of look-ahead
