@@ -235,3 +235,11 @@ def test_a_model_built_with_other_weights_of_its_front_end_is_refused(small_mode
     monkeypatch.setitem(frontend.BUILT_WITH, "articulatory_1f", "0123456789abcdef")
     with pytest.raises(ModelError, match="rebuild it with 'vsynth build'"):
         load_model(path)
+
+
+def test_the_generator_4_network_is_bundled_by_name_with_its_provenance():
+    am = load_acoustic_model("articulatory_g4")
+    assert am.meta["generator"] == 4 and am.meta["utterances"] == 3000 and am.meta["live_share"] == 0.5
+    assert [W.shape[1] for W in am.weights] == [256, 256, 19] and am.meta["offsets"] == [-12, -9, -6, -4, -2, -1, 0, 1]
+    assert "flite:awb" not in am.meta["train_voices"] and "festival:ked" not in am.meta["train_voices"]
+    assert am.digest != load_acoustic_model().digest == "43f176d013d37540"  # the default is still generator 3's

@@ -1,0 +1,72 @@
+"""Choose the live transcript aligner's beam for the articulatory front end on *training* texts only.
+
+    flock -s /tmp/vsynth-heavy.lock nice -n 5 python scripts/choose_beam.py [--beams 300 400 600 inf]
+
+The validation split of ``scripts/choose_frontend.py`` (the default speaker's training texts, every 6th held
+back: each from its own take, ``flite:awb`` and ``festival:ked``; never the 22 test sentences): every take's
+causal features (:class:`vsynth.live.frontend.CausalFrontEnd`, the default model of the whole default corpus,
+as in issue 26) are aligned to its typed text (:class:`vsynth.live.align.TranscriptAligner`) at each beam.  A
+take is *incomplete* when the stream ends before every phone of the transcript is committed (a pruned right
+path); the script prints, per beam, the incomplete takes, how far the commits trail the newest frame (median /
+p95, frames) and the time per frame.  The smallest beam that aligns every take is the rule of issue 26.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from choose_frontend import SETS, validation_split  # noqa: E402
+
+
+def main(argv=None) -> int:
+    from vsynth.live.align import TranscriptAligner
+    from vsynth.live.frontend import CausalFrontEnd
+    from vsynth.model import BuildConfig, build
+    from vsynth.stages.features import FeatureConfig
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--beams", type=float, nargs="+", default=[300.0, 400.0, 600.0, float("inf")])
+    ap.add_argument("--every", type=int, default=6)
+    ap.add_argument("--frontend", help="a bundled front end's name or a weights file (default: the default)")
+    a = ap.parse_args(argv)
+    corpus, split, _ = validation_split(a.every)
+    model = build(corpus, BuildConfig(features=FeatureConfig() if a.frontend is None else
+                                      FeatureConfig(frontend=str(a.frontend))))
+    texts = [corpus.sentences[int(i)].text for i in split.validation]
+    feats = []
+    for s in SETS:
+        for ((y, sr), _, _), text in zip(split.sets[s], texts):
+            fe = CausalFrontEnd(model, sr=sr)
+            parts = [fe.push(y[k:k + sr // 20]) for k in range(0, len(y), sr // 20)] + [fe.push(y[:0], final=True)]
+            feats.append((s, text, np.concatenate(parts)))
+    print(f"{len(feats)} takes; front end {model.config.features.frontend}")
+    print("| beam | incomplete takes (same / awb / ked) | commits trail, median / p95 (frames) | ms per frame |")
+    print("|---|---|---|---|")
+    for beam in a.beams:
+        bad = dict.fromkeys(SETS, 0)
+        trail, frames, t0 = [], 0, time.perf_counter()
+        for s, text, f in feats:
+            al = TranscriptAligner(model, text, fps=model.fps, beam=beam)
+            for k in range(len(f)):
+                al.push(f[k:k + 1], final=k == len(f) - 1)
+                c = al.segments()
+                trail.append(k + 1 - (c.ends[-1] * model.fps if len(c.labels) else 0.0))
+            frames += len(f)
+            got = [lab for lab in al.segments().labels if lab != "sil"]
+            bad[s] += got != al.phones
+        ms = 1000 * (time.perf_counter() - t0) / frames
+        print(f"| {beam:g} | {sum(bad.values())} ({' / '.join(str(bad[s]) for s in SETS)}) | "
+              f"{np.median(trail):.0f} / {np.percentile(trail, 95):.0f} | {ms:.2f} |", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
