@@ -294,9 +294,10 @@ class ShapePCA:
             out[a:a + chunk] = read_rows(X, a, a + chunk).astype(np.float32, copy=False) @ C - offset
         return out
 
-    def inverse_transform(self, coefficients: np.ndarray) -> np.ndarray:
-        """Coefficients [shape=(n, k)] (k <= n_components) -> frames [shape=(n, D)], float32."""
+    def inverse_transform(self, coefficients: np.ndarray, *, out: np.ndarray | None = None) -> np.ndarray:
+        """Coefficients [shape=(n, k)] (k <= n_components) -> frames [shape=(n, D)], float32 (written into
+        ``out`` [shape=(n, D)] when given, e.g. a slice of a larger array)."""
         z = np.asarray(coefficients, dtype=np.float32)
-        out = z @ self.components_[: z.shape[1]]
+        out = np.matmul(z, self.components_[: z.shape[1]], out=out)
         out += self.mean_  # in place: one frame-sized array, not two
         return out

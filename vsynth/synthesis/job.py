@@ -201,8 +201,7 @@ def _pieces(model, positions: np.ndarray, beside) -> tuple[np.ndarray, object, d
         done["manifold"] = time.perf_counter()
         return meshes, other, done
     pca = model.pca
-    basis = pca.components_[:z.shape[1]]
-    out = np.empty((L, basis.shape[1]), np.result_type(z, basis))
+    out = np.empty((L, pca.components_.shape[1]), np.result_type(z, pca.components_))
     # n pieces of equal work, counting the task beside as TRACE_SHARE of a frame each in the last piece's thread,
     # cut at the nearest multiples of MESH_ROWS; no piece shorter than MESH_ROWS (a single frame would be a
     # matrix-vector product)
@@ -220,8 +219,7 @@ def _pieces(model, positions: np.ndarray, beside) -> tuple[np.ndarray, object, d
             done["manifold"] = time.perf_counter()
             return value
         rows = slice(*task)
-        np.matmul(z[rows], basis, out=out[rows])
-        out[rows] += pca.mean_
+        pca.inverse_transform(z[rows], out=out[rows])
         ends.append(time.perf_counter())
         return None
 
