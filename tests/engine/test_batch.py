@@ -131,3 +131,18 @@ def test_rows_go_a_few_to_a_task_with_progress_in_utterances():
     assert rows_per_task(200, 1) == rows_per_task(200, 2) == 4  # the same tasks for 1 and 2 workers
     assert rows_per_task(5, 2) == rows_per_task(0, 2) == 1  # a small batch: a row a task, spread over the workers
     assert rows_per_task(40, 2) == 2
+
+
+def test_a_batch_removes_the_temporary_files_killed_writers_left_for_its_rows_only(small_model, batch_folder,
+                                                                                    tmp_path):
+    from vsynth.synthesis.batch import batch_job
+
+    out = tmp_path / "out"
+    out.mkdir()
+    left = [out / ".s0.npz.tmp-4242", out / ".s2.npz.tmp-7"]  # as a worker killed mid-write leaves them
+    kept = [out / ".notes.txt.tmp-99", out / ".s1.npz.tmp-draft", out / "s1.npz.tmp-5"]  # not a writer's of a row
+    for p in left + kept:
+        p.write_bytes(b"partial")
+    run(batch_job(small_model, batch_folder, out))
+    assert not any(p.exists() for p in left)
+    assert all(p.exists() for p in kept)

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import contextlib
 import errno
-import glob
 import json
 import os
 import shutil
@@ -21,7 +20,7 @@ from vsynth.errors import VSynthError
 
 __all__ = ["read_rows", "os_error", "check_output_path", "rename_noreplace", "file_lock", "atomic_file",
            "atomic_write_bytes", "atomic_write_text", "make_parent", "remove_created", "atomic_write_json",
-           "atomic_save_npy", "atomic_directory", "stale_temporaries", "stale_temporary_prefix"]
+           "atomic_save_npy", "atomic_directory", "stale_temporaries"]
 
 
 def read_rows(X: np.ndarray, start: int, stop: int) -> np.ndarray:
@@ -169,16 +168,17 @@ def _tmp_name(path: Path) -> Path:
     return path.with_name(f".{path.name}.tmp-{os.getpid()}")
 
 
-def stale_temporary_prefix(path) -> str:
-    """How the names of :func:`atomic_file`'s temporary files for ``path`` begin (the writer's pid follows)."""
-    return _tmp_name(Path(path)).name.rsplit("-", 1)[0] + "-"
-
-
-def stale_temporaries(path) -> list[Path]:
-    """The temporary files that writers of ``path`` through :func:`atomic_file` left behind because they were
-    killed (a process killed outright cannot remove its own); only the caller knows that no writer is alive."""
-    path = Path(path)
-    return sorted(path.parent.glob(f".{glob.escape(path.name)}.tmp-*"))
+def stale_temporaries(folder, names) -> list[Path]:
+    """The temporary files that writers of ``folder/NAME`` (each of ``names``) through :func:`atomic_file` left
+    behind because they were killed (a process killed outright cannot remove its own), from one listing of the
+    folder; only the caller knows that no writer is alive."""
+    prefixes = {_tmp_name(Path(folder) / n).name.rsplit("-", 1)[0] + "-" for n in names}  # the pid follows
+    found = []
+    for p in Path(folder).iterdir():
+        head, sep, pid = p.name.rpartition(".tmp-")
+        if sep and head + sep in prefixes and pid.isdigit():
+            found.append(p)
+    return sorted(found)
 
 
 def _exists_error(error, path):

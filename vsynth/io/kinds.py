@@ -12,7 +12,7 @@ from pathlib import Path
 
 __all__ = ["AUDIO_SUFFIXES", "LABEL_SUFFIXES", "LABEL_READ_FORMATS", "LABEL_WRITE_FORMATS", "TEXT_SUFFIXES",
            "MESH_SUFFIXES", "VIDEO_SUFFIXES", "NPZ_FORMATS", "classify_path", "find_by_stem",
-           "name_filter"]
+           "by_stem", "pick_suffix", "name_filter"]
 
 AUDIO_SUFFIXES = (".wav", ".flac", ".ogg", ".mp3", ".aiff", ".aif", ".m4a")
 """Audio that :func:`vsynth.io.audio.load_audio` reads (libsndfile, else audioread)."""
@@ -57,12 +57,27 @@ def find_by_stem(stem: str, dirs: Iterable[Path | None], suffixes: Iterable[str]
             continue
         found = {}
         for p in d.glob(f"{_glob_escape(stem)}.*"):
-            if p.stem == stem and p.suffix.lower() in suffixes:
+            if p.stem == stem:
                 found.setdefault(p.suffix.lower(), p)
-        for suf in suffixes:
-            if suf in found:
-                return found[suf]
+        hit = pick_suffix(found, suffixes)
+        if hit is not None:
+            return hit
     return None
+
+
+def by_stem(paths: Iterable[Path]) -> dict[str, dict[str, Path]]:
+    """``{stem: {suffix in lower case: path}}`` of ``paths`` (the first of each suffix), e.g. of one listing of
+    a folder, for many :func:`pick_suffix` look-ups where :func:`find_by_stem` would list it once per stem."""
+    index: dict[str, dict[str, Path]] = {}
+    for p in paths:
+        index.setdefault(p.stem, {}).setdefault(p.suffix.lower(), p)
+    return index
+
+
+def pick_suffix(found: dict[str, Path], suffixes: Iterable[str]) -> Path | None:
+    """The path of the first of ``suffixes`` (whatever its case) in ``found``, one stem's files by lower-case
+    suffix (as :func:`find_by_stem` and :func:`by_stem` gather them)."""
+    return next((found[s.lower()] for s in suffixes if s.lower() in found), None)
 
 
 def _glob_escape(text: str) -> str:

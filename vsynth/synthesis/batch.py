@@ -21,8 +21,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from vsynth.errors import ParameterError, VSynthError
-from vsynth.io.files import atomic_write_text, check_output_path, stale_temporary_prefix
-from vsynth.io.kinds import AUDIO_SUFFIXES, LABEL_SUFFIXES, TEXT_SUFFIXES
+from vsynth.io.files import atomic_write_text, check_output_path, stale_temporaries
+from vsynth.io.kinds import AUDIO_SUFFIXES, LABEL_SUFFIXES, TEXT_SUFFIXES, by_stem, pick_suffix
 from vsynth.io.read import read_text
 from vsynth.jobs import Progress
 
@@ -70,21 +70,14 @@ def _folder_rows(folder: Path) -> list[BatchRow]:
     """The audio files of ``folder``, each with the label file (or else transcript) of its stem, as
     :func:`~vsynth.io.kinds.find_by_stem` finds them, from one listing of the folder (not one per file)."""
     entries = sorted(folder.iterdir())
-    by_stem: dict[str, dict[str, Path]] = {}
-    for p in entries:
-        by_stem.setdefault(p.stem, {}).setdefault(p.suffix.lower(), p)
-
-    def beside(stem: str, suffixes) -> Path | None:
-        found = by_stem.get(stem, {})
-        return next((found[s.lower()] for s in suffixes if s.lower() in found), None)
-
+    index = by_stem(entries)
     rows = []
     for p in entries:
         if p.suffix.lower() in AUDIO_SUFFIXES and p.is_file():
-            labels = beside(p.stem, LABEL_SUFFIXES)
+            labels = pick_suffix(index[p.stem], LABEL_SUFFIXES)
             text = None
             if labels is None:
-                t = beside(p.stem, TEXT_SUFFIXES)
+                t = pick_suffix(index[p.stem], TEXT_SUFFIXES)
                 text = read_text(t, kind="text", error=ParameterError).strip() or None if t else None
             rows.append(BatchRow(p.stem, str(p.resolve()), str(labels.resolve()) if labels else None, text))
     return rows
@@ -206,13 +199,9 @@ def batch_job(model, source, out_dir, *, config=None, runner=None, force: bool =
 
 
 def _remove_stale_temporaries(out_dir: Path, rows: list[BatchRow]) -> None:
-    """A worker killed while writing a row left its temporary file (:func:`~vsynth.io.files.stale_temporaries`);
-    every writer has ended now.  One listing of the folder, not one per row."""
-    prefixes = {stale_temporary_prefix(out_dir / f"{r.id}.npz") for r in rows}
-    for p in out_dir.iterdir():
-        head, sep, pid = p.name.rpartition(".tmp-")
-        if sep and head + sep in prefixes and pid.isdigit():
-            p.unlink(missing_ok=True)
+    """A worker killed while writing a row left its temporary file; every writer has ended now."""
+    for p in stale_temporaries(out_dir, [f"{r.id}.npz" for r in rows]):
+        p.unlink(missing_ok=True)
 
 
 def write_summary(path: Path, rows: list[dict]) -> None:
