@@ -26,7 +26,7 @@ from pathlib import Path
 from vsynth.errors import ParameterError, VSynthError
 
 __all__ = ["ENV", "ClusterError", "ClusterSpec", "parse_cluster", "cluster_spec", "connect", "Runner",
-           "one_blas_thread_plugin", "reuse_freed_memory", "worker_peak_rss_gb"]
+           "one_blas_thread_plugin", "reuse_freed_memory", "worker_peak_rss_gb", "subprocess_slots"]
 
 ENV = "VSYNTH_CLUSTER"
 _ADDRESS = re.compile(r"^(tcp|tls|ws|wss|inproc)://[^\s/]+$")
@@ -90,6 +90,28 @@ def one_blas_thread_plugin():
             reuse_freed_memory()
 
     return OneBlasThread()
+
+
+def subprocess_slots(default: int) -> int:
+    """How many subprocesses (eSpeak NG, flite, Festival) the calling code may run at once: ``default`` in a
+    process of its own, **1 inside a Dask worker's task**.
+
+    A Dask worker runs one task per thread and is given one core per thread (``--nthreads``, ``LocalCluster``'s
+    ``threads_per_worker=1``); a task that started four subprocesses while its thread waited would use four
+    cores, over-subscribing a node whose other cores run other workers (and making a 1-worker run borrow the
+    cores of the others).  One at a time per task, a worker never runs more subprocesses than it has threads.
+    Outside a worker (``distributed`` not imported, or not called from a task) nothing changes."""
+    import sys
+
+    if "distributed" not in sys.modules:  # no cluster in this process: never import Dask for this
+        return default
+    try:
+        from distributed import get_worker
+
+        get_worker()
+    except (ImportError, ValueError):  # ValueError: not inside a task of a worker
+        return default
+    return 1
 
 
 MALLOC_TUNED = False  # set in a worker by reuse_freed_memory

@@ -321,3 +321,59 @@ def test_cli_corpus_on_a_scheduler_address_is_byte_identical(scheduler_address, 
     serial = run(generate_corpus(tmp_path / "serial", n_sentences=4))
     a, b = _files(serial), _files(tmp_path / "cluster")
     assert sorted(a) == sorted(b) and [k for k in a if a[k] != b[k]] == []
+
+
+def _fake_flite(tmp_path: Path, monkeypatch) -> Path:
+    """A ``flite`` first on PATH that runs the real one, noting how many of its copies run at that moment (it
+    holds each run open for a while first, so that runs started together overlap); returns the log folder."""
+    import shutil
+
+    real = shutil.which("flite")
+    if real is None:
+        pytest.skip("flite is not installed")
+    log = tmp_path / "flite-runs"
+    log.mkdir()
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    fake = bin_dir / "flite"
+    fake.write_text(f"""#!/bin/sh
+touch "{log}/run.$$"
+ls "{log}" | grep -c '^run\\.' >> "{log}/counts"
+sleep 0.5
+"{real}" "$@"
+rc=$?
+rm -f "{log}/run.$$"
+exit $rc
+""")
+    fake.chmod(0o755)
+    monkeypatch.setenv("PATH", f"{bin_dir}{os.pathsep}{os.environ['PATH']}")
+    from vsynth.speech import flite
+
+    flite.installed_voices.cache_clear()
+    return log
+
+
+def _runs_at_once(log: Path) -> list[int]:
+    counts = [int(x) for x in (log / "counts").read_text().split()]
+    (log / "counts").unlink()
+    return counts
+
+
+def test_a_one_thread_worker_runs_one_speech_subprocess_at_a_time(tmp_path, monkeypatch):
+    """In a process of its own, a batch's flite sentences run four at a time; in a Dask worker of one thread,
+    one at a time (the worker uses the one core it is given), and the corpus is the same, byte for byte."""
+    from vsynth.speaker.generate import generate_corpus
+
+    log = _fake_flite(tmp_path, monkeypatch)
+    voices = ("flite:slt", "flite:rms")
+    serial = run(generate_corpus(tmp_path / "serial", n_sentences=4, chunk=4, voices=voices))
+    assert max(_runs_at_once(log)) > 1  # the fake sees runs at once when there are
+    with connect("local:1") as one:  # started after PATH changed: its worker runs the fake flite
+        import shutil
+
+        assert set(one.client.run(shutil.which, "flite").values()) == {str(tmp_path / "bin" / "flite")}
+        parallel = run(generate_corpus(tmp_path / "cluster", n_sentences=4, chunk=4, voices=voices, runner=one))
+    counts = _runs_at_once(log)
+    assert len(counts) >= 4 and max(counts) == 1, counts  # every sentence spoken, never two at once
+    a, b = _files(serial), _files(parallel)
+    assert sorted(a) == sorted(b) and [k for k in a if a[k] != b[k]] == []

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vsynth.cluster import subprocess_slots
 from vsynth.corpus.format import load_corpus
 from vsynth.corpus.writer import CorpusWriter
 from vsynth.errors import CorpusError, ParameterError
@@ -51,6 +52,7 @@ FPS = 60.0
 DEFAULT_MINUTES = 8.0
 CHUNK = 32  # sentences per eSpeak NG batch (part of what a seed means: a batch's voices share one eSpeak run)
 ARTICULATE = 8  # sentences per meshes task of a corpus (a worker writes their frames itself)
+FLITE_AT_ONCE = 4  # flite / Festival processes at once for the sentences of a batch, in a process of its own
 NOISE_MM = 0.03  # measurement noise, standard deviation per coordinate
 
 
@@ -154,8 +156,10 @@ def speak_audio(texts, *, rngs, voices=None, mix=DEFAULT_VOICES) -> list[tuple]:
     audio at ``CORPUS_SR``, each voice given or drawn from ``mix`` with the sentence's rng.
 
     eSpeak NG runs once, in a fresh process, for all its sentences of the batch (see
-    :func:`~vsynth.speech.espeak.synthesize_fresh`); flite and Festival run once per sentence, a few
-    processes at a time.
+    :func:`~vsynth.speech.espeak.synthesize_fresh`); flite and Festival run once per sentence,
+    ``FLITE_AT_ONCE`` processes at a time, or one at a time inside a Dask worker's task
+    (:func:`vsynth.cluster.subprocess_slots`: a worker uses the cores it has threads, no more).  The order in
+    which they run does not change what they say.
     """
     mix = parse_voices(mix)
     voices = list(voices) if voices is not None else [None] * len(texts)
@@ -171,10 +175,14 @@ def speak_audio(texts, *, rngs, voices=None, mix=DEFAULT_VOICES) -> list[tuple]:
         audio = utt.audio if utt.sr == CORPUS_SR else resample(utt.audio, orig_sr=utt.sr, target_sr=CORPUS_SR)
         said[i] = (np.asarray(audio, np.float32), segments, stress)
     idx_f = [i for i, v in enumerate(voices) if v["engine"] in _SAY]
-    if idx_f:
+    slots = min(subprocess_slots(FLITE_AT_ONCE), len(idx_f))
+    if slots == 1:  # a Dask worker's task: one subprocess at a time, on the task's own core
+        for i in idx_f:
+            said[i] = _SAY[voices[i]["engine"]](texts[i], voices[i])
+    elif idx_f:
         from concurrent.futures import ThreadPoolExecutor
 
-        with ThreadPoolExecutor(max_workers=min(4, len(idx_f))) as pool:  # each call is its own process
+        with ThreadPoolExecutor(max_workers=slots) as pool:  # each call is its own process
             for i, r in zip(idx_f, pool.map(lambda i: _SAY[voices[i]["engine"]](texts[i], voices[i]), idx_f)):
                 said[i] = r
     return [(*said[i], voices[i]) for i in range(len(texts))]
