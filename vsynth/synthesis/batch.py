@@ -7,7 +7,8 @@ model to the workers once, synthesises every row that has no result yet (so a re
 result atomically as ``OUT/ID.npz`` and ``OUT/summary.csv`` (timings and errors, one row per utterance).
 One bad row is an error in the summary, never the end of the batch.  The model's shape basis is written once,
 as ``OUT/basis-DIGEST.npy`` (:func:`vsynth.synthesis.result.share_basis`), and each row's file names it rather
-than holding a copy.
+than holding a copy; a row stores its shape coefficients, not the meshes they give through that basis (which
+:meth:`~vsynth.synthesis.result.Result.load` computes when they are used).
 """
 
 from __future__ import annotations
@@ -111,7 +112,8 @@ def _csv_rows(path: Path) -> list[BatchRow]:
 def synthesise_row(row: BatchRow, model, config, out_dir: str, basis=None) -> dict:
     """One task: synthesise ``row`` and write ``out_dir/ID.npz`` atomically; returns its summary row (an error
     is reported in it, not raised).  ``basis`` (:class:`~vsynth.synthesis.result.SharedBasis` in ``out_dir``):
-    the row names that file instead of holding the model's basis."""
+    the row names that file instead of holding the model's basis, and holds the positions without the meshes
+    (result format 3: they are the positions through that basis), which are then not computed here."""
     from vsynth.jobs import run
     from vsynth.synthesis.job import file_job
     from vsynth.threads import one_blas_thread
@@ -122,7 +124,9 @@ def synthesise_row(row: BatchRow, model, config, out_dir: str, basis=None) -> di
     t = time.perf_counter()
     try:
         with one_blas_thread():
-            result = run(file_job(model, row.audio, labels=row.labels, text=row.text, config=config))
+            # rows sharing the basis store positions only: the meshes are not computed here (Result.load does)
+            result = run(file_job(model, row.audio, labels=row.labels, text=row.text, config=config,
+                                  meshes=basis is None))
         result.save(out, force=True, basis=basis)
     except Exception as exc:  # one bad row is a line in the summary, never the end of the batch
         msg = str(exc) if isinstance(exc, VSynthError) else f"{type(exc).__name__}: {exc}"

@@ -45,7 +45,7 @@ def _fit_truth(truth: np.ndarray, L: int) -> np.ndarray:
 
 def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments | PhoneChoice, *,
                   config: SynthesisConfig | None = None, forced: dict[int, int] | None = None,
-                  truth: np.ndarray | None = None, meta: dict | None = None):
+                  truth: np.ndarray | None = None, meta: dict | None = None, meshes: bool = True):
     """Synthesise motion for ``audio`` with phone ``segments`` (a job returning a :class:`Result`).
 
     Parameters
@@ -64,6 +64,10 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments | PhoneC
         Ground truth to keep with the result.
     meta : dict, optional
         Stored in ``Result.meta``.
+    meshes : bool
+        False: the mesh product is left out here (only what checks it is done); the result's meshes are its
+        positions through the basis, computed on first use (``Result(meshes=None)``).  A batch whose rows
+        share the basis stores the positions only, so its workers need not compute 8.6 MB of meshes a row.
     """
     config = config or SynthesisConfig()
     forced = dict(forced or {})
@@ -105,8 +109,11 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments | PhoneC
         positions, velocities, contact = trajectory(model, prep, path, segments, config=config)
         timings["mlpg"] = time.perf_counter() - t
         t = time.perf_counter()
-        # the manifold trace runs beside the mesh product; each stage's time is what it adds to the wall time
-        meshes, manifold, done = meshes_and_trace(model, positions, velocities)
+        if meshes:
+            # the manifold trace runs beside the mesh product; each stage's time is what it adds to the wall time
+            mesh_array, manifold, done = meshes_and_trace(model, positions, velocities)
+        else:
+            mesh_array, manifold, done = trace_and_check(model, positions, velocities)
         timings["meshes"] = done["meshes"] - t
     timings["trace_manifold"] = max(done["manifold"] - done["meshes"], 0.0)
     yield Progress("trajectory", 0.85, "trajectory and meshes")
@@ -116,8 +123,8 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments | PhoneC
     trace = Trace(selections=selections, Sd=Sd.astype(np.float32), SD=SD.astype(np.float32), state_path=path,
                   repairs=repairs, positions=positions, velocities=velocities, manifold=manifold, mfcc=feats,
                   timings=timings, contact=contact, guarded=guarded, confidence=None if ev is None else ev.confidence)
-    result = Result(meshes=meshes, faces=np.asarray(model.faces), fps=fps, audio=audio, sr=int(sr), segments=segments,
-                    trace=trace, basis_mean=model.pca.mean_, basis=model.pca.components_, meta=meta,
+    result = Result(meshes=mesh_array, faces=np.asarray(model.faces), fps=fps, audio=audio, sr=int(sr),
+                    segments=segments, trace=trace, basis_mean=model.pca.mean_, basis=model.pca.components_, meta=meta,
                     truth=None if truth is None else np.asarray(_fit_truth(truth, L), np.float32))
     yield Progress("done", 1.0, "synthesis done")
     return result
@@ -184,6 +191,23 @@ def meshes_and_trace(model, positions: np.ndarray, velocities: np.ndarray) -> tu
     with np.errstate(all="ignore"):
         meshes, manifold, done = _pieces(model, positions, trace)
     return finite_meshes(model, positions, meshes), manifold, done
+
+
+def trace_and_check(model, positions: np.ndarray, velocities: np.ndarray) -> tuple:
+    """As :func:`meshes_and_trace` without the mesh product: None for the meshes when finite ``positions`` surely
+    give finite meshes (:func:`_bounded`, the common case), else the meshes, computed to check them; the trace;
+    when each was done."""
+    t = time.perf_counter()
+    mesh_array = None
+    if not (np.isfinite(positions).all() and _bounded(model, positions)):
+        mesh_array = finite_meshes(model, positions)
+    done = {"meshes": time.perf_counter()}
+    if mesh_array is None:
+        done["meshes"] = t
+    with one_blas_thread():
+        manifold = model.to_manifold(positions, velocities, fast=True)
+    done["manifold"] = time.perf_counter()
+    return mesh_array, manifold, done
 
 
 def _pieces(model, positions: np.ndarray, beside) -> tuple[np.ndarray, object, dict]:
@@ -292,9 +316,10 @@ def resynthesise(model, result: Result, *, segment: int, unit: int) -> Result:
 
 def file_job(model, audio, sr: int | None = None, *, segments: Segments | None = None, labels=None,
              text: str | None = None, config: SynthesisConfig | None = None, alphabet: str = "auto",
-             phone_map=None, truth=None, meta: dict | None = None):
+             phone_map=None, truth=None, meta: dict | None = None, meshes: bool = True):
     """Audio (a path, or samples with ``sr``) and its phones from one source (see
-    :func:`~vsynth.synthesis.phones.phones_job`) -> a :class:`Result` (a job)."""
+    :func:`~vsynth.synthesis.phones.phones_job`) -> a :class:`Result` (a job; ``meshes``: see
+    :func:`synthesis_job`)."""
     meta = dict(meta or {})
     if sr is None:
         meta.setdefault("audio", str(audio))
@@ -303,7 +328,8 @@ def file_job(model, audio, sr: int | None = None, *, segments: Segments | None =
                                    phone_map=phone_map)
     if text:
         meta.setdefault("text", text)
-    return (yield from synthesis_job(model, audio, sr, choice, config=config, truth=truth, meta=meta))
+    return (yield from synthesis_job(model, audio, sr, choice, config=config, truth=truth, meta=meta,
+                                     meshes=meshes))
 
 
 def synthesise_file(model, audio_path, *, phones=None, text=None, config: SynthesisConfig | None = None,

@@ -5,7 +5,11 @@ holds everything (format version 1).  The rows of a batch share the model's shap
 a third of a row's bytes): it is written once into the results' folder as ``basis-DIGEST.npy``
 (:func:`share_basis`), named by its content, and each row's file names that file and its digest instead of
 copying it (format version 2); :meth:`Result.load` reads it from beside the row and refuses, in one line, a row
-whose basis file is missing or holds another basis.
+whose basis file is missing or holds another basis.  A batch row goes one step further (format version 3): its
+meshes are ``positions @ basis + basis_mean`` (:meth:`ShapePCA.inverse_transform`), so it stores the positions
+only (about 0.2 MB instead of 8.6 MB of meshes for a 2.6 s sentence), and the meshes are computed where and
+when they are first used (:attr:`Result.meshes`), with the same product on one BLAS thread as the synthesis,
+so the same bits on the same machine and BLAS.
 """
 
 from __future__ import annotations
@@ -24,12 +28,14 @@ from vsynth.io.npfiles import load_npz, save_npz
 from vsynth.version import __version__
 
 __all__ = ["Selection", "Repair", "Trace", "Result", "RESULT_FORMAT_VERSION", "SharedBasis", "share_basis",
-           "basis_digest"]
+           "basis_digest", "meshes_of"]
 
 RESULT_FORMAT = "vsynth-result"
 RESULT_FORMAT_VERSION = 1  # what a result holding its basis is written as (older vsynth reads it)
 SHARED_BASIS_VERSION = 2  # a result naming a shared basis file beside it (vsynth before this refuses it in one line)
-_READS = (RESULT_FORMAT_VERSION, SHARED_BASIS_VERSION)
+POSITIONS_ONLY_VERSION = 3  # ... and whose meshes are its positions through that basis, not stored
+_READS = (RESULT_FORMAT_VERSION, SHARED_BASIS_VERSION, POSITIONS_ONLY_VERSION)
+_SHARES = (SHARED_BASIS_VERSION, POSITIONS_ONLY_VERSION)
 _BASIS_NAME = re.compile(r"^basis-[0-9a-f]{32}\.npy$")
 
 
@@ -101,6 +107,19 @@ def _read_basis(path: Path, row: Path | None = None) -> np.ndarray:
         if row is None:
             raise
         raise VSynthError(f"its shape basis file {path.name} cannot be read ({exc.message})", path=row) from None
+
+
+def meshes_of(positions: np.ndarray, basis: np.ndarray, mean: np.ndarray) -> np.ndarray:
+    """Shape coefficients [shape=(L, k)] -> meshes [shape=(L, V, 3)], float32: what a model's
+    ``meshes(positions)`` computes (:meth:`vsynth.stages.pca.ShapePCA.inverse_transform`, the same product
+    ``positions @ basis[:k] + mean``), on one BLAS thread as synthesis does, so the same bits on the same BLAS."""
+    from vsynth.stages.pca import ShapePCA
+    from vsynth.threads import one_blas_thread
+
+    pca = ShapePCA(n_components=basis.shape[0])
+    pca.components_, pca.mean_ = basis, mean
+    with one_blas_thread():
+        return pca.inverse_transform(positions).reshape(len(positions), -1, 3)
 
 
 @dataclass
@@ -238,7 +257,9 @@ class Result:
     Attributes
     ----------
     meshes : np.ndarray [shape=(L, V, 3)], float32
-        Synthetic lower-face vertices per frame (``positions @ basis + basis_mean``).
+        Synthetic lower-face vertices per frame (``positions @ basis + basis_mean``).  Given as None, they are
+        that product of ``trace.positions``, computed on first use (:func:`meshes_of`; a batch row of format 3
+        and ``synthesis_job(..., meshes=False)``), and :attr:`meshes_derived` is True.
     faces : np.ndarray [shape=(F, 3)], int32
     fps : float
     audio : np.ndarray [shape=(n,)], float32
@@ -255,7 +276,7 @@ class Result:
         Ground-truth meshes when known (virtual speaker, training sentence).
     """
 
-    meshes: np.ndarray
+    meshes: np.ndarray | None
     faces: np.ndarray
     fps: float
     audio: np.ndarray
@@ -268,8 +289,15 @@ class Result:
     truth: np.ndarray | None = None
 
     @property
+    def meshes_derived(self) -> bool:
+        """Whether the meshes are ``trace.positions`` through the basis (given as None), so a row that shares
+        the basis need not store them."""
+        return self.__dict__.get("_derived", False)
+
+    @property
     def n_frames(self) -> int:
-        return len(self.meshes)
+        m = self.__dict__.get("_meshes")
+        return len(self.trace.positions) if m is None else len(m)
 
     @property
     def duration(self) -> float:
@@ -327,7 +355,7 @@ class Result:
                 raise VSynthError(f"the result's shape basis is not the one shared as {basis.name}", path=path)
             if not (path.parent / basis.name).is_file():
                 raise VSynthError(f"the shared shape basis {basis.name} is not in the result's folder", path=path)
-            version = SHARED_BASIS_VERSION
+            version = POSITIONS_ONLY_VERSION if self.meshes_derived else SHARED_BASIS_VERSION
         header = {
             "format": RESULT_FORMAT, "format_version": version, "vsynth_version": __version__,
             "fps": self.fps, "sr": self.sr, "meta": self.meta, "labels": list(self.segments.labels),
@@ -340,13 +368,15 @@ class Result:
         }
         if basis is not None:
             header["basis_file"] = {"name": basis.name, "digest": basis.digest}
-        arrays = {"meshes": self.meshes, "faces": self.faces,
+        arrays = {"faces": self.faces,
                   "audio": self.audio, "seg_starts": self.segments.starts, "seg_ends": self.segments.ends,
                   "Sd": tr.Sd, "SD": tr.SD, "state_path": tr.state_path, "positions": tr.positions,
                   "velocities": tr.velocities, "manifold": tr.manifold, "mfcc": tr.mfcc, "contact": tr.contact,
                   "guarded": tr.guarded, "confidence": tr.confidence, "shed": tr.shed, "basis_mean": self.basis_mean}
         if basis is None:
             arrays["basis"] = self.basis
+        if version != POSITIONS_ONLY_VERSION:
+            arrays["meshes"] = self.meshes  # (computed now when they were derived and never used)
         for i, s in enumerate(tr.selections):
             arrays[f"sel{i}_candidates"] = s.candidates
             arrays[f"sel{i}_costs"] = s.costs
@@ -373,8 +403,12 @@ class Result:
                           confidence=z["confidence"] if "confidence" in z.files else None,
                           shed=z["shed"] if "shed" in z.files else None)
             segs = Segments(starts=z["seg_starts"], ends=z["seg_ends"], labels=tuple(h["labels"]))
-            result = cls(meshes=z["meshes"], faces=z["faces"], fps=float(h["fps"]), audio=z["audio"],
-                         sr=int(h["sr"]), segments=segs, trace=trace, basis_mean=z["basis_mean"],
+            derived = h["format_version"] == POSITIONS_ONLY_VERSION
+            if derived and "meshes" in z.files:
+                raise VSynthError("a result of format 3 holds no meshes (they are its positions through the "
+                                  "shared basis), yet this one has a 'meshes' member", path=path)
+            result = cls(meshes=None if derived else z["meshes"], faces=z["faces"], fps=float(h["fps"]),
+                         audio=z["audio"], sr=int(h["sr"]), segments=segs, trace=trace, basis_mean=z["basis_mean"],
                          basis=z["basis"] if shared is None else shared, meta=h["meta"],
                          truth=z["truth"] if "truth" in z.files else None)
         except VSynthError as exc:
@@ -390,7 +424,7 @@ class Result:
 def _shared_basis(h: dict, z, path: Path) -> np.ndarray | None:
     """The shape basis a version-2 result names (None for a result that holds its own), read from beside
     ``path`` and checked against the digest the row recorded; one line when it is missing or another."""
-    if h.get("format_version") != SHARED_BASIS_VERSION:
+    if h.get("format_version") not in _SHARES:
         return None
     ref = h.get("basis_file")
     name = ref.get("name") if isinstance(ref, dict) else None
@@ -439,15 +473,24 @@ def _check_loaded(r: Result, path, *, what: str = "", basis_checked: bool = Fals
     bounded_float(r.fps, f"{pre}the result's fps", lo=LIMITS["fps"][0], hi=LIMITS["fps"][1], path=path,
                   error=VSynthError)
     bounded_int(r.sr, f"{pre}the result's sr", lo=1, hi=LIMITS["sample_rate"][1], path=path, error=VSynthError)
-    arrays = {"meshes": r.meshes, "faces": r.faces, "audio": r.audio, "basis_mean": r.basis_mean, "basis": r.basis,
+    lazy = r.__dict__.get("_meshes") is None  # derived meshes not computed yet: checked through their bound
+    arrays = {"faces": r.faces, "audio": r.audio, "basis_mean": r.basis_mean, "basis": r.basis,
               "positions": r.trace.positions, "state_path": r.trace.state_path}
+    if not lazy:
+        arrays["meshes"] = r.meshes
     dims = check_shapes(arrays, {"meshes": ("L", "V", 3), "faces": ("nf", 3), "audio": ("n",), "basis_mean": ("D",),
-                                 "basis": ("k", "D"), "positions": ("L", "k"), "state_path": ("L",)}, path=path)
+                                 "basis": ("k", "D"), "positions": ("L", "k"), "state_path": ("L",)}, path=path,
+                        optional=("meshes",))
+    if lazy:
+        dims["V"] = dims["D"] // 3
     if dims["D"] != 3 * dims["V"] or dims["L"] < 1:
         raise VSynthError(f"member 'basis' has {dims['D']} columns; expected 3 x {dims['V']} vertices", path=path)
-    for name in ("meshes", "audio", "basis_mean", "positions") + (() if basis_checked else ("basis",)):
+    for name in ("audio", "basis_mean", "positions") + (() if basis_checked else ("basis",)) + (
+            () if lazy else ("meshes",)):
         check_finite(name, arrays[name], path=path)
-    check_float_range("meshes", r.meshes, -1e6, 1e6, path=path, what="vertex coordinates")
+    if not lazy or not _within(r.trace.positions, r.basis, r.basis_mean, 1e6):
+        check_finite("meshes", r.meshes, path=path)
+        check_float_range("meshes", r.meshes, -1e6, 1e6, path=path, what="vertex coordinates")
     check_index("faces", r.faces, dims["V"], path=path, what=f"the meshes have {dims['V']} vertices")
     check_index("state_path", r.trace.state_path, 2 ** 31, path=path)
     shed = r.trace.shed
@@ -460,3 +503,30 @@ def _check_loaded(r: Result, path, *, what: str = "", basis_checked: bool = Fals
     if dims["n"] and abs(audio_s - seconds) > 0.5 + 0.05 * seconds:
         raise VSynthError(f"{pre}its {dims['n']} audio samples at {r.sr} Hz last {audio_s:.3g} s but its "
                           f"{dims['L']} frames at {r.fps:g} fps last {seconds:.3g} s (a wrong sr or fps?)", path=path)
+
+
+def _within(positions: np.ndarray, basis: np.ndarray, mean: np.ndarray, limit: float) -> bool:
+    """Whether every vertex of ``positions @ basis + mean`` is surely within ``+-limit`` (without computing it):
+    ``max|mean| + k max|z| max|basis|`` bounds each coordinate (finite inputs)."""
+    if not len(positions):
+        return True
+    with np.errstate(all="ignore"):
+        bound = (float(np.abs(mean).max(initial=0.0)) + positions.shape[1] * float(np.abs(positions).max())
+                 * float(np.abs(basis).max(initial=0.0)))
+    return bool(bound <= limit)
+
+
+def _get_meshes(self: Result) -> np.ndarray:
+    m = self.__dict__.get("_meshes")
+    if m is None:
+        m = meshes_of(self.trace.positions, self.basis, self.basis_mean)
+        self.__dict__["_meshes"] = m
+    return m
+
+
+def _set_meshes(self: Result, value) -> None:
+    self.__dict__["_meshes"] = value
+    self.__dict__["_derived"] = value is None
+
+
+Result.meshes = property(_get_meshes, _set_meshes, doc="The meshes (see the class's attributes).")
