@@ -95,3 +95,40 @@ def test_bad_frames_from_a_worker_are_refused_with_the_sentence(tmp_path):
             w.frame_target().write(start, bad, where="sentence s0")
         w.abort()
     assert list(tmp_path.iterdir()) == []
+
+
+def _write_with_audio(target, start, frames, name, audio, sr):
+    return target.write(start, frames, audio=(name, audio, sr))
+
+
+def test_audio_written_with_the_frames_by_another_process_gives_the_same_corpus(tmp_path):
+    """Reserved with ``audio=None``, a sentence's audio file is written by the process that writes its frames
+    (the cluster's meshes task); a temporary file a killed writer left in audio/ is gone from the corpus; a
+    late write of a job that ended writes neither frames nor audio."""
+    sentences = _sentences()
+    with _writer(tmp_path / "whole" / "c") as w:
+        for sid, text, frames, audio, sr, seg, art in sentences:
+            w.add_sentence(sid, text, frames, audio, sr, seg, extras={"articulation": art})
+    with _writer(tmp_path / "reserved" / "c") as w:
+        starts = [w.reserve_sentence(sid, text, len(frames), None, sr, seg)
+                  for sid, text, frames, audio, sr, seg, _ in sentences]
+        assert not list((w.tmp / "audio").iterdir())  # not written here
+        (w.tmp / "audio" / ".s1.wav.tmp-123").write_bytes(b"half a file")  # what a killed writer leaves
+        target = w.frame_target()
+        with ProcessPoolExecutor(2, mp_context=get_context("spawn")) as pool:
+            digests = list(pool.map(_write_with_audio, [target] * 3, starts, [s[2] for s in sentences],
+                                    [f"audio/{s[0]}.wav" for s in sentences], [s[3] for s in sentences],
+                                    [s[4] for s in sentences]))
+        for digest, s in zip(digests, sentences):
+            w.fill_sentence(digest, extras={"articulation": s[6]})
+    a, b = _files(tmp_path / "whole" / "c"), _files(tmp_path / "reserved" / "c")
+    assert sorted(a) == sorted(b) and [k for k in a if a[k] != b[k]] == []
+
+    (sid, text, frames, audio, sr, seg, art), = _sentences(1)
+    late = _writer(tmp_path / "late")
+    start = late.reserve_sentence(sid, text, len(frames), None, sr, seg)
+    old = late.frame_target()
+    late.abort()
+    with pytest.raises(CorpusError):
+        old.write(start, frames, audio=(f"audio/{sid}.wav", audio, sr))
+    assert not (tmp_path / "late").exists() and not any(p.name.startswith(".late") for p in tmp_path.iterdir())

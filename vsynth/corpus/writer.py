@@ -16,7 +16,7 @@ import numpy as np
 from vsynth.corpus.format import FORMAT, FORMAT_VERSION, PHONE_SET, Sentence, load_corpus
 from vsynth.errors import CorpusError, VSynthError
 from vsynth.io.audio import write_wav
-from vsynth.io.files import atomic_directory, os_error
+from vsynth.io.files import atomic_directory, os_error, stale_temporaries
 from vsynth.io.labels import Segments
 from vsynth.io.npfiles import NpyStreamWriter, write_npy_rows
 from vsynth.io.paths import safe_name
@@ -41,11 +41,18 @@ class FrameTarget:
     mark: bytes
     n_vertices: int
 
-    def write(self, start: int, frames: np.ndarray, *, where: str = "") -> bytes:
+    def write(self, start: int, frames: np.ndarray, *, where: str = "", audio: tuple | None = None) -> bytes:
         """Check ``frames`` as :meth:`CorpusWriter.add_sentence` does, write them as rows ``start...``;
-        returns their :func:`frames_digest` (give it to :meth:`CorpusWriter.fill_sentence`)."""
+        returns their :func:`frames_digest` (give it to :meth:`CorpusWriter.fill_sentence`).
+
+        ``audio`` (``(name, samples, sr)``): also the sentence's audio file, for a sentence reserved with
+        ``audio=None`` (``name`` is its ``Sentence.audio``), written atomically after the frames (whose write
+        checks that the folder is still this writer's)."""
         frames = _checked_frames(frames, self.n_vertices, where)
         write_npy_rows(self.path, start, frames, mark=self.mark, error=CorpusError)
+        if audio is not None:
+            name, samples, sr = audio
+            write_wav(Path(self.path).parent / name, samples, sr)
         return frames_digest(frames)
 
 
@@ -162,10 +169,11 @@ class CorpusWriter:
         self._fill(frames_digest(frames), extras)
 
     @_os_guard
-    def reserve_sentence(self, sentence_id: str, text: str, n_frames: int, audio: np.ndarray, sr: int,
+    def reserve_sentence(self, sentence_id: str, text: str, n_frames: int, audio: np.ndarray | None, sr: int,
                          segments: Segments, *, split: str = "train") -> int:
         """Append one sentence whose ``n_frames`` frames another process writes; returns the first row
-        (for :meth:`FrameTarget.write`).  Its extras come with :meth:`fill_sentence`."""
+        (for :meth:`FrameTarget.write`).  Its extras come with :meth:`fill_sentence`.  ``audio`` None: that
+        process writes the audio file too (``FrameTarget.write(..., audio=(f"audio/{id}.wav", samples, sr))``)."""
         n_frames = int(n_frames)
         if n_frames < 1:
             raise CorpusError(f"sentence {sentence_id}: {n_frames} frames; a sentence needs at least 1")
@@ -190,7 +198,8 @@ class CorpusWriter:
         if any(s.id == sentence_id for s in self.sentences):
             raise CorpusError(f"{where}: duplicate sentence id")
         audio_name = f"audio/{sentence_id}.wav"
-        write_wav(self.tmp / audio_name, audio, sr)
+        if audio is not None:  # else written with the frames (reserve_sentence)
+            write_wav(self.tmp / audio_name, audio, sr)
         self.sentences.append(Sentence(sentence_id, text, self._frames.n_rows, n_frames, audio_name, split))
         self.segments.append(segments)
 
@@ -253,6 +262,9 @@ class CorpusWriter:
         self._frames.close()
         for w in self._extras.values():
             w.close()
+        # a frame writer killed while it wrote a sentence's audio left its temporary file (the retry wrote it)
+        for p in stale_temporaries(self.tmp / "audio", [Path(s.audio).name for s in self.sentences]):
+            p.unlink(missing_ok=True)
         np.save(self.tmp / "faces.npy", self.faces, allow_pickle=False)
         _write_csv(self.tmp / "sentences.csv", ["id", "split", "frame_start", "n_frames", "audio", "text"],
                    [[s.id, s.split, s.frame_start, s.n_frames, s.audio, s.text] for s in self.sentences])

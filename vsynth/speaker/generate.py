@@ -350,10 +350,10 @@ def _speak_into(writer: CorpusWriter, texts: list[SentenceText], *, seed: int, f
 
     Two kinds of task of ``runner`` (:class:`vsynth.cluster.Runner`; in-process when None): a chunk's speech
     (:func:`speak_chunk_audio`: one eSpeak NG batch; small results, in order), which fixes every sentence's
-    length, so this process writes its audio and labels, applies the stopping rule and reserves its rows in
+    length, so this process records its labels, applies the stopping rule and reserves its rows in
     ``frames.npy``; then the meshes of ``ARTICULATE`` sentences at a time (:func:`articulate_into`), which
-    the task writes into the corpus's temporary folder itself and returns only their articulation and a
-    digest.  The corpus is byte-identical however many workers speak it."""
+    the task writes into the corpus's temporary folder itself, with their audio files, and returns only their
+    articulation and a digest.  The corpus is byte-identical however many workers speak it."""
     from vsynth.cluster import Runner
 
     runner = runner or Runner()
@@ -403,7 +403,8 @@ def _speak_into(writer: CorpusWriter, texts: list[SentenceText], *, seed: int, f
                 st = texts[idx]
                 sid = st.id if rep == 0 else f"{st.id}-r{rep + 1}"
                 n_frames = int(round(len(audio) / CORPUS_SR * fps))
-                start = writer.reserve_sentence(sid, st.text, n_frames, audio, CORPUS_SR, segments, split=split)
+                # the meshes task writes the audio file with the frames (audio=None here)
+                start = writer.reserve_sentence(sid, st.text, n_frames, None, CORPUS_SR, segments, split=split)
                 speaker["sentences"][sid] = voice
                 group.append((start, sid, st.text, audio, segments, stress, voice, state, n_frames))
                 done_s += n_frames / fps
@@ -437,7 +438,7 @@ def speak_chunk_audio(chunk, texts, *, seed: int, voices):
 
 def articulate_into(group, target, *, fps: float):
     """One task: the meshes of the sentences of ``group`` (``(first row, sentence id, text, audio, segments, stress,
-    voice, rng_state, n_frames)`` each), written into the corpus being made (``target``, a
+    voice, rng_state, n_frames)`` each), written into the corpus being made with their audio files (``target``, a
     :class:`vsynth.corpus.writer.FrameTarget`: its temporary folder must be on storage this worker sees);
     returns ``[(articulation, frames digest), ...]``.
 
@@ -452,7 +453,8 @@ def articulate_into(group, target, *, fps: float):
             rng = np.random.Generator(getattr(np.random, state["bit_generator"])())
             rng.bit_generator.state = state  # a fresh generator: a retry starts from the same state
             spoken = _articulate(text, audio, CORPUS_SR, segments, stress, n_frames, fps, rng, 1.0, NOISE_MM, voice)
-            digest = target.write(start, spoken.frames, where=f"sentence {sid}")
+            digest = target.write(start, spoken.frames, where=f"sentence {sid}",
+                                  audio=(f"audio/{sid}.wav", audio, CORPUS_SR))
             out.append((spoken.articulation, digest))
             del spoken
     return out
