@@ -201,9 +201,7 @@ def trace_and_check(model, positions: np.ndarray, velocities: np.ndarray) -> tup
     mesh_array = None
     if not (np.isfinite(positions).all() and _bounded(model, positions)):
         mesh_array = finite_meshes(model, positions)
-    done = {"meshes": time.perf_counter()}
-    if mesh_array is None:
-        done["meshes"] = t
+    done = {"meshes": t if mesh_array is None else time.perf_counter()}
     with one_blas_thread():
         manifold = model.to_manifold(positions, velocities, fast=True)
     done["manifold"] = time.perf_counter()
