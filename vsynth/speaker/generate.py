@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vsynth.cluster import subprocess_slots
 from vsynth.corpus.format import load_corpus
 from vsynth.corpus.writer import CorpusWriter
 from vsynth.errors import CorpusError, ParameterError
@@ -51,6 +52,7 @@ FPS = 60.0
 DEFAULT_MINUTES = 8.0
 CHUNK = 32  # sentences per eSpeak NG batch (part of what a seed means: a batch's voices share one eSpeak run)
 ARTICULATE = 8  # sentences per meshes task of a corpus (a worker writes their frames itself)
+FLITE_AT_ONCE = 4  # flite / Festival processes at once for the sentences of a batch, in a process of its own
 NOISE_MM = 0.03  # measurement noise, standard deviation per coordinate
 
 
@@ -154,8 +156,10 @@ def speak_audio(texts, *, rngs, voices=None, mix=DEFAULT_VOICES) -> list[tuple]:
     audio at ``CORPUS_SR``, each voice given or drawn from ``mix`` with the sentence's rng.
 
     eSpeak NG runs once, in a fresh process, for all its sentences of the batch (see
-    :func:`~vsynth.speech.espeak.synthesize_fresh`); flite and Festival run once per sentence, a few
-    processes at a time.
+    :func:`~vsynth.speech.espeak.synthesize_fresh`); flite and Festival run once per sentence,
+    ``FLITE_AT_ONCE`` processes at a time, or one at a time inside a Dask worker's task
+    (:func:`vsynth.cluster.subprocess_slots`: a worker uses the cores it has threads, no more).  The order in
+    which they run does not change what they say.
     """
     mix = parse_voices(mix)
     voices = list(voices) if voices is not None else [None] * len(texts)
@@ -171,10 +175,14 @@ def speak_audio(texts, *, rngs, voices=None, mix=DEFAULT_VOICES) -> list[tuple]:
         audio = utt.audio if utt.sr == CORPUS_SR else resample(utt.audio, orig_sr=utt.sr, target_sr=CORPUS_SR)
         said[i] = (np.asarray(audio, np.float32), segments, stress)
     idx_f = [i for i, v in enumerate(voices) if v["engine"] in _SAY]
-    if idx_f:
+    slots = min(subprocess_slots(FLITE_AT_ONCE), len(idx_f))
+    if slots == 1:  # a Dask worker's task: one subprocess at a time, on the task's own core
+        for i in idx_f:
+            said[i] = _SAY[voices[i]["engine"]](texts[i], voices[i])
+    elif idx_f:
         from concurrent.futures import ThreadPoolExecutor
 
-        with ThreadPoolExecutor(max_workers=min(4, len(idx_f))) as pool:  # each call is its own process
+        with ThreadPoolExecutor(max_workers=slots) as pool:  # each call is its own process
             for i, r in zip(idx_f, pool.map(lambda i: _SAY[voices[i]["engine"]](texts[i], voices[i]), idx_f)):
                 said[i] = r
     return [(*said[i], voices[i]) for i in range(len(texts))]
@@ -342,10 +350,10 @@ def _speak_into(writer: CorpusWriter, texts: list[SentenceText], *, seed: int, f
 
     Two kinds of task of ``runner`` (:class:`vsynth.cluster.Runner`; in-process when None): a chunk's speech
     (:func:`speak_chunk_audio`: one eSpeak NG batch; small results, in order), which fixes every sentence's
-    length, so this process writes its audio and labels, applies the stopping rule and reserves its rows in
+    length, so this process records its labels, applies the stopping rule and reserves its rows in
     ``frames.npy``; then the meshes of ``ARTICULATE`` sentences at a time (:func:`articulate_into`), which
-    the task writes into the corpus's temporary folder itself and returns only their articulation and a
-    digest.  The corpus is byte-identical however many workers speak it."""
+    the task writes into the corpus's temporary folder itself, with their audio files, and returns only their
+    articulation and a digest.  The corpus is byte-identical however many workers speak it."""
     from vsynth.cluster import Runner
 
     runner = runner or Runner()
@@ -395,7 +403,8 @@ def _speak_into(writer: CorpusWriter, texts: list[SentenceText], *, seed: int, f
                 st = texts[idx]
                 sid = st.id if rep == 0 else f"{st.id}-r{rep + 1}"
                 n_frames = int(round(len(audio) / CORPUS_SR * fps))
-                start = writer.reserve_sentence(sid, st.text, n_frames, audio, CORPUS_SR, segments, split=split)
+                # the meshes task writes the audio file with the frames (audio=None here)
+                start = writer.reserve_sentence(sid, st.text, n_frames, None, CORPUS_SR, segments, split=split)
                 speaker["sentences"][sid] = voice
                 group.append((start, sid, st.text, audio, segments, stress, voice, state, n_frames))
                 done_s += n_frames / fps
@@ -429,7 +438,7 @@ def speak_chunk_audio(chunk, texts, *, seed: int, voices):
 
 def articulate_into(group, target, *, fps: float):
     """One task: the meshes of the sentences of ``group`` (``(first row, sentence id, text, audio, segments, stress,
-    voice, rng_state, n_frames)`` each), written into the corpus being made (``target``, a
+    voice, rng_state, n_frames)`` each), written into the corpus being made with their audio files (``target``, a
     :class:`vsynth.corpus.writer.FrameTarget`: its temporary folder must be on storage this worker sees);
     returns ``[(articulation, frames digest), ...]``.
 
@@ -444,7 +453,8 @@ def articulate_into(group, target, *, fps: float):
             rng = np.random.Generator(getattr(np.random, state["bit_generator"])())
             rng.bit_generator.state = state  # a fresh generator: a retry starts from the same state
             spoken = _articulate(text, audio, CORPUS_SR, segments, stress, n_frames, fps, rng, 1.0, NOISE_MM, voice)
-            digest = target.write(start, spoken.frames, where=f"sentence {sid}")
+            digest = target.write(start, spoken.frames, where=f"sentence {sid}",
+                                  audio=(f"audio/{sid}.wav", audio, CORPUS_SR))
             out.append((spoken.articulation, digest))
             del spoken
     return out
