@@ -184,6 +184,49 @@ def test_log_mel_frame_i_is_centred_on_i_over_fps():
     assert abs(int(np.argmax(db.sum(1))) - 30) <= 1
 
 
+def _librosa_log_mel(y, *, sr, fps, floor=True):
+    """The log-mel spectrogram as librosa's own functions compute it (what the front end was trained on)."""
+    import librosa
+
+    from vsynth.stages.frontend import feature_rate
+
+    target = feature_rate(fps)
+    y = librosa.resample(np.asarray(y, np.float32), orig_sr=sr, target_sr=target).astype(np.float32)
+    hop, win = int(round(target / fps)), int(round(0.025 * target))
+    n_fft = int(2 ** np.ceil(np.log2(win)))
+    S = np.abs(librosa.stft(y, n_fft=n_fft, hop_length=hop, win_length=win, center=True)) ** 2.0
+    basis = librosa.filters.mel(sr=target, n_fft=n_fft, n_mels=40, fmin=60.0, fmax=7600.0)
+    db = librosa.power_to_db(np.einsum("...ft,mf->...mt", S, basis, optimize=True), top_db=None).T
+    return (np.maximum(db, db.max() - 80.0) if floor else db).astype(np.float32)
+
+
+def test_log_mel_is_librosas_to_the_bit():
+    """The front end's own STFT, mel product and resampling call (no librosa per-call work) give librosa's
+    bits: speech, noise, snippets shorter than an FFT frame (live mode's first pushes), other rates."""
+    import warnings
+
+    from vsynth.io.audio import resample
+
+    y, sr, _ = _speech()
+    rng = np.random.default_rng(0)
+    cases = [(y, sr, 60), (y[:3000], sr, 60), (y, sr, 25), (y, 44100, 30)]
+    cases += [((rng.normal(size=n) * 0.1).astype(np.float32), r, 60) for n, r in ((37, 22050), (900, 16000),
+                                                                                (24000, 24000), (50001, 48000))]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # librosa: n_fft too large for the shortest snippets
+        for sig, rate, fps in cases:
+            for floor in (True, False):
+                want = _librosa_log_mel(sig, sr=rate, fps=fps, floor=floor)
+                got = log_mel(sig, sr=rate, fps=fps, floor=floor)
+                assert got.shape == want.shape and np.array_equal(got, want), (len(sig), rate, fps, floor)
+    import librosa
+
+    for n, a, b in ((1, 22050, 24000), (441, 44100, 24000), (57697, 22050, 24000), (1000, 24000, 16000)):
+        sig = (rng.normal(size=n) * 0.1).astype(np.float32)
+        want = librosa.resample(sig, orig_sr=a, target_sr=b).astype(np.float32)
+        assert np.array_equal(resample(sig, orig_sr=a, target_sr=b), want)
+
+
 def test_the_trainer_extends_its_cache_with_the_same_utterances(tmp_path):
     """Utterance i depends only on (seed, i): a cache of 2 extended to 3 is the set of 3 generated at once,
     and a cache of other speech (another seed, or one that does not say whose it is) is refused."""

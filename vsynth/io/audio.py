@@ -58,12 +58,25 @@ def check_audio(y: np.ndarray, sr: int, *, path=None, min_duration: float = 0.05
 
 
 def resample(y: np.ndarray, *, orig_sr: int, target_sr: int) -> np.ndarray:
-    """Resample with librosa's default high-quality resampler (soxr)."""
+    """Resample with librosa's default high-quality resampler (soxr), float32.
+
+    A finite mono signal goes to ``soxr.resample`` directly, with librosa's arithmetic and length
+    (``ceil(n * target_sr / orig_sr)`` samples, cut or padded with zeros): the same bits as
+    ``librosa.resample`` without its per-call checks (synthesis resamples every target)."""
+    y = np.asarray(y, dtype=np.float32)
     if orig_sr == target_sr:
-        return np.asarray(y, dtype=np.float32)
+        return y
+    if y.ndim == 1 and len(y) and np.isfinite(y).all():
+        import soxr
+
+        n = int(np.ceil(len(y) * (float(target_sr) / orig_sr)))
+        out = np.asarray(soxr.resample(y, orig_sr, target_sr, quality="soxr_hq"), np.float32)
+        if len(out) != n:
+            out = out[:n] if len(out) > n else np.concatenate([out, np.zeros(n - len(out), np.float32)])
+        return out
     import librosa
 
-    return librosa.resample(np.asarray(y, dtype=np.float32), orig_sr=orig_sr, target_sr=target_sr).astype(np.float32)
+    return librosa.resample(y, orig_sr=orig_sr, target_sr=target_sr).astype(np.float32)
 
 
 def load_audio(path: str | os.PathLike, *, sr: int | None = None, min_duration: float = 0.05) -> tuple[np.ndarray, int]:

@@ -73,23 +73,52 @@ def _mel_basis(sr: int, n_fft: int, n_mels: int, fmin: float, fmax: float) -> np
     return basis
 
 
+def power_spectrogram(y: np.ndarray, *, n_fft: int, hop: int, win: int) -> np.ndarray:
+    """``np.abs(librosa.stft(y, n_fft=n_fft, hop_length=hop, win_length=win, center=True)) ** 2`` for float32
+    ``y`` [shape=(1 + n_fft // 2, n)], float32, to the bit, without librosa's per-call work.
+
+    The same arithmetic: frame ``i`` is ``y`` padded with ``n_fft // 2`` zeros either side, samples
+    ``i * hop ..``; the float64 window times the float32 samples in float64, a float64 real FFT down each
+    column (the layout librosa transforms, so pocketfft takes the same vectorised path), rounded to complex64,
+    its magnitude squared in float32."""
+    import scipy.fft
+
+    y = np.asarray(y, np.float32)
+    window = _analysis_window(n_fft, win)
+    half = n_fft // 2
+    yp = np.zeros(len(y) + 2 * half, np.float32)
+    yp[half:half + len(y)] = y
+    n = 1 + (len(yp) - n_fft) // hop
+    frames = np.lib.stride_tricks.as_strided(yp, (n_fft, n), (yp.itemsize, hop * yp.itemsize), writeable=False)
+    X = scipy.fft.rfft(window * frames, axis=0).astype(np.complex64)
+    return np.abs(X) ** 2.0
+
+
+@functools.lru_cache(maxsize=16)
+def _analysis_window(n_fft: int, win: int) -> np.ndarray:
+    """librosa's ``hann`` STFT window, ``win`` samples centred in ``n_fft``, float64, as a column (read-only)."""
+    import librosa
+
+    window = librosa.util.pad_center(librosa.filters.get_window("hann", win, fftbins=True), size=n_fft)[:, None]
+    window.setflags(write=False)
+    return window
+
+
 def log_mel(y: np.ndarray, *, sr: int, fps: float, window_s: float = 0.025, n_mels: int = 40, fmin: float = 60.0,
             fmax: float = 7600.0, floor: bool = True) -> np.ndarray:
     """The log-mel spectrogram [shape=(n, n_mels)] in dB (ref 1), frame ``i`` centred on ``i / fps``.
 
     ``floor``: clip at :data:`TOP_DB` below the utterance's peak (live mode floors with a running peak).
     """
-    import librosa
-
     target = feature_rate(fps)
     y = resample(y, orig_sr=sr, target_sr=target)
     hop = int(round(target / fps))
     win = int(round(window_s * target))
     n_fft = int(2 ** np.ceil(np.log2(win)))
-    # librosa.feature.melspectrogram's computation, with the filterbank built once per setting
-    S = np.abs(librosa.stft(y, n_fft=n_fft, hop_length=hop, win_length=win, center=True)) ** 2.0
-    S = np.einsum("...ft,mf->...mt", S, _mel_basis(target, n_fft, n_mels, fmin, min(fmax, target / 2)), optimize=True)
-    db = librosa.power_to_db(S, top_db=None).T
+    # librosa.feature.melspectrogram's computation (see power_spectrogram), the filterbank built once per setting
+    S = power_spectrogram(y, n_fft=n_fft, hop=hop, win=win)
+    S = _mel_basis(target, n_fft, n_mels, fmin, min(fmax, target / 2)) @ S  # the BLAS call of librosa's einsum
+    db = 10.0 * np.log10(np.maximum(1e-10, S.T))  # librosa.power_to_db(S, top_db=None): amin 1e-10, ref 1
     if floor:
         db = np.maximum(db, db.max() - TOP_DB)
     return db.astype(np.float32)
