@@ -83,6 +83,7 @@ def main() -> None:
     ap.add_argument("baseline", type=Path)
     ap.add_argument("model")
     ap.add_argument("--features-atol", type=float, default=1e-4)
+    ap.add_argument("--keep", type=Path, help="write both checkouts' results here (a pickle)")
     args = ap.parse_args()
     from vsynth.speaker.generate import speak
 
@@ -97,6 +98,9 @@ def main() -> None:
             pickle.dump((inputs, CONFIGS), f)
         base = run(args.baseline.resolve(), args.model, tmp / "inputs.pkl", tmp / "base.pkl")
         this = run(here, args.model, tmp / "inputs.pkl", tmp / "this.pkl")
+    if args.keep:
+        with open(args.keep, "wb") as f:
+            pickle.dump({"baseline": base, "this": this}, f)
     exact = ("state_path", "candidates", "n_used", "repairs")
     close = ("features", "costs", "Sd", "SD", "positions", "meshes", "manifold")
     worst = dict.fromkeys(close, 0.0)
