@@ -29,8 +29,8 @@ from vsynth.errors import ModelError, ParameterError
 from vsynth.io.audio import resample
 from vsynth.threads import one_blas_thread
 
-__all__ = ["AcousticModel", "load_acoustic_model", "log_mel", "stack", "feature_rate", "BUNDLED", "BUILT_WITH",
-           "DEFAULT_FRONTEND", "DEFAULT_RESOURCE", "TOP_DB"]
+__all__ = ["AcousticModel", "load_acoustic_model", "log_mel", "power_spectrogram", "stack", "feature_rate", "BUNDLED",
+           "BUILT_WITH", "DEFAULT_FRONTEND", "DEFAULT_RESOURCE", "TOP_DB"]
 
 TOP_DB = 80.0
 """The log-mel floor below the utterance's peak (librosa's ``power_to_db`` default, as the MFCCs use)."""
