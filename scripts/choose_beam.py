@@ -1,6 +1,7 @@
 """Choose the live transcript aligner's beam for the articulatory front end on *training* texts only.
 
     flock -s /tmp/vsynth-heavy.lock nice -n 5 python scripts/choose_beam.py [--beams 300 400 600 inf]
+        [--frontend NAME_OR_FILE] [--small 24]
 
 The validation split of ``scripts/choose_frontend.py`` (the default speaker's training texts, every 6th held
 back: each from its own take, ``flite:awb`` and ``festival:ked``; never the 22 test sentences): every take's
@@ -9,6 +10,9 @@ as in issue 26) are aligned to its typed text (:class:`vsynth.live.align.Transcr
 take is *incomplete* when the stream ends before every phone of the transcript is committed (a pruned right
 path); the script prints, per beam, the incomplete takes, how far the commits trail the newest frame (median /
 p95, frames) and the time per frame.  The smallest beam that aligns every take is the rule of issue 26.
+``--small N`` repeats it on a model of only the first ``N`` training sentences (a user's small corpus, like the
+test suite's 24-sentence model): its phone templates are fitted to fewer frames, and the rule then asks for a
+beam that aligns every take with both models.
 """
 
 from __future__ import annotations
@@ -27,8 +31,6 @@ from choose_frontend import SETS, validation_split  # noqa: E402
 
 
 def main(argv=None) -> int:
-    from vsynth.live.align import TranscriptAligner
-    from vsynth.live.frontend import CausalFrontEnd
     from vsynth.model import BuildConfig, build
     from vsynth.stages.features import FeatureConfig
 
@@ -36,11 +38,24 @@ def main(argv=None) -> int:
     ap.add_argument("--beams", type=float, nargs="+", default=[300.0, 400.0, 600.0, float("inf")])
     ap.add_argument("--every", type=int, default=6)
     ap.add_argument("--frontend", help="a bundled front end's name or a weights file (default: the default)")
+    ap.add_argument("--small", type=int, default=0, help="also a model of the first N training sentences")
     a = ap.parse_args(argv)
     corpus, split, _ = validation_split(a.every)
-    model = build(corpus, BuildConfig(features=FeatureConfig() if a.frontend is None else
-                                      FeatureConfig(frontend=str(a.frontend))))
+    cfg = BuildConfig(features=FeatureConfig() if a.frontend is None else FeatureConfig(frontend=str(a.frontend)))
     texts = [corpus.sentences[int(i)].text for i in split.validation]
+    models = [("the whole corpus", build(corpus, cfg))]
+    if a.small:
+        models.append((f"{a.small} training sentences", build(corpus.subset(split.train[:a.small]), cfg)))
+    for name, model in models:
+        print(f"model of {name}")
+        table(model, split, texts, a.beams)
+    return 0
+
+
+def table(model, split, texts, beams) -> None:
+    from vsynth.live.align import TranscriptAligner
+    from vsynth.live.frontend import CausalFrontEnd
+
     feats = []
     for s in SETS:
         for ((y, sr), _, _), text in zip(split.sets[s], texts):
@@ -50,7 +65,7 @@ def main(argv=None) -> int:
     print(f"{len(feats)} takes; front end {model.config.features.frontend}")
     print("| beam | incomplete takes (same / awb / ked) | commits trail, median / p95 (frames) | ms per frame |")
     print("|---|---|---|---|")
-    for beam in a.beams:
+    for beam in beams:
         bad = dict.fromkeys(SETS, 0)
         trail, frames, t0 = [], 0, time.perf_counter()
         for s, text, f in feats:
@@ -65,7 +80,6 @@ def main(argv=None) -> int:
         ms = 1000 * (time.perf_counter() - t0) / frames
         print(f"| {beam:g} | {sum(bad.values())} ({' / '.join(str(bad[s]) for s in SETS)}) | "
               f"{np.median(trail):.0f} / {np.percentile(trail, 95):.0f} | {ms:.2f} |", flush=True)
-    return 0
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
 """Choose the acoustic front end and the weight of the phonetic prior on *training* texts only.
 
     flock -s /tmp/vsynth-heavy.lock nice -n 5 python scripts/choose_frontend.py [--every 6] [--out FILE.json]
+        [--frontend NAME_OR_FILE] [--no-mfcc]
 
 The default virtual speaker's training sentences are split by text
 (:func:`vsynth.evaluation.validation.split_by_text`: every 6th text held back with all its takes); one model
@@ -69,6 +70,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--every", type=int, default=6)
     ap.add_argument("--out", default=str(ROOT / "docs" / "evaluation" / "validation_frontend.json"))
+    ap.add_argument("--frontend", help="the articulatory arm's network: a bundled name or a weights file "
+                                       "(default: the default)")
+    ap.add_argument("--no-mfcc", action="store_true", help="leave the MFCC arm out (choose the prior weight only)")
     a = ap.parse_args(argv)
     t0 = time.time()
     corpus, split, sub = validation_split(a.every)
@@ -84,8 +88,9 @@ def main(argv=None) -> int:
               " / ".join(f"{r[s]['lve_mm2']:.2f}" for s in SETS) +
               "  r " + " / ".join(f"{r[s]['lip_open_r']:.2f}" for s in SETS), flush=True)
 
-    for frontend in ("articulatory", "mfcc"):
-        cfg = BuildConfig(features=FeatureConfig(kind=frontend))
+    for frontend in ("articulatory",) if a.no_mfcc else ("articulatory", "mfcc"):
+        cfg = BuildConfig(features=FeatureConfig(kind=frontend) if frontend == "mfcc" or a.frontend is None else
+                          FeatureConfig(frontend=str(a.frontend)))
         t = time.time()
         model = build(sub, cfg)
         print(f"built the {frontend} model in {time.time() - t:.0f} s", flush=True)
@@ -96,7 +101,8 @@ def main(argv=None) -> int:
     hybrids = [r for r in rows if r["method"] == "hybrid"]
     ok = [r for r in hybrids if admissible(r)] or hybrids
     best = min(ok, key=mean_lve)
-    about = {"every": a.every, "train": len(split.train), "validation": len(split.validation), "sets": list(SETS),
+    about = {"every": a.every, "frontend": a.frontend or FeatureConfig().frontend,
+             "train": len(split.train), "validation": len(split.validation), "sets": list(SETS),
              "diphone_voice": DIPHONE_VOICE, "seconds": round(time.time() - t0)}
     out = {"about": about, "rows": rows, "chosen": best}
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
