@@ -38,7 +38,7 @@ def test_models_keep_the_front_end_they_were_built_with():
     from vsynth.stages.features import LEGACY
 
     new, old = FeatureConfig(), FeatureConfig.from_dict({**FeatureConfig().to_dict(), "frontend": ""})
-    assert new.frontend == "articulatory_1f" and FeatureConfig.from_dict(new.to_dict()) == new
+    assert new.frontend == "articulatory_g4" and FeatureConfig.from_dict(new.to_dict()) == new
     assert new.acoustic_model().offsets.max() == 1  # 17 ms of look-ahead
     # a model built before 2026-12-24 recorded frontend="" (the 3-frame network): it keeps it
     assert old.acoustic_model().offsets.max() == 3 and LEGACY["frontend"] == ""
@@ -225,21 +225,24 @@ def test_a_model_built_with_other_weights_of_its_front_end_is_refused(small_mode
     load_model(small_model.save(tmp_path / "ok.npz"))
     stale = copy.copy(small_model)
     stale.meta = {**small_model.meta, "frontend_digest": "0123456789abcdef"}
-    with pytest.raises(ModelError, match="built with other weights of the front end 'articulatory_1f'.*rebuild it"):
+    with pytest.raises(ModelError, match="built with other weights of the front end 'articulatory_g4'.*rebuild it"):
         load_model(stale.save(tmp_path / "stale.npz"))
     old = copy.copy(small_model)  # built before models recorded the digest: BUILT_WITH says which weights
     old.meta = {k: v for k, v in small_model.meta.items() if k != "frontend_digest"}
     path = old.save(tmp_path / "old.npz")
-    monkeypatch.setitem(frontend.BUILT_WITH, "articulatory_1f", now)
+    monkeypatch.setitem(frontend.BUILT_WITH, "articulatory_g4", now)
     load_model(path)
-    monkeypatch.setitem(frontend.BUILT_WITH, "articulatory_1f", "0123456789abcdef")
+    monkeypatch.setitem(frontend.BUILT_WITH, "articulatory_g4", "0123456789abcdef")
     with pytest.raises(ModelError, match="rebuild it with 'vsynth build'"):
         load_model(path)
 
 
-def test_the_generator_4_network_is_bundled_by_name_with_its_provenance():
-    am = load_acoustic_model("articulatory_g4")
+def test_the_default_network_is_the_generator_4_one_and_the_one_before_stays_bundled():
+    am = load_acoustic_model()
+    assert am is load_acoustic_model("articulatory_g4") and am.digest == "66f642023486bd67"
     assert am.meta["generator"] == 4 and am.meta["utterances"] == 3000 and am.meta["live_share"] == 0.5
     assert [W.shape[1] for W in am.weights] == [256, 256, 19] and am.meta["offsets"] == [-12, -9, -6, -4, -2, -1, 0, 1]
+    assert len(am.meta["train_voices"]) == 17  # --voices more
     assert "flite:awb" not in am.meta["train_voices"] and "festival:ked" not in am.meta["train_voices"]
-    assert am.digest != load_acoustic_model().digest == "43f176d013d37540"  # the default is still generator 3's
+    before = load_acoustic_model("articulatory_1f")  # models built with the default before keep it
+    assert before.digest == "43f176d013d37540" and before.meta["utterances"] == 700 and before is not am

@@ -58,8 +58,8 @@ def register(sub) -> None:
                         "paper's MFCCs (the default with --paper)")
     b.add_argument("--frontend-weights", default=None, metavar="NPZ",
                    help="weights of the articulatory front end: a .npz file or a bundled one's name "
-                        "(articulatory_1f, the default: 17 ms of look-ahead; articulatory: 50 ms; articulatory_g4: "
-                        "17 ms, trained on generator-4 articulation)")
+                        "(articulatory_g4, the default: 17 ms of look-ahead, trained on generator-4 articulation; "
+                        "articulatory_1f: 17 ms, generator 3, the default before; articulatory: 50 ms)")
     b.add_argument("--mfcc", type=int, default=13)
     b.add_argument("--deltas", action="store_true")
     b.add_argument("--cmvn", choices=["none", "mean", "meanvar"], default=feature_defaults["cmvn"],

@@ -44,7 +44,8 @@ class FeatureConfig:
         MFCC options below then do not apply.  ``mfcc``: the paper's MFCCs.
     frontend : str
         The articulatory front end: a bundled one by name (:data:`vsynth.stages.frontend.BUNDLED`:
-        ``articulatory_1f``, the default, with one frame of look-ahead; ``articulatory``, or ``""`` as
+        ``articulatory_g4``, the default, with one frame of look-ahead, trained on generator-4 articulation;
+        ``articulatory_1f``, the default before, the same look-ahead on generator 3; ``articulatory``, or ``""`` as
         models built before 2026-12-24 recorded it, with three) or a weights file (``.npz``).
     n_mfcc : int
         Cepstral coefficients computed (13 by default, c0 included).
@@ -74,7 +75,7 @@ class FeatureConfig:
     drop_c0: bool = False
     lifter: int = 0
     kind: str = "articulatory"
-    frontend: str = "articulatory_1f"
+    frontend: str = "articulatory_g4"
 
     def __post_init__(self):
         if self.kind not in KINDS:

@@ -7,7 +7,7 @@ speaker (jaw, lip opening, closure, rounding, spreading, labiodental tuck, upper
 tip; standardised) and the posterior of each visual phone class (viseme: bilabial, open, rounded, ...).
 A small multilayer perceptron does it, trained on hours of the virtual speaker in many voices, with
 channel augmentation (``scripts/train_frontend.py``; the weights are a resource,
-``resources/frontend/articulatory.npz``, plain arrays with their provenance in ``resources/README.md``).
+``resources/frontend/articulatory_g4.npz`` by default, plain arrays with their provenance in ``resources/README.md``).
 Inference is numpy only.
 
 Input: the log-mel spectrogram at the mesh frame rate (the same analysis as the MFCC front end: 25 ms
@@ -36,19 +36,18 @@ TOP_DB = 80.0
 """The log-mel floor below the utterance's peak (librosa's ``power_to_db`` default, as the MFCCs use)."""
 BUNDLED = {"articulatory_1f": "frontend/articulatory_1f.npz", "articulatory": "frontend/articulatory.npz",
            "articulatory_g4": "frontend/articulatory_g4.npz"}
-"""The bundled front ends by name: ``articulatory_1f`` (one frame, 17 ms, of look-ahead; the default since
-2026-12-24) and ``articulatory`` (three frames, 50 ms: the default before, and what ``""`` names - a model
-built then recorded ``frontend=""`` and keeps its front end), both trained on generator-3 articulation (700
-utterances, 128-128), and ``articulatory_g4`` (one frame of look-ahead, retrained on generator-4 articulation: 3000
-utterances, 256-256, half of them normalised with live mode's running mean; better on validation LVE, offline and
-live, but not the default: with it an unheard voice's "pa pa pa" loses its contrast on the test suite's small
-model).  All by ``scripts/train_frontend.py``, seed 0; provenance in ``resources/README.md``, validation in
+"""The bundled front ends by name: ``articulatory_g4`` (the default since 2026-12-24 evening: one frame, 17 ms, of
+look-ahead, trained on generator-4 articulation: 3000 utterances in the 17 voices of ``--voices more``, 256-256,
+half of them normalised with live mode's running mean), ``articulatory_1f`` (one frame of look-ahead; the default
+before) and ``articulatory`` (three frames, 50 ms: the default before that, and what ``""`` names - a model built
+then recorded ``frontend=""`` and keeps its front end), both trained on generator-3 articulation (700 utterances,
+128-128).  All by ``scripts/train_frontend.py``, seed 0; provenance in ``resources/README.md``, validation in
 ``docs/evaluation.md``."""
 BUILT_WITH = {"articulatory_1f": "43f176d013d37540", "articulatory": "64ecaf55b485d03b", "": "64ecaf55b485d03b"}
 """The digest of the weights a model was built with when it recorded none (models built before 2026-12-24
 evening).  ``load_model`` refuses a model whose front end has been retrained since (its corpus features would not
 match the target's)."""
-DEFAULT_FRONTEND = "articulatory_1f"
+DEFAULT_FRONTEND = "articulatory_g4"
 DEFAULT_RESOURCE = BUNDLED[DEFAULT_FRONTEND]
 
 
