@@ -251,3 +251,18 @@ def test_the_closure_guard_keeps_live_lips_open_away_from_closing_phones(small_m
     # lips a frame beyond the margin: 2 and 2 on generator 4 with the one-frame front end)
     assert shut[True] <= shut[False]
     assert shut[True] <= 0.05 * n_open
+
+
+def test_the_aligner_floors_its_templates_variances(small_model):
+    """The articulatory features' viseme posteriors are nearly constant within many phones: unfloored, those
+    templates' tiny variances make one frame's cost spread so wide that the beam prunes the right path (a model of
+    24 sentences lost the last phones of 3 of 66 validation takes with the floor at 1e-3)."""
+    from vsynth.live.align import VAR_FLOOR, TranscriptAligner, phone_templates
+
+    _, _, raw = phone_templates(small_model, var_floor=1e-12)
+    _, _, floored = phone_templates(small_model)
+    assert (raw < VAR_FLOOR).mean() > 0.1 and floored.min() == VAR_FLOOR
+    al = TranscriptAligner(small_model, ["hh", "ah", "l", "ow"], fps=small_model.fps)
+    np.testing.assert_allclose(1.0 / al._ivar, floored)
+    with pytest.raises(ParameterError, match="var_floor=0 is outside the allowed range"):
+        TranscriptAligner(small_model, ["hh", "ah"], fps=small_model.fps, var_floor=0)

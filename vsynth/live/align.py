@@ -32,10 +32,22 @@ from vsynth.live.stream import PhoneStream
 from vsynth.phones import fallback_phone
 from vsynth.speech.align import text_phones
 
-__all__ = ["BEAM_ARTICULATORY", "BEAM_PER_DIM", "AlignedPhoneStream", "TranscriptAligner", "aligned_phone_stream",
-           "phone_templates", "transcript_phones"]
+__all__ = ["BEAM_ARTICULATORY", "BEAM_PER_DIM", "VAR_FLOOR", "VAR_FLOOR_MFCC", "AlignedPhoneStream",
+           "TranscriptAligner", "aligned_phone_stream", "phone_templates", "transcript_phones"]
 
-_VAR_FLOOR = 1e-3
+VAR_FLOOR = 0.1
+"""The floor of the phone templates' variances for the articulatory front end's features, a fraction of each
+feature's corpus-wide variance (the model's features are normalised to unit variance; MFCC models keep
+:data:`VAR_FLOOR_MFCC`).  Chosen on validation data (``scripts/choose_beam.py --small 24
+--floors ...``: the 66 validation takes of ``docs/benchmarks.md``'s split, with the whole-corpus model and a model
+of 24 training sentences; ``docs/evaluation.md``, "The front end retrained on generator 4"): with 1e-3, used
+before, 13 % of the generator-4 network's template variances sat on the floor (its posteriors are sharp), a frame's
+cost spread across the templates doubled, and the 24-sentence model lost the last phones of 3 of 66 takes (the
+generator-3 network: 5) at the beam of 300; 0.03 and above align all 66 with both models, and 0.1 places the phone
+starts best (95th percentile 6 / 7 frames against 8 / 27 with 1e-3) with the commits trailing least among the
+floors that do (14 frames median)."""
+VAR_FLOOR_MFCC = 1e-3
+"""The templates' variance floor for MFCC models (as before; not re-chosen)."""
 
 
 BEAM_PER_DIM = 80.0 / 13
@@ -46,12 +58,14 @@ BEAM_ARTICULATORY = 300.0
 data (the default speaker's training texts split by text, 22 held back, each from its own take, ``flite:awb``
 and ``festival:ked``; ``docs/benchmarks.md``, "Issue 26 on 2026-12-24 afternoon"): the smallest beam tried that
 aligned the whole transcript of all 66 takes with the one-frame front end (200: 2 lost their last phones; the
-80 / 13 per dimension used before, 117 for 19 features: 4, and 6 of 66 with the three-frame front end)."""
+80 / 13 per dimension used before, 117 for 19 features: 4, and 6 of 66 with the three-frame front end).  On a model
+of 24 sentences a larger beam did not help (the first generator-4 network at 400 / 600 / 1000: 8 / 9 / 6 of 66 takes
+lost phones, the default one 4 / 1 / 1); the templates' :data:`VAR_FLOOR` did."""
 
 
-def phone_templates(model) -> tuple[list[str], np.ndarray, np.ndarray]:
-    """Per-phone diagonal Gaussians of the model's corpus features: ``(phones, means, variances)``
-    (cached on the model)."""
+def phone_templates(model, *, var_floor: float = VAR_FLOOR) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """Per-phone diagonal Gaussians of the model's corpus features: ``(phones, means, variances)``, the
+    variances floored at ``var_floor`` (cached on the model)."""
     c = model.__dict__.setdefault("_live_align_cache", {})
     if "templates" not in c:
         X = np.asarray(model.mfcc, np.float64)
@@ -59,8 +73,9 @@ def phone_templates(model) -> tuple[list[str], np.ndarray, np.ndarray]:
         phones = sorted(set(lab.tolist()) - {""})
         mu = np.stack([X[lab == p].mean(0) for p in phones])
         var = np.stack([X[lab == p].var(0) if (lab == p).sum() > 1 else X.var(0) for p in phones])
-        c["templates"] = (phones, mu, np.maximum(var, _VAR_FLOOR))
-    return c["templates"]
+        c["templates"] = (phones, mu, var)
+    phones, mu, var = c["templates"]
+    return phones, mu, np.maximum(var, float(var_floor))
 
 
 def transcript_phones(text: str, *, voice: str | None = None) -> list[list[str]]:
@@ -88,12 +103,20 @@ class TranscriptAligner:
         :data:`BEAM_ARTICULATORY` for the articulatory front end, :data:`BEAM_PER_DIM` per feature dimension
         for MFCCs.  A segment is committed when every surviving hypothesis agrees on it, so a beam that
         prunes the right path leaves wrong commits behind and the transcript's last phones unaligned.
+    var_floor : float, optional
+        The templates' variance floor.  Default: :data:`VAR_FLOOR` for the articulatory front end,
+        :data:`VAR_FLOOR_MFCC` for MFCCs.
     """
 
     def __init__(self, model, phones, *, fps: float, min_frames: int = 2, stable_frames: int = 2,
-                 beam: float | None = None):
+                 beam: float | None = None, var_floor: float | None = None):
         if min_frames < 1 or stable_frames < 0:
             raise ParameterError(f"min_frames={min_frames} and stable_frames={stable_frames} must be >= 1 and >= 0")
+        articulatory = model.config.features.kind == "articulatory"
+        if var_floor is None:
+            var_floor = VAR_FLOOR if articulatory else VAR_FLOOR_MFCC
+        if not 0 < var_floor <= 1:
+            raise ParameterError(f"var_floor={var_floor} is outside the allowed range (0, 1]")
         if isinstance(phones, str):
             words = transcript_phones(phones)
         elif phones and all(isinstance(p, str) for p in phones):
@@ -103,10 +126,10 @@ class TranscriptAligner:
         words = [w for w in words if w]
         if not words:
             raise LabelError("the transcript has no phones")
-        names, mu, var = phone_templates(model)
+        names, mu, var = phone_templates(model, var_floor=var_floor)
         self.fps, self.stable = float(fps), int(stable_frames)
         if beam is None:
-            beam = BEAM_ARTICULATORY if model.config.features.kind == "articulatory" else BEAM_PER_DIM * mu.shape[1]
+            beam = BEAM_ARTICULATORY if articulatory else BEAM_PER_DIM * mu.shape[1]
         self.beam = float(beam)
         avail = set(names)
         # elements: (label, optional, n sub-states)
