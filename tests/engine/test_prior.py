@@ -19,6 +19,19 @@ def test_weighing_follows_the_audio_when_confident_and_the_prior_when_not():
     assert S[0, 2] > S[0, 1] > S[0, 0]
 
 
+def test_at_a_silence_a_state_without_examples_costs_the_rows_worst_so_the_prior_decides():
+    """Which units were ranked for a silence says nothing about the mouth: at a silent frame a state without a
+    relevant example costs the row's worst acoustic cost, not one (median) more, so at the low confidence a silence
+    has the prior's rest state wins even when no ranked unit passes through it."""
+    Sd = np.array([[1.0, 1.2, np.inf]] * 2, np.float32)  # state 2: the prior's rest state, no relevant example
+    D = np.array([[0.20, 0.08, 0.04]] * 2, np.float32)
+    c = np.array([0.05, 0.05], np.float32)
+    S = Evidence(confidence=c, prior_distances=D, weight=0.5, silence=np.array([True, False])).weigh(Sd)
+    assert np.argmin(S[0]) == 2  # silent: the prior decides
+    assert np.argmin(S[1]) == 1  # speech: a state the units support comes first
+    assert S[0, 2] - S[1, 2] == pytest.approx(-0.05)  # the confidence times the margin of one median
+
+
 def test_interpolation_baseline_is_the_prior(small_model, small_corpus):
     from vsynth.evaluation.baselines import viseme_interpolation
 

@@ -96,20 +96,29 @@ def confidence(model, feats: np.ndarray, segments: Segments, *, window: int = 5,
 @dataclass(frozen=True)
 class Evidence:
     """The confidence [shape=(L,)] and the prior distances [shape=(L, N)] of one utterance, and the
-    prior's weight; :meth:`weigh` combines them with the acoustic ``S^d``."""
+    prior's weight; :meth:`weigh` combines them with the acoustic ``S^d``.  ``silence`` [shape=(L,)], bool:
+    the frames the phones say are silent (see :meth:`weigh`)."""
 
     confidence: np.ndarray
     prior_distances: np.ndarray
     weight: float
+    silence: np.ndarray | None = None
 
     def weigh(self, Sd: np.ndarray) -> np.ndarray:
-        """``S^d`` [shape=(L, N)] with the prior term (a new array; see the module notes)."""
+        """``S^d`` [shape=(L, N)] with the prior term (a new array; see the module notes).
+
+        A state without relevant examples costs the row's worst acoustic cost plus one (median), so where the
+        audio is trusted it comes after every state the ranked units support.  At a silent frame it costs the
+        row's worst: which units were ranked for a silence says nothing about the mouth either, and with the
+        margin the relevance alone (times a confidence of a few per cent) outweighed the prior's preference
+        between states near the rest pose, so the prior did not decide the silence it is meant to decide."""
         finite = np.isfinite(Sd)
         if not finite.any():
             return Sd
         S = Sd / max(float(np.median(Sd[finite])), 1e-12)
         worst = np.where(finite, S, -np.inf).max(axis=1, keepdims=True)
-        worst = np.where(np.isfinite(worst), worst, 1.0) + 1.0
+        margin = 1.0 if self.silence is None else np.where(self.silence, 0.0, 1.0)[:, None]
+        worst = np.where(np.isfinite(worst), worst, 1.0) + margin
         S = np.where(finite, S, worst)
         c = self.confidence[:, None]
         return (c * S + (1.0 - c) * self.weight * self.prior_distances).astype(np.float32)
@@ -123,10 +132,14 @@ def evidence(model, feats: np.ndarray, segments: Segments, *, config) -> Evidenc
     c = confidence(model, feats, segments, window=config.window, sigma=config.window_sigma)
     if c is None:
         return None
+    classes = model.config.features.acoustic_model().classes
+    silence = _frame_classes(segments, len(feats), model.fps, classes) == classes.index("silence") \
+        if "silence" in classes else None
     k = model.positions.shape[1]
     prior = phonetic_prior(model, segments, len(feats))
     mu = np.asarray(model.states.means_[:, :k], np.float32)
     D = (prior ** 2).sum(1)[:, None] - 2.0 * prior @ mu.T + (mu ** 2).sum(1)[None, :]
     D = np.maximum(D, 0.0)
     D /= max(float(np.median(D)), 1e-12)
-    return Evidence(confidence=c, prior_distances=D.astype(np.float32), weight=float(config.prior_weight))
+    return Evidence(confidence=c, prior_distances=D.astype(np.float32), weight=float(config.prior_weight),
+                    silence=silence)
