@@ -20,7 +20,8 @@ than what the phones and their timing alone say.  Two pieces make the state path
 each state mean's squared distance (mm² in shape space) to the prior shape of the frame and ``w`` is
 ``SynthesisConfig.prior_weight`` (0: the paper's ``S^d``).  Both terms are scale-free, so ``w`` means the
 same for every model and front end.  A state without relevant examples at a frame gets the row's worst
-acoustic cost instead of infinity, so at low confidence the prior may pick any state the transitions allow.
+acoustic cost (plus one median where the phones are not silent, so trusted audio prefers the states its units
+support) instead of infinity, so at low confidence the prior may pick any state the transitions allow.
 """
 
 from __future__ import annotations
