@@ -2,10 +2,11 @@
 
     flock -s /tmp/vsynth-heavy.lock nice -n 5 python scripts/train_frontend.py [--utterances 1500] [--epochs 30]
 
-The bundled default ``articulatory_1f.npz`` (one frame of look-ahead, offsets -12 ... +1) and ``articulatory.npz``
-(``OFFSETS``: three frames, the default until 2026-12-24) are this recipe on generator-3 articulation with
-``--utterances 700`` and seed 0; ``articulatory_g4.npz`` is it on generator-4 articulation with ``--utterances 3000
---hidden 256,256 --live-share 0.5`` and seed 0 (the validation winner, not the default: docs/evaluation.md).
+The bundled default ``articulatory_g4.npz`` (one frame of look-ahead, offsets -12 ... +1; the default since
+2026-12-24 evening) is this recipe on generator-4 articulation with ``--utterances 3000 --voices more --hidden 256,256
+--live-share 0.5`` and seed 0 (the validation winner: docs/evaluation.md); ``articulatory_1f.npz`` (the default
+before) and ``articulatory.npz`` (``OFFSETS``: three frames, the default until 2026-12-24) are it on generator-3
+articulation with ``--utterances 700`` and seed 0.
 ``--data`` keeps the generated utterances, so several networks train from the same speech;
 utterance ``i`` depends only on the data seed and ``i``, so a cache of 700 is extended to 1500 by generating the
 other 800, and ``--utterances 700`` reads the first 700 of a cache of 1500.  The cache records its seed, voices and
