@@ -227,6 +227,21 @@ def test_log_mel_is_librosas_to_the_bit():
         assert np.array_equal(resample(sig, orig_sr=a, target_sr=b), want)
 
 
+def test_whole_utterance_inference_in_float32_is_within_1e_5_of_float64():
+    """predict (float32, standardisation folded into the first layer) against predict_stacked (float64) on
+    the same frames, both bundled one-frame networks; the posteriors still sum to 1."""
+    y, sr, _ = _speech()
+    db = log_mel(y, sr=sr, fps=60)
+    for name in ("articulatory_1f", "articulatory_g4"):
+        am = load_acoustic_model(name)
+        arts, post = am.predict(db, fps=60)
+        X = stack(db - db.mean(axis=0), am.offsets_at(60))
+        want_a, want_p = am.predict_stacked(X)
+        assert arts.dtype == post.dtype == np.float32
+        assert np.abs(arts - want_a).max() < 1e-5 and np.abs(post - want_p).max() < 1e-5, name
+        assert np.allclose(post.sum(1), 1.0, atol=1e-5)
+
+
 def test_the_trainer_extends_its_cache_with_the_same_utterances(tmp_path):
     """Utterance i depends only on (seed, i): a cache of 2 extended to 3 is the set of 3 generated at once,
     and a cache of other speech (another seed, or one that does not say whose it is) is refused."""

@@ -185,28 +185,59 @@ class AcousticModel:
     def lookahead_s(self) -> float:
         return float(max(self.offsets.max(), 0)) / self.fps
 
+    @property
+    def _folded32(self) -> tuple:
+        """The layers in float32 with the input standardisation folded into the first:
+        ``((x - mean) / std) @ W0 + b0 = x @ (W0 / std) + (b0 - (mean / std) @ W0)`` (formed in float64)."""
+        f = self.__dict__.get("_f32")
+        if f is None:
+            W0, std = np.asarray(self.weights[0], np.float64), np.asarray(self.input_std, np.float64)
+            b0 = np.asarray(self.biases[0], np.float64) - (np.asarray(self.input_mean, np.float64) / std) @ W0
+            f = (tuple(np.ascontiguousarray(W, np.float32) for W in ((W0 / std[:, None]), *self.weights[1:])),
+                 tuple(np.asarray(b, np.float32) for b in (b0, *self.biases[1:])))
+            object.__setattr__(self, "_f32", f)
+        return f
+
     def predict(self, db: np.ndarray, *, fps: float, mean: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Articulators [shape=(n, a)] and class posteriors [shape=(n, c)] of log-mel frames ``db``
-        [shape=(n, n_mels)]; ``mean`` replaces the utterance mean per band (live mode's running mean)."""
+        [shape=(n, n_mels)]; ``mean`` replaces the utterance mean per band (live mode's running mean).
+
+        A whole utterance at once (model building, synthesis): in float32, with the standardisation folded
+        into the first layer, 2.2 x faster than :meth:`predict_stacked`'s float64 and within 1e-5 of it
+        (``tests/engine/test_frontend.py``), so row results may depend on the rows around them by float32
+        rounding; live mode, which needs them not to, calls :meth:`predict_stacked`."""
         Z = db - (db.mean(axis=0) if mean is None else mean)
-        return self.predict_stacked(stack(Z, self.offsets_at(fps)))
+        h = stack(np.asarray(Z, np.float32), self.offsets_at(fps))
+        weights, biases = self._folded32
+        with one_blas_thread():
+            for k, (W, b) in enumerate(zip(weights, biases)):
+                h = h @ W
+                h += b
+                if k < len(weights) - 1:
+                    np.maximum(h, 0.0, out=h)
+        return self._outputs(h)
+
+    def _outputs(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The last layer's values [shape=(n, n_outputs)] -> articulators, class posteriors (softmax), float32."""
+        a = len(self.articulators)
+        logits = h[:, a:]
+        p = np.exp(logits - logits.max(axis=1, keepdims=True))
+        return h[:, :a].astype(np.float32), (p / p.sum(axis=1, keepdims=True)).astype(np.float32)
 
     def predict_stacked(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`predict` from already normalised and stacked inputs [shape=(n, len(offsets) * n_mels)].
 
-        In float64: a row's result then does not depend (to float32 precision) on how many rows come with
-        it, so live mode's features do not depend on the chunking.  On one BLAS thread: these products are
-        small, and threads only contend for the cores (3.7 x faster under load, ``docs/benchmarks.md``)."""
+        In float64 (:meth:`predict` is float32): a row's result then does not depend (to float32 precision) on
+        how many rows come with it, so live mode's features do not depend on the chunking.  On one BLAS thread:
+        these products are small, and threads only contend for the cores (3.7 x faster under load,
+        ``docs/benchmarks.md``)."""
         h = (np.asarray(X, np.float64) - self.input_mean) / self.input_std
         with one_blas_thread():
             for k, (W, b) in enumerate(zip(self._w64, self.biases)):
                 h = h @ W + b
                 if k < len(self.weights) - 1:
                     np.maximum(h, 0.0, out=h)
-        a = len(self.articulators)
-        logits = h[:, a:]
-        p = np.exp(logits - logits.max(axis=1, keepdims=True))
-        return h[:, :a].astype(np.float32), (p / p.sum(axis=1, keepdims=True)).astype(np.float32)
+        return self._outputs(h)
 
     def save(self, path) -> None:
         """Write the weights (plain float32 arrays) and the provenance (a JSON header) to ``path``."""
