@@ -367,9 +367,15 @@ def fallback_phone(phone: str, available: Iterable[str], *, table: PhoneTable | 
         ``phone`` or an element of ``available`` is not a project phone, or
         ``available`` is empty.
     """
-    tab = _table(table)
+    return _fallback(phone, frozenset(available), _table(table))
+
+
+@functools.lru_cache(maxsize=4096)
+def _fallback(phone: str, avail: frozenset, tab: PhoneTable) -> str:
+    """:func:`fallback_phone`, remembered per (phone, available set, table): the one memo that unit
+    selection, the phonetic prior and the live aligner share (a ``PhoneTable`` hashes by identity; the
+    answer does not depend on the order of ``available``, since ranks are unique)."""
     want = tab.phone_class(phone)
-    avail = list(dict.fromkeys(available))
     for p in avail:
         tab.phone_class(p)
     if not avail:

@@ -60,12 +60,12 @@ class Prepared:
         return cache[phone]
 
 
-    def phones_available(self) -> tuple[set, dict]:
-        """The phones the model has units of, and the fallback for each phone it lacks found so far
-        (:func:`vsynth.phones.fallback_phone`; the caller fills it in), once per model."""
+    def phones_available(self) -> frozenset:
+        """The phones the model has units of, once per model (a phone it lacks stands in by
+        :func:`vsynth.phones.fallback_phone`, which remembers its answers)."""
         c = self.model.__dict__.setdefault("_synthesis_cache", {})
         if "phones_available" not in c:
-            c["phones_available"] = (set(np.unique(self.model.units.phone).tolist()), {})
+            c["phones_available"] = frozenset(np.unique(self.model.units.phone).tolist())
         return c["phones_available"]
 
     def context_codes(self, distance: int) -> tuple[tuple[np.ndarray, ...], dict]:

@@ -52,11 +52,7 @@ def phonetic_prior(model, segments: Segments, n_frames: int) -> np.ndarray:
     from scipy.interpolate import PchipInterpolator
 
     means = phone_means(model)
-    fallbacks = model.__dict__.setdefault("_prior_cache", {}).setdefault("fallbacks", {})
-    for p in segments.labels:
-        if p not in means and p not in fallbacks:
-            fallbacks[p] = fallback_phone(p, means)
-    keys = [p if p in means else fallbacks[p] for p in segments.labels]
+    keys = [p if p in means else fallback_phone(p, means) for p in segments.labels]
     t = segments.centres * model.fps
     Z = np.stack([means[k] for k in keys])
     if len(t) == 1:

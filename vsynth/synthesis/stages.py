@@ -91,18 +91,15 @@ def rank_units(model, prep: Prepared, feats: np.ndarray, segments: Segments, *, 
     allowed = None  # every unit
     if config.exclude_sentences:
         allowed = ~np.isin(units.sentence, np.asarray(config.exclude_sentences, np.int64))
-        available = set(np.unique(units.phone[allowed]).tolist())
-        fallbacks: dict[str, str] = {}
+        available = frozenset(np.unique(units.phone[allowed]).tolist())
     else:
-        available, fallbacks = prep.phones_available()
+        available = prep.phones_available()
     ctx = _context_cost(prep, segments, config) if config.context_weight > 0 else []
     picks = []
     for ph, a, b in zip(segments.labels, first, stop):
         unit_phone, fb = ph, False
         if ph not in available:
-            if ph not in fallbacks:
-                fallbacks[ph] = fallback_phone(ph, available)
-            unit_phone, fb = fallbacks[ph], True
+            unit_phone, fb = fallback_phone(ph, available), True
         cand, frames = prep.candidates(unit_phone)
         picks.append((ph, int(a), int(b), unit_phone, fb, cand, frames))
 
@@ -147,7 +144,7 @@ def phone_examples(model, prep: Prepared, phone: str, *, unit_stride: int = 1) -
     phone's whole extent is not known yet (live mode).  ``unit_stride`` keeps every n-th unit only
     (live mode's coarse search under load)."""
     units = model.units
-    available = set(np.unique(units.phone).tolist())
+    available = prep.phones_available()
     p = phone if phone in available else fallback_phone(phone, available)
     cand = units.of_phone(p)[::max(int(unit_stride), 1)]
     ex = np.concatenate([np.arange(units.start[u], units.stop[u]) for u in cand]) if len(cand) else \
