@@ -9,22 +9,28 @@ multiply-adds per chunk.
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
+import vsynth.io.rows as rows_mod
 import vsynth.stages.pca as pca_mod
 from vsynth.stages.pca import CHUNK_VALUES, CHUNK_WORK, ShapePCA
 
 
-def test_every_pca_pass_checks_between_bounded_chunks(monkeypatch):
+@pytest.mark.parametrize("mapped", [False, True], ids=["in-memory", "memory-mapped"])
+def test_every_pca_pass_checks_between_bounded_chunks(monkeypatch, tmp_path, mapped):
     n, d, k = 1500, 4000, 20  # 6M values: several chunks per pass
     X = np.random.default_rng(0).normal(size=(n, d)).astype(np.float32)
+    if mapped:  # the frames of a corpus on disk: blocks read into reused buffers, the next one ahead
+        np.save(tmp_path / "frames.npy", X)
+        X = np.load(tmp_path / "frames.npy", mmap_mode="r")
     chunks: list[list[int]] = [[]]  # values read between consecutive checkpoints
     phase = {"products": False}
-    real_read, real_check, real_rpca = pca_mod.read_rows, pca_mod.checkpoint, pca_mod.randomized_pca
+    real_blocks, real_check, real_rpca = rows_mod.row_blocks, rows_mod.checkpoint, pca_mod.randomized_pca
 
-    def read_rows(arr, a, b):
-        rows = arr[a:b]
-        chunks[-1].append(rows.size)
-        return real_read(arr, a, b)
+    def row_blocks(arr, step, **kw):
+        for a, block in real_blocks(arr, step, **kw):
+            chunks[-1].append(block.size)
+            yield a, block
 
     def checkpoint():
         chunks.append([])
@@ -35,8 +41,8 @@ def test_every_pca_pass_checks_between_bounded_chunks(monkeypatch):
         chunks.append(["products"])
         return real_rpca(*a, **kw)
 
-    monkeypatch.setattr(pca_mod, "read_rows", read_rows)
-    monkeypatch.setattr(pca_mod, "checkpoint", checkpoint)
+    monkeypatch.setattr(pca_mod, "row_blocks", row_blocks)
+    monkeypatch.setattr(rows_mod, "checkpoint", checkpoint)
     monkeypatch.setattr(pca_mod, "randomized_pca", rpca)
     ShapePCA(k, solver="randomized").fit(X)
     split = next(i for i, c in enumerate(chunks) if c == ["products"])

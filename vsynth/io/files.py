@@ -18,18 +18,14 @@ import numpy as np
 
 from vsynth.errors import VSynthError
 
-__all__ = ["read_rows", "os_error", "check_output_path", "rename_noreplace", "file_lock", "atomic_file",
+__all__ = ["read_rows", "mapped_file", "os_error", "check_output_path", "rename_noreplace", "file_lock", "atomic_file",
            "atomic_write_bytes", "atomic_write_text", "make_parent", "remove_created", "atomic_write_json",
            "atomic_save_npy", "atomic_directory", "stale_temporaries"]
 
 
-def read_rows(X: np.ndarray, start: int, stop: int) -> np.ndarray:
-    """Rows ``X[start:stop]`` (a new array for memory-mapped files, a view otherwise).
-
-    For a whole-file ``np.memmap`` (or a reshape of one) the rows are read with ordinary file
-    reads instead of through the mapping, so scanning a corpus of hours does not leave gigabytes
-    of mapped pages resident in the process (they stay in the OS page cache instead).
-    """
+def mapped_file(X: np.ndarray) -> tuple[str, int, int] | None:
+    """``(file name, offset of row 0 in bytes, bytes a row)`` when ``X`` is a whole-file ``np.memmap`` (or a
+    reshape of one) whose rows can be read with ordinary file reads; None otherwise (in memory)."""
     mm = X
     while isinstance(mm, np.memmap) and isinstance(mm.base, np.memmap):
         mm = mm.base
@@ -37,13 +33,40 @@ def read_rows(X: np.ndarray, start: int, stop: int) -> np.ndarray:
              and X.flags.c_contiguous and mm.flags.c_contiguous and X.size == mm.size
              and X.__array_interface__["data"][0] == mm.__array_interface__["data"][0])
     if not plain:
+        return None
+    return mm.filename, int(mm.offset), X.dtype.itemsize * int(np.prod(X.shape[1:], dtype=np.int64))
+
+
+def read_rows(X: np.ndarray, start: int, stop: int, *, out: np.ndarray | None = None) -> np.ndarray:
+    """Rows ``X[start:stop]`` (a new array for memory-mapped files, a view otherwise).
+
+    For a whole-file ``np.memmap`` (or a reshape of one) the rows are read with ordinary file
+    reads instead of through the mapping, so scanning a corpus of hours does not leave gigabytes
+    of mapped pages resident in the process (they stay in the OS page cache instead).  ``out``: for such a
+    file, read into ``out[:stop - start]`` (a C-contiguous array of ``X``'s dtype and row shape, at least that
+    many rows) and return that, instead of a new array (a scan that reuses one buffer touches its memory once).
+    """
+    where = mapped_file(X)
+    if where is None:
         return np.asarray(X[start:stop])  # in memory already: a view, callers only read
+    name, offset, row = where
     stop = min(stop, X.shape[0])
-    row = X.dtype.itemsize * int(np.prod(X.shape[1:], dtype=np.int64))
-    out = np.empty((max(stop - start, 0),) + X.shape[1:], X.dtype)
-    with open(mm.filename, "rb") as f:
-        f.seek(int(mm.offset) + start * row)
-        f.readinto(memoryview(out).cast("B"))
+    rows = max(stop - start, 0)
+    if out is None:
+        out = np.empty((rows,) + X.shape[1:], X.dtype)
+    else:
+        if out.dtype != X.dtype or out.shape[1:] != X.shape[1:] or len(out) < rows or not out.flags.c_contiguous:
+            raise ValueError(f"out {out.shape} {out.dtype} cannot hold rows {start}-{stop} of {X.shape} {X.dtype}")
+        out = out[:rows]
+    with open(name, "rb", buffering=0) as f:
+        f.seek(offset + start * row)
+        view = memoryview(out).cast("B")
+        got = 0
+        while got < len(view):  # an unbuffered read may return less than asked
+            k = f.readinto(view[got:])
+            if not k:
+                raise EOFError(f"{name} ends before row {stop}")
+            got += k
     return out
 
 

@@ -13,8 +13,7 @@ import numba
 import numpy as np
 
 from vsynth.errors import ParameterError
-from vsynth.io.files import read_rows
-from vsynth.jobs import checkpoint
+from vsynth.io.rows import row_blocks
 
 __all__ = ["CHUNK_WORK", "chunk_rows", "chunked_matmul", "column_sums", "ShapePCA", "em_pca", "randomized_pca",
            "sketch_matrix", "sketch_width"]
@@ -110,18 +109,16 @@ def chunked_matmul(X, B, chunk: int | None = None) -> np.ndarray:
     """``X @ B`` [shape=(n, k)], float64, in row chunks of ``X`` (a cancel check between chunks)."""
     chunk = chunk or chunk_rows(X.shape[1] * B.shape[1])
     out = np.empty((len(X), B.shape[1]), dtype=np.float64)
-    for a in range(0, len(X), chunk):
-        checkpoint()
-        out[a:a + chunk] = read_rows(X, a, a + chunk).astype(np.float32, copy=False) @ B
+    for a, block in row_blocks(X, chunk):
+        out[a:a + chunk] = block.astype(np.float32, copy=False) @ B
     return out
 
 
 def _chunked_tmatmul(X, Z, chunk: int | None = None) -> np.ndarray:
     chunk = chunk or chunk_rows(X.shape[1] * Z.shape[1])
     out = np.zeros((X.shape[1], Z.shape[1]), dtype=np.float64)
-    for a in range(0, len(X), chunk):
-        checkpoint()
-        out += read_rows(X, a, a + chunk).astype(np.float32, copy=False).T @ Z[a:a + chunk]
+    for a, block in row_blocks(X, chunk):
+        out += block.astype(np.float32, copy=False).T @ Z[a:a + chunk]
     return out
 
 
@@ -213,7 +210,25 @@ class ShapePCA:
         self.tol = tol
         self.random_state = random_state
 
-    def fit(self, frames) -> ShapePCA:
+    def sample_index(self, n: int) -> np.ndarray | None:
+        """The frames the fit uses of ``n`` (an evenly spread sample), or None for every frame."""
+        if n <= self.max_fit_frames:
+            return None
+        return np.linspace(0, n - 1, self.max_fit_frames).round().astype(np.int64)
+
+    def fit_frames(self, frames) -> np.ndarray:
+        """The frames :meth:`fit` fits on [shape=(m, D)]: ``frames`` itself (as a matrix) when they are at most
+        ``max_fit_frames``, else the evenly spread sample read into memory (:func:`vsynth.io.rows.gather_rows`:
+        the rows straight from the file into their place).  A caller may read it ahead (on another thread, while
+        it does something else) and pass it to :meth:`fit` as ``sample``."""
+        from vsynth.io.rows import gather_rows
+
+        X = _as_matrix(frames)
+        idx = self.sample_index(len(X))
+        return X if idx is None else gather_rows(X, idx)
+
+    def fit(self, frames, *, sample: np.ndarray | None = None) -> ShapePCA:
+        """Fit on ``frames`` [shape=(n, V, 3) or (n, D)]; ``sample``: :meth:`fit_frames` of them, if read already."""
         if self.solver not in _SOLVERS:
             raise ParameterError(f"solver={self.solver!r} is not one of {', '.join(_SOLVERS)}")
         X = _as_matrix(frames)
@@ -221,36 +236,21 @@ class ShapePCA:
         if not 1 <= self.n_components <= min(n, d):
             raise ParameterError(f"n_components={self.n_components} is outside the allowed range 1-{min(n, d)} "
                                  f"({n} frames x {d} coordinates)")
-        if n > self.max_fit_frames:
-            idx = np.linspace(0, n - 1, self.max_fit_frames).round().astype(np.int64)
-            sample = np.empty((len(idx), d), np.float32)
-            done = 0
-            # read in chunks of about 64 MB (8192 rows of the default mesh were 425 MB, 2.2 s from a cold page
-            # cache between two cancel checks), keep the sampled rows (straight into the sample)
-            step = max(16, min(8192, 8 * CHUNK_VALUES // max(d, 1)))
-            for a in range(0, n, step):
-                checkpoint()
-                sel = idx[(idx >= a) & (idx < a + step)] - a
-                if len(sel):
-                    # mode="clip": the indices are in range, and numpy buffers an `out` in the default mode="raise"
-                    # (0.06 s against 0.015 s a chunk of the default corpus)
-                    np.take(read_rows(X, a, a + step), sel, axis=0, out=sample[done:done + len(sel)], mode="clip")
-                    done += len(sel)
-            X = sample
-            n = len(X)
+        if sample is not None and np.shape(sample) != (min(n, self.max_fit_frames), d):
+            raise ParameterError(f"a sample of shape {np.shape(sample)} is not the fit frames of {n} x {d} frames")
+        X = self.fit_frames(frames) if sample is None else _as_matrix(sample)
+        n = len(X)
         mean = np.zeros(d)
         # the mean and variance passes are bound by memory, not multiply-adds: at most CHUNK_VALUES values
         # (a float64 copy of 16 MiB) a chunk, so a cancel acts within one such chunk (rows capped at 8192 made
         # one chunk of a 24-sentence corpus an 850 MB temporary and a 3 s wait)
         rows = max(16, min(8192, CHUNK_VALUES // max(d, 1)))
-        for a in range(0, n, rows):
-            checkpoint()
-            mean += column_sums(read_rows(X, a, a + rows))
+        for _, block in row_blocks(X, rows):
+            mean += column_sums(block)
         mean /= n
         total = 0.0
-        for a in range(0, n, rows):
-            checkpoint()
-            total += _centred_sum_of_squares(np.ascontiguousarray(read_rows(X, a, a + rows), np.float32), mean)
+        for _, block in row_blocks(X, rows):
+            total += _centred_sum_of_squares(np.ascontiguousarray(block, np.float32), mean)
         total /= max(n - 1, 1)
         self.n_iter_ = 0
         if self.solver == "em":
@@ -289,9 +289,8 @@ class ShapePCA:
         C = self.components_.T
         offset = self.mean_ @ C
         chunk = chunk or chunk_rows(C.size)
-        for a in range(0, len(X), chunk):
-            checkpoint()
-            out[a:a + chunk] = read_rows(X, a, a + chunk).astype(np.float32, copy=False) @ C - offset
+        for a, block in row_blocks(X, chunk):  # a memory-mapped file: the next block is read meanwhile
+            out[a:a + chunk] = block.astype(np.float32, copy=False) @ C - offset
         return out
 
     def inverse_transform(self, coefficients: np.ndarray, *, out: np.ndarray | None = None) -> np.ndarray:
