@@ -21,12 +21,14 @@ from vsynth.jobs import checkpoint
 __all__ = ["row_blocks", "gather_rows"]
 
 
-def row_blocks(X: np.ndarray, step: int, *, prefetch: bool = True) -> Iterator[tuple[int, np.ndarray]]:
+def row_blocks(X: np.ndarray, step: int, *, prefetch: bool = True, memory=None) -> Iterator[tuple[int, np.ndarray]]:
     """``(a, X[a:a + step])`` for ``a = 0, step, 2 step, ...``, a :func:`~vsynth.jobs.checkpoint` before each.
 
     For a memory-mapped ``X`` each block is read into one of two reused buffers and is valid until the
     iteration after it (``prefetch``: the next block is read on a compute thread meanwhile,
-    :func:`vsynth.threads.submit`); otherwise the blocks are views of ``X``."""
+    :func:`vsynth.threads.submit`); otherwise the blocks are views of ``X``.  ``memory``: a
+    :class:`vsynth.memory.Arena` to take the buffers from, if it has room (from its start: nothing else of it
+    may be in use)."""
     from vsynth.threads import submit
 
     n = len(X)
@@ -36,7 +38,12 @@ def row_blocks(X: np.ndarray, step: int, *, prefetch: bool = True) -> Iterator[t
             yield a, np.asarray(X[a:a + step])
         return
     rows = min(step, n)
-    bufs = [np.empty((rows,) + X.shape[1:], X.dtype) for _ in range(2 if prefetch and n > step else 1)]
+    shapes = [((rows,) + X.shape[1:], X.dtype)] * (2 if prefetch and n > step else 1)
+    if memory is not None and memory.fits(*shapes):
+        memory.reset()
+        bufs = [memory.array(*shape) for shape in shapes]
+    else:
+        bufs = [np.empty(*shape) for shape in shapes]
     pending = None
     try:
         for i, a in enumerate(range(0, n, step)):
@@ -67,6 +74,8 @@ def gather_rows(X: np.ndarray, idx: np.ndarray, out: np.ndarray | None = None, *
     idx = np.asarray(idx, np.int64)
     if out is None:
         out = np.empty((len(idx),) + X.shape[1:], X.dtype)
+    elif out.shape != (len(idx),) + X.shape[1:] or out.dtype != X.dtype or not out.flags.c_contiguous:
+        raise ValueError(f"out {out.shape} {out.dtype} cannot hold {len(idx)} rows of {X.shape} {X.dtype}")
     if len(idx) and (np.any(np.diff(idx) <= 0) or idx[0] < 0 or idx[-1] >= len(X)):
         raise ValueError("gather_rows needs increasing row numbers within the array")
     where = mapped_file(X)

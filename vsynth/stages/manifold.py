@@ -261,14 +261,16 @@ class SymmetricDistances:
     GROUPS = 4
     """Accumulator groups (tile rows ``g, g + GROUPS, ...`` in group ``g``): the threads' share of the work."""
 
-    def __init__(self, A: np.ndarray, *, tile: int = 1024, sketch: np.ndarray | None = None):
+    def __init__(self, A: np.ndarray, *, tile: int = 1024, sketch: np.ndarray | None = None, memory=None):
         A = np.ascontiguousarray(A, np.float32)
         n = len(A)
         self.shape = (n, n)
         self.tile = int(tile)
         self._A = A
         self._sq = (A.astype(np.float64) ** 2).sum(1).astype(np.float32)  # as pairwise_distances's aa, bb
-        self.panels = [None] * len(self._bounds())
+        # the panels: new arrays, or (``memory``, a vsynth.memory.Arena with room for panel_shapes) its arrays
+        self.panels = [None if memory is None else memory.array(shape, np.float32)
+                       for shape in self.panel_shapes(n, self.tile)]
         parts = self._by_rows(self._form_row, None if sketch is None else np.ascontiguousarray(
             np.asarray(sketch).T, np.float32))
         self.col_sums_ = _ordered_sum([p[0] for p in parts])
@@ -279,6 +281,11 @@ class SymmetricDistances:
     @property
     def nbytes(self) -> int:
         return sum(p.nbytes for p in self.panels)
+
+    @staticmethod
+    def panel_shapes(n: int, tile: int = 1024) -> list[tuple[int, int]]:
+        """The shapes of the panels of ``n`` rows' distances (float32), tile row by tile row."""
+        return [(min(a + tile, n) - a, n - a) for a in range(0, n, tile)]
 
     def _bounds(self) -> list[tuple[int, int]]:
         n = self.shape[0]
@@ -308,7 +315,9 @@ class SymmetricDistances:
         bounds = self._bounds()
         i0, i1 = bounds[r]
         A, sums, yt = self._A, acc[0], acc[2]
-        P = self.panels[r] = np.empty((i1 - i0, self.shape[0] - i0), np.float32)
+        if self.panels[r] is None:
+            self.panels[r] = np.empty((i1 - i0, self.shape[0] - i0), np.float32)
+        P = self.panels[r]
         S = np.empty((i1 - i0, self.tile), np.float32)
         sq_rows, sq_cols = self._sq[i0:i1], self._sq[i0:]
         for j0, j1 in bounds[r:]:
@@ -396,9 +405,17 @@ class Manifold:
         self.max_exact = max_exact
         self.random_state = random_state
 
-    def fit(self, M: np.ndarray, *, progress=None, transform=None) -> Manifold:
+    def fitted_states(self, n: int) -> int:
+        """How many states the distance matrix of a fit on ``n`` states has (every one, or the landmarks)."""
+        mode = self.mode if self.mode != "auto" else ("exact" if n <= self.max_exact else "landmark")
+        return n if mode == "exact" else min(self.n_landmarks, n)
+
+    def fit(self, M: np.ndarray, *, progress=None, transform=None, memory=None) -> Manifold:
         """Fit on the state matrix ``M`` [shape=(n, 2k)].  ``transform`` (optional) computes the landmark mode's
-        coordinates of every state in place of :meth:`transform` (e.g. blockwise on a cluster)."""
+        coordinates of every state in place of :meth:`transform` (e.g. blockwise on a cluster).  ``memory``
+        (optional): a :class:`vsynth.memory.Arena` to hold the distance matrix's tiles, if it has room for
+        ``SymmetricDistances.panel_shapes(fitted_states(n))`` (memory touched ahead, see the build), released
+        (``Arena.release``) once the tiles are gone."""
         from vsynth.stages.pca import randomized_pca, sketch_matrix, sketch_width
 
         if self.mode not in MANIFOLD_MODES:
@@ -419,7 +436,11 @@ class Manifold:
         m = len(L)
         # D's tiles, its column sums, sum of squares and the range finder's first product in one pass
         omega = sketch_matrix(m, sketch_width((m, m), self.n_dims), self.random_state)
-        D = SymmetricDistances(L, sketch=omega)
+        if memory is not None:
+            memory.reset()
+            if not memory.fits(*[(shape, np.float32) for shape in SymmetricDistances.panel_shapes(m)]):
+                memory = None
+        D = SymmetricDistances(L, sketch=omega, memory=memory)
         col_mean = (D.col_sums_ / m).astype(np.float32)
         # the sum of squares of D - 1 mean' (D is never centred: the range finder subtracts the mean from its
         # products), from the sums: sum(D^2) - 2 mean . sums + m |mean|^2
@@ -432,6 +453,8 @@ class Manifold:
         S = np.sqrt(var * max(m - 1, 1))
         US = D.matmul(Vt.T.astype(np.float32)) - (mu @ Vt.T)[None]   # = U S
         del D
+        if memory is not None:
+            memory.release()  # the tiles are gone: their memory goes before the fast map takes more
         # deterministic signs
         signs = np.sign(Vt[np.arange(len(Vt)), np.abs(Vt).argmax(1)])
         Vt *= signs[:, None]

@@ -216,16 +216,17 @@ class ShapePCA:
             return None
         return np.linspace(0, n - 1, self.max_fit_frames).round().astype(np.int64)
 
-    def fit_frames(self, frames) -> np.ndarray:
+    def fit_frames(self, frames, *, out: np.ndarray | None = None) -> np.ndarray:
         """The frames :meth:`fit` fits on [shape=(m, D)]: ``frames`` itself (as a matrix) when they are at most
         ``max_fit_frames``, else the evenly spread sample read into memory (:func:`vsynth.io.rows.gather_rows`:
         the rows straight from the file into their place).  A caller may read it ahead (on another thread, while
-        it does something else) and pass it to :meth:`fit` as ``sample``."""
+        it does something else) and pass it to :meth:`fit` as ``sample``.  ``out``: where the sample goes, if
+        one is taken (float32, [shape=(max_fit_frames, D)])."""
         from vsynth.io.rows import gather_rows
 
         X = _as_matrix(frames)
         idx = self.sample_index(len(X))
-        return X if idx is None else gather_rows(X, idx)
+        return X if idx is None else gather_rows(X, idx, out)
 
     def fit(self, frames, *, sample: np.ndarray | None = None) -> ShapePCA:
         """Fit on ``frames`` [shape=(n, V, 3) or (n, D)]; ``sample``: :meth:`fit_frames` of them, if read already."""
@@ -282,14 +283,15 @@ class ShapePCA:
         self.explained_variance_ratio_ = var / total if total > 0 else np.zeros_like(var)
         return self
 
-    def transform(self, frames, *, chunk: int | None = None) -> np.ndarray:
-        """Project frames [shape=(n, V, 3) or (n, D)] -> coefficients [shape=(n, n_components)], float32."""
+    def transform(self, frames, *, chunk: int | None = None, memory=None) -> np.ndarray:
+        """Project frames [shape=(n, V, 3) or (n, D)] -> coefficients [shape=(n, n_components)], float32.
+        ``memory``: a :class:`vsynth.memory.Arena` for the read buffers of memory-mapped frames (none of it in use)."""
         X = _as_matrix(frames)
         out = np.empty((len(X), len(self.components_)), dtype=np.float32)
         C = self.components_.T
         offset = self.mean_ @ C
         chunk = chunk or chunk_rows(C.size)
-        for a, block in row_blocks(X, chunk):  # a memory-mapped file: the next block is read meanwhile
+        for a, block in row_blocks(X, chunk, memory=memory):  # memory-mapped: the next block is read meanwhile
             out[a:a + chunk] = block.astype(np.float32, copy=False) @ C - offset
         return out
 
