@@ -79,16 +79,18 @@ def gather_rows(X: np.ndarray, idx: np.ndarray, out: np.ndarray | None = None, *
     if len(idx) and (np.any(np.diff(idx) <= 0) or idx[0] < 0 or idx[-1] >= len(X)):
         raise ValueError("gather_rows needs increasing row numbers within the array")
     where = mapped_file(X)
+    if not len(idx):
+        return out
     if where is None or not hasattr(os, "preadv"):
         step = max(1, chunk_bytes // max(out[:1].nbytes, 1))
         for a in range(0, len(idx), step):
             checkpoint()
             sel = idx[a:a + step]
-            src = read_rows(X, int(sel[0]), int(sel[-1]) + 1) if len(sel) else X[:0]
+            src = read_rows(X, int(sel[0]), int(sel[-1]) + 1)
             np.take(src, sel - sel[0], axis=0, out=out[a:a + step], mode="clip")  # clip: no buffered `out`
         return out
     name, offset, row = where
-    flat = memoryview(out.reshape(len(out), -1)).cast("B")
+    flat = memoryview(out).cast("B")
     scratch = memoryview(np.empty(max_skip * row, np.uint8)).cast("B")
     per_call = max(1, chunk_bytes // max(row, 1))
     fd = os.open(name, os.O_RDONLY)
