@@ -72,11 +72,15 @@ class Arena:
         self._buf, self.nbytes, self._next = np.empty(_ALIGN, np.uint8), 0, 0
         self._start = (-self._buf.ctypes.data) % _ALIGN
 
-    def touch(self, start: int = 0, stop: int | None = None, *, chunk: int = 64 << 20) -> None:
+    def touch(self, start: int = 0, stop: int | None = None, *, chunk: int = 16 << 20, until=None) -> int:
         """Bring the pages of bytes ``start:stop`` into memory (one write a page; their contents are undefined
-        anyway), a :func:`~vsynth.jobs.checkpoint` every ``chunk`` bytes."""
+        anyway), a :func:`~vsynth.jobs.checkpoint` every ``chunk`` bytes; ``until`` (a ``threading.Event``):
+        stop early once it is set.  Returns the end of the bytes touched."""
         stop = self.nbytes if stop is None else min(stop, self.nbytes)
         view = self._buf[self._start:self._start + self.nbytes]
-        for a in range(max(start, 0), stop, chunk):
+        a = max(start, 0)
+        while a < stop and not (until is not None and until.is_set()):
             checkpoint()
             view[a:min(a + chunk, stop):PAGE] = 0
+            a = min(a + chunk, stop)
+        return max(a, start)

@@ -65,8 +65,8 @@ def build_job(corpus, config: BuildConfig | None = None, *, runner=None):
     manifold = Manifold(config.n_dims, mode=config.manifold_mode, n_landmarks=config.n_landmarks,
                         random_state=config.random_state)
     # the PCA's sample is read, and the memory of the sample and of the distance tiles touched, on a compute
-    # thread while the features are computed (the features hold the GIL; the reads and page faults do not)
-    memory, sample, ahead = (None, None, None) if on_cluster else read_ahead(corpus, pca, manifold)
+    # thread while the features are computed on this one (they hold the GIL; the reads and page faults do not)
+    memory, sample, ahead, enough = (None,) * 4 if on_cluster else read_ahead(corpus, pca, manifold)
     buffers = None
     try:
         t = time.perf_counter()
@@ -75,6 +75,8 @@ def build_job(corpus, config: BuildConfig | None = None, *, runner=None):
                                  else corpus_features(corpus, config.features), 0.0, 0.08)
         normaliser = Normaliser.fit(feats)
         feats = normaliser(feats)
+        if enough is not None:
+            enough.set()
         timings["features"] = time.perf_counter() - t
 
         t = time.perf_counter()
@@ -107,6 +109,7 @@ def build_job(corpus, config: BuildConfig | None = None, *, runner=None):
     finally:
         memory = sample = buffers = None  # the tiles went with the manifold's fit, the sample with the PCA's
         if ahead is not None:
+            enough.set()
             ahead.exception()  # on a cancel or error the compute thread stops at its next check: wait for it
 
     t = time.perf_counter()
@@ -158,9 +161,12 @@ def read_ahead(corpus, pca: ShapePCA, manifold: Manifold):
     (:class:`~vsynth.stages.manifold.SymmetricDistances`), the sample read into it
     (:meth:`ShapePCA.fit_frames`), then the rest of its pages touched.
 
-    Returns ``(arena, sample, done)``: ``sample`` a future of the sample (None when the PCA fits every frame),
-    ``done`` a future that ends when the thread does (it raises :class:`~vsynth.errors.Cancelled` if the job is
-    cancelled meanwhile)."""
+    Returns ``(arena, sample, done, enough)``: ``sample`` a future of the sample (None when the PCA fits every
+    frame), ``done`` a future that ends when the thread does (it raises :class:`~vsynth.errors.Cancelled` if the
+    job is cancelled meanwhile), ``enough`` a ``threading.Event`` to set when the caller's own work on one core
+    is over: the thread then stops touching pages (the tiles' own first writes touch the rest, on every core)
+    rather than take a core from two-threaded work."""
+    import threading
     from concurrent.futures import Future
 
     from vsynth.jobs import in_this_job
@@ -173,6 +179,7 @@ def read_ahead(corpus, pca: ShapePCA, manifold: Manifold):
     tiles = [(shape, np.float32) for shape in SymmetricDistances.panel_shapes(manifold.fitted_states(corpus.n_frames))]
     arena = Arena(max(0 if idx is None else len(idx) * d * 4, Arena.size_of(*tiles)))
     sample: Future | None = None if idx is None else Future()
+    enough = threading.Event()
 
     def work():
         head = 0
@@ -184,9 +191,9 @@ def read_ahead(corpus, pca: ShapePCA, manifold: Manifold):
             except BaseException as exc:
                 sample.set_exception(exc)
                 raise
-        arena.touch(head)
+        arena.touch(head, until=enough)
 
-    return arena, sample, submit(in_this_job(work))
+    return arena, sample, submit(in_this_job(work)), enough
 
 
 
