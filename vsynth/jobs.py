@@ -21,8 +21,8 @@ from typing import TypeVar
 
 from vsynth.errors import Cancelled
 
-__all__ = ["Progress", "Job", "cancel_check", "checkpoint", "checkpoints_passed", "in_this_job", "run", "stage",
-           "uninterrupted", "defer_interrupt"]
+__all__ = ["Progress", "Job", "cancel_check", "checkpoint", "checkpoints_passed", "run", "stage", "uninterrupted",
+           "defer_interrupt"]
 
 T = TypeVar("T")
 
@@ -60,18 +60,6 @@ def checkpoint() -> None:
     check = getattr(_local, "check", None)
     if check is not None and check():
         raise Cancelled("cancelled")
-
-
-def in_this_job(fn: Callable[..., T]) -> Callable[..., T]:
-    """``fn`` to be called on another thread under this thread's cancel check (see :func:`cancel_check`): work
-    handed to a compute thread stops at its own :func:`checkpoint` calls when the job is cancelled."""
-    check = getattr(_local, "check", None)
-
-    def call(*args, **kwargs):
-        with cancel_check(check):
-            return fn(*args, **kwargs)
-
-    return call
 
 
 def checkpoints_passed() -> int:

@@ -61,56 +61,46 @@ def build_job(corpus, config: BuildConfig | None = None, *, runner=None):
     if config.n_states > corpus.n_frames:
         raise ParameterError(f"n_states={config.n_states} exceeds the corpus's {corpus.n_frames} frames")
     timings = {}
+    t = time.perf_counter()
+    yield Progress("features", 0.0, "audio features")
+    feats = yield from stage(dist.corpus_features(corpus, config.features, runner) if on_cluster
+                             else corpus_features(corpus, config.features), 0.0, 0.08)
+    normaliser = Normaliser.fit(feats)
+    feats = normaliser(feats)
+    timings["features"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    yield Progress("pca", 0.08, f"shape PCA ({config.pca_solver}, {config.n_components} components)")
     pca = shape_pca(corpus, config)
     manifold = Manifold(config.n_dims, mode=config.manifold_mode, n_landmarks=config.n_landmarks,
                         random_state=config.random_state)
-    # the PCA's sample is read, and the memory of the sample and of the distance tiles touched, on a compute
-    # thread while the features are computed on this one (they hold the GIL; the reads and page faults do not)
-    memory, sample, ahead, enough = (None,) * 4 if on_cluster else read_ahead(corpus, pca, manifold)
-    buffers = None
-    try:
-        t = time.perf_counter()
-        yield Progress("features", 0.0, "audio features")
-        feats = yield from stage(dist.corpus_features(corpus, config.features, runner) if on_cluster
-                                 else corpus_features(corpus, config.features), 0.0, 0.08)
-        normaliser = Normaliser.fit(feats)
-        feats = normaliser(feats)
-        if enough is not None:
-            enough.set()
-        timings["features"] = time.perf_counter() - t
+    # one block of memory for the PCA's sample, then the projection's read buffers, then the distance tiles
+    memory = None if on_cluster else build_arena(corpus, pca, manifold)
+    idx = pca.sample_index(corpus.n_frames)
+    sample = None if idx is None or memory is None else memory.array((len(idx), corpus.n_vertices * 3), np.float32)
+    if sample is not None:
+        sample = pca.fit_frames(corpus.frames, out=sample)
+    pca.fit(corpus.frames, sample=sample)
+    sample = None  # (a view of the arena)
+    check_variance(pca.total_variance_, corpus.n_frames, path=corpus.path)
+    yield Progress("pca", 0.40, "projecting frames")
+    positions = ((yield from stage(dist.project(corpus, pca, runner), 0.40, 0.45)) if on_cluster
+                 else pca.transform(corpus.frames, memory=memory))
+    timings["pca"] = time.perf_counter() - t
 
-        t = time.perf_counter()
-        yield Progress("pca", 0.08, f"shape PCA ({config.pca_solver}, {config.n_components} components)")
-        pca.fit(corpus.frames, sample=None if sample is None else sample.result())
-        # the projection's read buffers where the sample was (the thread touches only the pages after it)
-        buffers = None if sample is None else memory.head(sample.result().nbytes)
-        sample = None  # (a view of the arena: it must go for the arena to)
-        check_variance(pca.total_variance_, corpus.n_frames, path=corpus.path)
-        yield Progress("pca", 0.40, "projecting frames")
-        positions = ((yield from stage(dist.project(corpus, pca, runner), 0.40, 0.45)) if on_cluster
-                     else pca.transform(corpus.frames, memory=buffers))
-        buffers = None
-        timings["pca"] = time.perf_counter() - t
+    t = time.perf_counter()
+    vel = velocities(positions, corpus.offsets)
+    scaling = StateScaling().fit(positions, vel)
+    scaling.beta_ *= config.velocity_scale
+    M = scaling.transform(positions, vel)
+    timings["state_matrix"] = time.perf_counter() - t
 
-        t = time.perf_counter()
-        vel = velocities(positions, corpus.offsets)
-        scaling = StateScaling().fit(positions, vel)
-        scaling.beta_ *= config.velocity_scale
-        M = scaling.transform(positions, vel)
-        timings["state_matrix"] = time.perf_counter() - t
-
-        t = time.perf_counter()
-        yield Progress("manifold", 0.45, f"distance matrix and its PCA ({corpus.n_frames} states)")
-        if ahead is not None:
-            ahead.result()  # done touching the memory (else the tiles would share it with the thread touching it)
-        manifold.fit(M, transform=(lambda X: dist.manifold_coordinates(X, manifold, runner)) if on_cluster else None,
-                     memory=memory)
-        timings["manifold"] = time.perf_counter() - t
-    finally:
-        memory = sample = buffers = None  # the tiles went with the manifold's fit, the sample with the PCA's
-        if ahead is not None:
-            enough.set()
-            ahead.exception()  # on a cancel or error the compute thread stops at its next check: wait for it
+    t = time.perf_counter()
+    yield Progress("manifold", 0.45, f"distance matrix and its PCA ({corpus.n_frames} states)")
+    manifold.fit(M, transform=(lambda X: dist.manifold_coordinates(X, manifold, runner)) if on_cluster else None,
+                 memory=memory)
+    memory = None  # released by the manifold once its tiles were gone
+    timings["manifold"] = time.perf_counter() - t
 
     t = time.perf_counter()
     yield Progress("states", 0.85, f"{config.n_states} states, transitions and Gaussians")
@@ -155,46 +145,17 @@ def fit_shape_pca(corpus, config: BuildConfig) -> ShapePCA:
     return pca
 
 
-def read_ahead(corpus, pca: ShapePCA, manifold: Manifold):
-    """Start, on a compute thread, what the PCA and the manifold will need of memory: an
-    :class:`~vsynth.memory.Arena` with room for the PCA's sample and, after it, the distance matrix's tiles
-    (:class:`~vsynth.stages.manifold.SymmetricDistances`), the sample read into it
-    (:meth:`ShapePCA.fit_frames`), then the rest of its pages touched.
-
-    Returns ``(arena, sample, done, enough)``: ``sample`` a future of the sample (None when the PCA fits every
-    frame), ``done`` a future that ends when the thread does (it raises :class:`~vsynth.errors.Cancelled` if the
-    job is cancelled meanwhile), ``enough`` a ``threading.Event`` to set when the caller's own work on one core
-    is over: the thread then stops touching pages (the tiles' own first writes touch the rest, on every core)
-    rather than take a core from two-threaded work."""
-    import threading
-    from concurrent.futures import Future
-
-    from vsynth.jobs import in_this_job
+def build_arena(corpus, pca: ShapePCA, manifold: Manifold):
+    """An :class:`~vsynth.memory.Arena` with room for the shape PCA's sample of ``corpus`` and, later in the same
+    memory, the distance matrix's tiles (:class:`~vsynth.stages.manifold.SymmetricDistances`): the build's two
+    largest arrays, which live one after the other.  Memory a process has touched once costs no first touch
+    again (a fresh page costs 0.3-1 s a GB on this project's virtual machines, docs/benchmarks.md)."""
     from vsynth.memory import Arena
     from vsynth.stages.manifold import SymmetricDistances
-    from vsynth.threads import submit
 
     idx = pca.sample_index(corpus.n_frames)
-    d = corpus.n_vertices * 3
     tiles = [(shape, np.float32) for shape in SymmetricDistances.panel_shapes(manifold.fitted_states(corpus.n_frames))]
-    arena = Arena(max(0 if idx is None else len(idx) * d * 4, Arena.size_of(*tiles)))
-    sample: Future | None = None if idx is None else Future()
-    enough = threading.Event()
-
-    def work():
-        head = 0
-        if sample is not None:
-            try:
-                out = arena.array((len(idx), d), np.float32)
-                sample.set_result(pca.fit_frames(corpus.frames, out=out))
-                head = out.nbytes
-            except BaseException as exc:
-                sample.set_exception(exc)
-                raise
-        arena.touch(head, until=enough)
-
-    return arena, sample, submit(in_this_job(work)), enough
-
+    return Arena(max(0 if idx is None else len(idx) * corpus.n_vertices * 3 * 4, Arena.size_of(*tiles)))
 
 
 def fit_states(corpus, config: BuildConfig, manifold: Manifold, M: np.ndarray, positions: np.ndarray,

@@ -1,9 +1,9 @@
-"""Reading a corpus's frames without fresh memory per block, and the build's read-ahead (issue 28, item 8).
+"""Reading a corpus's frames without fresh memory per block, and the build's one block of memory (issue 28, item 8).
 
 The shape PCA's sample is read by vector reads straight into its rows (:func:`vsynth.io.rows.gather_rows`), the
 projection reads into two reused buffers with the next block read ahead (:func:`vsynth.io.rows.row_blocks`), and
-the build reads the sample and touches the memory of the distance tiles on a compute thread while it computes
-the features (:class:`vsynth.memory.Arena`).  None of it may change a value: the tests compare to the bit.
+the build keeps the sample, then those buffers, then the distance tiles in one block of memory
+(:class:`vsynth.memory.Arena`).  None of it may change a value: the tests compare to the bit.
 """
 
 from __future__ import annotations
@@ -104,18 +104,15 @@ def test_an_arena_hands_out_aligned_arrays_one_after_the_other():
         arena.array(10_000, np.uint8)
     assert Arena.size_of(((10, 3), np.float32), (100, np.float64)) == 128 + 800
     assert arena.fits(((10, 3), np.float32), (100, np.float64)) and not arena.fits((10_001, np.uint8))
-    head = arena.head(200)
-    assert np.shares_memory(head.array(200, np.uint8), a)
     arena.reset()
     assert np.shares_memory(arena.array(8, np.uint8), a)
-    arena.touch()  # pages in memory; contents undefined, no error
     arena.release()
     assert arena.nbytes == 0 and not arena.fits((1, np.uint8))
 
 
-def test_the_build_with_its_read_ahead_equals_each_stage_on_its_own(small_corpus):
-    """The sample read on a compute thread into the arena, the tiles in the arena, the projection's buffers where
-    the sample was: the same PCA, positions and manifold as the stages fitted one by one, to the bit."""
+def test_the_build_in_one_block_of_memory_equals_each_stage_on_its_own(small_corpus):
+    """The sample in the arena, then the projection's buffers where the sample was, then the tiles: the same PCA,
+    positions and manifold as the stages fitted one by one in memory of their own, to the bit."""
     from vsynth.model import BuildConfig, build
     from vsynth.model.build import fit_shape_pca
     from vsynth.stages.manifold import Manifold, StateScaling, velocities
