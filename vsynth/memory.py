@@ -54,8 +54,9 @@ class Arena:
         """Whether arrays of these ``(shape, dtype)`` pairs fit one after the other from the start."""
         return self.size_of(*arrays) <= self.nbytes
 
-    def reset(self) -> None:
+    def reset(self) -> Arena:
         self._next = 0
+        return self
 
     def release(self) -> None:
         """Let the memory go (once no array handed out is left); the arena has no room after this."""

@@ -76,12 +76,7 @@ def build_job(corpus, config: BuildConfig | None = None, *, runner=None):
                         random_state=config.random_state)
     # one block of memory for the PCA's sample, then the projection's read buffers, then the distance tiles
     memory = None if on_cluster else build_arena(corpus, pca, manifold)
-    idx = pca.sample_index(corpus.n_frames)
-    sample = None if idx is None or memory is None else memory.array((len(idx), corpus.n_vertices * 3), np.float32)
-    if sample is not None:
-        sample = pca.fit_frames(corpus.frames, out=sample)
-    pca.fit(corpus.frames, sample=sample)
-    sample = None  # (a view of the arena)
+    pca.fit(corpus.frames, sample=sample_in(memory, pca, corpus))
     check_variance(pca.total_variance_, corpus.n_frames, path=corpus.path)
     yield Progress("pca", 0.40, "projecting frames")
     positions = ((yield from stage(dist.project(corpus, pca, runner), 0.40, 0.45)) if on_cluster
@@ -143,6 +138,15 @@ def fit_shape_pca(corpus, config: BuildConfig) -> ShapePCA:
     pca = shape_pca(corpus, config).fit(corpus.frames)
     check_variance(pca.total_variance_, corpus.n_frames, path=corpus.path)
     return pca
+
+
+def sample_in(memory, pca: ShapePCA, corpus) -> np.ndarray | None:
+    """The frames ``pca`` fits on, read into the arena ``memory`` when it takes a sample (else None: it reads them
+    itself)."""
+    idx = pca.sample_index(corpus.n_frames)
+    if idx is None or memory is None:
+        return None
+    return pca.fit_frames(corpus.frames, out=memory.array((len(idx), corpus.n_vertices * 3), np.float32))
 
 
 def build_arena(corpus, pca: ShapePCA, manifold: Manifold):

@@ -5,10 +5,9 @@ Each frame is a state ``M_i = [gamma (x_i - mu), beta (x'_i - mu')]``: its shape
 that velocity does not drown under position.  ``D_ij = ||M_i - M_j||`` and a PCA of D gives
 the low-dimensional space ``Y`` where speech traces elliptical open/close cycles.
 
-``exact`` forms D in float32 blocks (n^2 memory: about 3.3 GB for 28,800 frames) and takes a
-randomized SVD of the column-centred matrix.  ``landmark`` is the Nystrom-style version for
-long corpora: PCA of the distances among ``m`` landmark states, then every state is placed by
-its distances to the landmarks (memory O(n m)).
+``exact`` stores D's upper triangle of float32 tiles (1.7 GB for 28,937 frames) and takes a randomized SVD of
+the column-centred matrix; ``landmark``, the Nystrom-style version for long corpora: PCA of the distances among
+``m`` landmark states, then every state placed by its distances to the landmarks (memory O(n m)).
 """
 
 from __future__ import annotations
@@ -268,9 +267,9 @@ class SymmetricDistances:
         self.tile = int(tile)
         self._A = A
         self._sq = (A.astype(np.float64) ** 2).sum(1).astype(np.float32)  # as pairwise_distances's aa, bb
-        # the panels: new arrays, or (``memory``, a vsynth.memory.Arena with room for panel_shapes) its arrays
-        self.panels = [None if memory is None else memory.array(shape, np.float32)
-                       for shape in self.panel_shapes(n, self.tile)]
+        shapes = [(shape, np.float32) for shape in self.panel_shapes(n, self.tile)]
+        arena = memory is not None and memory.reset().fits(*shapes)  # the panels in a vsynth.memory.Arena if they fit
+        self.panels = [memory.array(*shape) if arena else np.empty(*shape) for shape in shapes]
         parts = self._by_rows(self._form_row, None if sketch is None else np.ascontiguousarray(
             np.asarray(sketch).T, np.float32))
         self.col_sums_ = _ordered_sum([p[0] for p in parts])
@@ -315,8 +314,6 @@ class SymmetricDistances:
         bounds = self._bounds()
         i0, i1 = bounds[r]
         A, sums, yt = self._A, acc[0], acc[2]
-        if self.panels[r] is None:
-            self.panels[r] = np.empty((i1 - i0, self.shape[0] - i0), np.float32)
         P = self.panels[r]
         S = np.empty((i1 - i0, self.tile), np.float32)
         sq_rows, sq_cols = self._sq[i0:i1], self._sq[i0:]
@@ -407,15 +404,12 @@ class Manifold:
 
     def fitted_states(self, n: int) -> int:
         """How many states the distance matrix of a fit on ``n`` states has (every one, or the landmarks)."""
-        mode = self.mode if self.mode != "auto" else ("exact" if n <= self.max_exact else "landmark")
-        return n if mode == "exact" else min(self.n_landmarks, n)
+        return n if self.mode == "exact" or (self.mode == "auto" and n <= self.max_exact) else min(self.n_landmarks, n)
 
     def fit(self, M: np.ndarray, *, progress=None, transform=None, memory=None) -> Manifold:
         """Fit on the state matrix ``M`` [shape=(n, 2k)].  ``transform`` (optional) computes the landmark mode's
-        coordinates of every state in place of :meth:`transform` (e.g. blockwise on a cluster).  ``memory``
-        (optional): a :class:`vsynth.memory.Arena` to hold the distance matrix's tiles, if it has room for
-        ``SymmetricDistances.panel_shapes(fitted_states(n))`` (memory touched ahead, see the build), released
-        (``Arena.release``) once the tiles are gone."""
+        coordinates of every state in place of :meth:`transform` (e.g. blockwise on a cluster).  ``memory``: a
+        :class:`vsynth.memory.Arena` for the distance tiles if they fit (see the build), released once they are gone."""
         from vsynth.stages.pca import randomized_pca, sketch_matrix, sketch_width
 
         if self.mode not in MANIFOLD_MODES:
@@ -436,10 +430,6 @@ class Manifold:
         m = len(L)
         # D's tiles, its column sums, sum of squares and the range finder's first product in one pass
         omega = sketch_matrix(m, sketch_width((m, m), self.n_dims), self.random_state)
-        if memory is not None:
-            memory.reset()
-            if not memory.fits(*[(shape, np.float32) for shape in SymmetricDistances.panel_shapes(m)]):
-                memory = None
         D = SymmetricDistances(L, sketch=omega, memory=memory)
         col_mean = (D.col_sums_ / m).astype(np.float32)
         # the sum of squares of D - 1 mean' (D is never centred: the range finder subtracts the mean from its
