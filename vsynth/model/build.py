@@ -71,10 +71,16 @@ def build_job(corpus, config: BuildConfig | None = None, *, runner=None):
 
     t = time.perf_counter()
     yield Progress("pca", 0.08, f"shape PCA ({config.pca_solver}, {config.n_components} components)")
-    pca = fit_shape_pca(corpus, config)
+    pca = shape_pca(corpus, config)
+    manifold = Manifold(config.n_dims, mode=config.manifold_mode, n_landmarks=config.n_landmarks,
+                        random_state=config.random_state)
+    # one block of memory for the PCA's sample, then the projection's read buffers, then the distance tiles
+    memory = None if on_cluster else build_arena(corpus, pca, manifold)
+    pca.fit(corpus.frames, sample=sample_in(memory, pca, corpus))
+    check_variance(pca.total_variance_, corpus.n_frames, path=corpus.path)
     yield Progress("pca", 0.40, "projecting frames")
     positions = ((yield from stage(dist.project(corpus, pca, runner), 0.40, 0.45)) if on_cluster
-                 else pca.transform(corpus.frames))
+                 else pca.transform(corpus.frames, memory=memory))
     timings["pca"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -86,9 +92,9 @@ def build_job(corpus, config: BuildConfig | None = None, *, runner=None):
 
     t = time.perf_counter()
     yield Progress("manifold", 0.45, f"distance matrix and its PCA ({corpus.n_frames} states)")
-    manifold = Manifold(config.n_dims, mode=config.manifold_mode, n_landmarks=config.n_landmarks,
-                        random_state=config.random_state)
-    manifold.fit(M, transform=(lambda X: dist.manifold_coordinates(X, manifold, runner)) if on_cluster else None)
+    manifold.fit(M, transform=(lambda X: dist.manifold_coordinates(X, manifold, runner)) if on_cluster else None,
+                 memory=memory)
+    memory = None  # released by the manifold once its tiles were gone
     timings["manifold"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -120,13 +126,40 @@ def build_job(corpus, config: BuildConfig | None = None, *, runner=None):
     return model
 
 
+def shape_pca(corpus, config: BuildConfig) -> ShapePCA:
+    """The (unfitted) shape PCA of a build of ``corpus``."""
+    k = min(config.n_components, corpus.n_frames - 1, corpus.n_vertices * 3)
+    return ShapePCA(k, solver=config.pca_solver, max_fit_frames=config.pca_max_fit_frames,
+                    random_state=config.random_state)
+
+
 def fit_shape_pca(corpus, config: BuildConfig) -> ShapePCA:
     """The shape PCA of the corpus frames (method §3), refused when the meshes never move."""
-    k = min(config.n_components, corpus.n_frames - 1, corpus.n_vertices * 3)
-    pca = ShapePCA(k, solver=config.pca_solver, max_fit_frames=config.pca_max_fit_frames,
-                   random_state=config.random_state).fit(corpus.frames)
+    pca = shape_pca(corpus, config).fit(corpus.frames)
     check_variance(pca.total_variance_, corpus.n_frames, path=corpus.path)
     return pca
+
+
+def sample_in(memory, pca: ShapePCA, corpus) -> np.ndarray | None:
+    """The frames ``pca`` fits on, read into the arena ``memory`` when it takes a sample (else None: it reads them
+    itself)."""
+    idx = pca.sample_index(corpus.n_frames)
+    if idx is None or memory is None:
+        return None
+    return pca.fit_frames(corpus.frames, out=memory.array((len(idx), corpus.n_vertices * 3), np.float32))
+
+
+def build_arena(corpus, pca: ShapePCA, manifold: Manifold):
+    """An :class:`~vsynth.memory.Arena` with room for the shape PCA's sample of ``corpus`` and, later in the same
+    memory, the distance matrix's tiles (:class:`~vsynth.stages.manifold.SymmetricDistances`): the build's two
+    largest arrays, which live one after the other.  Memory a process has touched once costs no first touch
+    again (a fresh page costs 0.3-1 s a GB on this project's virtual machines, docs/benchmarks.md)."""
+    from vsynth.memory import Arena
+    from vsynth.stages.manifold import SymmetricDistances
+
+    idx = pca.sample_index(corpus.n_frames)
+    tiles = [(shape, np.float32) for shape in SymmetricDistances.panel_shapes(manifold.fitted_states(corpus.n_frames))]
+    return Arena(max(0 if idx is None else len(idx) * corpus.n_vertices * 3 * 4, Arena.size_of(*tiles)))
 
 
 def fit_states(corpus, config: BuildConfig, manifold: Manifold, M: np.ndarray, positions: np.ndarray,
