@@ -14,9 +14,6 @@ so the same bits on the same machine and BLAS.
 
 from __future__ import annotations
 
-import hashlib
-import re
-import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -25,6 +22,7 @@ import numpy as np
 from vsynth.errors import VSynthError
 from vsynth.io.labels import Segments
 from vsynth.io.npfiles import load_npz, save_npz
+from vsynth.synthesis.basis import SharedBasis, basis_digest, digest_of, meshes_of, share_basis, shared_basis_of
 from vsynth.version import __version__
 
 __all__ = ["Selection", "Repair", "Trace", "Result", "RESULT_FORMAT_VERSION", "SharedBasis", "share_basis",
@@ -36,90 +34,6 @@ SHARED_BASIS_VERSION = 2  # a result naming a shared basis file beside it (vsynt
 POSITIONS_ONLY_VERSION = 3  # ... and whose meshes are its positions through that basis, not stored
 _READS = (RESULT_FORMAT_VERSION, SHARED_BASIS_VERSION, POSITIONS_ONLY_VERSION)
 _SHARES = (SHARED_BASIS_VERSION, POSITIONS_ONLY_VERSION)
-_BASIS_NAME = re.compile(r"^basis-[0-9a-f]{32}\.npy$")
-
-
-def basis_digest(basis: np.ndarray) -> str:
-    """BLAKE2b-128 (hex) of a shape basis: its dtype, shape and values (C order)."""
-    a = np.ascontiguousarray(basis)
-    h = hashlib.blake2b(digest_size=16)
-    h.update(f"{a.dtype.str}{a.shape}".encode())
-    h.update(memoryview(a.reshape(-1).view(np.uint8)))
-    return h.hexdigest()
-
-
-_DIGESTS: dict[int, tuple] = {}  # id(array) -> (weak reference, digest): a worker hashes its model's basis once
-
-
-def _digest_of(basis: np.ndarray) -> str:
-    """:func:`basis_digest`, remembered for the array object (a model's basis, never changed in place)."""
-    hit = _DIGESTS.get(id(basis))
-    if hit is not None and hit[0]() is basis:
-        return hit[1]
-    digest = basis_digest(basis)
-    key = id(basis)
-    try:
-        ref = weakref.ref(basis, lambda _r: _DIGESTS.pop(key, None))
-    except TypeError:  # not a weak-referenceable array: hashed every time
-        return digest
-    _DIGESTS[id(basis)] = (ref, digest)
-    return digest
-
-
-@dataclass(frozen=True)
-class SharedBasis:
-    """A shape basis written once into a folder of results (:func:`share_basis`): ``name`` is its file there
-    (``basis-DIGEST.npy``), ``digest`` its :func:`basis_digest`.  Small and picklable: batch tasks get it."""
-
-    name: str
-    digest: str
-
-
-def share_basis(folder, basis: np.ndarray) -> SharedBasis:
-    """Write ``basis`` into ``folder`` as ``basis-DIGEST.npy`` (atomically; kept when a file of that name
-    already holds it) for the results saved there with ``Result.save(..., basis=...)``."""
-    from vsynth.checks.validate import check_finite
-    from vsynth.io.files import atomic_save_npy
-
-    target_dir = Path(folder)
-    if basis.ndim != 2:
-        raise VSynthError(f"a shape basis has 2 dimensions (k x 3V); got shape {basis.shape}", path=target_dir)
-    check_finite("basis", basis, path=target_dir)  # once here, for every row saved against it
-    digest = _digest_of(basis)
-    shared = SharedBasis(f"basis-{digest}.npy", digest)
-    target = target_dir / shared.name
-    try:
-        if target.is_file() and basis_digest(_read_basis(target)) == digest:
-            return shared
-    except VSynthError:
-        pass  # damaged: written again
-    atomic_save_npy(target, np.ascontiguousarray(basis))
-    return shared
-
-
-def _read_basis(path: Path, row: Path | None = None) -> np.ndarray:
-    """The array of a shared basis file (errors name ``row``, the result that needs it, when given)."""
-    from vsynth.io.read import load_npy
-
-    try:
-        return load_npy(path, kind="npy", what="a shared shape basis")
-    except VSynthError as exc:
-        if row is None:
-            raise
-        raise VSynthError(f"its shape basis file {path.name} cannot be read ({exc.message})", path=row) from None
-
-
-def meshes_of(positions: np.ndarray, basis: np.ndarray, mean: np.ndarray) -> np.ndarray:
-    """Shape coefficients [shape=(L, k)] -> meshes [shape=(L, V, 3)], float32: what a model's
-    ``meshes(positions)`` computes (:meth:`vsynth.stages.pca.ShapePCA.inverse_transform`, the same product
-    ``positions @ basis[:k] + mean``), on one BLAS thread as synthesis does, so the same bits on the same BLAS."""
-    from vsynth.stages.pca import ShapePCA
-    from vsynth.threads import one_blas_thread
-
-    pca = ShapePCA(n_components=basis.shape[0])
-    pca.components_, pca.mean_ = basis, mean
-    with one_blas_thread():
-        return pca.inverse_transform(positions).reshape(len(positions), -1, 3)
 
 
 @dataclass
@@ -351,7 +265,7 @@ class Result:
         tr = self.trace
         version = RESULT_FORMAT_VERSION
         if basis is not None:
-            if _digest_of(self.basis) != basis.digest:
+            if digest_of(self.basis) != basis.digest:
                 raise VSynthError(f"the result's shape basis is not the one shared as {basis.name}", path=path)
             if not (path.parent / basis.name).is_file():
                 raise VSynthError(f"the shared shape basis {basis.name} is not in the result's folder", path=path)
@@ -391,7 +305,7 @@ class Result:
         path = input_file(path, suffix=".npz")  # "out" finds out.npz (the rule of vsynth._paths)
         z, h = load_npz(path, fmt=RESULT_FORMAT, version=_READS, what="result")
         _check_header(h, path)
-        shared = _shared_basis(h, z, path)
+        shared = shared_basis_of(h, z, path) if h.get("format_version") in _SHARES else None
         try:
             sels = [Selection(candidates=z[f"sel{i}_candidates"], costs=z[f"sel{i}_costs"], **s)
                     for i, s in enumerate(h["selections"])]
@@ -419,28 +333,6 @@ class Result:
             raise VSynthError(f"the result file is incomplete or damaged ({str(exc)[:200]})", path=path) from None
         _check_loaded(result, path)
         return result
-
-
-def _shared_basis(h: dict, z, path: Path) -> np.ndarray | None:
-    """The shape basis a version-2 result names (None for a result that holds its own), read from beside
-    ``path`` and checked against the digest the row recorded; one line when it is missing or another."""
-    if h.get("format_version") not in _SHARES:
-        return None
-    ref = h.get("basis_file")
-    name = ref.get("name") if isinstance(ref, dict) else None
-    digest = ref.get("digest") if isinstance(ref, dict) else None
-    if "basis" in z.files or not isinstance(name, str) or not _BASIS_NAME.match(name) or not isinstance(digest, str):
-        raise VSynthError("the result header's 'basis_file' is malformed (a row of a batch names its shared "
-                          "basis-DIGEST.npy)", path=path)
-    target = path.parent / name
-    if not target.is_file():
-        raise VSynthError(f"its shape basis file {name} is missing from {path.parent} (the rows of a batch share "
-                          "the model's basis in their folder: keep that file beside them)", path=path)
-    basis = _read_basis(target, path)
-    if basis_digest(basis) != digest:
-        raise VSynthError(f"its shape basis file {name} holds another basis than the one this row was made with "
-                          f"(digest {basis_digest(basis)[:12]}..., expected {digest[:12]}...)", path=path)
-    return basis
 
 
 def _check_header(h: dict, path) -> None:
