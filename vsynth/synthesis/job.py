@@ -104,18 +104,8 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments | PhoneC
     timings["viterbi"] = time.perf_counter() - t
     yield Progress("viterbi", 0.6, f"state path ({len(repairs)} repairs)")
 
-    t = time.perf_counter()
-    with one_blas_thread():
-        positions, velocities, contact = trajectory(model, prep, path, segments, config=config)
-        timings["mlpg"] = time.perf_counter() - t
-        t = time.perf_counter()
-        if meshes:
-            # the manifold trace runs beside the mesh product; each stage's time is what it adds to the wall time
-            mesh_array, manifold, done = meshes_and_trace(model, positions, velocities)
-        else:
-            mesh_array, manifold, done = trace_and_check(model, positions, velocities)
-        timings["meshes"] = done["meshes"] - t
-    timings["trace_manifold"] = max(done["manifold"] - done["meshes"], 0.0)
+    positions, velocities, contact, mesh_array, manifold = _trajectory_and_meshes(
+        model, prep, path, segments, config, meshes=meshes, timings=timings)
     yield Progress("trajectory", 0.85, "trajectory and meshes")
 
     meta.update({"model": model.meta.get("path"), "model_fingerprint": model.corpus_fingerprint,
@@ -128,6 +118,23 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments | PhoneC
                     truth=None if truth is None else np.asarray(_fit_truth(truth, L), np.float32))
     yield Progress("done", 1.0, "synthesis done")
     return result
+
+
+def _trajectory_and_meshes(model, prep, path, segments: Segments, config: SynthesisConfig, *, meshes: bool,
+                           timings: dict):
+    """MLPG's trajectory along the state ``path``, then the meshes (None when ``meshes`` is False: only what
+    checks them) with the manifold trace beside the mesh product; each stage's time in ``timings`` is what it
+    adds to the wall time.  Returns positions, velocities, contact, meshes, manifold trace."""
+    t = time.perf_counter()
+    with one_blas_thread():
+        positions, velocities, contact = trajectory(model, prep, path, segments, config=config)
+        timings["mlpg"] = time.perf_counter() - t
+        t = time.perf_counter()
+        product = meshes_and_trace if meshes else trace_and_check
+        mesh_array, manifold, done = product(model, positions, velocities)
+        timings["meshes"] = done["meshes"] - t
+    timings["trace_manifold"] = max(done["manifold"] - done["meshes"], 0.0)
+    return positions, velocities, contact, mesh_array, manifold
 
 
 def _rank_and_weigh(model, prep, feats: np.ndarray, segments: Segments, config: SynthesisConfig, forced: dict):
