@@ -16,11 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from vsynth.cluster import subprocess_slots
 from vsynth.corpus.format import load_corpus
 from vsynth.corpus.writer import CorpusWriter
 from vsynth.errors import CorpusError, ParameterError
-from vsynth.io.audio import resample
 from vsynth.io.labels import Segments
 from vsynth.io.paths import cache_dir
 from vsynth.jobs import Progress
@@ -28,17 +26,13 @@ from vsynth.resources import resource_path
 from vsynth.speaker.articulation import PARAMETERS, articulate, is_vowel
 from vsynth.speaker.face import FaceModel
 from vsynth.speaker.prosody import articulation_gain, syllable_prosody
-from vsynth.speech import espeak
-from vsynth.speech.espeak import espeak_segments
 from vsynth.speech.voices import (
     CORPUS_SR,
     DEFAULT_VOICES,
     HELD_OUT_VOICES,
     UNSEEN_VOICE,
-    draw_voice,
     parse_voices,
-    say_festival,
-    say_flite,
+    speak_audio,
 )
 
 __all__ = ["GENERATOR_VERSION", "DEFAULT_VOICES", "UNSEEN_VOICE", "CORPUS_SR", "parse_voices", "speak_many",
@@ -52,7 +46,6 @@ FPS = 60.0
 DEFAULT_MINUTES = 8.0
 CHUNK = 32  # sentences per eSpeak NG batch (part of what a seed means: a batch's voices share one eSpeak run)
 ARTICULATE = 8  # sentences per meshes task of a corpus (a worker writes their frames itself)
-FLITE_AT_ONCE = 4  # flite / Festival processes at once for the sentences of a batch, in a process of its own
 NOISE_MM = 0.03  # measurement noise, standard deviation per coordinate
 
 
@@ -146,46 +139,6 @@ def speak_many(texts, *, rngs, voices=None, fps: float = FPS, variation: float =
         out.append(_articulate(text, audio, CORPUS_SR, segments, stress, n_frames, fps, rng, variation,
                                noise_mm, voice))
     return out
-
-
-_SAY = {"flite": say_flite, "festival": say_festival}
-
-
-def speak_audio(texts, *, rngs, voices=None, mix=DEFAULT_VOICES) -> list[tuple]:
-    """The speech of several sentences without their motion: ``(audio, segments, stress, voice)`` each,
-    audio at ``CORPUS_SR``, each voice given or drawn from ``mix`` with the sentence's rng.
-
-    eSpeak NG runs once, in a fresh process, for all its sentences of the batch (see
-    :func:`~vsynth.speech.espeak.synthesize_fresh`); flite and Festival run once per sentence,
-    ``FLITE_AT_ONCE`` processes at a time, or one at a time inside a Dask worker's task
-    (:func:`vsynth.cluster.subprocess_slots`: a worker uses the cores it has threads, no more).  The order in
-    which they run does not change what they say.
-    """
-    mix = parse_voices(mix)
-    voices = list(voices) if voices is not None else [None] * len(texts)
-    voices = [dict(v) if v else draw_voice(r, mix) for v, r in zip(voices, rngs)]
-    for v in voices:
-        v.setdefault("engine", "espeak")
-    idx_e = [i for i, v in enumerate(voices) if v["engine"] == "espeak"]
-    utts = espeak.synthesize_fresh([{"text": texts[i], "voice": voices[i]["voice"], "rate": voices[i]["rate"],
-                                     "pitch": voices[i]["pitch"], "pitch_range": voices[i]["range"]} for i in idx_e])
-    said = {}
-    for i, utt in zip(idx_e, utts):
-        segments, stress = espeak_segments(utt.onsets, utt.names, len(utt.audio), utt.sr)
-        audio = utt.audio if utt.sr == CORPUS_SR else resample(utt.audio, orig_sr=utt.sr, target_sr=CORPUS_SR)
-        said[i] = (np.asarray(audio, np.float32), segments, stress)
-    idx_f = [i for i, v in enumerate(voices) if v["engine"] in _SAY]
-    slots = min(subprocess_slots(FLITE_AT_ONCE), len(idx_f))
-    if slots == 1:  # a Dask worker's task: one subprocess at a time, on the task's own core
-        for i in idx_f:
-            said[i] = _SAY[voices[i]["engine"]](texts[i], voices[i])
-    elif idx_f:
-        from concurrent.futures import ThreadPoolExecutor
-
-        with ThreadPoolExecutor(max_workers=slots) as pool:  # each call is its own process
-            for i, r in zip(idx_f, pool.map(lambda i: _SAY[voices[i]["engine"]](texts[i], voices[i]), idx_f)):
-                said[i] = r
-    return [(*said[i], voices[i]) for i in range(len(texts))]
 
 
 def articulate_speech(text: str, audio: np.ndarray, sr: int, segments: Segments, *, rng: np.random.Generator,

@@ -11,13 +11,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from vsynth.cluster import subprocess_slots
 from vsynth.errors import ParameterError
 from vsynth.io.audio import resample
-from vsynth.speech import festival, flite
+from vsynth.speech import espeak, festival, flite
+from vsynth.speech.espeak import espeak_segments
 
 __all__ = ["DEFAULT_VOICES", "UNSEEN_VOICE", "CORPUS_SR", "parse_voices", "draw_voice", "say_flite",
            "say_festival", "ENGINES",
-           "HELD_OUT_VOICES"]
+           "HELD_OUT_VOICES", "speak_audio", "FLITE_AT_ONCE"]
 
 DEFAULT_VOICES = ("espeak:en", "flite:slt", "flite:rms")
 """The default mix: each training sentence is spoken by one of these, drawn with the sentence's seed.
@@ -91,3 +93,41 @@ def _say(synthesize, text: str, voice: dict):
     audio = resample(utt.audio, orig_sr=utt.sr, target_sr=CORPUS_SR).astype(np.float32)
     segments, stress = flite.flite_segments(utt.phones, utt.ends_s, len(audio) / CORPUS_SR)
     return audio, segments, stress
+
+
+FLITE_AT_ONCE = 4  # flite / Festival processes at once for the sentences of a batch, in a process of its own
+_SAY = {"flite": say_flite, "festival": say_festival}
+
+
+def speak_audio(texts, *, rngs, voices=None, mix=DEFAULT_VOICES) -> list[tuple]:
+    """The speech of several sentences without their motion: ``(audio, segments, stress, voice)`` each,
+    audio at ``CORPUS_SR``, each voice given or drawn from ``mix`` with the sentence's rng.
+
+    eSpeak NG runs once, in a fresh process, for all its sentences of the batch (see
+    :func:`~vsynth.speech.espeak.synthesize_fresh`); flite and Festival run once per sentence,
+    ``FLITE_AT_ONCE`` processes at a time, or one at a time inside a Dask worker's task
+    (:func:`vsynth.cluster.subprocess_slots`: a worker uses the cores it has threads, no more).  The order in
+    which they run does not change what they say.
+    """
+    mix = parse_voices(mix)
+    voices = list(voices) if voices is not None else [None] * len(texts)
+    voices = [dict(v) if v else draw_voice(r, mix) for v, r in zip(voices, rngs)]
+    for v in voices:
+        v.setdefault("engine", "espeak")
+    idx_e = [i for i, v in enumerate(voices) if v["engine"] == "espeak"]
+    utts = espeak.synthesize_fresh([{"text": texts[i], "voice": voices[i]["voice"], "rate": voices[i]["rate"],
+                                     "pitch": voices[i]["pitch"], "pitch_range": voices[i]["range"]} for i in idx_e])
+    said = {}
+    for i, utt in zip(idx_e, utts):
+        segments, stress = espeak_segments(utt.onsets, utt.names, len(utt.audio), utt.sr)
+        audio = utt.audio if utt.sr == CORPUS_SR else resample(utt.audio, orig_sr=utt.sr, target_sr=CORPUS_SR)
+        said[i] = (np.asarray(audio, np.float32), segments, stress)
+    idx_f = [i for i, v in enumerate(voices) if v["engine"] in _SAY]
+    if idx_f:
+        from concurrent.futures import ThreadPoolExecutor
+
+        # each call is its own process; one at a time in a Dask worker's task, on the task's own core
+        with ThreadPoolExecutor(max_workers=min(subprocess_slots(FLITE_AT_ONCE), len(idx_f))) as pool:
+            for i, r in zip(idx_f, pool.map(lambda i: _SAY[voices[i]["engine"]](texts[i], voices[i]), idx_f)):
+                said[i] = r
+    return [(*said[i], voices[i]) for i in range(len(texts))]
