@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from app.session import Session, Utterance
@@ -61,7 +63,7 @@ def test_results_keep_previous_and_swap(small_corpus, small_model, small_result)
     u = s.utterance
     assert u.real is not None and u.synth is not None and len(u.units) == len(small_result.trace.selections)
     other = Utterance.from_result(small_result, small_model)  # any distinct object will do
-    fake = type(small_result)(**small_result.__dict__)
+    fake = dataclasses.replace(small_result)  # a distinct result with the same content
     s.show_result(fake, keep_previous=True)
     assert s.result is fake and s.previous is small_result
     s.swap_results()
