@@ -18,7 +18,8 @@ import numpy as np
 
 from vsynth.errors import VSynthError
 
-__all__ = ["SharedBasis", "share_basis", "basis_digest", "meshes_of", "shared_basis_of", "digest_of"]
+__all__ = ["SharedBasis", "share_basis", "basis_digest", "meshes_of", "shared_basis_of", "digest_of", "basis_extent",
+           "vertex_bound"]
 
 _BASIS_NAME = re.compile(r"^basis-[0-9a-f]{32}\.npy$")
 
@@ -104,6 +105,19 @@ def meshes_of(positions: np.ndarray, basis: np.ndarray, mean: np.ndarray) -> np.
     pca.components_, pca.mean_ = basis, mean
     with one_blas_thread():
         return pca.inverse_transform(positions).reshape(len(positions), -1, 3)
+
+
+def basis_extent(basis: np.ndarray, mean: np.ndarray) -> tuple[float, float]:
+    """``(max|mean|, max|basis|)``: what :func:`vertex_bound` needs of a shape basis (a model keeps it)."""
+    with np.errstate(all="ignore"):
+        return float(np.abs(mean).max(initial=0.0)), float(np.abs(basis).max(initial=0.0))
+
+
+def vertex_bound(positions: np.ndarray, extent: tuple[float, float]) -> float:
+    """A bound on every coordinate of ``positions @ basis + mean`` [shape=(L, k)] without computing it:
+    ``max|mean| + k max|z| max|basis|`` (``extent`` from :func:`basis_extent`; finite positions)."""
+    mean, basis = extent
+    return mean + positions.shape[1] * float(np.abs(positions).max(initial=0.0)) * basis
 
 
 def shared_basis_of(h: dict, z, path: Path) -> np.ndarray:

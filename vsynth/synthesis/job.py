@@ -17,6 +17,7 @@ from vsynth.errors import ModelError, ParameterError
 from vsynth.io.audio import check_audio, load_audio
 from vsynth.io.labels import Segments
 from vsynth.jobs import Progress, run
+from vsynth.synthesis.basis import basis_extent, vertex_bound
 from vsynth.synthesis.config import SynthesisConfig
 from vsynth.synthesis.phones import PhoneChoice, phones_job, target_segments
 from vsynth.synthesis.prepare import prepare
@@ -285,12 +286,8 @@ def _bounded(model, positions: np.ndarray) -> bool:
     common case; a full check of the meshes otherwise)."""
     c = model.__dict__.setdefault("_synthesis_cache", {})
     if "basis_bound" not in c:
-        with np.errstate(all="ignore"):
-            c["basis_bound"] = (float(np.abs(model.pca.mean_).max(initial=0.0)),
-                                float(np.abs(model.pca.components_).max(initial=0.0)))
-    mean, basis = c["basis_bound"]
-    z = float(np.abs(positions).max(initial=0.0))
-    return bool(mean + positions.shape[1] * z * basis < 1e30)
+        c["basis_bound"] = basis_extent(model.pca.components_, model.pca.mean_)
+    return bool(vertex_bound(positions, c["basis_bound"]) < 1e30)
 
 
 def synthesise(model, audio, sr, segments, *, config: SynthesisConfig | None = None, forced=None, truth=None,

@@ -22,7 +22,16 @@ import numpy as np
 from vsynth.errors import VSynthError
 from vsynth.io.labels import Segments
 from vsynth.io.npfiles import load_npz, save_npz
-from vsynth.synthesis.basis import SharedBasis, basis_digest, digest_of, meshes_of, share_basis, shared_basis_of
+from vsynth.synthesis.basis import (
+    SharedBasis,
+    basis_digest,
+    basis_extent,
+    digest_of,
+    meshes_of,
+    share_basis,
+    shared_basis_of,
+    vertex_bound,
+)
 from vsynth.version import __version__
 
 __all__ = ["Selection", "Repair", "Trace", "Result", "RESULT_FORMAT_VERSION", "SharedBasis", "share_basis",
@@ -398,14 +407,9 @@ def _check_loaded(r: Result, path, *, what: str = "", basis_checked: bool = Fals
 
 
 def _within(positions: np.ndarray, basis: np.ndarray, mean: np.ndarray, limit: float) -> bool:
-    """Whether every vertex of ``positions @ basis + mean`` is surely within ``+-limit`` (without computing it):
-    ``max|mean| + k max|z| max|basis|`` bounds each coordinate (finite inputs)."""
-    if not len(positions):
-        return True
-    with np.errstate(all="ignore"):
-        bound = (float(np.abs(mean).max(initial=0.0)) + positions.shape[1] * float(np.abs(positions).max())
-                 * float(np.abs(basis).max(initial=0.0)))
-    return bool(bound <= limit)
+    """Whether every vertex of ``positions @ basis + mean`` is surely within ``+-limit`` (:func:`vertex_bound`;
+    finite inputs)."""
+    return not len(positions) or bool(vertex_bound(positions, basis_extent(basis, mean)) <= limit)
 
 
 def _get_meshes(self: Result) -> np.ndarray:
