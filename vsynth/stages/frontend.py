@@ -207,18 +207,17 @@ class AcousticModel:
         (``tests/engine/test_frontend.py``), so row results may depend on the rows around them by float32
         rounding; live mode, which needs them not to, calls :meth:`predict_stacked`."""
         Z = db - (db.mean(axis=0) if mean is None else mean)
-        h = stack(np.asarray(Z, np.float32), self.offsets_at(fps))
-        weights, biases = self._folded32
+        return self._forward(stack(np.asarray(Z, np.float32), self.offsets_at(fps)), *self._folded32)
+
+    def _forward(self, h: np.ndarray, weights, biases) -> tuple[np.ndarray, np.ndarray]:
+        """The layers (ReLU between them) on inputs ``h`` [shape=(n, n_inputs)], on one BLAS thread, then
+        articulators and class posteriors (softmax), float32."""
         with one_blas_thread():
             for k, (W, b) in enumerate(zip(weights, biases)):
                 h = h @ W
                 h += b
                 if k < len(weights) - 1:
                     np.maximum(h, 0.0, out=h)
-        return self._outputs(h)
-
-    def _outputs(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The last layer's values [shape=(n, n_outputs)] -> articulators, class posteriors (softmax), float32."""
         a = len(self.articulators)
         logits = h[:, a:]
         p = np.exp(logits - logits.max(axis=1, keepdims=True))
@@ -231,13 +230,7 @@ class AcousticModel:
         how many rows come with it, so live mode's features do not depend on the chunking.  On one BLAS thread:
         these products are small, and threads only contend for the cores (3.7 x faster under load,
         ``docs/benchmarks.md``)."""
-        h = (np.asarray(X, np.float64) - self.input_mean) / self.input_std
-        with one_blas_thread():
-            for k, (W, b) in enumerate(zip(self._w64, self.biases)):
-                h = h @ W + b
-                if k < len(self.weights) - 1:
-                    np.maximum(h, 0.0, out=h)
-        return self._outputs(h)
+        return self._forward((np.asarray(X, np.float64) - self.input_mean) / self.input_std, self._w64, self.biases)
 
     def save(self, path) -> None:
         """Write the weights (plain float32 arrays) and the provenance (a JSON header) to ``path``."""
