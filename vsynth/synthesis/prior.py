@@ -74,13 +74,23 @@ def _frame_classes(segments: Segments, n_frames: int, fps: float, classes) -> np
 def confidence(model, feats: np.ndarray, segments: Segments, *, window: int = 5, sigma: float = 1.0):
     """Per-frame confidence [shape=(L,)] in [0, 1] that the audio agrees with the phones (see the
     module notes), or None when the model's front end gives no class posteriors."""
+    got = _posteriors_and_classes(model, feats, segments)
+    return None if got is None else _confidence(*got, window, sigma)
+
+
+def _posteriors_and_classes(model, feats: np.ndarray, segments: Segments):
+    """The front end's class posteriors [shape=(L, c)], its classes, and each frame's class by the phones
+    [shape=(L,)] (-1: none); None when the front end gives no posteriors."""
     cfg = model.config.features
-    raw = feats * model.normaliser.std + model.normaliser.mean
-    post = class_posteriors(raw, cfg)
+    post = class_posteriors(feats * model.normaliser.std + model.normaliser.mean, cfg)
     if post is None:
         return None
     classes = cfg.acoustic_model().classes
-    cls = _frame_classes(segments, len(feats), model.fps, classes)
+    return post, classes, _frame_classes(segments, len(feats), model.fps, classes)
+
+
+def _confidence(post: np.ndarray, classes, cls: np.ndarray, window: int, sigma: float) -> np.ndarray:
+    """:func:`confidence` from :func:`_posteriors_and_classes`."""
     c = np.where(cls >= 0, post[np.arange(len(post)), np.maximum(cls, 0)], 0.0)
     if "silence" in classes:  # at a silence, the evidence is that the frame is not silent
         sil = classes.index("silence")
@@ -126,12 +136,12 @@ def evidence(model, feats: np.ndarray, segments: Segments, *, config) -> Evidenc
     gives no confidence."""
     if config.prior_weight <= 0:
         return None
-    c = confidence(model, feats, segments, window=config.window, sigma=config.window_sigma)
-    if c is None:
+    got = _posteriors_and_classes(model, feats, segments)  # once, for the confidence and the silences
+    if got is None:
         return None
-    classes = model.config.features.acoustic_model().classes
-    silence = _frame_classes(segments, len(feats), model.fps, classes) == classes.index("silence") \
-        if "silence" in classes else None
+    post, classes, cls = got
+    c = _confidence(post, classes, cls, config.window, config.window_sigma)
+    silence = cls == classes.index("silence") if "silence" in classes else None
     k = model.positions.shape[1]
     prior = phonetic_prior(model, segments, len(feats))
     mu = np.asarray(model.states.means_[:, :k], np.float32)
