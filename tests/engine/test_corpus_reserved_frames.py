@@ -39,11 +39,21 @@ def _writer(path):
     return CorpusWriter(path, fps=60, n_vertices=V, faces=np.array([[0, 1, 2]], np.int32), licence="test")
 
 
-def test_frames_written_by_another_process_give_the_same_corpus_byte_for_byte(tmp_path):
-    sentences = _sentences()
-    with _writer(tmp_path / "whole" / "c") as w:
+def _whole_corpus(path, sentences) -> None:
+    """The corpus of ``sentences`` written in this process, each sentence whole (the reference)."""
+    with _writer(path) as w:
         for sid, text, frames, audio, sr, seg, art in sentences:
             w.add_sentence(sid, text, frames, audio, sr, seg, extras={"articulation": art})
+
+
+def _assert_same_files(x, y) -> None:
+    a, b = _files(x), _files(y)
+    assert sorted(a) == sorted(b) and [k for k in a if a[k] != b[k]] == []
+
+
+def test_frames_written_by_another_process_give_the_same_corpus_byte_for_byte(tmp_path):
+    sentences = _sentences()
+    _whole_corpus(tmp_path / "whole" / "c", sentences)
     with _writer(tmp_path / "reserved" / "c") as w:
         starts = [w.reserve_sentence(sid, text, len(frames), audio, sr, seg)
                   for sid, text, frames, audio, sr, seg, _ in sentences]
@@ -52,8 +62,7 @@ def test_frames_written_by_another_process_give_the_same_corpus_byte_for_byte(tm
             digests = list(pool.map(target.write, starts[::-1], [s[2] for s in sentences][::-1]))[::-1]
         for digest, s in zip(digests, sentences):
             w.fill_sentence(digest, extras={"articulation": s[6]})
-    a, b = _files(tmp_path / "whole" / "c"), _files(tmp_path / "reserved" / "c")
-    assert sorted(a) == sorted(b) and [k for k in a if a[k] != b[k]] == []
+    _assert_same_files(tmp_path / "whole" / "c", tmp_path / "reserved" / "c")
     c = load_corpus(tmp_path / "reserved" / "c")
     assert np.array_equal(c.sentence_frames(1), sentences[1][2])
 
@@ -106,9 +115,7 @@ def test_audio_written_with_the_frames_by_another_process_gives_the_same_corpus(
     (the cluster's meshes task); a temporary file a killed writer left in audio/ is gone from the corpus; a
     late write of a job that ended writes neither frames nor audio."""
     sentences = _sentences()
-    with _writer(tmp_path / "whole" / "c") as w:
-        for sid, text, frames, audio, sr, seg, art in sentences:
-            w.add_sentence(sid, text, frames, audio, sr, seg, extras={"articulation": art})
+    _whole_corpus(tmp_path / "whole" / "c", sentences)
     with _writer(tmp_path / "reserved" / "c") as w:
         starts = [w.reserve_sentence(sid, text, len(frames), None, sr, seg)
                   for sid, text, frames, audio, sr, seg, _ in sentences]
@@ -121,8 +128,7 @@ def test_audio_written_with_the_frames_by_another_process_gives_the_same_corpus(
                                     [s[4] for s in sentences]))
         for digest, s in zip(digests, sentences):
             w.fill_sentence(digest, extras={"articulation": s[6]})
-    a, b = _files(tmp_path / "whole" / "c"), _files(tmp_path / "reserved" / "c")
-    assert sorted(a) == sorted(b) and [k for k in a if a[k] != b[k]] == []
+    _assert_same_files(tmp_path / "whole" / "c", tmp_path / "reserved" / "c")
 
     (sid, text, frames, audio, sr, seg, art), = _sentences(1)
     late = _writer(tmp_path / "late")
