@@ -7,6 +7,10 @@ of labels -- and :class:`UiQueue` runs them one per turn of the event loop, so i
 timers get their turn between any two steps.  Posting a key that is already queued replaces its
 step in place (coalescing): a view asking for three renders in one turn renders once.
 
+Which turn of the event loop is which is counted, not timed: the main thread's event dispatcher
+emits ``awake`` once per pass, so "a step ran in this turn" holds however late a busy machine
+schedules the pass (a time window of a few milliseconds did not, with both cores loaded).
+
 Tests (and anything else that needs the views settled) wait with :func:`settled`.
 """
 
@@ -18,14 +22,14 @@ from collections import OrderedDict
 from collections.abc import Callable, Hashable
 
 import shiboken6
-from PySide6.QtCore import QCoreApplication, QObject, QTimer
+from PySide6.QtCore import QAbstractEventDispatcher, QCoreApplication, QObject, QTimer
 
 __all__ = ["UiQueue", "cancel", "post", "settled", "ui_queue"]
 
 log = logging.getLogger("vsynth.app")
 
-# two pieces of heavy GUI work that end and start within this time ran in one turn of the event loop
-# (timers that are due together fire in one pass): the later one waits for the next turn
+# without an event dispatcher to count turns by, two pieces of heavy GUI work that end and start
+# within this time count as one turn of the event loop
 SAME_TURN_S = 0.003
 
 
@@ -42,6 +46,15 @@ class UiQueue(QObject):
         self.ran = 0
         self.last_step_end = 0.0  # perf_counter() when the last step finished
         self._frame_end = 0.0  # when the playback clock last drew a frame itself (frame_drawn)
+        self.turn = 0  # passes of the event loop so far (the dispatcher's ``awake``)
+        self._step_turn = self._frame_turn = -1  # the turns of the last step and the last clock frame
+        dispatcher = QAbstractEventDispatcher.instance(self.thread())
+        self._counted = dispatcher is not None
+        if self._counted:
+            dispatcher.awake.connect(self._next_turn)
+
+    def _next_turn(self) -> None:
+        self.turn += 1
 
     def post(self, key: Hashable, step: Callable[[], None], owner: QObject | None = None) -> None:
         """Run ``step`` on a later turn; a pending step with the same ``key`` is replaced (keeps its place).
@@ -59,15 +72,23 @@ class UiQueue(QObject):
     def frame_drawn(self) -> None:
         """The playback clock drew a frame in its own tick: the next step waits for the next turn."""
         self._frame_end = time.perf_counter()
+        self._frame_turn = self.turn
 
-    def just_ran(self, within_s: float = SAME_TURN_S) -> bool:
-        """Whether a step finished a moment ago (in this turn of the event loop, as far as can be told)."""
-        return time.perf_counter() - self.last_step_end < within_s
+    def just_ran(self) -> bool:
+        """Whether a step ran in this turn of the event loop."""
+        if self._counted:
+            return self._step_turn == self.turn
+        return time.perf_counter() - self.last_step_end < SAME_TURN_S
+
+    def _frame_this_turn(self) -> bool:
+        if self._counted:
+            return self._frame_turn == self.turn
+        return time.perf_counter() - self._frame_end < SAME_TURN_S
 
     def _run_one(self) -> None:
         if not self._steps:
             return
-        if time.perf_counter() - self._frame_end < SAME_TURN_S:
+        if self._frame_this_turn():
             # the clock's frame and this step were due in the same turn: let the loop turn first
             self._timer.start(2)
             return
@@ -80,6 +101,7 @@ class UiQueue(QObject):
         finally:
             self.ran += 1
             self.last_step_end = time.perf_counter()
+            self._step_turn = self.turn
             if self._steps:
                 self._timer.start()
 
