@@ -296,25 +296,29 @@ def test_a_closed_view_ignores_resizes_and_input(qtbot):
 
 def test_playback_draws_at_most_one_3d_view_per_turn_of_the_event_loop(loaded, small_result, qtbot):
     """While playing, the mesh pair draws every frame and the manifold's marker follows twice a
-    second: between two turns of the event loop (a 1 ms timer's ticks) at most one 3D view renders,
-    so input and paints never wait for two software-GL renders in a row."""
-    from PySide6.QtCore import QTimer
+    second: between two turns of the event loop (the event dispatcher wakes once per pass, and each
+    pass also delivers input and paints) at most one 3D view renders, so input and paints never wait
+    for two software-GL renders in a row -- also on a machine whose cores are busy."""
+    from PySide6.QtCore import QAbstractEventDispatcher
 
     s = loaded.session
     s.show_result(small_result)
     settle(qtbot, loaded)
     pair, manifold = loaded.mesh_view.pair.plotter, loaded.manifold.plotter
     counts: list[int] = []
-    turn = QTimer()
-    turn.setInterval(1)
-    turn.timeout.connect(lambda: counts.append(pair.renders + manifold.renders))
-    turn.start()
+
+    def on_turn():
+        counts.append(pair.renders + manifold.renders)
+
+    dispatcher = QAbstractEventDispatcher.instance()
+    dispatcher.awake.connect(on_turn)
     loaded.clock.set_loop(True)
     loaded.clock.play()
-    m0 = manifold.renders
+    m0, p0 = manifold.renders, pair.renders
     qtbot.wait(2500)
     loaded.clock.pause()
-    turn.stop()
+    dispatcher.awake.disconnect(on_turn)
     assert manifold.renders - m0 >= 3  # the marker did follow
+    assert pair.renders - p0 >= 5  # and the faces moved
     steps = np.diff(counts)
     assert steps.max() <= 1, np.bincount(steps)
