@@ -227,6 +227,44 @@ def test_log_mel_is_librosas_to_the_bit():
         assert np.array_equal(resample(sig, orig_sr=a, target_sr=b), want)
 
 
+def test_the_mel_filterbank_and_window_are_librosas_to_the_bit():
+    """The front end builds its mel filterbank and Hann window itself (librosa's and scipy's arithmetic):
+    the same bits as librosa's own for the default setting and others (rates, FFT sizes, bands, windows)."""
+    import warnings
+
+    import librosa
+
+    from vsynth.stages.frontend import _analysis_window, _mel_basis
+
+    for sr, n_fft, n_mels, fmin, fmax in ((16000, 512, 40, 60.0, 7600.0), (16000, 512, 40, 0.0, 8000.0),
+                                          (24000, 1024, 80, 60.0, 7600.0), (22050, 2048, 128, 0.0, 11025.0),
+                                          (8000, 256, 26, 300.0, 3400.0), (16000, 400, 64, 20.0, 900.0)):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # librosa: empty filters in the narrow-band cases
+            want = librosa.filters.mel(sr=sr, n_fft=n_fft, n_mels=n_mels, fmin=fmin, fmax=fmax)
+        got = _mel_basis(sr, n_fft, n_mels, fmin, fmax)
+        assert got.dtype == want.dtype and np.array_equal(got, want), (sr, n_fft, n_mels, fmin, fmax)
+    for n_fft, win in ((512, 400), (512, 512), (1024, 600), (2048, 1103), (1024, 401), (16, 1)):
+        want = librosa.util.pad_center(librosa.filters.get_window("hann", win, fftbins=True), size=n_fft)[:, None]
+        got = _analysis_window(n_fft, win)
+        assert got.dtype == want.dtype and np.array_equal(got, want), (n_fft, win)
+
+
+def test_a_fresh_process_computes_log_mel_without_librosa_or_scipy_signal():
+    """A new process (a Dask worker's first row, a ``vsynth synth``) gets its log-mel features without
+    importing librosa's filters (their numba ufuncs take 1.4-1.8 s to load) or scipy.signal."""
+    import subprocess
+
+    code = ("import sys, numpy as np; from vsynth.stages.frontend import log_mel; "
+            "db = log_mel(np.random.default_rng(0).normal(size=22050).astype(np.float32) * 0.1, sr=22050, fps=60); "
+            "assert db.shape[1] == 40 and np.isfinite(db).all(); "
+            "print(sorted(m for m in ('librosa.filters', 'librosa.util.utils', 'scipy.signal') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                         cwd=Path(__file__).resolve().parents[2])
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == "[]"
+
+
 def test_whole_utterance_inference_in_float32_is_within_1e_5_of_float64():
     """predict (float32, standardisation folded into the first layer) against predict_stacked (float64) on
     the same frames, both bundled one-frame networks; the posteriors still sum to 1."""

@@ -64,12 +64,43 @@ def feature_rate(fps: float, *, preferred: tuple[int, ...] = (16000, 24000, 4800
 
 @functools.lru_cache(maxsize=16)
 def _mel_basis(sr: int, n_fft: int, n_mels: int, fmin: float, fmax: float) -> np.ndarray:
-    """``librosa.filters.mel`` (read-only: it is shared)."""
-    import librosa
+    """``librosa.filters.mel(sr=sr, n_fft=n_fft, n_mels=n_mels, fmin=fmin, fmax=fmax)`` [shape=(n_mels, 1 +
+    n_fft // 2)], float32, to the bit (read-only: it is shared).
 
-    basis = librosa.filters.mel(sr=sr, n_fft=n_fft, n_mels=n_mels, fmin=fmin, fmax=fmax)
-    basis.setflags(write=False)
-    return basis
+    librosa's arithmetic (Slaney's mel scale and area normalisation) without importing ``librosa.filters``:
+    that import loads librosa's numba ufuncs, 1.4-1.8 s in a fresh process, which every Dask worker's first row
+    and every ``vsynth synth`` paid for this 40 x 257 table (``tests/engine/test_frontend.py`` holds it to
+    librosa's bits)."""
+    fftfreqs = np.fft.rfftfreq(n=n_fft, d=1.0 / sr)
+    mel_f = _mel_to_hz(np.linspace(_hz_to_mel(fmin), _hz_to_mel(fmax), n_mels + 2))
+    fdiff = np.diff(mel_f)
+    ramps = np.subtract.outer(mel_f, fftfreqs)
+    weights = np.zeros((n_mels, 1 + n_fft // 2), dtype=np.float32)
+    for i in range(n_mels):
+        weights[i] = np.maximum(0, np.minimum(-ramps[i] / fdiff[i], ramps[i + 2] / fdiff[i + 1]))
+    weights *= (2.0 / (mel_f[2:n_mels + 2] - mel_f[:n_mels]))[:, np.newaxis]
+    weights.setflags(write=False)
+    return weights
+
+
+_F_SP, _MIN_LOG_HZ, _LOGSTEP = 200.0 / 3, 1000.0, np.log(6.4) / 27.0  # Slaney's mel scale, as librosa has it
+
+
+def _hz_to_mel(f: float) -> float:
+    """``librosa.hz_to_mel(f)`` of a scalar (Slaney)."""
+    mels = (f - 0.0) / _F_SP
+    if f >= _MIN_LOG_HZ:
+        mels = (_MIN_LOG_HZ - 0.0) / _F_SP + np.log(f / _MIN_LOG_HZ) / _LOGSTEP
+    return mels
+
+
+def _mel_to_hz(mels: np.ndarray) -> np.ndarray:
+    """``librosa.mel_to_hz(mels)`` of an array (Slaney)."""
+    freqs = 0.0 + _F_SP * mels
+    min_log_mel = (_MIN_LOG_HZ - 0.0) / _F_SP
+    log_t = mels >= min_log_mel
+    freqs[log_t] = _MIN_LOG_HZ * np.exp(_LOGSTEP * (mels[log_t] - min_log_mel))
+    return freqs
 
 
 def power_spectrogram(y: np.ndarray, *, n_fft: int, hop: int, win: int) -> np.ndarray:
@@ -95,10 +126,21 @@ def power_spectrogram(y: np.ndarray, *, n_fft: int, hop: int, win: int) -> np.nd
 
 @functools.lru_cache(maxsize=16)
 def _analysis_window(n_fft: int, win: int) -> np.ndarray:
-    """librosa's ``hann`` STFT window, ``win`` samples centred in ``n_fft``, float64, as a column (read-only)."""
-    import librosa
+    """librosa's ``hann`` STFT window, ``win`` samples centred in ``n_fft``, float64, as a column (read-only).
 
-    window = librosa.util.pad_center(librosa.filters.get_window("hann", win, fftbins=True), size=n_fft)[:, None]
+    ``librosa.util.pad_center(librosa.filters.get_window("hann", win, fftbins=True), size=n_fft)``, to the bit,
+    by scipy's arithmetic for the periodic Hann window (``scipy.signal.windows.general_cosine``) without its
+    import (0.7 s) or librosa's (see :func:`_mel_basis`)."""
+    if win <= 1:
+        w = np.ones(win)
+    else:
+        fac = np.linspace(-np.pi, np.pi, win + 1, dtype=np.float64)
+        w = np.zeros(win + 1, dtype=np.float64)
+        for k, a in enumerate((0.5, 0.5)):
+            w += np.float64(a) * np.cos(k * fac)
+        w = w[:-1]
+    lpad = (n_fft - win) // 2
+    window = np.pad(w, (lpad, n_fft - win - lpad))[:, None]
     window.setflags(write=False)
     return window
 
