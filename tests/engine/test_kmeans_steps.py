@@ -28,7 +28,7 @@ def _clustered(n, d, seed):
 def test_the_steps_are_the_compiled_ones():
     # a scikit-learn release that moves its private Lloyd iteration falls back to one call per restart:
     # the model stays the same but the cancel is coarse again, so say it here
-    assert km.STEPPED
+    assert km._load_pieces() and km.STEPPED
 
 
 @pytest.mark.parametrize(("n", "d", "k", "n_init", "seed"),
@@ -63,6 +63,7 @@ def test_no_more_than_one_lloyd_iteration_of_work_between_two_checks(monkeypatch
     n, d, k, n_init = 4000, 10, 120, 3
     X = _clustered(n, d, 7)
     chunks: list[list[tuple[str, int]]] = [[]]  # (piece, multiply-adds) done between consecutive checks
+    km._load_pieces()
     real_iter, real_dist, real_check = km.lloyd_iter_chunked_dense, km._euclidean_distances, km.checkpoint
 
     def lloyd(X, w, centres, *a, **kw):
@@ -97,3 +98,18 @@ def test_at_paper_scale_one_piece_is_a_small_part_of_a_build_chunk():
     from vsynth.stages.pca import CHUNK_WORK
 
     assert 28_833 * 200 * 10 * 35 <= CHUNK_WORK
+
+
+def test_a_process_that_only_synthesises_does_not_import_scikit_learn():
+    """``vsynth.model`` and the synthesis stages load without scikit-learn (1.7-1.9 s of imports, with
+    scipy.stats): k-means imports its pieces when a build first clusters."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = ("import sys; import vsynth.model, vsynth.synthesis, vsynth.synthesis.batch; "
+            "print(sorted(m for m in ('sklearn', 'scipy.stats') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                         cwd=Path(__file__).resolve().parents[2])
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == "[]"

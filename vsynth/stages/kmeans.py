@@ -24,15 +24,33 @@ from vsynth.threads import one_blas_thread
 
 __all__ = ["kmeans_restarts", "KMeansFit", "STEPPED"]
 
-try:  # scikit-learn's compiled pieces of one restart (private names, checked by the tests)
-    from sklearn.cluster._k_means_common import _inertia_dense
-    from sklearn.cluster._k_means_lloyd import lloyd_iter_chunked_dense
-    from sklearn.metrics.pairwise import _euclidean_distances
-    from sklearn.utils._openmp_helpers import _openmp_effective_n_threads
-except ImportError:  # pragma: no cover - a scikit-learn that moved them
-    STEPPED = False
-else:
-    STEPPED = True
+# scikit-learn's compiled pieces of one restart (private names, checked by the tests), set by _load_pieces
+_inertia_dense = lloyd_iter_chunked_dense = _euclidean_distances = _openmp_effective_n_threads = None
+STEPPED: bool | None = None  # whether scikit-learn has them all; None until the first k-means
+
+
+def _load_pieces() -> bool:
+    """Import scikit-learn's pieces into this module on first use; returns :data:`STEPPED`.
+
+    Not at import: ``sklearn.cluster`` brings ``scipy.stats`` and takes 1.7-1.9 s to import, which every
+    process that loads a model only to synthesise (``vsynth synth``, live mode, a Dask worker's first row)
+    paid through ``vsynth.model``.  A piece already set (a test's stand-in) is kept."""
+    global STEPPED, _inertia_dense, lloyd_iter_chunked_dense, _euclidean_distances, _openmp_effective_n_threads
+    if STEPPED is None:
+        try:
+            from sklearn.cluster._k_means_common import _inertia_dense as inertia
+            from sklearn.cluster._k_means_lloyd import lloyd_iter_chunked_dense as lloyd
+            from sklearn.metrics.pairwise import _euclidean_distances as distances
+            from sklearn.utils._openmp_helpers import _openmp_effective_n_threads as n_threads
+        except ImportError:  # pragma: no cover - a scikit-learn that moved them
+            STEPPED = False
+        else:
+            _inertia_dense = _inertia_dense or inertia
+            lloyd_iter_chunked_dense = lloyd_iter_chunked_dense or lloyd
+            _euclidean_distances = _euclidean_distances or distances
+            _openmp_effective_n_threads = _openmp_effective_n_threads or n_threads
+            STEPPED = True
+    return STEPPED
 
 
 class KMeansFit:
@@ -49,7 +67,7 @@ def kmeans_restarts(X: np.ndarray, n_clusters: int, *, n_init: int, random_state
     after every seeded centre and every iteration.  Returns the best restart (a :class:`KMeansFit`,
     or the ``KMeans`` itself when :data:`STEPPED` is False), chosen by scikit-learn's rule."""
     rng = random_state if isinstance(random_state, np.random.RandomState) else np.random.RandomState(random_state)
-    if not STEPPED:  # pragma: no cover
+    if not _load_pieces():  # pragma: no cover
         return _restarts_whole(X, n_clusters, n_init, rng, max_iter, tol)
     from sklearn.utils.extmath import row_norms
 
