@@ -6,7 +6,9 @@
 * ``generate``: ``vsynth corpus demo --hours H`` (H = 1) into a scratch folder, 1 worker then 2; the two corpora are
   compared byte for byte before they are deleted.
 * ``batch``: ``synth --batch`` of N utterances (N = 200: the training and held-out texts spoken by eSpeak NG voices
-  the corpus never used, with their labels) through the default model, 1 worker then 2.
+  the corpus never used, with their labels) through the default model, 1 worker then 2.  ``--timeline``: each
+  worker's tasks from Dask's task stream (when its first task started after the batch began, how long that first
+  task and the later ones took, its busy time), to tell start-up costs from the rows' own.
 * ``choose``: ``scripts/choose_synthesis.py --stage 1``, 1 worker then 2 (the time it prints for stage 1).
 * ``build``: corpora of the given hours (generated through 2 workers and cached), each built through 2 workers
   (``auto`` manifold: exact up to 40,000 frames, landmark beyond); build time, the slope in seconds per hour of
@@ -30,6 +32,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -188,7 +191,9 @@ def part_batch(a) -> dict:
         try:
             with connect(f"local:{workers}") as runner:
                 account = CpuAccount(runner)
-                seconds, rows = timed(run, batch_job(model, folder, out, runner=runner))
+                with task_stream(runner, a.timeline) as stream:
+                    began = time.time()
+                    seconds, rows = timed(run, batch_job(model, folder, out, runner=runner))
                 cpu = account.stop()
                 mem = peaks(runner)
         finally:
@@ -199,10 +204,39 @@ def part_batch(a) -> dict:
         print(f"batch {len(rows)} utterances ({audio_s:.0f} s of audio, {len(ok)} ok), {workers} worker(s): "
               f"{seconds:.1f} s = {audio_s / seconds:.0f}x real time (worker peak {max(mem):.2f} GB; {cpu})  "
               f"[{load()}]", flush=True)
+        if stream is not None:
+            print_timeline(stream.data, began, seconds)
     t1, t2 = float(np.median(times[1])), float(np.median(times[2]))
     print(f"batch ratio {t1 / t2:.2f}x (median of {len(times[1])} and {len(times[2])} runs)", flush=True)
     return {"utterances": a.batch, "audio_s": audio_s, "one_worker_s": times[1], "two_workers_s": times[2],
             "ratio": t1 / t2}
+
+
+@contextmanager
+def task_stream(runner, on: bool):
+    """Dask's task stream of the ``with`` block (``on``), else None."""
+    if not on:
+        yield None
+        return
+    from distributed import get_task_stream
+
+    with get_task_stream(runner.client) as stream:
+        yield stream
+
+
+def print_timeline(records, began: float, seconds: float) -> None:
+    """Per worker: tasks, the first one's start (after ``began``) and length, the later ones' median, busy time."""
+    spans = {}
+    for rec in records:
+        for s in rec["startstops"]:
+            if s["action"] == "compute":
+                spans.setdefault(rec["worker"], []).append((s["start"], s["stop"]))
+    for worker, ss in sorted(spans.items()):
+        ss.sort()
+        later = [b - a for a, b in ss[1:]] or [0.0]
+        print(f"  {worker}: {len(ss)} tasks; the first began at +{ss[0][0] - began:.2f} s and took "
+              f"{ss[0][1] - ss[0][0]:.2f} s, the later ones {np.median(later):.2f} s each (median); busy "
+              f"{sum(b - a for a, b in ss):.2f} of {seconds:.2f} s", flush=True)
 
 
 def warm_up(model, folder: Path, n: int = 16) -> None:
@@ -307,6 +341,7 @@ def main() -> None:
     ap.add_argument("--order", default="1,2", help="the worker counts of the generate, batch and choose parts, "
                     "in the order run "
                     "(2,1 checks that running second is no advantage; 1,2,1,2 repeats)")
+    ap.add_argument("--timeline", action="store_true", help="batch: each worker's tasks (start-up against rows)")
     ap.add_argument("--json", help="write the figures here")
     a = ap.parse_args()
     a.order = [int(x) for x in a.order.split(",")]
