@@ -179,6 +179,7 @@ def connect(spec: ClusterSpec | str | None, *, timeout_s: float = 10.0, announce
     cluster = None
     try:
         if spec.address:
+            _probe(spec.address, timeout_s)
             try:
                 client = Client(spec.address, timeout=timeout_s, set_as_default=False)
             except (OSError, TimeoutError) as exc:
@@ -202,6 +203,27 @@ def connect(spec: ClusterSpec | str | None, *, timeout_s: float = 10.0, announce
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _probe(address: str, timeout_s: float) -> None:
+    """A :class:`ClusterError` at once when nothing listens at ``address`` (refused, or a host that does not
+    resolve): Dask's client would retry for the whole ``timeout_s``.  Anything that accepts the connection, or
+    does not answer within ``timeout_s``, is left to the client to judge."""
+    import socket
+
+    from distributed.comm.addressing import parse_address, parse_host_port
+
+    scheme, location = parse_address(address)
+    if scheme == "inproc":
+        return
+    try:
+        host, port = parse_host_port(location)
+        socket.create_connection((host, port), timeout=timeout_s).close()
+    except (ConnectionRefusedError, socket.gaierror, ValueError) as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ClusterError(f"cannot reach the Dask scheduler at {address}: {reason[:200]}") from None
+    except OSError:  # a timeout, an unreachable network: the client tries and reports it
+        return
 
 
 class Runner:

@@ -123,6 +123,12 @@ def test_unreachable_scheduler_is_one_error_naming_the_address():
             pass
 
 
+def test_a_host_that_does_not_resolve_is_one_error_naming_the_address():
+    with pytest.raises(ClusterError, match=r"cannot reach the Dask scheduler at tcp://no-such-host\.invalid:8786"):
+        with connect("tcp://no-such-host.invalid:8786", timeout_s=1):
+            pass
+
+
 def test_cli_unreachable_scheduler_is_one_line_and_exit_2(tmp_path):
     env = {**os.environ, "VSYNTH_CLUSTER": "tcp://127.0.0.1:9", "VSYNTH_CACHE_DIR": str(tmp_path)}
     out = subprocess.run([sys.executable, "-m", "vsynth.cli", "corpus", "demo", "--sentences", "2", "-q",
