@@ -34,21 +34,17 @@ def _load_pieces() -> bool:
 
     Not at import: ``sklearn.cluster`` brings ``scipy.stats`` and takes 1.7-1.9 s to import, which every
     process that loads a model only to synthesise (``vsynth synth``, live mode, a Dask worker's first row)
-    paid through ``vsynth.model``.  A piece already set (a test's stand-in) is kept."""
+    paid through ``vsynth.model``.  (A test that stands in for a piece calls this first.)"""
     global STEPPED, _inertia_dense, lloyd_iter_chunked_dense, _euclidean_distances, _openmp_effective_n_threads
     if STEPPED is None:
         try:
-            from sklearn.cluster._k_means_common import _inertia_dense as inertia
-            from sklearn.cluster._k_means_lloyd import lloyd_iter_chunked_dense as lloyd
-            from sklearn.metrics.pairwise import _euclidean_distances as distances
-            from sklearn.utils._openmp_helpers import _openmp_effective_n_threads as n_threads
+            from sklearn.cluster._k_means_common import _inertia_dense
+            from sklearn.cluster._k_means_lloyd import lloyd_iter_chunked_dense
+            from sklearn.metrics.pairwise import _euclidean_distances
+            from sklearn.utils._openmp_helpers import _openmp_effective_n_threads
         except ImportError:  # pragma: no cover - a scikit-learn that moved them
             STEPPED = False
         else:
-            _inertia_dense = _inertia_dense or inertia
-            lloyd_iter_chunked_dense = lloyd_iter_chunked_dense or lloyd
-            _euclidean_distances = _euclidean_distances or distances
-            _openmp_effective_n_threads = _openmp_effective_n_threads or n_threads
             STEPPED = True
     return STEPPED
 
