@@ -83,23 +83,21 @@ def _mel_basis(sr: int, n_fft: int, n_mels: int, fmin: float, fmax: float) -> np
     return weights
 
 
-_F_SP, _MIN_LOG_HZ, _LOGSTEP = 200.0 / 3, 1000.0, np.log(6.4) / 27.0  # Slaney's mel scale, as librosa has it
+# Slaney's mel scale, as librosa has it: linear below 1 kHz (200 / 3 Hz a mel), logarithmic above
+_F_SP, _MIN_LOG_HZ, _LOGSTEP = 200.0 / 3, 1000.0, np.log(6.4) / 27.0
+_MIN_LOG_MEL = _MIN_LOG_HZ / _F_SP
 
 
 def _hz_to_mel(f: float) -> float:
     """``librosa.hz_to_mel(f)`` of a scalar (Slaney)."""
-    mels = (f - 0.0) / _F_SP
-    if f >= _MIN_LOG_HZ:
-        mels = (_MIN_LOG_HZ - 0.0) / _F_SP + np.log(f / _MIN_LOG_HZ) / _LOGSTEP
-    return mels
+    return _MIN_LOG_MEL + np.log(f / _MIN_LOG_HZ) / _LOGSTEP if f >= _MIN_LOG_HZ else f / _F_SP
 
 
 def _mel_to_hz(mels: np.ndarray) -> np.ndarray:
     """``librosa.mel_to_hz(mels)`` of an array (Slaney)."""
-    freqs = 0.0 + _F_SP * mels
-    min_log_mel = (_MIN_LOG_HZ - 0.0) / _F_SP
-    log_t = mels >= min_log_mel
-    freqs[log_t] = _MIN_LOG_HZ * np.exp(_LOGSTEP * (mels[log_t] - min_log_mel))
+    freqs = _F_SP * mels
+    log_t = mels >= _MIN_LOG_MEL
+    freqs[log_t] = _MIN_LOG_HZ * np.exp(_LOGSTEP * (mels[log_t] - _MIN_LOG_MEL))
     return freqs
 
 
