@@ -72,18 +72,19 @@ class StatePrecisions:
         self.k, self.m = k, m
         self.mu_p = means[:, :k].astype(np.float64)
         self.mu_v = means[:, k:].astype(np.float64)
-        cov = covariances.astype(np.float64)
+        # only the blocks used are taken to float64 (exact, so the same bits as converting the whole array,
+        # without its (N, 2k, 2k) float64 copy: 64 MB of fresh memory on the default model, 0.2 s in a new process)
         if m:
             idx = np.r_[0:m, k:k + m]
-            Cc = cov[:, idx][:, :, idx]
+            Cc = covariances[:, idx][:, :, idx].astype(np.float64)
             self.P = np.linalg.inv(Cc)                                # (N, 2m, 2m)
-            self.P0 = np.linalg.inv(cov[:, :m, :m])                   # position only, first frame
+            self.P0 = np.linalg.inv(Cc[:, :m, :m])                    # position only, first frame
             self._coupled_columns()
         rest = np.arange(m, k)
         if len(rest):
-            a = cov[:, rest, rest]                                    # var(position)
-            b = cov[:, rest, rest + k]                                # cov(position, velocity)
-            c = cov[:, rest + k, rest + k]                            # var(velocity)
+            a = covariances[:, rest, rest].astype(np.float64)         # var(position)
+            b = covariances[:, rest, rest + k].astype(np.float64)     # cov(position, velocity)
+            c = covariances[:, rest + k, rest + k].astype(np.float64)  # var(velocity)
             det = a * c - b * b
             self.r_pp, self.r_pv, self.r_vv = c / det, -b / det, a / det
             self.r0 = 1.0 / a
