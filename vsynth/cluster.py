@@ -92,6 +92,28 @@ def one_blas_thread_plugin():
     return OneBlasThread()
 
 
+def warm_plugin(modules: tuple[str, ...]):
+    """A Dask worker plugin: ``warm_up()`` of each module named (e.g. ``"vsynth.synthesis.warm"``; named, not
+    imported: this layer sits below synthesis) in every worker, and in any worker that joins later.
+
+    For a cluster that will serve many jobs (``client.register_plugin(warm_plugin(...))``, or the workers'
+    ``--preload vsynth.synthesis.warm``): its jobs' first tasks then cost what the later ones do.  ``connect``
+    does not register it: on a cluster started for one command the warm-up is the same work the first tasks
+    would do, paid earlier (measured in ``benchmarks/bench_cluster.py --batch-warm``)."""
+    from distributed import WorkerPlugin
+
+    class Warm(WorkerPlugin):
+        name = "vsynth-warm"
+
+        def setup(self, worker):
+            import importlib
+
+            for module in modules:
+                importlib.import_module(module).warm_up()
+
+    return Warm()
+
+
 def subprocess_slots(default: int) -> int:
     """How many subprocesses (eSpeak NG, flite, Festival) the calling code may run at once: ``default`` in a
     process of its own, **1 inside a Dask worker's task**.
@@ -198,7 +220,7 @@ def connect(spec: ClusterSpec | str | None, *, timeout_s: float = 10.0, announce
         if announce is not None:
             n = len(client.scheduler_info().get("workers", {}))
             announce(f"vsynth: Dask cluster {spec} ({n} workers), dashboard {client.dashboard_link}")
-        yield Runner(client)
+        yield Runner(client, direct=cluster is not None)
     finally:
         client.close()
         if cluster is not None:
@@ -226,11 +248,15 @@ def _probe(address: str, timeout_s: float) -> None:
         return
 
 
+_PUT_DIRECT = 8  # workers that Runner.put sends an object to itself
+
+
 class Runner:
     """Runs a function over items, in-process (``client`` None) or as tasks on a Dask ``client``."""
 
-    def __init__(self, client=None):
+    def __init__(self, client=None, *, direct: bool = False):
         self.client = client
+        self.direct = direct  # put() sends straight to the workers (a cluster this process started)
 
     @property
     def distributed(self) -> bool:
@@ -245,13 +271,37 @@ class Runner:
     def put(self, obj):
         """Ship ``obj`` to every worker once; pass what this returns to :meth:`map` as an argument.
 
-        Every worker first imports the module of ``obj``'s class, all at once: Dask's broadcast sends the
-        object to one worker and then copies it worker to worker, one after another, and a fresh worker
-        unpickling a model would import vsynth's model and synthesis modules then (about 1 s each, in turn)."""
+        Every worker first imports the module of ``obj``'s class, all at once.  Then the object is sent to
+        every worker at once, under one key (a scatter per worker, each on its own thread): Dask's
+        ``broadcast=True`` sends it to one worker and then copies it worker to worker, one after another, and
+        a worker that must re-serialise a 91 MB model for the next one held the second worker back by 0.45 s
+        (a 200-row batch: the second worker's first task began at +0.7 s against +0.25 s for one worker).
+        Sent to each at once, 2 workers had it in 0.11-0.26 s against 0.32-0.55 s (up to 8 workers are sent it
+        so; Dask copies it from them to any others).  On a cluster this
+        process started (``local:N``) the object goes straight to the workers, not through the scheduler; a
+        remote cluster's workers may not be reachable from here, so there it goes the way Dask's
+        configuration says (``distributed.client`` ``direct-to-workers``)."""
         if self.client is None:
             return obj
+        import uuid
+        from concurrent.futures import ThreadPoolExecutor
+
         self.client.run(_import_module, type(obj).__module__)
-        return self.client.scatter(obj, broadcast=True, hash=False)
+        workers = list(self.client.scheduler_info().get("workers", {}))
+        key = f"vsynth-put-{type(obj).__name__}-{uuid.uuid4().hex}"
+        direct = self.direct or None
+
+        def send(worker):
+            return self.client.scatter({key: obj}, workers=[worker], hash=False, direct=direct)[key]
+
+        if len(workers) <= 1:
+            return self.client.scatter(obj, broadcast=True, hash=False, direct=direct)
+        first = workers[:_PUT_DIRECT]  # beyond these, Dask's replication copies from them, several at a time
+        with ThreadPoolExecutor(len(first)) as pool:
+            ref = list(pool.map(send, first))[0]  # one future of the key is enough to hold every copy
+        if len(workers) > len(first):
+            self.client.replicate([ref])
+        return ref
 
     def submit(self, fn, *args, **kwargs):
         """``fn(*args, **kwargs)`` as one task; returns its future (``.result()``, ``.done()``).  In-process

@@ -117,6 +117,15 @@ def test_workers_reuse_freed_memory_despite_the_nannys_malloc_setting(runner):
     assert max(faults.values()) < 2000, faults
 
 
+def test_put_sends_the_object_to_every_worker_under_one_key(runner):
+    data = np.arange(1_000_000, dtype=np.float32)
+    ref = runner.put(data)
+    holders = runner.client.who_has([ref])[ref.key]
+    assert len(holders) == 2  # each worker has its own copy before any task asks for it
+    sums = run(runner.map(lambda i, a: float(a[i::2].sum()), [0, 1, 0, 1], ref))
+    assert sums == [float(data[0::2].sum()), float(data[1::2].sum())] * 2
+
+
 def test_unreachable_scheduler_is_one_error_naming_the_address():
     with pytest.raises(ClusterError, match=r"cannot reach the Dask scheduler at tcp://127\.0\.0\.1:9"):
         with connect("tcp://127.0.0.1:9", timeout_s=1):
