@@ -6,7 +6,10 @@
 * ``generate``: ``vsynth corpus demo --hours H`` (H = 1) into a scratch folder, 1 worker then 2; the two corpora are
   compared byte for byte before they are deleted.
 * ``batch``: ``synth --batch`` of N utterances (N = 200: the training and held-out texts spoken by eSpeak NG voices
-  the corpus never used, with their labels) through the default model, 1 worker then 2.  ``--timeline``: each
+  the corpus never used, with their labels) through the default model, 1 worker then 2; with cold workers (as
+  ``--cluster local:N`` starts them) and/or workers warmed up first (``vsynth.synthesis.warm``, as a standing
+  cluster's preloaded workers are; ``--batch-warm``).  The batch's time, and the cluster's start (with any
+  warm-up) + the batch.  ``--timeline``: each
   worker's tasks from Dask's task stream (when its first task started after the batch began, how long that first
   task and the later ones took, its busy time), to tell start-up costs from the rows' own.
 * ``choose``: ``scripts/choose_synthesis.py --stage 1``, 1 worker then 2 (the time it prints for stage 1).
@@ -177,39 +180,52 @@ def batch_folder(n: int, folder: Path) -> Path:
 
 
 def part_batch(a) -> dict:
-    from vsynth.cluster import connect
+    from vsynth.cluster import connect, warm_plugin
     from vsynth.jobs import run
     from vsynth.synthesis.batch import batch_job
 
     model = default_model()
     folder = batch_folder(a.batch, CACHE / f"batch-{a.batch}")
     audio_s = None
-    times = {}
+    times, totals = {}, {}
     warm_up(model, folder)
-    for workers in a.order:
-        out = Path(tempfile.mkdtemp(prefix="bench-batch-", dir=CACHE))
-        try:
-            with connect(f"local:{workers}") as runner:
-                account = CpuAccount(runner)
-                with task_stream(runner, a.timeline) as stream:
-                    began = time.time()
-                    seconds, rows = timed(run, batch_job(model, folder, out, runner=runner))
-                cpu = account.stop()
-                mem = peaks(runner)
-        finally:
-            shutil.rmtree(out, ignore_errors=True)
-        ok = [r for r in rows if r["status"] == "ok"]
-        audio_s = sum(float(r["audio_s"]) for r in ok)
-        times.setdefault(workers, []).append(seconds)
-        print(f"batch {len(rows)} utterances ({audio_s:.0f} s of audio, {len(ok)} ok), {workers} worker(s): "
-              f"{seconds:.1f} s = {audio_s / seconds:.0f}x real time (worker peak {max(mem):.2f} GB; {cpu})  "
-              f"[{load()}]", flush=True)
-        if stream is not None:
-            print_timeline(stream.data, began, seconds)
-    t1, t2 = float(np.median(times[1])), float(np.median(times[2]))
-    print(f"batch ratio {t1 / t2:.2f}x (median of {len(times[1])} and {len(times[2])} runs)", flush=True)
-    return {"utterances": a.batch, "audio_s": audio_s, "one_worker_s": times[1], "two_workers_s": times[2],
-            "ratio": t1 / t2}
+    for warm in a.batch_warm:
+        for workers in a.order:
+            out = Path(tempfile.mkdtemp(prefix="bench-batch-", dir=CACHE))
+            try:
+                t0 = time.perf_counter()
+                with connect(f"local:{workers}") as runner:
+                    if warm == "warm":  # as a standing cluster's preloaded workers are
+                        runner.client.register_plugin(warm_plugin(("vsynth.synthesis.warm",)))
+                    start_s = time.perf_counter() - t0
+                    account = CpuAccount(runner)
+                    with task_stream(runner, a.timeline) as stream:
+                        began = time.time()
+                        seconds, rows = timed(run, batch_job(model, folder, out, runner=runner))
+                    cpu = account.stop()
+                    mem = peaks(runner)
+            finally:
+                shutil.rmtree(out, ignore_errors=True)
+            ok = [r for r in rows if r["status"] == "ok"]
+            audio_s = sum(float(r["audio_s"]) for r in ok)
+            times.setdefault((warm, workers), []).append(seconds)
+            totals.setdefault((warm, workers), []).append(start_s + seconds)
+            print(f"batch {len(rows)} utterances ({audio_s:.0f} s of audio, {len(ok)} ok), {workers} worker(s), "
+                  f"{warm} workers: {seconds:.1f} s = {audio_s / seconds:.0f}x real time; cluster start "
+                  f"{start_s:.1f} s, start + batch {start_s + seconds:.1f} s (worker peak {max(mem):.2f} GB; "
+                  f"{cpu})  [{load()}]", flush=True)
+            if stream is not None:
+                print_timeline(stream.data, began, seconds)
+    figures = {"utterances": a.batch, "audio_s": audio_s}
+    for warm in a.batch_warm:
+        t1, t2 = float(np.median(times[warm, 1])), float(np.median(times[warm, 2]))
+        s1, s2 = float(np.median(totals[warm, 1])), float(np.median(totals[warm, 2]))
+        print(f"batch ratio, {warm} workers: {t1 / t2:.2f}x the batch, {s1 / s2:.2f}x cluster start + batch "
+              f"(medians of {len(times[warm, 1])} and {len(times[warm, 2])} runs)", flush=True)
+        figures[warm] = {"one_worker_s": times[warm, 1], "two_workers_s": times[warm, 2], "ratio": t1 / t2,
+                         "one_worker_with_start_s": totals[warm, 1], "two_workers_with_start_s": totals[warm, 2],
+                         "ratio_with_start": s1 / s2}
+    return figures
 
 
 @contextmanager
@@ -341,10 +357,15 @@ def main() -> None:
     ap.add_argument("--order", default="1,2", help="the worker counts of the generate, batch and choose parts, "
                     "in the order run "
                     "(2,1 checks that running second is no advantage; 1,2,1,2 repeats)")
+    ap.add_argument("--batch-warm", default="cold", help="batch: 'cold' workers (as --cluster local:N starts "
+                    "them) and/or 'warm' ones (vsynth.synthesis.warm first, as a standing cluster's), in the order run")
     ap.add_argument("--timeline", action="store_true", help="batch: each worker's tasks (start-up against rows)")
     ap.add_argument("--json", help="write the figures here")
     a = ap.parse_args()
     a.order = [int(x) for x in a.order.split(",")]
+    a.batch_warm = [x for x in a.batch_warm.split(",") if x]
+    if set(a.batch_warm) - {"warm", "cold"}:
+        ap.error(f"--batch-warm {','.join(a.batch_warm)!r}: each item is 'warm' or 'cold'")
     a.build_hours = [float(x) for x in a.build_hours.split(",") if x]
     CACHE.mkdir(parents=True, exist_ok=True)
     print(f"bench_cluster on {os.cpu_count()} cores  [{load()}]", flush=True)
