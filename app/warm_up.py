@@ -1,6 +1,7 @@
 """The studio's startup warm-up: a job that loads, once per process, what the first build or synthesis
 would otherwise load in the middle of interactive work (the audio front end, the model-building
-libraries, the numba-compiled DTW kernels, the Summary's modules, the audio library)."""
+libraries, the synthesis kernels (:mod:`vsynth.synthesis.warm`) and the Units view's DTW, the Summary's modules,
+the audio library)."""
 
 from __future__ import annotations
 
@@ -25,12 +26,13 @@ def warm_up():
     import sklearn.cluster
     import sklearn.decomposition  # noqa: F401
 
-    yield Progress("warm-up", 0.7, "loading the DTW kernels")
-    from vsynth.stages.ranking import dtw_cost, dtw_path
+    yield Progress("warm-up", 0.7, "loading the synthesis kernels")
+    from vsynth.stages.ranking import dtw_path
+    from vsynth.synthesis.warm import warm_up as warm_synthesis
 
+    warm_synthesis()  # what a first synthesis loads (its kernels, its libraries)
     a = np.zeros((3, 13))
-    dtw_cost(a, a)
-    dtw_path(a, a)
+    dtw_path(a, a)  # the Units view's alignment of a target and a unit
     yield Progress("warm-up", 0.9, "loading the summaries and metrics")
     import vsynth.evaluation.metrics  # noqa: F401  (the Summary tab's numbers: imported on first use)
     import vsynth.model.report  # noqa: F401
