@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -292,14 +293,14 @@ def test_studio_builds_go_to_the_configured_cluster(small_corpus, monkeypatch, t
     assert any("on 1 workers" in p.message for p in progress) and model.states.n_states == 40
 
 
-@pytest.fixture
-def scheduler_address(tmp_path):
+@contextmanager
+def _dask_processes(folder: Path, worker_args=()):
     """``dask scheduler`` and two ``dask worker`` processes on 127.0.0.1, as on a real cluster; the address."""
     import json
     import time
 
     bin_dir = Path(sys.executable).parent
-    info = tmp_path / "scheduler.json"
+    info = folder / "scheduler.json"
     procs = [subprocess.Popen([bin_dir / "dask", "scheduler", "--host", "127.0.0.1", "--port", "0",
                                "--no-dashboard", "--scheduler-file", info], stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL)]
@@ -310,7 +311,8 @@ def scheduler_address(tmp_path):
             time.sleep(0.1)
         address = json.loads(info.read_text())["address"]
         procs += [subprocess.Popen([bin_dir / "dask", "worker", address, "--nthreads", "1", "--no-dashboard",
-                                    "--name", f"w{i}"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                                    "--name", f"w{i}", *worker_args], stdout=subprocess.DEVNULL,
+                                   stderr=subprocess.DEVNULL)
                   for i in range(2)]
         yield address
     finally:
@@ -318,6 +320,30 @@ def scheduler_address(tmp_path):
             p.terminate()
         for p in procs:
             p.wait(timeout=60)
+
+
+@pytest.fixture
+def scheduler_address(tmp_path):
+    with _dask_processes(tmp_path) as address:
+        yield address
+
+
+def test_workers_preloaded_for_synthesis_on_a_scheduler_address(tmp_path):
+    """``dask worker --preload vsynth.synthesis.warm`` (docs/scaling.md): the synthesis kernels are loaded before
+    any task, and :meth:`Runner.put` through the scheduler gives both workers their copy."""
+    def kernels_loaded() -> int:  # defined here: the workers cannot import this test module
+        from vsynth.stages import ranking, viterbi
+
+        return len(ranking._dtw_costs_of_lanes.signatures) + len(viterbi._accumulate.signatures)
+
+    with _dask_processes(tmp_path, ["--preload", "vsynth.synthesis.warm"]) as address:
+        with connect(address, timeout_s=60) as runner:
+            runner.client.wait_for_workers(2, timeout=120)
+            assert set(runner.client.run(kernels_loaded).values()) == {2}
+            data = np.arange(100_000, dtype=np.float64)
+            ref = runner.put(data)
+            assert len(runner.client.who_has([ref])[ref.key]) == 2
+            assert run(runner.map(lambda i, a: float(a[i]), [3, 99_999], ref)) == [3.0, 99_999.0]
 
 
 def test_cli_corpus_on_a_scheduler_address_is_byte_identical(scheduler_address, tmp_path):
