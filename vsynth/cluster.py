@@ -297,8 +297,11 @@ class Runner:
         if len(workers) <= 1:
             return self.client.scatter(obj, broadcast=True, hash=False, direct=direct)
         first = workers[:_PUT_DIRECT]  # beyond these, Dask's replication copies from them, several at a time
-        with ThreadPoolExecutor(len(first)) as pool:
-            ref = list(pool.map(send, first))[0]  # one future of the key is enough to hold every copy
+        try:
+            with ThreadPoolExecutor(len(first)) as pool:
+                ref = list(pool.map(send, first))[0]  # one future of the key is enough to hold every copy
+        except (OSError, TimeoutError):  # a worker left meanwhile: the scheduler picks among those still there
+            return self.client.scatter(obj, broadcast=True, hash=False, direct=direct)
         if len(workers) > len(first):
             self.client.replicate([ref])
         return ref

@@ -127,6 +127,23 @@ def test_put_sends_the_object_to_every_worker_under_one_key(runner):
     assert sums == [float(data[0::2].sum()), float(data[1::2].sum())] * 2
 
 
+def test_put_to_a_worker_that_has_gone_falls_back_to_the_workers_still_there(runner, monkeypatch):
+    import dask
+
+    listed = runner.client.scheduler_info
+
+    def with_a_gone_worker(**kwargs):  # a worker listed a moment ago, nothing listening there now
+        info = dict(listed(**kwargs))
+        return {**info, "workers": {**info["workers"], "tcp://127.0.0.1:9": {}}}
+
+    monkeypatch.setattr(runner.client, "scheduler_info", with_a_gone_worker)
+    with dask.config.set({"distributed.comm.timeouts.connect": "2s"}):
+        ref = runner.put(np.arange(10.0))
+    monkeypatch.undo()
+    assert len(runner.client.who_has([ref])[ref.key]) == 2
+    assert run(runner.map(lambda i, a: float(a[i]), [1, 9], ref)) == [1.0, 9.0]
+
+
 def test_unreachable_scheduler_is_one_error_naming_the_address():
     with pytest.raises(ClusterError, match=r"cannot reach the Dask scheduler at tcp://127\.0\.0\.1:9"):
         with connect("tcp://127.0.0.1:9", timeout_s=1):
