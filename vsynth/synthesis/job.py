@@ -26,12 +26,12 @@ from vsynth.synthesis.result import Result, Trace
 from vsynth.synthesis.stages import (
     StateDistances,
     closure_guard_frames,
-    rank_units,
+    rank_units_beside,
     state_path,
     target_features,
     trajectory,
 )
-from vsynth.threads import compute_threads, one_blas_thread, parallel_map, submit
+from vsynth.threads import compute_threads, one_blas_thread, parallel_map
 
 __all__ = ["synthesis_job", "synthesise", "resynthesis_job", "resynthesise", "synthesise_file", "file_job",
            "mesh_product", "meshes_and_trace"]
@@ -139,20 +139,16 @@ def _trajectory_and_meshes(model, prep, path, segments: Segments, config: Synthe
 
 
 def _rank_and_weigh(model, prep, feats: np.ndarray, segments: Segments, config: SynthesisConfig, forced: dict):
-    """:func:`rank_units` and, on a compute thread beside it (it needs no units), the
-    :func:`~vsynth.synthesis.prior.evidence`.  Called within a :func:`one_blas_thread` context, which the task
-    nests in and ends within: threadpoolctl lets only the thread that first set OpenBLAS's limit change it, so the
-    task must never be the one that sets or restores it."""
+    """:func:`rank_units` and the :func:`~vsynth.synthesis.prior.evidence` (it needs no units), the evidence as
+    one more piece of the ranking's own parallel map (:func:`rank_units_beside`).  Called within a
+    :func:`one_blas_thread` context, which every piece nests in and ends within (the map returns when all have
+    ended): threadpoolctl lets only the thread that first set OpenBLAS's limit change it, so a piece must never be
+    the one that sets or restores it."""
     def weigh():
         with one_blas_thread():
             return evidence(model, feats, segments, config=config)
 
-    pending = submit(weigh)
-    try:
-        selections = rank_units(model, prep, feats, segments, config=config, forced=forced)
-    finally:
-        pending.exception()  # wait for it, whatever happened here
-    return selections, pending.result()
+    return rank_units_beside(model, prep, feats, segments, weigh, config=config, forced=forced)
 
 
 def finite_meshes(model, positions: np.ndarray, meshes: np.ndarray | None = None) -> np.ndarray:

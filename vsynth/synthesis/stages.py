@@ -38,8 +38,9 @@ from vsynth.synthesis.prepare import Prepared
 from vsynth.synthesis.result import Repair, Selection
 from vsynth.threads import parallel_map
 
-__all__ = ["target_features", "rank_units", "phone_examples", "StateDistances", "closure_guard_frames",
-           "guard_closed_states", "guard_labelled_rows", "state_path", "contact_constraints", "trajectory"]
+__all__ = ["target_features", "rank_units", "rank_units_beside", "phone_examples", "StateDistances",
+           "closure_guard_frames", "guard_closed_states", "guard_labelled_rows", "state_path", "contact_constraints",
+           "trajectory"]
 
 
 def target_features(model, audio: np.ndarray, sr: int, n_frames: int, *, path=None) -> np.ndarray:
@@ -84,6 +85,17 @@ def rank_units(model, prep: Prepared, feats: np.ndarray, segments: Segments, *, 
     forced : dict of int to int, optional
         ``{segment index: unit index}``: use exactly that unit for that segment.
     """
+    return rank_units_beside(model, prep, feats, segments, None, config=config, forced=forced)[0]
+
+
+def rank_units_beside(model, prep: Prepared, feats: np.ndarray, segments: Segments, beside, *,
+                      config: SynthesisConfig, forced: dict[int, int] | None = None) -> tuple[list[Selection], object]:
+    """:func:`rank_units`, with ``beside()`` (a callable, or None) run as one more piece of the ranking's
+    :func:`~vsynth.threads.parallel_map` (the first one taken); returns the selections and what ``beside``
+    returned (None without it).
+
+    For work that needs the features but no units (the phonetic prior's evidence): on the ranking's own threads it
+    shares them with the phones, instead of a third thread competing with the ranking's two."""
     forced = forced or {}
     L = len(feats)
     first, stop = unit_spans(segments.starts, segments.ends, fps=model.fps, n_frames=L)
@@ -129,13 +141,20 @@ def rank_units(model, prep: Prepared, feats: np.ndarray, segments: Segments, *, 
     # the DTW kernels release the GIL, and one thread's Python runs while another's kernel does; the largest
     # phones first, so the threads finish together
     big = sorted(range(len(picks)), key=lambda i: -(picks[i][2] - picks[i][1]) * len(picks[i][6].Y))
+    pieces = ([-1] if beside is not None else []) + big  # -1: beside(), the largest piece, first
+
+    def piece(i: int):
+        return beside() if i < 0 else select(i)
+
+    done = parallel_map(piece, pieces)
+    extra = done.pop(0) if beside is not None else None
     selections: list = [None] * len(picks)
-    for i, sel in zip(big, parallel_map(select, big)):
+    for i, sel in zip(big, done):
         selections[i] = sel
     error = next((e for e in selections if isinstance(e, ParameterError)), None)  # the first segment's
     if error is not None:
         raise error
-    return selections
+    return selections, extra
 
 
 def phone_examples(model, prep: Prepared, phone: str, *, unit_stride: int = 1) -> tuple[np.ndarray, np.ndarray]:
