@@ -17,6 +17,13 @@ the other dimensions are solved first, their share of the gaps is held fixed, an
 dimensions (which carry nearly all of the lip opening) absorb the rest.  The penalty adds
 ``w G_c' G_c`` to the diagonal block of each constrained frame, so the system keeps its band and
 its cost.
+
+Soft occupancy (beyond the paper): with ``occupancy`` (each frame's posterior over the states,
+:func:`vsynth.stages.viterbi.state_posteriors`) instead of one state per frame, MLPG maximises the *expected*
+log-likelihood ``sum_t sum_j g_tj log N(o_t; mu_j, C_j)``.  Its normal equations have the occupancy-weighted
+precisions ``sum_j g_tj P_j`` and right-hand sides ``sum_j g_tj P_j mu_j``: every per-state table below is
+linear in ``P_j`` and ``P_j mu_j``, so the soft system is the occupancy matrix times the same tables (one
+sparse product each) with the band and the solve unchanged.  A one-hot occupancy gives the hard path's system.
 """
 
 from __future__ import annotations
@@ -74,6 +81,7 @@ class StatePrecisions:
         self.mu_v = means[:, k:].astype(np.float64)
         # only the blocks used are taken to float64 (exact, so the same bits as converting the whole array,
         # without its (N, 2k, 2k) float64 copy: 64 MB of fresh memory on the default model, 0.2 s in a new process)
+        self.N = N
         if m:
             idx = np.r_[0:m, k:k + m]
             Cc = covariances[:, idx][:, :, idx].astype(np.float64)
@@ -88,6 +96,10 @@ class StatePrecisions:
             det = a * c - b * b
             self.r_pp, self.r_pv, self.r_vv = c / det, -b / det, a / det
             self.r0 = 1.0 / a
+            mp, mv = self.mu_p[:, rest], self.mu_v[:, rest]
+            self.ap = self.r_pp * mp + self.r_pv * mv                  # per-state right-hand sides
+            self.av = self.r_pv * mp + self.r_vv * mv
+            self.b0_rest = self.r0 * mp
         self.rest = rest
 
     def _coupled_columns(self) -> None:
@@ -122,7 +134,38 @@ class StatePrecisions:
         self.b0 = np.einsum("tij,tj->ti", self.P0, self.mu_p[:, :m])
 
 
-def mlpg(states: np.ndarray, precisions: StatePrecisions, *, contact: Contact | None = None) -> np.ndarray:
+class _Rows:
+    """Per-state tables read at each frame: ``table[states]`` for a path, ``occupancy @ table`` for soft
+    occupancy (a sparse (L, N) matrix), the first frame alone with :meth:`first`."""
+
+    def __init__(self, states: np.ndarray, occupancy):
+        self.s = states
+        self.g = occupancy
+
+    def __call__(self, table: np.ndarray) -> np.ndarray:
+        if self.g is None:
+            return table[self.s]
+        N = table.shape[0]
+        return np.asarray(self.g @ table.reshape(N, -1)).reshape((self.g.shape[0],) + table.shape[1:])
+
+    def first(self, table: np.ndarray) -> np.ndarray:
+        if self.g is None:
+            return table[self.s[0]]
+        N = table.shape[0]
+        return np.asarray(self.g[0] @ table.reshape(N, -1)).reshape(table.shape[1:])
+
+
+def _sparse_occupancy(occupancy, N: int):
+    from scipy import sparse
+
+    g = sparse.csr_matrix(occupancy, dtype=np.float64)
+    if g.ndim != 2 or g.shape[1] != N:
+        raise ValueError(f"occupancy has shape {g.shape}; expected (frames, {N})")
+    return g
+
+
+def mlpg(states: np.ndarray, precisions: StatePrecisions, *, contact: Contact | None = None,
+         occupancy=None) -> np.ndarray:
     """Smooth position trajectory for a state sequence.
 
     Parameters
@@ -132,6 +175,9 @@ def mlpg(states: np.ndarray, precisions: StatePrecisions, *, contact: Contact | 
     contact : Contact, optional
         Soft constraints on affine functions of the positions at some frames (needs at least
         one coupled dimension; ignored otherwise).
+    occupancy : np.ndarray or scipy sparse matrix [shape=(L, N)], optional
+        Each frame's posterior over the states (rows sum to 1): MLPG on the expected statistics (module
+        notes); ``states`` then only gives the number of frames.
 
     Returns
     -------
@@ -141,19 +187,29 @@ def mlpg(states: np.ndarray, precisions: StatePrecisions, *, contact: Contact | 
     s = np.asarray(states, np.int64)
     L = len(s)
     k, m = precisions.k, precisions.m
+    g = None if occupancy is None else _sparse_occupancy(occupancy, precisions.N)
+    if g is not None and g.shape[0] != L:
+        raise ValueError(f"occupancy has {g.shape[0]} frames but there are {L} states")
+    take = _Rows(s, g)
     out = np.empty((L, k))
     rest = precisions.rest
     if len(rest):
-        rpp, rpv, rvv = precisions.r_pp[s], precisions.r_pv[s], precisions.r_vv[s]   # (L, r)
-        mp, mv = precisions.mu_p[s][:, rest], precisions.mu_v[s][:, rest]
-        ap = rpp * mp + rpv * mv
-        av = rpv * mp + rvv * mv
+        pr = precisions
+        rpv, rvv = take(pr.r_pv), take(pr.r_vv)   # (L, r)
+        if g is None:
+            rpp = pr.r_pp[s]
+            mp, mv = pr.mu_p[s][:, rest], pr.mu_v[s][:, rest]
+            ap = rpp * mp + rpv * mv
+            av = rpv * mp + rvv * mv
+            b0 = pr.r0[s[0]] * mp[0]
+        else:
+            rpp, ap, av, b0 = take(pr.r_pp), take(pr.ap), take(pr.av), take.first(pr.b0_rest)
         diag = rpp + 2 * rpv + rvv
-        diag[0] = precisions.r0[s[0]]
+        diag[0] = take.first(pr.r0)
         diag[:-1] += rvv[1:]
         off = -(rpv[1:] + rvv[1:])                # A[t-1, t]
         b = ap + av
-        b[0] = precisions.r0[s[0]] * mp[0]
+        b[0] = b0
         b[:-1] -= av[1:]
         # one tridiagonal system per dimension, stacked dimension-major with zero coupling between them
         r = len(rest)
@@ -168,14 +224,14 @@ def mlpg(states: np.ndarray, precisions: StatePrecisions, *, contact: Contact | 
     if m:
         pr = precisions
         # the right-hand side: W' P mu, o_t = [c_t, c_t - c_{t-1}] for t >= 1, position only at t = 0
-        av = pr.a_v[s]
-        b = pr.a_p[s] + av
-        b[0] = pr.b0[s[0]]
+        av = take(pr.a_v)
+        b = take(pr.a_p) + av
+        b[0] = take.first(pr.b0)
         b[:-1] -= av[1:]
         # the block-tridiagonal normal matrix, column block by column block, in banded storage
-        blocks = pr.C1[s]                           # (L, m, 2m)
-        blocks[0] = pr.C0[s[0]]
-        blocks[:-1] += pr.Cv[s[1:]]
+        blocks = take(pr.C1)                        # (L, m, 2m)
+        blocks[0] = take.first(pr.C0)
+        blocks[:-1] += pr.Cv[s[1:]] if g is None else take(pr.Cv)[1:]
         if contact is not None and len(contact.frames):
             f = np.asarray(contact.frames, np.int64)
             Gc = contact.rows[:, :m]

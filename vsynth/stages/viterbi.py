@@ -9,6 +9,8 @@
   binary transition matrix (0 observed / inf not), keeping back-pointers; :func:`backtrack`
   traces the best path; :func:`first_break` finds the first row of all-infinite S^D, where the
   caller adds the next-ranked units (see :mod:`vsynth.synthesis`).
+* :func:`state_posteriors` (beyond the paper) is the soft counterpart of eq. 3: forward-backward over the same
+  ``S^d`` and ``T``, each state's posterior occupancy per frame at a temperature, for MLPG's expected statistics.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import numpy as np
 
 __all__ = ["gaussian_window", "windowed", "segment_state_distances", "range_state_distances",
            "range_state_distances_many", "combine", "accumulate",
-           "backtrack", "first_break"]
+           "backtrack", "first_break", "state_posteriors"]
 
 
 def gaussian_window(width: int = 5, sigma: float = 1.0) -> np.ndarray:
@@ -272,3 +274,119 @@ def backtrack(SD: np.ndarray, bp: np.ndarray) -> np.ndarray:
     for i in range(L - 1, 0, -1):
         path[i - 1] = bp[i, path[i]]
     return path
+
+
+@numba.njit(cache=True, nogil=True)
+def _forward_backward(E, pred_ptr, pred_idx, free_rows):  # pragma: no cover - compiled
+    # scaled forward-backward over the predecessor lists; returns the unnormalised posteriors and whether no
+    # row lost all its mass
+    L, N = E.shape
+    alpha = np.zeros((L, N))
+    s = 0.0
+    for j in range(N):
+        s += E[0, j]
+    if not s > 0:
+        return alpha, False
+    for j in range(N):
+        alpha[0, j] = E[0, j] / s
+    for i in range(1, L):
+        if free_rows[i]:
+            tot = 0.0
+            for k in range(N):
+                tot += alpha[i - 1, k]
+            for j in range(N):
+                alpha[i, j] = tot * E[i, j]
+        else:
+            for j in range(N):
+                if E[i, j] > 0:
+                    acc = 0.0
+                    for p in range(pred_ptr[j], pred_ptr[j + 1]):
+                        acc += alpha[i - 1, pred_idx[p]]
+                    alpha[i, j] = acc * E[i, j]
+        s = 0.0
+        for j in range(N):
+            s += alpha[i, j]
+        if not s > 0:
+            return alpha, False
+        for j in range(N):
+            alpha[i, j] /= s
+    gamma = np.empty((L, N))
+    beta = np.ones(N)
+    nxt = np.empty(N)
+    m = np.empty(N)
+    for j in range(N):
+        gamma[L - 1, j] = alpha[L - 1, j]
+    for i in range(L - 1, 0, -1):
+        for j in range(N):
+            m[j] = beta[j] * E[i, j]
+        if free_rows[i]:
+            tot = 0.0
+            for j in range(N):
+                tot += m[j]
+            for k in range(N):
+                nxt[k] = tot
+        else:
+            for k in range(N):
+                nxt[k] = 0.0
+            for j in range(N):
+                if m[j] > 0:
+                    for p in range(pred_ptr[j], pred_ptr[j + 1]):
+                        nxt[pred_idx[p]] += m[j]
+        top = 0.0
+        for k in range(N):
+            if nxt[k] > top:
+                top = nxt[k]
+        if not top > 0:
+            return gamma, False
+        for k in range(N):
+            beta[k] = nxt[k] / top
+            gamma[i - 1, k] = alpha[i - 1, k] * beta[k]
+    return gamma, True
+
+
+POSTERIOR_FLOOR = 0.1
+""":func:`state_posteriors` drops the states whose posterior is below this share of their frame's largest (chosen on
+validation, ``scripts/choose_posterior.py``: 0.01, 0.03 and 0.1 within 0.03 mm² of each other; 0.1 sums fewest
+states)."""
+
+
+def state_posteriors(Sd: np.ndarray, transitions: np.ndarray, *, temperature: float,
+                     free_rows: np.ndarray | None = None, path: np.ndarray | None = None,
+                     floor: float = POSTERIOR_FLOOR, preds=None) -> np.ndarray:
+    """Each state's posterior occupancy per frame [shape=(L, N)], float64, rows summing to 1 (beyond the paper).
+
+    Eq. 3 keeps the single best path; this is its soft counterpart: ``S^d`` read as a negative log-likelihood at
+    ``temperature`` (in units of the median finite ``S^d``, so it means the same for every front end and prior
+    weight), ``p(frame | state) = exp(-S^d / (temperature * median))``, the binary transitions ``T`` as equally
+    likely steps, and forward-backward gives ``p(state at frame | all frames)``.  Rows in ``free_rows`` (a
+    repaired break, where eq. 3 lets any state follow any) allow every step.  Occupancies below ``floor`` times
+    their row's largest are dropped and each row renormalised, so MLPG's expected statistics sum a few states per
+    frame.
+
+    Where the scaled forward pass loses every state of a row (an underflow at a very small temperature), the
+    rows fall back to ``path`` (one-hot; the best path of eq. 3), which is required then.  ``preds``: the
+    transitions' predecessor lists (:func:`predecessors`), when the caller has them.
+    """
+    if temperature <= 0:
+        raise ValueError(f"temperature={temperature} must be positive")
+    Sd = np.asarray(Sd, np.float64)
+    L, N = Sd.shape
+    finite = np.isfinite(Sd)
+    scale = float(np.median(Sd[finite])) if finite.any() else 1.0
+    scale = max(scale, 1e-12) * float(temperature)
+    lo = np.where(finite, Sd, np.inf).min(axis=1, keepdims=True)
+    lo = np.where(np.isfinite(lo), lo, 0.0)
+    E = np.where(finite, np.exp(-(np.where(finite, Sd, 0.0) - lo) / scale), 0.0)   # each row's best state: 1
+    ptr, idx = preds if preds is not None else predecessors(transitions)
+    free = np.zeros(L, np.bool_) if free_rows is None else np.asarray(free_rows, np.bool_)
+    gamma, ok = _forward_backward(np.ascontiguousarray(E), np.asarray(ptr, np.int64), np.asarray(idx, np.int64),
+                                  np.ascontiguousarray(free))
+    if not ok:
+        if path is None:
+            raise ValueError("the state posteriors underflow at this temperature and no best path was given")
+        gamma = np.zeros((L, N))
+        gamma[np.arange(L), np.asarray(path, np.int64)] = 1.0
+        return gamma
+    gamma[gamma < floor * gamma.max(axis=1, keepdims=True)] = 0.0
+    gamma /= gamma.sum(axis=1, keepdims=True)
+    return gamma

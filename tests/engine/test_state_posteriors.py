@@ -1,0 +1,153 @@
+"""MLPG on the state posteriors (``SynthesisConfig.posterior_temperature``): forward-backward and the expected
+statistics, against brute force and the dense normal equations."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from vsynth.stages.mlpg import StatePrecisions, mlpg
+from vsynth.stages.viterbi import accumulate, backtrack, state_posteriors
+from vsynth.synthesis.config import MIN_TEMPERATURE
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(7)
+
+
+def _brute_posteriors(Sd, T, free, temperature):
+    L, N = Sd.shape
+    scale = np.median(Sd[np.isfinite(Sd)]) * temperature
+    P = np.zeros((L, N))
+    for path in itertools.product(range(N), repeat=L):
+        if not all(free[t] or T[path[t - 1], path[t]] for t in range(1, L)):
+            continue
+        cost = sum(Sd[t, path[t]] for t in range(L))
+        if np.isfinite(cost):
+            w = np.exp(-cost / scale)
+            for t in range(L):
+                P[t, path[t]] += w
+    return P / P.sum(1, keepdims=True)
+
+
+def test_state_posteriors_are_the_normalised_sum_over_every_allowed_path(rng):
+    L, N = 6, 3
+    Sd = rng.uniform(0.5, 2.0, (L, N))
+    Sd[2, 1] = np.inf                              # a state without relevant examples
+    T = rng.uniform(size=(N, N)) > 0.4
+    np.fill_diagonal(T, True)
+    free = np.zeros(L, bool)
+    free[4] = True                                 # a lifted break
+    for temperature in (0.3, 1.0, 3.0):
+        got = state_posteriors(Sd, T, temperature=temperature, free_rows=free, floor=0.0)
+        assert np.allclose(got, _brute_posteriors(Sd, T, free, temperature), atol=1e-12)
+        assert got[2, 1] == 0.0
+
+
+def test_at_a_small_temperature_the_posteriors_are_the_best_path(rng):
+    L, N = 40, 12
+    T = rng.uniform(size=(N, N)) > 0.5
+    np.fill_diagonal(T, True)
+    Sd = rng.uniform(1.0, 5.0, (L, N))
+    walk = [0]                                     # a path the transitions allow, made clearly the best
+    for _ in range(L - 1):
+        walk.append(int(rng.choice(np.flatnonzero(T[walk[-1]]))))
+    Sd[np.arange(L), walk] = 0.2
+    SD, bp = accumulate(Sd, T)
+    best = backtrack(SD, bp)
+    assert np.array_equal(best, walk)
+    got = state_posteriors(Sd, T, temperature=MIN_TEMPERATURE, path=best)
+    assert np.array_equal(got.argmax(1), best) and (got.max(1) > 0.99).all()
+    # where the scaled pass underflows, the best path stands in: at frame 9 the state that leads on (2) is a
+    # whole median behind state 0, which cannot reach frame 10's only state (1)
+    T3 = np.ones((3, 3), bool)
+    T3[0, 1] = False
+    far = np.ones((20, 3))
+    far[9] = [0.0, np.inf, 1.0]
+    far[10] = [np.inf, 0.0, np.inf]
+    SD, bp = accumulate(far, T3)
+    best = backtrack(SD, bp)
+    assert best[9] == 2
+    got = state_posteriors(far, T3, temperature=1e-4, path=best)
+    assert np.array_equal(got, np.eye(3)[best])
+    with pytest.raises(ValueError, match="underflow"):
+        state_posteriors(far, T3, temperature=1e-4)
+
+
+def _block_covariances(rng, N, k, m):
+    """Covariances whose structure is the one StatePrecisions assumes: the first m dimensions (positions and
+    velocities) jointly, each other dimension with its own velocity only."""
+    covs = np.zeros((N, 2 * k, 2 * k))
+    idx = np.r_[0:m, k:k + m]
+    for n in range(N):
+        A = rng.normal(size=(2 * m, 2 * m))
+        covs[n][np.ix_(idx, idx)] = A @ A.T + 0.5 * np.eye(2 * m)
+        for d in range(m, k):
+            B = rng.normal(size=(2, 2))
+            covs[n][np.ix_([d, d + k], [d, d + k])] = B @ B.T + 0.5 * np.eye(2)
+    return covs
+
+
+def _dense_expected(means, covs, G):
+    """argmax_c sum_t sum_j G[t, j] log N(o_t; mu_j, C_j), by the dense normal equations."""
+    L, N = G.shape
+    k = means.shape[1] // 2
+    AtA = np.zeros((L * k, L * k))
+    Atb = np.zeros(L * k)
+    for t in range(L):
+        W = np.zeros((2 * k, L * k))
+        W[:k, t * k:(t + 1) * k] = np.eye(k)
+        if t:
+            W[k:, t * k:(t + 1) * k] = np.eye(k)
+            W[k:, (t - 1) * k:t * k] = -np.eye(k)
+        else:
+            W = W[:k]
+        for j in range(N):
+            if G[t, j] == 0:
+                continue
+            mu, C = (means[j], covs[j]) if t else (means[j, :k], covs[j, :k, :k])
+            P = np.linalg.inv(C)
+            AtA += G[t, j] * W.T @ P @ W
+            Atb += G[t, j] * W.T @ P @ mu
+    return np.linalg.solve(AtA, Atb).reshape(L, k)
+
+
+def test_mlpg_on_posteriors_solves_the_expected_likelihood(rng):
+    N, k, m, L = 5, 4, 2, 9
+    means = rng.normal(size=(N, 2 * k))
+    covs = _block_covariances(rng, N, k, m)
+    G = rng.uniform(size=(L, N)) * (rng.uniform(size=(L, N)) > 0.4)
+    G[:, 0] += 0.1
+    G /= G.sum(1, keepdims=True)
+    prec = StatePrecisions(means, covs, coupled_dims=m)
+    got = mlpg(np.zeros(L, np.int64), prec, occupancy=G)
+    assert np.allclose(got, _dense_expected(means, covs, G), atol=1e-5)
+    # one-hot posteriors are the best path's system
+    states = rng.integers(0, N, L)
+    onehot = np.eye(N)[states]
+    assert np.allclose(mlpg(states, prec, occupancy=onehot), mlpg(states, prec), atol=1e-6)
+    # two equally likely states: the trajectory lies between their means
+    half = np.zeros((L, N))
+    half[:, 1] = half[:, 3] = 0.5
+    mid = mlpg(np.zeros(L, np.int64), prec, occupancy=half)
+    lo, hi = np.minimum(means[1, :k], means[3, :k]), np.maximum(means[1, :k], means[3, :k])
+    assert ((mid[L // 2] > lo - 1e-6) & (mid[L // 2] < hi + 1e-6)).all()
+
+
+def test_synthesis_on_the_posteriors_reports_the_best_path_and_moves_the_trajectory(small_model, small_corpus):
+    from vsynth.errors import ParameterError
+    from vsynth.synthesis import SynthesisConfig, synthesise
+
+    y, sr = small_corpus.audio(0)
+    seg = small_corpus.segments[0]
+    hard = synthesise(small_model, y, sr, seg, config=SynthesisConfig())
+    soft = synthesise(small_model, y, sr, seg, config=SynthesisConfig(posterior_temperature=1.0))
+    assert np.array_equal(hard.trace.state_path, soft.trace.state_path)     # the best path is still reported
+    gap = np.abs(soft.trace.positions - hard.trace.positions).max()
+    assert 1e-2 < gap < 10 * np.abs(hard.trace.positions).max()
+    assert np.isfinite(soft.meshes).all()
+    with pytest.raises(ParameterError, match="posterior_temperature=0.01 must be 0"):
+        SynthesisConfig(posterior_temperature=0.01)
