@@ -12,7 +12,12 @@ from dataclasses import MISSING, asdict, dataclass, field, fields
 
 from vsynth.errors import ParameterError
 
-__all__ = ["SynthesisConfig", "Lever", "levers"]
+__all__ = ["SynthesisConfig", "Lever", "levers", "MIN_TEMPERATURE"]
+
+MIN_TEMPERATURE = 0.05
+"""The smallest state-posterior temperature but 0: below it the scaled forward pass
+(:func:`vsynth.stages.viterbi.state_posteriors`) can lose the best path to underflow (a prefix more than about
+745 x temperature median costs behind)."""
 
 
 def lever(default, help: str, *, range=None, choices=None, flag=None, dialog: bool = True, odd: bool = False):
@@ -82,6 +87,10 @@ class SynthesisConfig:
     prior_weight: float = lever(0.5, "weight of the phonetic prior (viseme interpolation) in S^d where the front "
                                      "end's confidence in the audio is low (0: acoustic evidence alone, as in the "
                                      "paper; needs the articulatory front end)", range=(0.0, 100.0))
+    posterior_temperature: float = lever(0.05, "MLPG on each frame's state posteriors (forward-backward over S^d and "
+                                              "T at this temperature, in units of the median S^d) instead of the "
+                                              "single best path (0: the best path, as in the paper; else at least "
+                                              "0.05; offline only)", range=(0.0, 100.0))
 
     @classmethod
     def paper(cls, **params) -> SynthesisConfig:
@@ -89,7 +98,8 @@ class SynthesisConfig:
         selected units relevant, no contact term, no closure guard, no phonetic prior); ``params``
         override fields."""
         return cls(**{"n_units": 3, "contact": False, "context_weight": 0.0, "closure_guard": False,
-                      "relevance": "units", "prior_weight": 0.0, **params})
+                      "relevance": "units", "prior_weight": 0.0, "posterior_temperature": 0.0,
+                    **params})
 
     @classmethod
     def from_dict(cls, d: dict) -> SynthesisConfig:
@@ -108,6 +118,9 @@ class SynthesisConfig:
     def __post_init__(self):
         for lv in levers():
             check_value(lv, getattr(self, lv.name))
+        if 0 < self.posterior_temperature < MIN_TEMPERATURE:
+            raise ParameterError(f"posterior_temperature={self.posterior_temperature} must be 0 (the best path) or "
+                                 f"at least {MIN_TEMPERATURE}")
 
 
 def check_value(lv: Lever, value) -> None:

@@ -27,6 +27,7 @@ from vsynth.synthesis.stages import (
     StateDistances,
     closure_guard_frames,
     rank_units_beside,
+    state_occupancy,
     state_path,
     target_features,
     trajectory,
@@ -102,11 +103,12 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments | PhoneC
         timings["state_distances"] = time.perf_counter() - t
         t = time.perf_counter()
         path, Sd, SD, repairs = state_path(model, prep, distances, Sd, config=config)
+        occupancy = state_occupancy(model, prep, Sd, path, repairs, config=config)
     timings["viterbi"] = time.perf_counter() - t
     yield Progress("viterbi", 0.6, f"state path ({len(repairs)} repairs)")
 
     positions, velocities, contact, mesh_array, manifold = _trajectory_and_meshes(
-        model, prep, path, segments, config, meshes=meshes, timings=timings)
+        model, prep, path, segments, config, meshes=meshes, timings=timings, occupancy=occupancy)
     yield Progress("trajectory", 0.85, "trajectory and meshes")
 
     meta.update({"model": model.meta.get("path"), "model_fingerprint": model.corpus_fingerprint,
@@ -122,13 +124,14 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments | PhoneC
 
 
 def _trajectory_and_meshes(model, prep, path, segments: Segments, config: SynthesisConfig, *, meshes: bool,
-                           timings: dict):
+                           timings: dict, occupancy=None):
     """MLPG's trajectory along the state ``path``, then the meshes (None when ``meshes`` is False: only what
     checks them) with the manifold trace beside the mesh product; each stage's time in ``timings`` is what it
     adds to the wall time.  Returns positions, velocities, contact, meshes, manifold trace."""
     t = time.perf_counter()
     with one_blas_thread():
-        positions, velocities, contact = trajectory(model, prep, path, segments, config=config)
+        positions, velocities, contact = trajectory(model, prep, path, segments, config=config,
+                                                    occupancy=occupancy)
         timings["mlpg"] = time.perf_counter() - t
         t = time.perf_counter()
         product = meshes_and_trace if meshes else trace_and_check

@@ -31,6 +31,7 @@ from vsynth.stages.viterbi import (
     first_break,
     range_state_distances_many,
     segment_state_distances,
+    state_posteriors,
     windowed,
 )
 from vsynth.synthesis.config import SynthesisConfig
@@ -39,8 +40,8 @@ from vsynth.synthesis.result import Repair, Selection
 from vsynth.threads import parallel_map
 
 __all__ = ["target_features", "rank_units", "rank_units_beside", "phone_examples", "StateDistances",
-           "closure_guard_frames", "guard_closed_states", "guard_labelled_rows", "state_path", "contact_constraints",
-           "trajectory"]
+           "closure_guard_frames", "guard_closed_states", "guard_labelled_rows", "state_path", "state_occupancy",
+           "contact_constraints", "trajectory"]
 
 
 def target_features(model, audio: np.ndarray, sr: int, n_frames: int, *, path=None) -> np.ndarray:
@@ -347,6 +348,20 @@ def state_path(model, prep: Prepared, distances: StateDistances, Sd: np.ndarray,
     return backtrack(SD, bp), Sd, SD, repairs
 
 
+def state_occupancy(model, prep: Prepared, Sd: np.ndarray, path: np.ndarray, repairs, *, config: SynthesisConfig):
+    """Each frame's state posteriors [shape=(L, N)] at ``config.posterior_temperature`` over the final ``Sd`` and
+    the model's transitions, the breaks that :func:`state_path` lifted kept lifted; None at temperature 0 (the best
+    ``path`` alone, the paper's)."""
+    if config.posterior_temperature <= 0:
+        return None
+    free = np.zeros(len(Sd), bool)
+    for r in repairs:
+        if r.method != "units":
+            free[r.frame] = True
+    return state_posteriors(Sd, model.states.transitions_, temperature=config.posterior_temperature,
+                            free_rows=free, path=path, preds=prep.preds)
+
+
 def contact_constraints(cm, segments: Segments, *, config: SynthesisConfig, fps: float, n_frames: int):
     """Frames that need contact [shape=(L,)], int8, and the :class:`~vsynth.stages.mlpg.Contact` for MLPG
     (None when contact is off or the model has no inner-lip contour)."""
@@ -366,8 +381,10 @@ def contact_constraints(cm, segments: Segments, *, config: SynthesisConfig, fps:
     return kinds, Contact(frames=f, rows=cm.G, offset=cm.g0, targets=targets, weights=weights)
 
 
-def trajectory(model, prep: Prepared, path: np.ndarray, segments: Segments, *, config: SynthesisConfig):
-    """MLPG over the state path (eq. 4) with the contact term.
+def trajectory(model, prep: Prepared, path: np.ndarray, segments: Segments, *, config: SynthesisConfig,
+               occupancy=None):
+    """MLPG over the state path (eq. 4) with the contact term; with ``occupancy`` [shape=(L, N)] (the state
+    posteriors, :func:`state_occupancy`) over their expected statistics instead.
 
     Returns
     -------
@@ -379,7 +396,7 @@ def trajectory(model, prep: Prepared, path: np.ndarray, segments: Segments, *, c
     L = len(path)
     contact, constraint = contact_constraints(prep.contact, segments, config=config, fps=model.fps, n_frames=L)
     try:
-        positions = mlpg(path, prep.prec, contact=constraint)
+        positions = mlpg(path, prep.prec, contact=constraint, occupancy=occupancy)
     except np.linalg.LinAlgError as exc:
         raise ModelError(f"the trajectory cannot be solved: the state Gaussians are degenerate ({exc})",
                          path=model.meta.get("path")) from None

@@ -22,8 +22,8 @@ import importlib
 import time
 
 #: modules a synthesis imports on first use (not at ``import vsynth.synthesis``)
-FIRST_USE_MODULES = ("scipy.fft", "scipy.interpolate", "soundfile", "soxr", "threadpoolctl", "encodings.utf_8_sig",
-                     "vsynth.synthesis.batch", "vsynth.io.audio", "vsynth.io.labels")
+FIRST_USE_MODULES = ("scipy.fft", "scipy.interpolate", "scipy.sparse", "soundfile", "soxr", "threadpoolctl",
+                     "encodings.utf_8_sig", "vsynth.synthesis.batch", "vsynth.io.audio", "vsynth.io.labels")
 
 
 def kernel_signatures():
@@ -39,6 +39,7 @@ def kernel_signatures():
         (ranking._aligned_ranges_pairs, (f8, i8m, f8, i8, i8, nt.int64)),
         (viterbi._range_state_minima_many, (f4, f4, i8, i8m, i8, i8, i8, i8, f4, i8)),
         (viterbi._accumulate, (f8, i8, i8, b1)),
+        (viterbi._forward_backward, (f8, i8, i8, b1)),
         (manifold._finish_distances, (f4, f4v, f4v)),
     ]
 
