@@ -45,7 +45,8 @@ def main() -> None:
     configs = {"default": SynthesisConfig(), "contact off": SynthesisConfig(contact=False),
                "no context cost, no closure guard": SynthesisConfig(context_weight=0.0, closure_guard=False),
                "coupled_dims 100": SynthesisConfig(coupled_dims=100),
-               "no phonetic prior": SynthesisConfig(prior_weight=0.0)}
+               "no phonetic prior": SynthesisConfig(prior_weight=0.0),
+               "best path (no state posteriors)": SynthesisConfig(posterior_temperature=0.0)}
     for name, cfg in configs.items():
         synthesise(model, sp.audio, sp.sr, sp.segments, config=cfg)  # warm-up: numba, caches
         times, stages = [], []
@@ -78,6 +79,8 @@ def main() -> None:
           f"{rtf['default'] / rtf['no context cost, no closure guard']:.2f} (this run)")
     print(f"phonetic prior: real-time factor with / without = {rtf['default'] / rtf['no phonetic prior']:.2f} "
           "(this run)")
+    print(f"state posteriors: real-time factor with / without = "
+          f"{rtf['default'] / rtf['best path (no state posteriors)']:.2f} (this run)")
     if len(sys.argv) > 2:
         compare_models(model, load_model(Path(sys.argv[2])), sp)
     t = time.perf_counter()

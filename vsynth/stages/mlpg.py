@@ -102,6 +102,24 @@ class StatePrecisions:
             self.b0_rest = self.r0 * mp
         self.rest = rest
 
+    def packed(self) -> tuple[np.ndarray, dict]:
+        """Every per-frame table side by side [shape=(N, columns)] for soft occupancy's one product, and where
+        each is: ``{name: (first column, end, mask)}`` (``mask`` [shape=table.shape[1:]]: the entries kept, those
+        not zero for every state, for the banded blocks; None: all).  Built once."""
+        if getattr(self, "_packed", None) is None:
+            names = (("C1", "Cv", "a_p", "a_v") if self.m else ()) + \
+                (("r_pp", "r_pv", "r_vv", "ap", "av") if len(self.rest) else ())
+            parts, layout, col = [], {}, 0
+            for name in names:
+                t = getattr(self, name)
+                mask = (t != 0).any(axis=0) if name in ("C1", "Cv") else None
+                flat = t[:, mask] if mask is not None else t.reshape(len(t), -1)
+                parts.append(flat)
+                layout[name] = (col, col + flat.shape[1], mask)
+                col += flat.shape[1]
+            self._packed = (np.ascontiguousarray(np.concatenate(parts, axis=1)), layout)
+        return self._packed
+
     def _coupled_columns(self) -> None:
         """Each state's share of the coupled system in banded storage, so that :func:`mlpg` only adds
         two per-state tables per frame (no per-frame block algebra).
@@ -135,24 +153,33 @@ class StatePrecisions:
 
 
 class _Rows:
-    """Per-state tables read at each frame: ``table[states]`` for a path, ``occupancy @ table`` for soft
-    occupancy (a sparse (L, N) matrix), the first frame alone with :meth:`first`."""
+    """Per-state tables of :class:`StatePrecisions` read at each frame, by name: ``table[states]`` for a path;
+    for soft occupancy (a sparse (L, N) matrix) one product of the occupancy with every table at once
+    (:meth:`StatePrecisions.packed`), unpacked per table.  :meth:`first` reads the first frame's tables."""
 
-    def __init__(self, states: np.ndarray, occupancy):
-        self.s = states
-        self.g = occupancy
+    def __init__(self, precisions: StatePrecisions, states: np.ndarray, occupancy):
+        self.pr, self.s, self.g = precisions, states, occupancy
+        if occupancy is not None:
+            table, self.layout = precisions.packed()
+            self.prod = np.asarray(occupancy @ table)                 # (L, packed columns)
+            self.g0 = np.asarray(occupancy[0].todense()).ravel()      # (N,)
 
-    def __call__(self, table: np.ndarray) -> np.ndarray:
+    def __call__(self, name: str) -> np.ndarray:
+        table = getattr(self.pr, name)
         if self.g is None:
             return table[self.s]
-        N = table.shape[0]
-        return np.asarray(self.g @ table.reshape(N, -1)).reshape((self.g.shape[0],) + table.shape[1:])
+        a, z, mask = self.layout[name]
+        if mask is None:
+            return self.prod[:, a:z].reshape((len(self.prod),) + table.shape[1:])
+        out = np.zeros((len(self.prod),) + table.shape[1:])
+        out[:, mask] = self.prod[:, a:z]
+        return out
 
-    def first(self, table: np.ndarray) -> np.ndarray:
+    def first(self, name: str) -> np.ndarray:
+        table = getattr(self.pr, name)
         if self.g is None:
             return table[self.s[0]]
-        N = table.shape[0]
-        return np.asarray(self.g[0] @ table.reshape(N, -1)).reshape(table.shape[1:])
+        return (self.g0 @ table.reshape(len(table), -1)).reshape(table.shape[1:])
 
 
 def _sparse_occupancy(occupancy, N: int):
@@ -190,12 +217,12 @@ def mlpg(states: np.ndarray, precisions: StatePrecisions, *, contact: Contact | 
     g = None if occupancy is None else _sparse_occupancy(occupancy, precisions.N)
     if g is not None and g.shape[0] != L:
         raise ValueError(f"occupancy has {g.shape[0]} frames but there are {L} states")
-    take = _Rows(s, g)
+    take = _Rows(precisions, s, g)
     out = np.empty((L, k))
     rest = precisions.rest
     if len(rest):
         pr = precisions
-        rpv, rvv = take(pr.r_pv), take(pr.r_vv)   # (L, r)
+        rpv, rvv = take("r_pv"), take("r_vv")   # (L, r)
         if g is None:
             rpp = pr.r_pp[s]
             mp, mv = pr.mu_p[s][:, rest], pr.mu_v[s][:, rest]
@@ -203,9 +230,9 @@ def mlpg(states: np.ndarray, precisions: StatePrecisions, *, contact: Contact | 
             av = rpv * mp + rvv * mv
             b0 = pr.r0[s[0]] * mp[0]
         else:
-            rpp, ap, av, b0 = take(pr.r_pp), take(pr.ap), take(pr.av), take.first(pr.b0_rest)
+            rpp, ap, av, b0 = take("r_pp"), take("ap"), take("av"), take.first("b0_rest")
         diag = rpp + 2 * rpv + rvv
-        diag[0] = take.first(pr.r0)
+        diag[0] = take.first("r0")
         diag[:-1] += rvv[1:]
         off = -(rpv[1:] + rvv[1:])                # A[t-1, t]
         b = ap + av
@@ -224,14 +251,14 @@ def mlpg(states: np.ndarray, precisions: StatePrecisions, *, contact: Contact | 
     if m:
         pr = precisions
         # the right-hand side: W' P mu, o_t = [c_t, c_t - c_{t-1}] for t >= 1, position only at t = 0
-        av = take(pr.a_v)
-        b = take(pr.a_p) + av
-        b[0] = take.first(pr.b0)
+        av = take("a_v")
+        b = take("a_p") + av
+        b[0] = take.first("b0")
         b[:-1] -= av[1:]
         # the block-tridiagonal normal matrix, column block by column block, in banded storage
-        blocks = take(pr.C1)                        # (L, m, 2m)
-        blocks[0] = take.first(pr.C0)
-        blocks[:-1] += pr.Cv[s[1:]] if g is None else take(pr.Cv)[1:]
+        blocks = take("C1")                         # (L, m, 2m)
+        blocks[0] = take.first("C0")
+        blocks[:-1] += pr.Cv[s[1:]] if g is None else take("Cv")[1:]
         if contact is not None and len(contact.frames):
             f = np.asarray(contact.frames, np.int64)
             Gc = contact.rows[:, :m]
