@@ -1,20 +1,22 @@
-"""Choose MLPG's state-posterior temperature (``SynthesisConfig.posterior_temperature``) on *training* texts only.
+"""Choose MLPG's targets on *training* texts only: the state-posterior temperature, the prior's weight and the
+articulation gain (``SynthesisConfig.posterior_temperature``, ``prior_weight``, ``articulation_gain``).
 
     flock -s /tmp/vsynth-heavy.lock nice -n 5 python scripts/choose_posterior.py [--every 6] [--out FILE.json]
-        [--temperatures 0,0.05,0.1,0.15,0.2] [--prior-weights 0,0.1,0.25,0.5,1] [--cache DIR]
+        [--temperatures 0,0.1,0.15,0.2,0.25] [--prior-weights 0.1,0.25,0.5] [--gains 1,1.1,1.2,1.3] [--cache DIR]
 
 The split and the three validation sets are :mod:`choose_frontend`'s (the default speaker's training texts split
 by text, every 6th held back; each held-back text from its own take, spoken by ``flite:awb`` and by
 ``festival:ked``, each from its own timing).  One model with the default build settings on the rest; every
-held-back take synthesised with the synthesis defaults and each temperature (0: MLPG on the single best state
-path, the paper's) and each prior weight (``--prior-weights``: the prior's weight was chosen with the best path;
-the posteriors' may want another).  The 22 test sentences, the real recordings and the syllable stimuli are never used.
+held-back take synthesised with the synthesis defaults and each combination of the three (temperature 0: MLPG on
+the single best state path, the paper's; gain 1: the state means themselves; the prior's weight had been chosen
+with the best path, so it is chosen again).  The 22 test sentences, the real recordings and the syllable stimuli
+are never used.
 
 Rule (the front end's): admissible when bilabial closure >= 95 % and false closures <= 2.5 % on every set; the
 lowest mean hybrid LVE (mm²) over the three sets wins (the behaviour tests then act as a gate on the choice,
-docs/evaluation.md).  Live mode is not affected: it decides its states with a fixed lag and uses neither the
-posteriors nor the prior.  ``--cache DIR`` keeps the model and the spoken takes (plain arrays) between runs.
-Prints a Markdown table and writes every row and the choice as JSON.
+docs/evaluation.md).  Live mode is not affected: it has no posteriors and runs without the gain
+(``SynthesisConfig.for_live``), and it uses no prior.  ``--cache DIR`` keeps the model and the spoken takes
+(plain arrays) between runs.  Prints a Markdown table and writes every row and the choice as JSON.
 """
 
 from __future__ import annotations
@@ -71,23 +73,25 @@ def main(argv=None) -> int:
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--every", type=int, default=6)
-    ap.add_argument("--temperatures", default="0,0.05,0.1,0.15,0.2")
-    ap.add_argument("--prior-weights", default="0,0.1,0.25,0.5,1")
+    ap.add_argument("--temperatures", default="0,0.1,0.15,0.2,0.25")
+    ap.add_argument("--prior-weights", default="0.1,0.25,0.5")
+    ap.add_argument("--gains", default="1,1.1,1.2,1.3")
     ap.add_argument("--out", default=str(ROOT / "docs" / "evaluation" / "validation_posterior.json"))
     ap.add_argument("--cache", help="a folder for the model and the spoken takes between runs")
     a = ap.parse_args(argv)
     temps = [float(x) for x in a.temperatures.split(",")]
     weights = [float(x) for x in a.prior_weights.split(",")]
+    gains = [float(x) for x in a.gains.split(",")]
     t0 = time.time()
     cache = Path(a.cache) if a.cache else None
-    if cache and (cache / "model.npz").exists() and (cache / "takes.npz").exists():
+    if cache and all((cache / f).exists() for f in ("model.npz", "takes.npz", "split.json")):
         from vsynth.corpus import load_corpus
         from vsynth.jobs import run
         from vsynth.speaker.generate import demo_corpus
 
         corpus = load_corpus(run(demo_corpus()))
         model, sets = load_model(cache / "model.npz"), load_takes(cache / "takes.npz")
-        n_train, n_val = None, len(sets["same"])
+        n_train, n_val = json.loads((cache / "split.json").read_text())["train"], len(sets["same"])
     else:
         corpus, split, sub = validation_split(a.every)
         t = time.time()
@@ -98,15 +102,17 @@ def main(argv=None) -> int:
             cache.mkdir(parents=True, exist_ok=True)
             model.save(cache / "model.npz")
             save_takes(cache / "takes.npz", sets)
+            (cache / "split.json").write_text(json.dumps({"train": n_train, "validation": n_val}))
     rows = []
-    for temp, weight in ((t, w) for w in weights for t in temps):
-        cfg = SynthesisConfig(posterior_temperature=temp, prior_weight=weight)
+    for temp, weight, gain in ((t, w, g) for g in gains for w in weights for t in temps):
+        cfg = SynthesisConfig(posterior_temperature=temp, prior_weight=weight, articulation_gain=gain)
         t = time.time()
-        r = {"posterior_temperature": temp, "prior_weight": weight,
+        r = {"posterior_temperature": temp, "prior_weight": weight, "articulation_gain": gain,
              **{name: mean_scores(model, sets[name], keys=KEYS, method="hybrid", config=cfg,
                                   regions=corpus.regions, fps=corpus.fps) for name in SETS}}
         rows.append(r)
-        print(f"  temperature {temp:<5} prior {weight:<4} LVE " + " / ".join(f"{r[s]['lve_mm2']:.2f}" for s in SETS) +
+        print(f"  temperature {temp:<5} prior {weight:<4} gain {gain:<4} LVE " +
+              " / ".join(f"{r[s]['lve_mm2']:.2f}" for s in SETS) +
               f" (mean {mean_lve(r):.2f})  r " + " / ".join(f"{r[s]['lip_open_r']:.3f}" for s in SETS) +
               "  false closures " + " / ".join(f"{100 * r[s]['false_closure_rate']:.1f}" for s in SETS) +
               f"  ({time.time() - t:.0f} s)", flush=True)
@@ -116,18 +122,19 @@ def main(argv=None) -> int:
              "seconds": round(time.time() - t0)}
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     Path(a.out).write_text(json.dumps({"about": about, "rows": rows, "chosen": best}, indent=1) + "\n")
-    print("| temperature | prior weight | LVE mm², same / awb / ked (mean) | lip-opening r | closure | "
+    print("| temperature | prior weight | gain | LVE mm², same / awb / ked (mean) | lip-opening r | closure | "
           "false closures |")
-    print("|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
         mark = "**" if r is best else ""
-        print(f"| {mark}{r['posterior_temperature']:g}{mark} | {r['prior_weight']:g} | " +
+        print(f"| {mark}{r['posterior_temperature']:g}{mark} | {r['prior_weight']:g} | "
+              f"{r['articulation_gain']:g} | " +
               " / ".join(f"{r[s]['lve_mm2']:.2f}" for s in SETS) +
               f" ({mean_lve(r):.2f}) | " + " / ".join(f"{r[s]['lip_open_r']:.3f}" for s in SETS) + " | " +
               " / ".join(f"{100 * r[s]['closure_rate']:.0f}" for s in SETS) + " % | " +
               " / ".join(f"{100 * r[s]['false_closure_rate']:.1f}" for s in SETS) + " % |")
-    print(f"chosen: posterior_temperature {best['posterior_temperature']:g}, prior_weight {best['prior_weight']:g}; "
-          f"wrote {a.out}")
+    print(f"chosen: posterior_temperature {best['posterior_temperature']:g}, prior_weight {best['prior_weight']:g}, "
+          f"articulation_gain {best['articulation_gain']:g}; wrote {a.out}")
     return 0
 
 

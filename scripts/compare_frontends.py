@@ -33,11 +33,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from choose_frontend import KEYS, SETS, validation_split  # noqa: E402  (the same validation as choose_frontend.py)
 
 
-def live_vertices(model, y, sr, segments, *, lag: int, chunk_ms: float, window_lookahead=None) -> np.ndarray:
-    """The meshes [shape=(L, V, 3)] a stream of ``y`` in ``chunk_ms`` chunks gives (label-file phones)."""
+def live_vertices(model, y, sr, segments, *, lag: int, chunk_ms: float, window_lookahead=None,
+                  config=None) -> np.ndarray:
+    """The meshes [shape=(L, V, 3)] a stream of ``y`` in ``chunk_ms`` chunks gives (label-file phones; ``config``:
+    the synthesis settings, the defaults when None)."""
     from vsynth.live import LiveSynthesiser, PhoneStream
 
     kw = {} if window_lookahead is None else {"window_lookahead": window_lookahead}
+    if config is not None:
+        kw["config"] = config
     live = LiveSynthesiser(model, sr=sr, phones=PhoneStream(segments), lag_frames=lag, keep_trace=False, **kw)
     step = max(int(round(chunk_ms / 1000 * sr)), 1)
     for s in range(0, len(y), step):

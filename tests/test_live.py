@@ -7,6 +7,7 @@ import pytest
 
 from vsynth.errors import ParameterError
 from vsynth.live import LiveSynthesiser, PhoneStream
+from vsynth.synthesis import SynthesisConfig
 
 
 def _stream(model, y, sr, segments=None, *, transcript=None, chunk_s=0.05, lag=4):
@@ -26,7 +27,8 @@ def test_a_streamed_sentence_matches_the_offline_synthesis(small_model, small_co
     y, sr = small_corpus.audio(5)
     seg = small_corpus.segments[5]
     live, frames = _stream(small_model, y, sr, seg)
-    off = synthesise(small_model, y, sr, seg, prior_weight=0.0)  # live mode has no phonetic-prior term yet
+    # live mode has no phonetic-prior term yet, and runs without the offline-only levers (for_live)
+    off = synthesise(small_model, y, sr, seg, config=SynthesisConfig(prior_weight=0.0).for_live())
     assert [f.index for f in frames] == list(range(off.n_frames))
     states = np.array([f.state for f in frames])
     # not 1: streaming floors the log-mel spectrogram below the running peak and subtracts the running band
@@ -41,6 +43,23 @@ def test_a_streamed_sentence_matches_the_offline_synthesis(small_model, small_co
     off_err = np.linalg.norm(off.meshes - truth, axis=2).mean()
     assert live_err < 1.5 * off_err + 0.1  # close to the offline quality
     np.testing.assert_allclose(V, small_model.meshes(live.positions), atol=1e-3)
+
+
+def test_live_mode_runs_without_the_offline_only_levers(small_model, small_corpus):
+    """The state posteriors and the articulation gain are offline settings: a live synthesiser given them
+    reports and runs the live values (the best path's MLPG on the plain state means), frame for frame."""
+    y, sr = small_corpus.audio(2)
+    seg = small_corpus.segments[2]
+    runs = {}
+    for name, cfg in (("default", None), ("offline levers", SynthesisConfig(posterior_temperature=0.3,
+                                                                           articulation_gain=1.5))):
+        live = LiveSynthesiser(small_model, sr=sr, phones=PhoneStream(seg), lag_frames=2, config=cfg)
+        for i in range(0, len(y), sr // 20):
+            live.push(y[i:i + sr // 20], final=i + sr // 20 >= len(y))
+        assert live.config.posterior_temperature == 0.0 and live.config.articulation_gain == 1.0
+        runs[name] = np.asarray(live.positions)
+    np.testing.assert_array_equal(runs["default"], runs["offline levers"])
+    assert SynthesisConfig().for_live() == SynthesisConfig(posterior_temperature=0.0, articulation_gain=1.0)
 
 
 def test_output_does_not_depend_on_the_chunking(small_model, small_corpus):

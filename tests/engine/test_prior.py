@@ -65,7 +65,10 @@ def test_confidence_is_lower_when_the_phones_do_not_match_the_audio(small_model)
 
 def test_noise_for_audio_falls_back_on_the_phones(small_model):
     """Audio that carries no speech at all (noise in place of the voice): with the prior the hybrid stays
-    near what the phones say; without it, it follows the noise."""
+    near what the phones say (viseme interpolation's shapes); without it, it follows the noise, away from them.
+    Either way it is no worse than the phones alone: MLPG on the state posteriors averages what the noise
+    suggests, so the hybrid without the prior need not be worse than with it against the truth, and its
+    distance from the phones' shapes is what shows the prior at work."""
     from vsynth.evaluation.baselines import viseme_interpolation
     from vsynth.evaluation.metrics import score
 
@@ -77,7 +80,9 @@ def test_noise_for_audio_falls_back_on_the_phones(small_model):
     lve = {k: score(v[:len(t.frames)], t.frames[:len(v)], regions=small_model.regions, fps=60.0)["lve_mm2"]
            for k, v in (("on", on.meshes), ("off", off.meshes), ("interp", interp))}
     assert on.trace.confidence.mean() < 0.3
-    assert lve["on"] < lve["off"]
+    n = min(len(on.meshes), len(off.meshes), len(interp))
+    near = {k: np.linalg.norm(v[:n] - interp[:n], axis=2).mean() for k, v in (("on", on.meshes), ("off", off.meshes))}
+    assert near["on"] < 0.5 * near["off"], near
     assert lve["on"] <= 1.1 * lve["interp"]
 
 

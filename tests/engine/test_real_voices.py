@@ -62,9 +62,11 @@ def unheard(small_model):
 def test_an_unheard_voice_opens_and_closes_on_repeated_syllables(small_model, unheard):
     """Every p, b, m closes, and the vowels open past their consonants by the issue's share of what the phones
     alone give: 60 % of interpolation's contrast, on average and on (nearly) every syllable of "pa pa pa" and
-    "ma ma ma" (one miss allowed per stimulus on this 24-sentence model).  "ba da ga" keeps a lower bar (30 %):
-    in festival:ked's timing its vowels after b and d last 60-85 ms and the virtual speaker itself opens them
-    only about 1 mm past their consonants.  The acoustic evidence alone, without the prior, stays below 60 %."""
+    "ma ma ma" (one miss allowed per stimulus on this 24-sentence model).  "ba da ga" is held to the speaker's
+    own contrast instead: in festival:ked's timing its vowels after b and d last 60-85 ms and the virtual speaker
+    itself opens them only 0.6 mm past their consonants (an eighth of interpolation's 4.8 mm), so a share of
+    interpolation's would ask for more than the truth does; the hybrid must open them at least as far as the
+    speaker.  The acoustic evidence alone, without the prior, stays below 60 %."""
     share = {}
     for name, (sp, interp, hyb, acoustic) in unheard.items():
         s = syllable_scores(hyb.meshes, interp, segments=sp.segments, regions=small_model.regions, fps=60.0,
@@ -73,11 +75,12 @@ def test_an_unheard_voice_opens_and_closes_on_repeated_syllables(small_model, un
         assert s["syllables"] == 6
         assert s["closure_rate"] == 1.0, name  # every p, b, m closes
         share[name] = (s["contrast_mm"] / s["interp_contrast_mm"], a["contrast_mm"] / a["interp_contrast_mm"],
-                       s["contrast_rate"])
+                       s["contrast_rate"], s["contrast_mm"], s["truth_contrast_mm"])
     for name in ("pa pa pa", "ma ma ma"):
-        with_prior, _, rate = share[name]
+        with_prior, _, rate, _, _ = share[name]
         assert with_prior >= CONTRAST_SHARE and rate >= 5 / 6, share
-    assert share["ba da ga"][0] >= 0.3, share
+    _, _, _, contrast, truth_contrast = share["ba da ga"]
+    assert truth_contrast > 0.2 and contrast >= truth_contrast, share
     assert share["ma ma ma"][1] < CONTRAST_SHARE <= share["ma ma ma"][0], share
 
 

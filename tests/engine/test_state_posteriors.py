@@ -151,3 +151,34 @@ def test_synthesis_on_the_posteriors_reports_the_best_path_and_moves_the_traject
     assert np.isfinite(soft.meshes).all()
     with pytest.raises(ParameterError, match="posterior_temperature=0.01 must be 0"):
         SynthesisConfig(posterior_temperature=0.01)
+
+
+def test_the_articulation_gain_opens_vowels_further_and_keeps_closures(small_model, small_corpus):
+    """A gain above 1 moves MLPG's targets away from the rest pose: the lips open further at the open vowels,
+    every p, b, m still closes, and a gain of 1 is the state means themselves."""
+    from vsynth.evaluation.metrics import _landmark, opening, score
+    from vsynth.synthesis import SynthesisConfig, synthesise
+    from vsynth.synthesis.prepare import articulated_means
+    from vsynth.synthesis.prior import phone_means
+
+    assert articulated_means(small_model, 1.0) is np.asarray(small_model.states.means_)
+    k = small_model.positions.shape[1]
+    rest = phone_means(small_model)["sil"]
+    g = articulated_means(small_model, 1.5)
+    np.testing.assert_allclose(g[:, :k] - rest, 1.5 * (small_model.states.means_[:, :k] - rest), rtol=1e-5, atol=1e-4)
+    y, sr = small_corpus.audio(1)
+    seg = small_corpus.segments[1]
+    up, lo = _landmark(small_model.regions, "landmark_upper_lip"), _landmark(small_model.regions, "landmark_lower_lip")
+    curves = {}
+    for gain in (1.0, 1.3):
+        r = synthesise(small_model, y, sr, seg, config=SynthesisConfig(articulation_gain=gain))
+        curves[gain] = opening(r.meshes, up, lo, vertical=True)
+        truth = np.asarray(small_corpus.sentence_frames(1))[:len(r.meshes)]
+        scores = score(r.meshes[:len(truth)], truth, regions=small_model.regions, fps=small_model.fps, segments=seg)
+        assert scores["closure_rate"] == 1.0, gain
+    fps = small_model.fps
+    vowels = [i for i, p in enumerate(seg.labels) if p in ("aa", "ae", "ah", "ao", "aw", "ay")]
+    assert vowels
+    peaks = {gain: np.array([c[int(seg.starts[i] * fps):int(seg.ends[i] * fps) + 1].max() for i in vowels])
+             for gain, c in curves.items()}
+    assert (peaks[1.3] > peaks[1.0]).mean() >= 0.75 and peaks[1.3].mean() > peaks[1.0].mean() + 0.5

@@ -145,7 +145,7 @@ class LiveSynthesiser:
             phones = aligned_phone_stream(model, transcript, fps=float(model.fps))
         self.phones = phones or PhoneStream()
         self.lag = int(lag_frames)
-        self.config = config or SynthesisConfig()
+        self.config = (config or SynthesisConfig()).for_live()  # no posteriors, no articulation gain
         self.fps = float(model.fps)
         self._prep = prepare(model, self.config)
         self.N = int(model.states.n_states)

@@ -8,7 +8,7 @@ so a new lever is one field here and the stage function that reads it.
 
 from __future__ import annotations
 
-from dataclasses import MISSING, asdict, dataclass, field, fields
+from dataclasses import MISSING, asdict, dataclass, field, fields, replace
 
 from vsynth.errors import ParameterError
 
@@ -20,10 +20,11 @@ MIN_TEMPERATURE = 0.05
 745 x temperature median costs behind)."""
 
 
-def lever(default, help: str, *, range=None, choices=None, flag=None, dialog: bool = True, odd: bool = False):
+def lever(default, help: str, *, range=None, choices=None, flag=None, dialog: bool = True, odd: bool = False,
+          live=None):
     """A :class:`SynthesisConfig` field with its description (see :class:`Lever`)."""
     return field(default=default, metadata={"help": help, "range": range, "choices": choices, "flag": flag,
-                                            "dialog": dialog, "odd": odd})
+                                            "dialog": dialog, "odd": odd, "live": live})
 
 
 @dataclass(frozen=True)
@@ -39,6 +40,8 @@ class Lever:
     flag: str
     dialog: bool
     odd: bool
+    live: object = None
+    """The value live mode uses whatever the setting (:meth:`SynthesisConfig.for_live`); None: the setting's."""
 
 
 @dataclass(frozen=True)
@@ -84,13 +87,17 @@ class SynthesisConfig:
                                       "frames from every phone that closes the lips (beyond the paper)")
     closure_margin: int = lever(3, "frames either side of a closing phone where closed states stay allowed",
                                 range=(0, 100))
-    prior_weight: float = lever(0.5, "weight of the phonetic prior (viseme interpolation) in S^d where the front "
+    prior_weight: float = lever(0.25, "weight of the phonetic prior (viseme interpolation) in S^d where the front "
                                      "end's confidence in the audio is low (0: acoustic evidence alone, as in the "
                                      "paper; needs the articulatory front end)", range=(0.0, 100.0))
-    posterior_temperature: float = lever(0.05, "MLPG on each frame's state posteriors (forward-backward over S^d and "
+    posterior_temperature: float = lever(0.2, "MLPG on each frame's state posteriors (forward-backward over S^d and "
                                               "T at this temperature, in units of the median S^d) instead of the "
                                               "single best path (0: the best path, as in the paper; else at least "
-                                              "0.05; offline only)", range=(0.0, 100.0))
+                                              "0.05; offline only)", range=(0.0, 100.0), live=0.0)
+    articulation_gain: float = lever(1.2, "MLPG's targets articulate this much further from the rest pose: each "
+                                          "state mean's deviation from the corpus's mean shape at silences, and its "
+                                          "velocity, times the gain (1: the state means, as in the paper; "
+                                          "offline only)", range=(0.5, 3.0), live=1.0)
 
     @classmethod
     def paper(cls, **params) -> SynthesisConfig:
@@ -99,7 +106,15 @@ class SynthesisConfig:
         override fields."""
         return cls(**{"n_units": 3, "contact": False, "context_weight": 0.0, "closure_guard": False,
                       "relevance": "units", "prior_weight": 0.0, "posterior_temperature": 0.0,
-                    **params})
+                      "articulation_gain": 1.0, **params})
+
+    def for_live(self) -> SynthesisConfig:
+        """These settings as live mode runs them: the offline-only levers (``Lever.live``) at their live values.
+
+        Live mode decides each frame's state ``lag`` frames later with no backward pass, so it has no state
+        posteriors; and the articulation gain, chosen with the posteriors' averaging, made its fixed-lag paths worse
+        on validation (docs/evaluation.md)."""
+        return replace(self, **{lv.name: lv.live for lv in levers() if lv.live is not None})
 
     @classmethod
     def from_dict(cls, d: dict) -> SynthesisConfig:
@@ -146,5 +161,6 @@ def levers() -> list[Lever]:
         default = f.default if f.default is not MISSING else f.default_factory()
         out.append(Lever(name=f.name, type=_TYPES[f.type] if isinstance(f.type, str) else f.type, default=default,
                          help=m["help"], range=m["range"], choices=m["choices"],
-                         flag=m["flag"] or "--" + f.name.replace("_", "-"), dialog=m["dialog"], odd=m["odd"]))
+                         flag=m["flag"] or "--" + f.name.replace("_", "-"), dialog=m["dialog"], odd=m["odd"],
+                         live=m["live"]))
     return out

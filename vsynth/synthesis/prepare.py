@@ -12,7 +12,7 @@ from vsynth.stages.mlpg import StatePrecisions
 from vsynth.stages.ranking import candidate_frames
 from vsynth.stages.viterbi import predecessors, windowed
 
-__all__ = ["Prepared", "prepare"]
+__all__ = ["Prepared", "prepare", "articulated_means"]
 
 
 @dataclass(frozen=True)
@@ -83,6 +83,29 @@ class Prepared:
         return c[distance]
 
 
+def articulated_means(model, gain: float) -> np.ndarray:
+    """The state means MLPG targets [shape=(N, 2k)]: each position's deviation from the rest pose (the corpus's
+    mean shape at its silences, the phonetic prior's rest; the corpus mean when it has none) and each velocity
+    times ``gain`` (1: the state means themselves).
+
+    Clustering shrinks the means towards the centre of the shape space and MLPG smooths them further: on the
+    validation split even the true state sequence opens the lips with 0.85 of the truth's standard deviation, the
+    hybrid with 0.69-0.78 (``scripts/choose_posterior.py``, docs/evaluation.md).  A gain above 1 articulates away
+    from rest, so a closed mouth at rest stays where it is and open vowels open further."""
+    means = np.asarray(model.states.means_)
+    if gain == 1.0:
+        return means
+    from vsynth.synthesis.prior import phone_means
+
+    k = model.positions.shape[1]
+    rest = phone_means(model).get("sil")
+    rest = np.asarray(model.positions, np.float64).mean(0) if rest is None else np.asarray(rest, np.float64)
+    out = np.array(means, np.float64)
+    out[:, :k] = rest + gain * (out[:, :k] - rest)
+    out[:, k:] *= gain
+    return out.astype(means.dtype)
+
+
 def prepare(model, config) -> Prepared:
     """The precomputations for ``model`` and ``config`` (cached on the model: computed once)."""
     c = model.__dict__.setdefault("_synthesis_cache", {})
@@ -94,10 +117,11 @@ def prepare(model, config) -> Prepared:
     if "mfcc64" not in c:
         c["mfcc64"] = np.ascontiguousarray(model.mfcc, np.float64)  # DTW kernels work in float64
         c["mfcc_sq"] = np.einsum("ij,ij->i", c["mfcc64"], c["mfcc64"])
-    pkey = ("prec", config.coupled_dims)
+    pkey = ("prec", config.coupled_dims, config.articulation_gain)
     if pkey not in c:
         try:
-            c[pkey] = StatePrecisions(model.states.means_, model.states.covariances_, config.coupled_dims)
+            c[pkey] = StatePrecisions(articulated_means(model, config.articulation_gain), model.states.covariances_,
+                                      config.coupled_dims)
         except np.linalg.LinAlgError as exc:
             raise ModelError(f"the model's state covariances are singular ({exc})",
                              path=model.meta.get("path")) from None
