@@ -86,6 +86,8 @@ def swap_report(change, *, fps: float, segment: int, unit: int, phone: str, rank
     text = head + (f"the state path changed at {change.frames_changed} of {n} frames ({spans}); "
                    if change.frames_changed else "the state path is the same; ")
     text += f"the faces moved by up to {change.max_move_mm:.2f} mm (mean {change.mean_move_mm:.3f} mm)"
+    if change.reason:
+        text += f". Why: {change.reason}"
     if a is not None and b is not None:
         text += f"; LVE {a:.2f} → {b:.2f} mm² ({b - a:+.2f})"
     return text + ". A (before) and B (after) are side by side: Ctrl+B toggles."

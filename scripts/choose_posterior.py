@@ -1,8 +1,10 @@
-"""Choose MLPG's targets on *training* texts only: the state-posterior temperature, the prior's weight and the
-articulation gain (``SynthesisConfig.posterior_temperature``, ``prior_weight``, ``articulation_gain``).
+"""Choose MLPG's targets on *training* texts only: the state-posterior temperature, the prior's weight, the
+articulation gain and K (``SynthesisConfig.posterior_temperature``, ``prior_weight``, ``articulation_gain``,
+``n_units``).
 
     flock -s /tmp/vsynth-heavy.lock nice -n 5 python scripts/choose_posterior.py [--every 6] [--out FILE.json]
-        [--temperatures 0,0.1,0.15,0.2,0.25] [--prior-weights 0.1,0.25,0.5] [--gains 1,1.1,1.2,1.3] [--cache DIR]
+        [--temperatures 0,0.1,0.15,0.2,0.25] [--prior-weights 0.1,0.25,0.5] [--gains 1,1.1,1.2,1.3] [--units 3]
+        [--cache DIR]
 
 The split and the three validation sets are :mod:`choose_frontend`'s (the default speaker's training texts split
 by text, every 6th held back; each held-back text from its own take, spoken by ``flite:awb`` and by
@@ -76,12 +78,14 @@ def main(argv=None) -> int:
     ap.add_argument("--temperatures", default="0,0.1,0.15,0.2,0.25")
     ap.add_argument("--prior-weights", default="0.1,0.25,0.5")
     ap.add_argument("--gains", default="1,1.1,1.2,1.3")
+    ap.add_argument("--units", default="3", help="K, the units per phone (SynthesisConfig.n_units)")
     ap.add_argument("--out", default=str(ROOT / "docs" / "evaluation" / "validation_posterior.json"))
     ap.add_argument("--cache", help="a folder for the model and the spoken takes between runs")
     a = ap.parse_args(argv)
     temps = [float(x) for x in a.temperatures.split(",")]
     weights = [float(x) for x in a.prior_weights.split(",")]
     gains = [float(x) for x in a.gains.split(",")]
+    units = [int(x) for x in a.units.split(",")]
     t0 = time.time()
     cache = Path(a.cache) if a.cache else None
     if cache and all((cache / f).exists() for f in ("model.npz", "takes.npz", "split.json")):
@@ -104,14 +108,14 @@ def main(argv=None) -> int:
             save_takes(cache / "takes.npz", sets)
             (cache / "split.json").write_text(json.dumps({"train": n_train, "validation": n_val}))
     rows = []
-    for temp, weight, gain in ((t, w, g) for g in gains for w in weights for t in temps):
-        cfg = SynthesisConfig(posterior_temperature=temp, prior_weight=weight, articulation_gain=gain)
+    for K, temp, weight, gain in ((k, t, w, g) for k in units for g in gains for w in weights for t in temps):
+        cfg = SynthesisConfig(posterior_temperature=temp, prior_weight=weight, articulation_gain=gain, n_units=K)
         t = time.time()
-        r = {"posterior_temperature": temp, "prior_weight": weight, "articulation_gain": gain,
+        r = {"n_units": K, "posterior_temperature": temp, "prior_weight": weight, "articulation_gain": gain,
              **{name: mean_scores(model, sets[name], keys=KEYS, method="hybrid", config=cfg,
                                   regions=corpus.regions, fps=corpus.fps) for name in SETS}}
         rows.append(r)
-        print(f"  temperature {temp:<5} prior {weight:<4} gain {gain:<4} LVE " +
+        print(f"  K {K:<2} temperature {temp:<5} prior {weight:<4} gain {gain:<4} LVE " +
               " / ".join(f"{r[s]['lve_mm2']:.2f}" for s in SETS) +
               f" (mean {mean_lve(r):.2f})  r " + " / ".join(f"{r[s]['lip_open_r']:.3f}" for s in SETS) +
               "  false closures " + " / ".join(f"{100 * r[s]['false_closure_rate']:.1f}" for s in SETS) +
@@ -122,19 +126,19 @@ def main(argv=None) -> int:
              "seconds": round(time.time() - t0)}
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     Path(a.out).write_text(json.dumps({"about": about, "rows": rows, "chosen": best}, indent=1) + "\n")
-    print("| temperature | prior weight | gain | LVE mm², same / awb / ked (mean) | lip-opening r | closure | "
+    print("| K | temperature | prior weight | gain | LVE mm², same / awb / ked (mean) | lip-opening r | closure | "
           "false closures |")
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         mark = "**" if r is best else ""
-        print(f"| {mark}{r['posterior_temperature']:g}{mark} | {r['prior_weight']:g} | "
+        print(f"| {r['n_units']} | {mark}{r['posterior_temperature']:g}{mark} | {r['prior_weight']:g} | "
               f"{r['articulation_gain']:g} | " +
               " / ".join(f"{r[s]['lve_mm2']:.2f}" for s in SETS) +
               f" ({mean_lve(r):.2f}) | " + " / ".join(f"{r[s]['lip_open_r']:.3f}" for s in SETS) + " | " +
               " / ".join(f"{100 * r[s]['closure_rate']:.0f}" for s in SETS) + " % | " +
               " / ".join(f"{100 * r[s]['false_closure_rate']:.1f}" for s in SETS) + " % |")
-    print(f"chosen: posterior_temperature {best['posterior_temperature']:g}, prior_weight {best['prior_weight']:g}, "
-          f"articulation_gain {best['articulation_gain']:g}; wrote {a.out}")
+    print(f"chosen: n_units {best['n_units']}, posterior_temperature {best['posterior_temperature']:g}, "
+          f"prior_weight {best['prior_weight']:g}, articulation_gain {best['articulation_gain']:g}; wrote {a.out}")
     return 0
 
 

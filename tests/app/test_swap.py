@@ -120,7 +120,8 @@ def test_a_swap_that_changes_nothing_says_why(loaded, small_corpus, small_model,
 def test_a_swap_whose_path_stays_the_same_says_why(loaded, small_result, small_model, qtbot):
     """A training sentence is synthesised with its own units among the candidates: the neighbouring phones'
     own units (exact matches) overlap a phone's frames, so forcing another unit often leaves every state as it
-    was.  The report says so, and why (the failure the workflow test met on generator 4)."""
+    was.  The report says so, and why (the failure the workflow test met on generator 4); with MLPG on the state
+    posteriors (the default) the faces may still move a little, and the report says that is why."""
     w = loaded
     w.session.show_result(small_result)
     settle(qtbot, w)
@@ -128,18 +129,26 @@ def test_a_swap_whose_path_stays_the_same_says_why(loaded, small_result, small_m
 
     sels = small_result.trace.selections
     k = next(i for i, s in enumerate(sels) if len(s.candidates) > 5 and s.phone != "sil" and result_change(
-        small_result, resynthesise(small_model, small_result, segment=i, unit=int(s.candidates[3]))).identical)
+        small_result, resynthesise(small_model, small_result, segment=i, unit=int(s.candidates[3]))).frames_changed
+        == 0)
     unit = choose(qtbot, w, k, 4)
     before, after = use_unit(qtbot, w)
-    assert after.trace.selections[k].forced == unit and result_change(before, after).identical
+    change = result_change(before, after)
+    assert after.trace.selections[k].forced == unit and change.frames_changed == 0
     text = w.units.swap_report.text()
     assert w.units.swap_report.isVisible()
     n_cand, ph = len(sels[k].candidates), sels[k].phone
     assert text.startswith(f"Unit {unit} (rank 4 of {n_cand}) forced for phone {k} ({ph}): ")
-    assert (f"nothing changed. Why: the state path is identical at every frame: during phone {k} ({sels[k].phone}, "
+    assert (f"the state path is identical at every frame: during phone {k} ({sels[k].phone}, "
             f"frames {sels[k].start}-{sels[k].stop})") in text
     assert f"reachable from unit {unit}'s frames or from the neighbouring phones' units" in text
-    assert not w.session.comparing and not w.errors
+    if change.identical:
+        assert "nothing changed. Why:" in text and not w.session.comparing
+    else:  # the posteriors moved the faces: A and B are there to compare
+        assert "the state path is the same; the faces moved by up to" in text
+        assert "MLPG follows the state posteriors around the path (posterior_temperature 0.2)" in text
+        assert w.session.comparing
+    assert not w.errors
 
 
 def test_another_result_takes_the_report_away(loaded, small_result, small_model, qtbot):

@@ -36,7 +36,9 @@ def test_a_swap_that_moves_the_path_reports_its_frames(small_model, result):
         runs = ch.runs()
         assert sum(b - a for a, b in runs) == ch.frames_changed
         assert all(expect[a:b].all() and (a == 0 or not expect[a - 1]) for a, b in runs)
-    assert not ch.identical and ch.reason == ""
+    assert not ch.identical
+    # a reason only when the path stayed and the faces moved: MLPG follows the state posteriors
+    assert ch.reason == "" if ch.frames_changed else "MLPG follows the state posteriors" in ch.reason
 
 
 def _variant(result, k, *, forced_meta=None, **sel_changes):

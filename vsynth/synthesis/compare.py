@@ -31,7 +31,8 @@ class ResultChange:
     swaps : dict of int to int
         ``{segment: unit}`` forced in ``after`` and not (or not so) in ``before``.
     reason : str
-        Why nothing changed ('' when something did).
+        Why nothing changed, or why the faces moved while the state path did not (MLPG on the state
+        posteriors); '' otherwise.
     """
 
     path_changed: np.ndarray
@@ -59,6 +60,13 @@ def _forced(result) -> dict[int, int]:
     return {int(k): int(v) for k, v in (result.meta.get("forced") or {}).items()}
 
 
+def _same_path(after, k: int, u: int) -> str:
+    sel = after.trace.selections[k]
+    return (f"the state path is identical at every frame: during phone {k} ({sel.phone}, frames {sel.start}-"
+            f"{sel.stop}) the states the path takes are reachable from unit {u}'s frames or from the neighbouring "
+            "phones' units")
+
+
 def result_change(before, after) -> ResultChange:
     """Compare two results of the same utterance (e.g. a result and its unit-swap re-synthesis)."""
     pa, pb = np.asarray(before.trace.state_path), np.asarray(after.trace.state_path)
@@ -78,13 +86,15 @@ def result_change(before, after) -> ResultChange:
             k, u = next(iter(swaps.items()))
             reason = f"unit {u} was already the only unit used for phone {k}"
         elif swaps:
-            k, u = next(iter(swaps.items()))
-            sel = after.trace.selections[k]
-            reason = (f"the state path is identical at every frame: during phone {k} ({sel.phone}, frames "
-                      f"{sel.start}-{sel.stop}) the states the path takes are reachable from unit {u}'s frames "
-                      "or from the neighbouring phones' units, so the path, and the faces, stay the same")
+            reason = _same_path(after, *next(iter(swaps.items()))) + ", so the path, and the faces, stay the same"
         else:
             reason = "the two results have the same units and the same state path"
+    elif not changed.any() and swaps and segments:
+        temperature = float((after.meta.get("config") or {}).get("posterior_temperature", 0.0))
+        if temperature > 0:
+            reason = (_same_path(after, *next(iter(swaps.items()))) + "; the faces moved because MLPG follows "
+                      f"the state posteriors around the path (posterior_temperature {temperature:g}), and the new "
+                      "unit's frames changed them")
     return ResultChange(changed, max_move, float(move.mean()) if move.size else 0.0, segments, swaps, reason)
 
 
