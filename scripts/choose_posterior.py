@@ -3,7 +3,7 @@ articulation gain and K (``SynthesisConfig.posterior_temperature``, ``prior_weig
 ``n_units``).
 
     flock -s /tmp/vsynth-heavy.lock nice -n 5 python scripts/choose_posterior.py [--every 6] [--out FILE.json]
-        [--temperatures 0,0.1,0.15,0.2,0.25] [--prior-weights 0.1,0.25,0.5] [--gains 1,1.1,1.2,1.3] [--units 3]
+        [--temperatures 0.15,0.2,0.25] [--prior-weights 0.1,0.25,0.5] [--gains 1.2,1.3] [--units 3,4,5,6]
         [--cache DIR]
 
 The split and the three validation sets are :mod:`choose_frontend`'s (the default speaker's training texts split
@@ -75,11 +75,11 @@ def main(argv=None) -> int:
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--every", type=int, default=6)
-    ap.add_argument("--temperatures", default="0,0.1,0.15,0.2,0.25")
+    ap.add_argument("--temperatures", default="0.15,0.2,0.25")
     ap.add_argument("--prior-weights", default="0.1,0.25,0.5")
-    ap.add_argument("--gains", default="1,1.1,1.2,1.3")
-    ap.add_argument("--units", default="3", help="K, the units per phone (SynthesisConfig.n_units)")
-    ap.add_argument("--out", default=str(ROOT / "docs" / "evaluation" / "validation_posterior.json"))
+    ap.add_argument("--gains", default="1.2,1.3")
+    ap.add_argument("--units", default="3,4,5,6", help="K, the units per phone (SynthesisConfig.n_units)")
+    ap.add_argument("--out", default=str(ROOT / "docs" / "evaluation" / "validation_posterior_units.json"))
     ap.add_argument("--cache", help="a folder for the model and the spoken takes between runs")
     a = ap.parse_args(argv)
     temps = [float(x) for x in a.temperatures.split(",")]

@@ -50,10 +50,12 @@ class SynthesisConfig:
 
     :meth:`paper` is the original method's configuration.  The defaults beyond the paper (context
     cost, closure guard, aligned relevant examples, contact) were chosen on held-back *training*
-    texts (``scripts/choose_synthesis.py``, docs/evaluation.md), never on the test sentences.
+    texts (``scripts/choose_synthesis.py``, docs/evaluation.md), never on the test sentences; K, the
+    prior's weight, the state posteriors and the articulation gain were chosen again together
+    (``scripts/choose_posterior.py``).
     """
 
-    n_units: int = lever(3, "K, the best-ranked units per target phone whose frames are relevant examples",
+    n_units: int = lever(6, "K, the best-ranked units per target phone whose frames are relevant examples",
                          range=(1, 1000), flag="--units")
     window: int = lever(5, "frames of the Gaussian-weighted window of eq. 2 (odd)", range=(1, 99), odd=True)
     window_sigma: float = lever(1.0, "standard deviation of that window (frames)", range=(0.01, 100))
@@ -94,7 +96,7 @@ class SynthesisConfig:
                                               "T at this temperature, in units of the median S^d) instead of the "
                                               "single best path (0: the best path, as in the paper; else at least "
                                               "0.05; offline only)", range=(0.0, 100.0), live=0.0)
-    articulation_gain: float = lever(1.2, "MLPG's targets articulate this much further from the rest pose: each "
+    articulation_gain: float = lever(1.3, "MLPG's targets articulate this much further from the rest pose: each "
                                           "state mean's deviation from the corpus's mean shape at silences, and its "
                                           "velocity, times the gain (1: the state means, as in the paper; "
                                           "offline only)", range=(0.5, 3.0), live=1.0)
