@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from PySide6.QtWidgets import QCheckBox, QComboBox, QDoubleSpinBox, QFormLayout, QSpinBox, QWidget
+from PySide6.QtWidgets import QCheckBox, QComboBox, QDoubleSpinBox, QFormLayout, QHBoxLayout, QSpinBox, QWidget
 
 from vsynth.synthesis.config import SynthesisConfig, levers
 
@@ -21,17 +21,21 @@ class ConfigForm(QWidget):
     def __init__(self, config: SynthesisConfig | None = None, parent=None):
         super().__init__(parent)
         self._base = config or SynthesisConfig()
-        form = QFormLayout(self)
-        form.setContentsMargins(0, 0, 0, 0)
+        # two columns of label / control rows, in declaration order, so the dialog fits a 1280 x 800 screen
+        row = QHBoxLayout(self)
+        row.setContentsMargins(0, 0, 0, 0)
+        shown = [lv for lv in levers() if lv.dialog]
+        half = (len(shown) + 1) // 2
         self.controls: dict[str, QWidget] = {}
-        for lv in levers():
-            if not lv.dialog:
-                continue
-            w = self._control(lv)
-            w.setToolTip(lv.help)
-            w.setObjectName(f"lever_{lv.name}")
-            self.controls[lv.name] = w
-            form.addRow(_LABELS.get(lv.name, lv.name.replace("_", " ")), w)
+        for column in (shown[:half], shown[half:]):
+            form = QFormLayout()
+            row.addLayout(form, 1)
+            for lv in column:
+                w = self._control(lv)
+                w.setToolTip(lv.help)
+                w.setObjectName(f"lever_{lv.name}")
+                self.controls[lv.name] = w
+                form.addRow(_LABELS.get(lv.name, lv.name.replace("_", " ")), w)
         self.set_config(self._base)
 
     @staticmethod

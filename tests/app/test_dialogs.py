@@ -100,6 +100,10 @@ def test_synthesis_dialog_has_a_control_for_every_lever(loaded, qtbot):
     dlg.show()
     shown = {lv.name for lv in levers() if lv.dialog}
     assert set(dlg.levers.controls) == shown and len(shown) >= 12
+    # every lever on a 1280 x 800 screen at once (title bar and panel left over), none cut off
+    hint = dlg.sizeHint()
+    assert hint.width() <= 1280 and hint.height() <= 740, hint
+    assert all(c.isVisible() and c.height() >= c.minimumSizeHint().height() for c in dlg.levers.controls.values())
     assert dlg.spec()["config"] == loaded.session.synthesis_config == SynthesisConfig()
     from PySide6.QtWidgets import QStyle, QStyleOptionButton
 
