@@ -152,7 +152,9 @@ class ViterbiHeatmaps(FollowMixin, QWidget):
                                "∞: no relevant example (S^d) or unreachable (S^D); top strip: the frames of the "
                                "contact constraint (orange p b m, teal f v) and of the closure guard (violet: "
                                "closed-lip states kept out); bottom "
-                               "strip: the weight of the acoustic evidence against the phonetic prior (0-1), and "
+                               "strip: the weight of the acoustic evidence against the phonetic prior (0-1, cyan), "
+                               "the posterior of the path's state where MLPG blends the state posteriors (0-1, "
+                               "magenta), and "
                                "a live run's shed frames (yellow not rendered, orange coarse search, red no search)")
         self.legend.setWordWrap(False)
         self.legend.setSizePolicy(QSizePolicy.Ignored, QSizePolicy.Preferred)
@@ -297,7 +299,8 @@ class ViterbiHeatmaps(FollowMixin, QWidget):
                                 y1=np.full(keep.sum(), 0.45), brush=pg.mkBrush(GUARD_COLOUR), pen=pg.mkPen(None))
 
     def _set_strip(self, trace, fps: float) -> None:
-        shed = self.strip.set(getattr(trace, "confidence", None), getattr(trace, "shed", None), fps)
+        shed = self.strip.set(getattr(trace, "confidence", None), getattr(trace, "shed", None), fps,
+                              certainty=getattr(trace, "certainty", None))
         self.heat["D"]["plot"].setTitle(_NAMES["D"] + (f" — live run, frames shed ({shed})" if shed else ""),
                                         size="8pt", color="#c8ccd4")
 

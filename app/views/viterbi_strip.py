@@ -5,6 +5,9 @@ Two per-frame quantities on one time axis (linked to the heatmaps'):
 - the *confidence in the audio* (``trace.confidence``, 0-1, a cyan curve): the weight of the acoustic
   evidence against the phonetic prior in S^d (:mod:`vsynth.synthesis.prior`); absent when there is no
   prior term (live mode, ``prior_weight`` 0);
+- the *path certainty* (``trace.certainty``, 0-1, a magenta curve, the path's colour): the posterior of the
+  path's state at each frame, where MLPG follows the state posteriors (``posterior_temperature``); low where it
+  blends several states; absent when MLPG followed the path alone;
 - a live run's *shed frames* (``trace.shed``, levels 1-3 of :data:`vsynth.live.shed.SHED_STEPS`), as
   bars along the strip's bottom: yellow not rendered, orange coarse search, red no search.
 """
@@ -16,9 +19,10 @@ import pyqtgraph as pg
 
 from app.view_data import runs
 
-__all__ = ["CONFIDENCE_COLOUR", "SHED_COLOURS", "EvidenceStrip"]
+__all__ = ["CERTAINTY_COLOUR", "CONFIDENCE_COLOUR", "SHED_COLOURS", "EvidenceStrip"]
 
 CONFIDENCE_COLOUR = "#4cc9f0"  # the confidence in the audio (weight of the acoustic evidence in S^d)
+CERTAINTY_COLOUR = "#ff44cc"  # the path certainty: the posterior of the (magenta) path's state
 SHED_COLOURS = {1: "#f0e442", 2: "#e69f00", 3: "#d55e00"}  # live mode's shed levels (vsynth.live.shed)
 _HEIGHT_PX = 48
 _SHED_TOP = 0.18  # the shed bars' height on the strip's 0-1 scale
@@ -45,18 +49,27 @@ class EvidenceStrip:
         p.layout.setRowFixedHeight(0, 12)  # its title one small line high
         self.curve = pg.PlotDataItem(pen=pg.mkPen(CONFIDENCE_COLOUR, width=1.5))
         p.addItem(self.curve)
+        self.certainty_curve = pg.PlotDataItem(pen=pg.mkPen(CERTAINTY_COLOUR, width=1.0))
+        p.addItem(self.certainty_curve)
         self.shed_bars = pg.BarGraphItem(x0=[], x1=[], y0=[], y1=[])
         p.addItem(self.shed_bars)
         self.set(None, None, 60.0)
 
-    def set(self, confidence, shed, fps: float) -> str:
-        """Show one trace's ``confidence`` [L] and ``shed`` levels [L] (either None); returns the shed
-        summary ("" when nothing was shed), which the caller puts in S^D's title."""
+    def set(self, confidence, shed, fps: float, certainty=None) -> str:
+        """Show one trace's ``confidence`` [L], ``shed`` levels [L] and path ``certainty`` [L] (each may be None);
+        returns the shed summary ("" when nothing was shed), which the caller puts in S^D's title."""
         c = np.zeros(0, np.float32) if confidence is None else np.asarray(confidence, np.float32)
         self.curve.setData((np.arange(len(c)) + 0.5) / fps, c)
         prior = len(c) and not np.allclose(c, 1.0)
         title = ("confidence in the audio (acoustic evidence vs the phonetic prior"
                  + (f"; mean {float(c.mean()):.2f})" if prior else ": no prior term)"))
+        g = np.zeros(0, np.float32) if certainty is None else np.asarray(certainty, np.float32)
+        if len(g) and not np.allclose(g, 1.0):  # MLPG followed the state posteriors: both, in as few words
+            self.certainty_curve.setData((np.arange(len(g)) + 0.5) / fps, g)
+            title = ((f"confidence in the audio, mean {float(c.mean()):.2f}" if prior else "no prior term")
+                     + f" · path certainty, mean {float(g.mean()):.2f}")
+        else:
+            self.certainty_curve.setData([], [])
         levels = np.zeros(0, np.int64) if shed is None else np.asarray(shed, np.int64)
         summary = ""
         if levels.any():

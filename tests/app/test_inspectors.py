@@ -193,6 +193,13 @@ def test_confidence_in_the_audio_is_shown_under_the_heatmaps(loaded, small_resul
     assert f"mean {c.mean():.2f}" in vt.confidence_plot.titleLabel.text
     assert "confidence in the audio" in vt.legend.text()
     assert vt.confidence_plot.getViewBox().linkedView(0) is vt.heat["d"]["plot"].getViewBox()  # one time axis
+    # MLPG followed the state posteriors (the default): the path's certainty is the magenta curve beside it
+    g = np.asarray(small_result.trace.certainty)
+    assert 0 <= g.min() and g.max() <= 1 and not np.allclose(g, 1.0)
+    gx, gy = vt.strip.certainty_curve.getData()
+    np.testing.assert_allclose(gy, g)
+    np.testing.assert_allclose(gx, x)
+    assert f"path certainty, mean {g.mean():.2f}" in vt.confidence_plot.titleLabel.text
 
 
 def test_state_panel(loaded, small_model):

@@ -182,3 +182,30 @@ def test_the_articulation_gain_opens_vowels_further_and_keeps_closures(small_mod
     peaks = {gain: np.array([c[int(seg.starts[i] * fps):int(seg.ends[i] * fps) + 1].max() for i in vowels])
              for gain, c in curves.items()}
     assert (peaks[1.3] > peaks[1.0]).mean() >= 0.75 and peaks[1.3].mean() > peaks[1.0].mean() + 0.5
+
+
+def test_the_path_certainty_is_kept_saved_and_checked(small_model, small_corpus, tmp_path):
+    """The posterior of the path's state at each frame is in the trace (all 1 for the best path alone), goes
+    through a result file, and a file whose certainty is not a probability is refused in one line."""
+    import json
+
+    from vsynth.errors import VSynthError
+    from vsynth.io.npfiles import save_npz
+    from vsynth.synthesis import Result, SynthesisConfig, synthesise
+
+    y, sr = small_corpus.audio(0)
+    seg = small_corpus.segments[0]
+    soft = synthesise(small_model, y, sr, seg)
+    c = soft.trace.certainty
+    assert c.shape == (soft.n_frames,) and 0 <= c.min() and c.max() <= 1 and 0.2 < c.mean() < 1.0
+    assert np.allclose(synthesise(small_model, y, sr, seg, config=SynthesisConfig(posterior_temperature=0.0))
+                       .trace.certainty, 1.0)
+    path = soft.save(tmp_path / "r.npz")
+    np.testing.assert_array_equal(Result.load(path).trace.certainty, c)
+    with np.load(path, allow_pickle=False) as z:
+        h = json.loads(str(z["header"]))
+        arrays = {k: z[k] for k in z.files if k != "header"}
+    arrays["certainty"] = np.full_like(c, 1.5)
+    save_npz(tmp_path / "bad.npz", h, arrays)
+    with pytest.raises(VSynthError, match="member 'certainty' has shape .* or values outside 0-1"):
+        Result.load(tmp_path / "bad.npz")

@@ -143,6 +143,10 @@ class Trace:
     shed : np.ndarray [shape=(L,)], int8
         Live mode's shed level per frame (:mod:`vsynth.live.shed`: 0 full work, 1 not rendered, 2 coarse
         search, 3 decided without the search); all 0 offline.
+    certainty : np.ndarray [shape=(L,)], float32
+        The posterior of the state path's state at each frame, 0-1 (MLPG on the state posteriors,
+        ``SynthesisConfig.posterior_temperature``): low where MLPG blends several states; all 1 when MLPG
+        followed the path alone.
     """
 
     selections: list
@@ -159,6 +163,7 @@ class Trace:
     guarded: np.ndarray | None = None
     confidence: np.ndarray | None = None
     shed: np.ndarray | None = None
+    certainty: np.ndarray | None = None
 
     def __post_init__(self):
         if self.contact is None:
@@ -171,6 +176,8 @@ class Trace:
             self.confidence = np.ones(len(self.state_path), np.float32)
         self.confidence = np.asarray(self.confidence, np.float32)
         self.shed = np.zeros(len(self.state_path), np.int8) if self.shed is None else np.asarray(self.shed, np.int8)
+        self.certainty = (np.ones(len(self.state_path), np.float32) if self.certainty is None
+                          else np.asarray(self.certainty, np.float32))
 
 
 @dataclass
@@ -295,7 +302,8 @@ class Result:
                   "audio": self.audio, "seg_starts": self.segments.starts, "seg_ends": self.segments.ends,
                   "Sd": tr.Sd, "SD": tr.SD, "state_path": tr.state_path, "positions": tr.positions,
                   "velocities": tr.velocities, "manifold": tr.manifold, "mfcc": tr.mfcc, "contact": tr.contact,
-                  "guarded": tr.guarded, "confidence": tr.confidence, "shed": tr.shed, "basis_mean": self.basis_mean}
+                  "guarded": tr.guarded, "confidence": tr.confidence, "shed": tr.shed, "certainty": tr.certainty,
+                  "basis_mean": self.basis_mean}
         if basis is None:
             arrays["basis"] = self.basis
         if version != POSITIONS_ONLY_VERSION:
@@ -324,7 +332,8 @@ class Result:
                           contact=z["contact"] if "contact" in z.files else None,
                           guarded=z["guarded"] if "guarded" in z.files else None,
                           confidence=z["confidence"] if "confidence" in z.files else None,
-                          shed=z["shed"] if "shed" in z.files else None)
+                          shed=z["shed"] if "shed" in z.files else None,
+                          certainty=z["certainty"] if "certainty" in z.files else None)
             segs = Segments(starts=z["seg_starts"], ends=z["seg_ends"], labels=tuple(h["labels"]))
             derived = h["format_version"] == POSITIONS_ONLY_VERSION
             if derived and "meshes" in z.files:
@@ -398,6 +407,11 @@ def _check_loaded(r: Result, path, *, what: str = "", basis_checked: bool = Fals
     if shed.shape != (dims["L"],) or (len(shed) and not 0 <= int(shed.min()) <= int(shed.max()) <= 3):
         raise VSynthError(f"member 'shed' has shape {shed.shape} or levels outside 0-3; expected ({dims['L']},)",
                           path=path)
+    cert = r.trace.certainty
+    if cert.shape != (dims["L"],) or not np.isfinite(cert).all() or (len(cert) and not 0 <= float(cert.min()) <=
+                                                                       float(cert.max()) <= 1.0 + 1e-6):
+        raise VSynthError(f"member 'certainty' has shape {cert.shape} or values outside 0-1; expected "
+                          f"({dims['L']},) probabilities", path=path)
     if not (np.isfinite(r.fps) and r.fps > 0) or not 1 <= r.sr <= 1_000_000:
         raise VSynthError(f"fps={r.fps} / sr={r.sr} are not a positive frame and sample rate", path=path)
     seconds, audio_s = dims["L"] / r.fps, dims["n"] / r.sr
