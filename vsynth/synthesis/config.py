@@ -55,7 +55,7 @@ class SynthesisConfig:
     (``scripts/choose_posterior.py``).
     """
 
-    n_units: int = lever(6, "K, the best-ranked units per target phone whose frames are relevant examples",
+    n_units: int = lever(4, "K, the best-ranked units per target phone whose frames are relevant examples",
                          range=(1, 1000), flag="--units")
     window: int = lever(5, "frames of the Gaussian-weighted window of eq. 2 (odd)", range=(1, 99), odd=True)
     window_sigma: float = lever(1.0, "standard deviation of that window (frames)", range=(0.01, 100))
@@ -89,7 +89,7 @@ class SynthesisConfig:
                                       "frames from every phone that closes the lips (beyond the paper)")
     closure_margin: int = lever(3, "frames either side of a closing phone where closed states stay allowed",
                                 range=(0, 100))
-    prior_weight: float = lever(0.25, "weight of the phonetic prior (viseme interpolation) in S^d where the front "
+    prior_weight: float = lever(0.5, "weight of the phonetic prior (viseme interpolation) in S^d where the front "
                                      "end's confidence in the audio is low (0: acoustic evidence alone, as in the "
                                      "paper; needs the articulatory front end)", range=(0.0, 100.0))
     posterior_temperature: float = lever(0.2, "MLPG on each frame's state posteriors (forward-backward over S^d and "
