@@ -194,24 +194,16 @@ def _sparse_occupancy(occupancy, N: int):
 def _uncoupled(pr: StatePrecisions, s: np.ndarray, take: _Rows) -> np.ndarray:
     """The dimensions beyond the coupled ones [shape=(L, r)]: one tridiagonal system per dimension (its own 2 x 2
     position/velocity precisions), stacked dimension-major with zero coupling between them, solved at once."""
-    L, rest = len(s), pr.rest
-    rpv, rvv = take("r_pv"), take("r_vv")   # (L, r)
-    if take.g is None:
-        rpp = pr.r_pp[s]
-        mp, mv = pr.mu_p[s][:, rest], pr.mu_v[s][:, rest]
-        ap = rpp * mp + rpv * mv
-        av = rpv * mp + rvv * mv
-        b0 = pr.r0[s[0]] * mp[0]
-    else:
-        rpp, ap, av, b0 = take("r_pp"), take("ap"), take("av"), take.first("b0_rest")
+    L, r = len(s), len(pr.rest)
+    rpp, rpv, rvv = take("r_pp"), take("r_pv"), take("r_vv")   # (L, r)
+    ap, av = take("ap"), take("av")                              # each state's right-hand sides, per frame
     diag = rpp + 2 * rpv + rvv
     diag[0] = take.first("r0")
     diag[:-1] += rvv[1:]
     off = -(rpv[1:] + rvv[1:])                # A[t-1, t]
     b = ap + av
-    b[0] = b0
+    b[0] = take.first("b0_rest")
     b[:-1] -= av[1:]
-    r = len(rest)
     ab = np.zeros((2, L * r))
     ab[1] = diag.T.ravel()
     up = np.zeros((r, L))
@@ -249,9 +241,9 @@ def mlpg(states: np.ndarray, precisions: StatePrecisions, *, contact: Contact | 
         raise ValueError(f"occupancy has {g.shape[0]} frames but there are {L} states")
     take = _Rows(precisions, s, g)
     out = np.empty((L, k))
-    if len(precisions.rest):
-        out[:, precisions.rest] = _uncoupled(precisions, s, take)
     rest = precisions.rest
+    if len(rest):
+        out[:, rest] = _uncoupled(precisions, s, take)
     if m:
         pr = precisions
         # the right-hand side: W' P mu, o_t = [c_t, c_t - c_{t-1}] for t >= 1, position only at t = 0
@@ -262,7 +254,7 @@ def mlpg(states: np.ndarray, precisions: StatePrecisions, *, contact: Contact | 
         # the block-tridiagonal normal matrix, column block by column block, in banded storage
         blocks = take("C1")                         # (L, m, 2m)
         blocks[0] = take.first("C0")
-        blocks[:-1] += pr.Cv[s[1:]] if g is None else take("Cv")[1:]
+        blocks[:-1] += take("Cv")[1:]
         if contact is not None and len(contact.frames):
             f = np.asarray(contact.frames, np.int64)
             Gc = contact.rows[:, :m]

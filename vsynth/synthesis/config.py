@@ -95,7 +95,7 @@ class SynthesisConfig:
     posterior_temperature: float = lever(0.2, "MLPG on each frame's state posteriors (forward-backward over S^d and "
                                               "T at this temperature, in units of the median S^d) instead of the "
                                               "single best path (0: the best path, as in the paper; else at least "
-                                              "0.05; offline only)", range=(0.0, 100.0), live=0.0)
+                                              f"{MIN_TEMPERATURE}; offline only)", range=(0.0, 100.0), live=0.0)
     articulation_gain: float = lever(1.3, "MLPG's targets articulate this much further from the rest pose: each "
                                           "state mean's deviation from the corpus's mean shape at silences, and its "
                                           "velocity, times the gain (1: the state means, as in the paper; "
