@@ -197,3 +197,26 @@ def test_fast_manifold_transform_matches_the_exact_one(small_model):
     assert np.allclose(exact, small_model.manifold.Y_[::7], atol=1e-2 * np.abs(exact).max())
     for i in range(3):
         assert pearsonr(exact[:, i], fast[:, i])[0] > 0.99
+
+
+def test_fast_map_fitted_on_some_states_places_the_others(small_model, monkeypatch):
+    """The exact mode's out-of-sample map is fitted on an evenly spread share of the states (FAST_ROWS) and must
+    place the states it never saw as well as those it was fitted on."""
+    from vsynth.stages.manifold import Manifold
+
+    man = small_model.manifold
+    M = small_model.scaling.transform(small_model.positions, small_model.velocities)
+    rows = len(M) // 3
+    monkeypatch.setattr(Manifold, "FAST_ROWS", rows)
+    monkeypatch.setattr(Manifold, "FAST_LANDMARKS", 200)
+    refit = Manifold(man.n_dims, mode="exact", random_state=man.random_state)
+    refit.Y_ = man.Y_
+    refit._fit_fast(M)
+    assert refit.fast_states_.shape == (200, M.shape[1]) and refit.fast_W_.shape == (200, man.n_dims)
+    fitted = np.zeros(len(M), bool)
+    fitted[np.linspace(0, len(M) - 1, rows).round().astype(int)] = True
+    fast = refit.transform_fast(M)
+    spread = np.abs(man.Y_[:, :3] - man.Y_[:, :3].mean(0)).mean()
+    for part in (fitted, ~fitted):
+        error = np.abs(fast[part, :3] - man.Y_[part, :3]).mean()
+        assert error < 0.1 * spread, (part.sum(), error, spread)

@@ -463,23 +463,34 @@ class Manifold:
             self.fast_states_, self.fast_mean_, self.fast_W_ = None, None, None
         return self
 
-    def _fit_fast(self, M: np.ndarray, m: int = 1000) -> None:
-        """A cheap out-of-sample map for exact mode: Y ~ (d(x, landmarks) - mean) @ W, W by least
-        squares over all fitted states, with ``m`` random landmark states (Nystrom-style)."""
+    FAST_LANDMARKS = 600
+    """States the exact mode's out-of-sample map measures distances to (:meth:`transform_fast`)."""
+    FAST_ROWS = 8192
+    """Fitted states (evenly spread) its least squares is fitted on."""
+
+    def _fit_fast(self, M: np.ndarray) -> None:
+        """A cheap out-of-sample map for exact mode: Y ~ (d(x, landmarks) - mean) @ W, with
+        :attr:`FAST_LANDMARKS` random landmark states (Nystrom-style) and W by least squares over
+        :attr:`FAST_ROWS` evenly spread fitted states.
+
+        It only draws the manifold trace (synthesis never reads it).  On the default corpus (28,937 states) its
+        error is 0.37 % of the spread of ``Y`` on the states it was not fitted on; the earlier 1,000 landmarks
+        fitted on every state gave 0.10 % in 1.96 s, this takes 0.26 s (docs/benchmarks.md, issue 28)."""
         rng = np.random.default_rng(self.random_state)
-        m = min(m, len(M))
+        m = min(self.FAST_LANDMARKS, len(M))
         idx = np.sort(rng.choice(len(M), size=m, replace=False))
         self.fast_states_ = np.asarray(M[idx], np.float32)
-        D = pairwise_distances(M, self.fast_states_)
+        rows = (np.linspace(0, len(M) - 1, self.FAST_ROWS).round().astype(np.int64) if len(M) > self.FAST_ROWS
+                else np.arange(len(M)))
+        D = pairwise_distances(M[rows], self.fast_states_)
         self.fast_mean_ = D.mean(0)
         D -= self.fast_mean_
-        # blocks of 4,096 rows: the block QR refactors R (m x m) once per block, so smaller blocks cost more
-        # flops for m = 1,000 (2,048 rows: 81 against 60 GFLOP for 28,937 states), larger ones keep a cancel
-        # waiting (16,384 rows: 0.83 s between two checks)
-        self.fast_W_ = chunked_lstsq(D, self.Y_, block=4096).astype(np.float32)
+        # blocks of 4,096 rows: the block QR refactors R (m x m) once per block, so smaller blocks cost more flops,
+        # larger ones keep a cancel waiting; two blocks are two factorisations on the two compute threads
+        self.fast_W_ = chunked_lstsq(D, self.Y_[rows], block=4096).astype(np.float32)
 
     def transform_fast(self, M: np.ndarray) -> np.ndarray:
-        """Approximate :meth:`transform` at a fraction of the cost (exact mode: distances to 1,000
+        """Approximate :meth:`transform` at a fraction of the cost (exact mode: distances to :attr:`FAST_LANDMARKS`
         landmark states instead of every state; landmark mode: identical to :meth:`transform`)."""
         if getattr(self, "fast_W_", None) is None:
             return self.transform(M)
