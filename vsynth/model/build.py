@@ -22,6 +22,7 @@ from vsynth.model.config import BuildConfig
 from vsynth.model.guards import adapt_states, check_usable, check_variance, floor_covariances
 from vsynth.model.model import MODEL_FORMAT_VERSION, Model, load_model
 from vsynth.phones import PHONES
+from vsynth.stages import kmeans
 from vsynth.stages.features import FeatureConfig, Normaliser, features
 from vsynth.stages.manifold import Manifold, StateScaling, velocities
 from vsynth.stages.pca import ShapePCA
@@ -76,6 +77,7 @@ def build_job(corpus, config: BuildConfig | None = None, *, runner=None):
                         random_state=config.random_state)
     # one block of memory for the PCA's sample, then the projection's read buffers, then the distance tiles
     memory = None if on_cluster else build_arena(corpus, pca, manifold)
+    kmeans.preload()  # scikit-learn's import (1.2-1.9 s) beside the sample's read, not before the first k-means
     pca.fit(corpus.frames, sample=sample_in(memory, pca, corpus))
     check_variance(pca.total_variance_, corpus.n_frames, path=corpus.path)
     yield Progress("pca", 0.40, "projecting frames")

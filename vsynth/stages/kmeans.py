@@ -22,7 +22,7 @@ import numpy as np
 from vsynth.jobs import checkpoint
 from vsynth.threads import one_blas_thread
 
-__all__ = ["kmeans_restarts", "KMeansFit", "STEPPED"]
+__all__ = ["kmeans_restarts", "KMeansFit", "STEPPED", "preload"]
 
 # scikit-learn's compiled pieces of one restart (private names, checked by the tests), set by _load_pieces
 _inertia_dense = lloyd_iter_chunked_dense = _euclidean_distances = _openmp_effective_n_threads = None
@@ -47,6 +47,16 @@ def _load_pieces() -> bool:
         else:
             STEPPED = True
     return STEPPED
+
+
+def preload() -> None:
+    """Start importing scikit-learn's pieces on a thread of its own, so that a build pays for the import while it
+    reads and multiplies frames (most of which happens outside the GIL) rather than at its first k-means; the
+    k-means waits for it, if it is still running, on Python's import lock."""
+    import threading
+
+    if STEPPED is None:
+        threading.Thread(target=_load_pieces, name="vsynth-import-sklearn", daemon=True).start()
 
 
 class KMeansFit:
