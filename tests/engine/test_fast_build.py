@@ -21,8 +21,10 @@ def _states(rng, n, d=24):
     return (X + 0.5).astype(np.float32)
 
 
-def _plain_manifold(M, n_dims, power_iterations=3):
-    """The exact manifold as the plain algorithm states it: D in full, column-centred in memory, randomized SVD."""
+def _plain_manifold(M, n_dims, power_iterations=None):
+    """The exact manifold as the plain algorithm states it: D in full, column-centred in memory, randomized SVD
+    (with :class:`Manifold`'s power iterations unless told)."""
+    power_iterations = Manifold(n_dims).power_iterations if power_iterations is None else power_iterations
     D = pairwise_distances(M, M)
     col_mean = (D.astype(np.float64).sum(0) / len(D)).astype(np.float32)
     D -= col_mean

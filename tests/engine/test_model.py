@@ -57,6 +57,21 @@ def test_em_pca_finds_the_same_subspace_as_randomized(small_corpus):
         ShapePCA(0).fit(X)
 
 
+def test_default_power_iterations_capture_what_a_converged_solver_does(small_corpus):
+    """The shape PCA's and the manifold's default power iterations (two each: the build's largest products) give
+    the variance, and the manifold coordinates, of the solver run to convergence (eight)."""
+    X = np.asarray(small_corpus.frames).reshape(small_corpus.n_frames, -1)
+    default, converged = ShapePCA(40).fit(X), ShapePCA(40, power_iterations=8).fit(X)
+    captured = default.explained_variance_.sum() / converged.explained_variance_.sum()
+    assert captured > 1 - 1e-5, captured
+    assert np.allclose(default.explained_variance_[:10], converged.explained_variance_[:10], rtol=1e-4)
+    M = small_corpus.frames[:, :20, :].reshape(small_corpus.n_frames, -1)[:3000].astype(np.float32)
+    M = np.hstack([M, np.diff(M, axis=0, prepend=M[:1])])
+    a, b = Manifold(10, mode="exact").fit(M), Manifold(10, mode="exact", power_iterations=8).fit(M)
+    spread = np.abs(b.Y_ - b.Y_.mean(0)).mean(0)
+    assert np.all(np.abs(a.Y_ - b.Y_).mean(0) < 0.01 * spread), np.abs(a.Y_ - b.Y_).mean(0) / spread
+
+
 def test_pca_scree_and_reconstruction(small_model, small_corpus):
     evr = small_model.pca.explained_variance_ratio_
     assert np.all(np.diff(evr) <= 1e-9) and 0.9 < evr.sum() <= 1.0

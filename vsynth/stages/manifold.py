@@ -381,7 +381,8 @@ class Manifold:
     n_landmarks : int
     max_exact : int
     power_iterations : int
-        Of the range finder on D (each costs two passes over D).
+        Of the range finder on D (each costs two passes over D).  Two: on the default corpus each coordinate is
+        within 0.15 % of its spread of the converged solution's (three: 0.02 %; docs/benchmarks.md, issue 28).
     random_state : int
 
     Attributes
@@ -394,7 +395,7 @@ class Manifold:
     """
 
     def __init__(self, n_dims: int = 10, *, mode: str = "auto", n_landmarks: int = 2000, max_exact: int = 40_000,
-                 power_iterations: int = 3, random_state: int | None = 0):
+                 power_iterations: int = 2, random_state: int | None = 0):
         self.n_dims = n_dims
         self.power_iterations = power_iterations
         self.mode = mode

@@ -186,7 +186,9 @@ class ShapePCA:
         Fit on at most this many frames (an evenly spread sample); all frames are projected.
     max_iter, tol : EM settings.
     power_iterations : int
-        Power iterations of the randomized solver (each costs two passes over the fitted frames).
+        Power iterations of the randomized solver (each costs two passes over the fitted frames).  Two: on the
+        default corpus they capture the variance of the solver run to convergence within 1.0e-6 (three: 3.5e-7),
+        the trailing components being near-degenerate either way (docs/benchmarks.md, issue 28).
     random_state : int
 
     Attributes
@@ -201,7 +203,7 @@ class ShapePCA:
     """
 
     def __init__(self, n_components: int = 100, *, solver: str = "randomized", max_fit_frames: int = 40_000,
-                 max_iter: int = 100, tol: float = 1e-5, power_iterations: int = 3, random_state: int | None = 0):
+                 max_iter: int = 100, tol: float = 1e-5, power_iterations: int = 2, random_state: int | None = 0):
         self.n_components = n_components
         self.power_iterations = power_iterations
         self.solver = solver
