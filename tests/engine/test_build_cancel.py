@@ -76,7 +76,7 @@ def test_chunks_stay_small_at_paper_scale(work_per_row):
 
 
 def test_chunked_least_squares_is_numpys():
-    from vsynth.stages.manifold import chunked_lstsq
+    from vsynth.stages.pca import chunked_lstsq
 
     rng = np.random.default_rng(1)
     for n, m in ((5000, 300), (200, 300)):

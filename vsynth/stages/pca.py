@@ -14,9 +14,10 @@ import numpy as np
 
 from vsynth.errors import ParameterError
 from vsynth.io.rows import row_blocks
+from vsynth.jobs import checkpoint
 
-__all__ = ["CHUNK_WORK", "chunk_rows", "chunked_matmul", "column_sums", "ShapePCA", "em_pca", "randomized_pca",
-           "sketch_matrix", "sketch_width"]
+__all__ = ["CHUNK_WORK", "chunk_rows", "chunked_lstsq", "chunked_matmul", "column_sums", "ShapePCA", "em_pca",
+           "randomized_pca", "sketch_matrix", "sketch_width"]
 
 _SOLVERS = ("em", "randomized", "full")
 
@@ -103,6 +104,51 @@ def em_pca(X: np.ndarray, n_components: int, *, mean: np.ndarray, max_iter: int 
         prev = Q
     Q, _ = np.linalg.qr(C)
     return Q.T, it
+
+
+def chunked_lstsq(A: np.ndarray, B: np.ndarray, *, block: int = 2048, groups: int = 2) -> np.ndarray:
+    """The minimum-norm least-squares solution of ``A X = B`` [shape=(n, m) and (n, k)] -> [shape=(m, k)],
+    float64, with ``A`` read in row blocks: a QR factor ``R`` and ``Q' B`` are updated block by block
+    (a cancel check between rounds of blocks), then ``R X = Q' B`` is solved as ``numpy.linalg.lstsq`` would
+    solve the whole system (the same solution: ``|A X - B|`` and ``|R X - Q' B|`` differ by a constant).
+
+    The blocks are dealt to ``groups`` independent factorisations (block ``i`` to group ``i % groups``), run
+    on :func:`vsynth.threads.parallel_map`'s threads with BLAS on one thread (LAPACK's QR gains nothing from
+    a second BLAS thread at this size, two factorisations at once take half the time), and their factors are
+    stacked and factorised once more (a tall-skinny QR tree): the result does not depend on the number of
+    threads."""
+    import scipy.linalg as sl
+
+    from vsynth.threads import one_blas_thread, parallel_map
+
+    m, k = A.shape[1], B.shape[1]
+    parts = [[np.zeros((0, m)), np.zeros((0, k))] for _ in range(max(1, groups))]
+
+    def update(part, a):
+        R, QtB = part
+        stacked = np.vstack([R, np.asarray(A[a:a + block], np.float64)])
+        rhs = np.vstack([QtB, np.asarray(B[a:a + block], np.float64)])
+        # Q' rhs without forming Q (LAPACK ormqr): half the work of qr(mode="economic") and Q.T @ rhs
+        BtQ, part[0] = sl.qr_multiply(stacked, rhs.T, mode="right", overwrite_a=True)
+        part[1] = BtQ.T
+
+    starts = list(range(0, len(A), block))
+    G = len(parts)
+    with one_blas_thread():
+        for r in range(0, len(starts), G):
+            checkpoint()
+            parallel_map(lambda g, r=r: update(parts[g], starts[r + g]), range(min(G, len(starts) - r)))
+        used = [p for p in parts if len(p[0])]
+        if len(used) > 1:
+            checkpoint()
+            R, QtB = np.vstack([p[0] for p in used]), np.vstack([p[1] for p in used])
+            BtQ, R = sl.qr_multiply(R, QtB.T, mode="right", overwrite_a=True)
+            QtB = BtQ.T
+        else:
+            R, QtB = used[0] if used else (np.zeros((0, m)), np.zeros((0, k)))
+    checkpoint()
+    X, *_ = np.linalg.lstsq(R, QtB, rcond=np.finfo(np.float64).eps * max(A.shape))
+    return X
 
 
 def chunked_matmul(X, B, chunk: int | None = None) -> np.ndarray:
