@@ -43,6 +43,41 @@ def test_contrast_of_a_hand_made_curve():
     np.testing.assert_allclose(syllable_contrasts(opening, seg, fps=60), [10.0, 6.0])
 
 
+def test_spread_round_contrast_of_a_hand_made_width_curve():
+    """Each spread vowel against its rounded neighbouring vowels (the larger of their minima), consonants between
+    them ignored; a spread vowel with no rounded vowel beside it is left out."""
+    from vsynth.evaluation.syllables import rounding_contrasts
+    from vsynth.io.labels import Segments
+
+    labels = ("uw", "w", "iy", "w", "uw", "w", "iy", "aa")
+    seg = Segments(starts=np.arange(8) * 0.1, ends=np.arange(1, 9) * 0.1, labels=labels)
+    t = np.arange(48) / 60
+    width = np.full(48, 40.0)
+    for i, w in ((0, 36.0), (2, 48.0), (4, 38.0), (6, 45.0)):   # uw 36, iy 48, uw 38, iy 45 mm
+        width[(t >= 0.1 * i) & (t < 0.1 * (i + 1))] = w
+    # iy 48 between uw 36 and uw 38: 48 - 38; iy 45 after uw 38 (and before aa, not rounded): 45 - 38
+    np.testing.assert_allclose(rounding_contrasts(width, seg, fps=60), [10.0, 7.0])
+    seg2 = Segments(starts=seg.starts[5:], ends=seg.ends[5:], labels=labels[5:])
+    assert len(rounding_contrasts(width, seg2, fps=60)) == 0
+
+
+def test_wee_woo_alternates_lip_width_in_the_truth_and_the_table_reports_it(small_model):
+    """The virtual speaker spreads /iy/ and rounds /uw/ (its lip width alternates, as viseme interpolation's does),
+    which the vertical contrast cannot see: interpolation's vowels there open less than the /w/ beside them."""
+    from vsynth.evaluation.baselines import viseme_interpolation
+    from vsynth.evaluation.syllables import syllables_table
+
+    sp = syllable_takes("espeak:en", stimuli={"wee woo": STIMULI["wee woo"]})["wee woo"]
+    interp = viseme_interpolation(small_model, sp.audio, sp.sr, sp.segments)
+    s = syllable_scores(interp, interp, segments=sp.segments, regions=small_model.regions, fps=60.0, truth=sp.frames)
+    assert s["rounding_syllables"] == 3
+    assert s["truth_rounding_mm"] > 1.0 and s["interp_rounding_mm"] > 1.0
+    assert s["rounding_rate"] == 1.0                      # interpolation against itself
+    assert s["interp_contrast_mm"] < 0                     # the vertical contrast has the wrong sign here
+    table = syllables_table([{"voice": "espeak:en", "stimulus": "wee woo", "method": "hybrid", **s}])
+    assert "spread / round" in table and "3 / 3;" in table
+
+
 @pytest.fixture(scope="module")
 def unheard(small_model):
     """Festival's ked (a diphone voice of a real person: in no corpus, and kept out of the front end's

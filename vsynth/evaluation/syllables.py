@@ -11,7 +11,14 @@ mid-lip landmarks):
   interpolation's on the same syllable - the phones alone open every vowel and close every consonant, so
   a method that follows the audio must not flatten that;
 * **closure**: whether the central inner-lip contour is closed (every central gap <= 1 mm) at the centre
-  (+-1 frame) of every p, b and m.
+  (+-1 frame) of every p, b and m;
+* **spread / round** (beyond the issue's contrast, for "wee woo"): the vertical opening is not what "wee woo"
+  alternates - viseme interpolation's vowels there open *less* than the /w/ beside them (its contrast is about
+  -1.7 mm), so the contrast above asks only for a vowel no less open than its consonant.  What alternates is the
+  lip width: spread /iy/, rounded /uw/.  For each spread nucleus next to a rounded one (the previous or next
+  vowel), its width (the inner lip contour's extent across the face, maximum over the central half) minus the
+  larger of the rounded neighbours' (minimum over theirs); shown when at least ``CONTRAST_SHARE`` of
+  interpolation's, as above.
 """
 
 from __future__ import annotations
@@ -20,12 +27,17 @@ import numpy as np
 
 from vsynth.speaker.articulation import is_vowel
 
-__all__ = ["STIMULI", "CONTRAST_SHARE", "syllable_takes", "syllable_contrasts", "syllable_scores"]
+__all__ = ["STIMULI", "CONTRAST_SHARE", "SPREAD", "ROUNDED", "syllable_takes", "syllable_contrasts",
+           "rounding_contrasts", "syllable_scores"]
 
 STIMULI = {"pa pa pa": "pa pa pa pa pa pa.", "ta ta ta": "ta ta ta ta ta ta.", "pa ta ka": "pa ta ka pa ta ka.",
            "ma ma ma": "ma ma ma ma ma ma.", "sa sa sa": "sa sa sa sa sa sa.", "ba da ga": "ba da ga ba da ga.",
            "wee woo": "wee woo wee woo wee woo."}
 CONTRAST_SHARE = 0.6
+SPREAD = ("iy", "ih")
+"""Vowels said with spread lips (the spread side of the spread / round alternation)."""
+ROUNDED = ("uw", "uh")
+"""Vowels said with rounded lips."""
 
 
 def syllable_takes(voice: str, *, seed: int = 0, stimuli=None):
@@ -64,6 +76,32 @@ def syllable_contrasts(opening: np.ndarray, segments, *, fps: float) -> np.ndarr
     return np.array(out)
 
 
+def rounding_contrasts(width: np.ndarray, segments, *, fps: float) -> np.ndarray:
+    """Each spread nucleus's spread / round contrast (mm) [shape=(s,)] on the lip-width curve ``width``
+    [shape=(L,)]: its width minus its larger rounded neighbouring vowel's (see the module notes).  Spread vowels
+    with no rounded vowel before or after them are left out."""
+    n = len(width)
+    labels, starts, ends = segments.labels, segments.starts, segments.ends
+    vowels = [i for i, p in enumerate(labels) if is_vowel(p)]
+    out = []
+    for k, i in enumerate(vowels):
+        if labels[i] not in SPREAD:
+            continue
+        nb = [vowels[j] for j in (k - 1, k + 1) if 0 <= j < len(vowels) and labels[vowels[j]] in ROUNDED]
+        if not nb:
+            continue
+        v = float(width[_central(starts[i], ends[i], fps, n)].max())
+        r = max(float(width[_central(starts[j], ends[j], fps, n)].min()) for j in nb)
+        out.append(v - r)
+    return np.array(out)
+
+
+def lip_width(vertices: np.ndarray, contour: np.ndarray) -> np.ndarray:
+    """The inner lip contour's extent across the face (x, mm) in every frame [shape=(T,)]."""
+    x = np.asarray(vertices, np.float64)[:, np.asarray(contour, np.int64), 0]
+    return x.max(axis=1) - x.min(axis=1)
+
+
 def syllable_scores(pred, interp, *, segments, regions: dict, fps: float, truth=None) -> dict:
     """Contrast and closure of predicted meshes ``pred`` [shape=(L, V, 3)] against viseme interpolation's
     ``interp`` on one stimulus: ``contrast_rate`` (share of syllables showing the contrast), the mean
@@ -82,6 +120,18 @@ def syllable_scores(pred, interp, *, segments, regions: dict, fps: float, truth=
     if truth is not None:
         ct = syllable_contrasts(opening(truth[:n], up, lo, vertical=True), segments, fps=fps)
         out["truth_contrast_mm"] = float(ct.mean()) if len(ct) else np.nan
+    if "inner_contour" in regions:
+        contour = regions["inner_contour"]
+        rp = rounding_contrasts(lip_width(pred[:n], contour), segments, fps=fps)
+        ri = rounding_contrasts(lip_width(interp[:n], contour), segments, fps=fps)
+        out.update({"rounding_syllables": int(len(rp)),
+                    "rounding_rate": float((rp >= CONTRAST_SHARE * np.maximum(ri, 1e-6)).mean()) if len(rp)
+                    else np.nan,
+                    "rounding_mm": float(rp.mean()) if len(rp) else np.nan,
+                    "interp_rounding_mm": float(ri.mean()) if len(ri) else np.nan})
+        if truth is not None:
+            rt = rounding_contrasts(lip_width(truth[:n], contour), segments, fps=fps)
+            out["truth_rounding_mm"] = float(rt.mean()) if len(rt) else np.nan
     out["closures"] = int(sum(p in ("p", "b", "m") for p in segments.labels))
     ref = interp if truth is None else truth
     m = min(n, len(ref))
@@ -116,10 +166,12 @@ def syllables_job(model, *, config=None, voices=TRAINING_VOICES + HELD_OUT_VOICE
 
 
 def syllables_table(rows, *, method: str = "hybrid") -> str:
-    """Per voice: the share of syllables showing the contrast (all stimuli), the p/b/m closed, and the mean
-    contrasts of the method, interpolation and the truth."""
+    """Per voice: the share of syllables showing the contrast (all stimuli), the p/b/m closed, the mean
+    contrasts of the method, interpolation and the truth, and the spread / round alternation (where a stimulus
+    has one: its share shown and mean contrasts)."""
     lines = ["| voice | syllables | showing the contrast | p/b/m closed | contrast (mm): hybrid / interpolation / "
-             "truth | stimuli below 95 % |", "|---|---|---|---|---|---|"]
+             "truth | stimuli below 95 % | spread / round: shown; hybrid / interpolation / truth (mm) |",
+             "|---|---|---|---|---|---|---|"]
     for voice in dict.fromkeys(r["voice"] for r in rows):
         rs = [r for r in rows if r["voice"] == voice and r["method"] == method]
         n = sum(r["syllables"] for r in rs)
@@ -128,6 +180,15 @@ def syllables_table(rows, *, method: str = "hybrid") -> str:
         closed = sum(r["closure_rate"] * r["closures"] for r in rs if r["closures"])
         weak = [f"{r['stimulus']} ({100 * r['contrast_rate']:.0f} %)" for r in rs if r["contrast_rate"] < 0.95]
         c = [float(np.nanmean([r[k] for r in rs])) for k in ("contrast_mm", "interp_contrast_mm", "truth_contrast_mm")]
+        rr = [r for r in rs if r.get("rounding_syllables")]
+        nr = sum(r["rounding_syllables"] for r in rr)
+        if nr:
+            sr = sum(r["rounding_rate"] * r["rounding_syllables"] for r in rr)
+            m = [sum(r[k] * r["rounding_syllables"] for r in rr) / nr
+                 for k in ("rounding_mm", "interp_rounding_mm", "truth_rounding_mm")]
+            spread = f"{sr:.0f} / {nr}; {m[0]:.1f} / {m[1]:.1f} / {m[2]:.1f}"
+        else:
+            spread = "-"
         lines.append(f"| {voice} | {n} | {100 * shown / max(n, 1):.0f} % | {closed:.0f} / {nb} | "
-                     f"{c[0]:.1f} / {c[1]:.1f} / {c[2]:.1f} | {', '.join(weak) or 'none'} |")
+                     f"{c[0]:.1f} / {c[1]:.1f} / {c[2]:.1f} | {', '.join(weak) or 'none'} | {spread} |")
     return "\n".join(lines) + "\n"
