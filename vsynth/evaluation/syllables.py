@@ -57,43 +57,36 @@ def _central(a: float, b: float, fps: float, n: int) -> slice:
     return slice(i0, int(np.clip(max(np.floor(hi * fps) + 1, i0 + 1), 1, n)))
 
 
+def _contrasts(curve: np.ndarray, segments, fps: float, pairs) -> np.ndarray:
+    """For each ``(nucleus, neighbours)`` segment index pair: the curve's maximum over the nucleus's central half
+    minus the largest of its neighbours' minima over theirs [shape=(s,)]."""
+    n = len(curve)
+    starts, ends = segments.starts, segments.ends
+
+    def central(i):
+        return curve[_central(starts[i], ends[i], fps, n)]
+    return np.array([float(central(i).max()) - max(float(central(j).min()) for j in nb) for i, nb in pairs])
+
+
 def syllable_contrasts(opening: np.ndarray, segments, *, fps: float) -> np.ndarray:
     """Each syllable nucleus's contrast (mm) [shape=(s,)] on the lip-opening curve ``opening``
     [shape=(L,)]: the vowel's opening minus its larger neighbouring consonant's (see the module notes).
     Vowels with no consonant on either side are left out."""
-    n = len(opening)
-    labels, starts, ends = segments.labels, segments.starts, segments.ends
-    out = []
-    for i, p in enumerate(labels):
-        if not is_vowel(p):
-            continue
-        nb = [j for j in (i - 1, i + 1) if 0 <= j < len(labels) and labels[j] != "sil" and not is_vowel(labels[j])]
-        if not nb:
-            continue
-        v = float(opening[_central(starts[i], ends[i], fps, n)].max())
-        c = max(float(opening[_central(starts[j], ends[j], fps, n)].min()) for j in nb)
-        out.append(v - c)
-    return np.array(out)
+    labels = segments.labels
+    pairs = [(i, [j for j in (i - 1, i + 1) if 0 <= j < len(labels) and labels[j] != "sil" and not is_vowel(labels[j])])
+             for i, p in enumerate(labels) if is_vowel(p)]
+    return _contrasts(opening, segments, fps, [(i, nb) for i, nb in pairs if nb])
 
 
 def rounding_contrasts(width: np.ndarray, segments, *, fps: float) -> np.ndarray:
     """Each spread nucleus's spread / round contrast (mm) [shape=(s,)] on the lip-width curve ``width``
     [shape=(L,)]: its width minus its larger rounded neighbouring vowel's (see the module notes).  Spread vowels
     with no rounded vowel before or after them are left out."""
-    n = len(width)
-    labels, starts, ends = segments.labels, segments.starts, segments.ends
+    labels = segments.labels
     vowels = [i for i, p in enumerate(labels) if is_vowel(p)]
-    out = []
-    for k, i in enumerate(vowels):
-        if labels[i] not in SPREAD:
-            continue
-        nb = [vowels[j] for j in (k - 1, k + 1) if 0 <= j < len(vowels) and labels[vowels[j]] in ROUNDED]
-        if not nb:
-            continue
-        v = float(width[_central(starts[i], ends[i], fps, n)].max())
-        r = max(float(width[_central(starts[j], ends[j], fps, n)].min()) for j in nb)
-        out.append(v - r)
-    return np.array(out)
+    pairs = [(i, [vowels[j] for j in (k - 1, k + 1) if 0 <= j < len(vowels) and labels[vowels[j]] in ROUNDED])
+             for k, i in enumerate(vowels) if labels[i] in SPREAD]
+    return _contrasts(width, segments, fps, [(i, nb) for i, nb in pairs if nb])
 
 
 def lip_width(vertices: np.ndarray, contour: np.ndarray) -> np.ndarray:
