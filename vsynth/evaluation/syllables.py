@@ -34,10 +34,17 @@ STIMULI = {"pa pa pa": "pa pa pa pa pa pa.", "ta ta ta": "ta ta ta ta ta ta.", "
            "ma ma ma": "ma ma ma ma ma ma.", "sa sa sa": "sa sa sa sa sa sa.", "ba da ga": "ba da ga ba da ga.",
            "wee woo": "wee woo wee woo wee woo."}
 CONTRAST_SHARE = 0.6
-SPREAD = ("iy", "ih")
-"""Vowels said with spread lips (the spread side of the spread / round alternation)."""
-ROUNDED = ("uw", "uh")
-"""Vowels said with rounded lips."""
+
+def _vowels_of_viseme(viseme: str) -> tuple[str, ...]:
+    from vsynth.phones import VOWELS, phone_class
+
+    return tuple(v for v in VOWELS if phone_class(v).viseme == viseme)
+
+
+SPREAD = _vowels_of_viseme("spread")
+"""Vowels said with spread lips (the phone table's viseme class ``spread``: ia, ih, iy)."""
+ROUNDED = _vowels_of_viseme("rounded")
+"""Vowels said with rounded lips (the phone table's ``rounded``: ao, oh, ow, oy, ua, uh, uw)."""
 
 
 def syllable_takes(voice: str, *, seed: int = 0, stimuli=None):
