@@ -209,3 +209,48 @@ def test_the_path_certainty_is_kept_saved_and_checked(small_model, small_corpus,
     save_npz(tmp_path / "bad.npz", h, arrays)
     with pytest.raises(VSynthError, match="member 'certainty' has shape .* or values outside 0-1"):
         Result.load(tmp_path / "bad.npz")
+
+
+def test_the_state_posteriors_are_kept_saved_and_checked(small_model, small_corpus, tmp_path):
+    """The whole posterior matrix MLPG blended is in the trace (rows summing to 1, the certainty its value at the
+    path; None for the best path alone), goes through a result file to the bit, an older file without it still
+    loads, and a file whose posteriors are of the wrong shape or not probabilities is refused in one line."""
+    import json
+
+    from vsynth.errors import VSynthError
+    from vsynth.io.npfiles import save_npz
+    from vsynth.synthesis import Result, SynthesisConfig, synthesise
+
+    y, sr = small_corpus.audio(0)
+    seg = small_corpus.segments[0]
+    soft = synthesise(small_model, y, sr, seg)
+    tr = soft.trace
+    P = tr.posteriors
+    L = soft.n_frames
+    assert P.dtype == np.float32 and P.shape == tr.Sd.shape == (L, small_model.states.n_states)
+    np.testing.assert_allclose(P.sum(axis=1), 1.0, atol=1e-5)
+    assert 0 <= P.min() and P.max() <= 1 and (P > 0).sum(axis=1).mean() > 1.05  # it blends, somewhere
+    np.testing.assert_array_equal(P[np.arange(L), tr.state_path], tr.certainty)
+    assert synthesise(small_model, y, sr, seg, config=SynthesisConfig(posterior_temperature=0.0)).trace.posteriors \
+        is None
+    path = soft.save(tmp_path / "r.npz")
+    back = Result.load(path).trace
+    assert back.posteriors.dtype == np.float32
+    np.testing.assert_array_equal(back.posteriors, P)
+    np.testing.assert_array_equal(back.certainty, tr.certainty)
+    with np.load(path, allow_pickle=False) as z:
+        h = json.loads(str(z["header"]))
+        arrays = {k: z[k] for k in z.files if k != "header"}
+    old = {k: v for k, v in arrays.items() if k != "posteriors"}  # a result saved before the member existed
+    save_npz(tmp_path / "old.npz", h, old)
+    assert Result.load(tmp_path / "old.npz").trace.posteriors is None
+    bad_values = P.copy()
+    bad_values[3, 0] = 1.5
+    nan = P.copy()
+    nan[5, 2] = np.nan
+    for name, bad in (("columns", P[:, :-1]), ("frames", P[:-1]), ("flat", P.ravel()), ("above", bad_values),
+                      ("below", -P), ("nan", nan)):
+        save_npz(tmp_path / f"bad_{name}.npz", h, {**arrays, "posteriors": bad})
+        with pytest.raises(VSynthError, match=r"member 'posteriors' has shape .* or values outside 0-1") as e:
+            Result.load(tmp_path / f"bad_{name}.npz")
+        assert "\n" not in str(e.value) and f"expected ({L}, {P.shape[1]})" in str(e.value), name

@@ -116,7 +116,7 @@ def synthesis_job(model, audio: np.ndarray, sr: int, segments: Segments | PhoneC
     trace = Trace(selections=selections, Sd=Sd.astype(np.float32), SD=SD.astype(np.float32), state_path=path,
                   repairs=repairs, positions=positions, velocities=velocities, manifold=manifold, mfcc=feats,
                   timings=timings, contact=contact, guarded=guarded, confidence=None if ev is None else ev.confidence,
-                  certainty=None if occupancy is None else occupancy[np.arange(L), path])
+                  posteriors=occupancy)  # (dense float32 in the trace; its certainty: its value at the path)
     result = Result(meshes=mesh_array, faces=np.asarray(model.faces), fps=fps, audio=audio, sr=int(sr),
                     segments=segments, trace=trace, basis_mean=model.pca.mean_, basis=model.pca.components_, meta=meta,
                     truth=None if truth is None else np.asarray(_fit_truth(truth, L), np.float32))

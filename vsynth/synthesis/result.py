@@ -146,7 +146,12 @@ class Trace:
     certainty : np.ndarray [shape=(L,)], float32
         The posterior of the state path's state at each frame, 0-1 (MLPG on the state posteriors,
         ``SynthesisConfig.posterior_temperature``): low where MLPG blends several states; all 1 when MLPG
-        followed the path alone.
+        followed the path alone.  Given as None with ``posteriors``: read from them at the path.
+    posteriors : np.ndarray [shape=(L, N)], float32, or None
+        Every state's posterior at each frame (:func:`vsynth.stages.viterbi.state_posteriors`), dense, rows
+        summing to 1, the small ones dropped: the states MLPG blends; ``certainty`` is its value at the path.
+        None when MLPG followed the best path alone (``posterior_temperature`` 0, ``--paper``), in live mode
+        and in results saved before it was kept.
     """
 
     selections: list
@@ -164,6 +169,7 @@ class Trace:
     confidence: np.ndarray | None = None
     shed: np.ndarray | None = None
     certainty: np.ndarray | None = None
+    posteriors: np.ndarray | None = None
 
     def __post_init__(self):
         if self.contact is None:
@@ -176,6 +182,11 @@ class Trace:
             self.confidence = np.ones(len(self.state_path), np.float32)
         self.confidence = np.asarray(self.confidence, np.float32)
         self.shed = np.zeros(len(self.state_path), np.int8) if self.shed is None else np.asarray(self.shed, np.int8)
+        if self.posteriors is not None:
+            p = self.posteriors
+            self.posteriors = np.asarray(p.toarray() if hasattr(p, "toarray") else p, np.float32)  # (scipy sparse)
+            if self.certainty is None and self.posteriors.ndim == 2 and len(self.posteriors) == len(self.state_path):
+                self.certainty = self.posteriors[np.arange(len(self.state_path)), np.asarray(self.state_path)]
         self.certainty = (np.ones(len(self.state_path), np.float32) if self.certainty is None
                           else np.asarray(self.certainty, np.float32))
 
@@ -313,6 +324,8 @@ class Result:
             arrays[f"sel{i}_costs"] = s.costs
         if self.truth is not None:
             arrays["truth"] = self.truth
+        if tr.posteriors is not None:
+            arrays["posteriors"] = tr.posteriors
         return save_npz(path, header, arrays, force=force)
 
     @classmethod
@@ -333,7 +346,8 @@ class Result:
                           guarded=z["guarded"] if "guarded" in z.files else None,
                           confidence=z["confidence"] if "confidence" in z.files else None,
                           shed=z["shed"] if "shed" in z.files else None,
-                          certainty=z["certainty"] if "certainty" in z.files else None)
+                          certainty=z["certainty"] if "certainty" in z.files else None,
+                          posteriors=z["posteriors"] if "posteriors" in z.files else None)
             segs = Segments(starts=z["seg_starts"], ends=z["seg_ends"], labels=tuple(h["labels"]))
             derived = h["format_version"] == POSITIONS_ONLY_VERSION
             if derived and "meshes" in z.files:
@@ -407,17 +421,25 @@ def _check_loaded(r: Result, path, *, what: str = "", basis_checked: bool = Fals
     if shed.shape != (dims["L"],) or (len(shed) and not 0 <= int(shed.min()) <= int(shed.max()) <= 3):
         raise VSynthError(f"member 'shed' has shape {shed.shape} or levels outside 0-3; expected ({dims['L']},)",
                           path=path)
-    cert = r.trace.certainty
-    if cert.shape != (dims["L"],) or not np.isfinite(cert).all() or (len(cert) and not 0 <= float(cert.min()) <=
-                                                                       float(cert.max()) <= 1.0 + 1e-6):
-        raise VSynthError(f"member 'certainty' has shape {cert.shape} or values outside 0-1; expected "
-                          f"({dims['L']},) probabilities", path=path)
+    _check_probabilities(r.trace, dims["L"], path)
     if not (np.isfinite(r.fps) and r.fps > 0) or not 1 <= r.sr <= 1_000_000:
         raise VSynthError(f"fps={r.fps} / sr={r.sr} are not a positive frame and sample rate", path=path)
     seconds, audio_s = dims["L"] / r.fps, dims["n"] / r.sr
     if dims["n"] and abs(audio_s - seconds) > 0.5 + 0.05 * seconds:
         raise VSynthError(f"{pre}its {dims['n']} audio samples at {r.sr} Hz last {audio_s:.3g} s but its "
                           f"{dims['L']} frames at {r.fps:g} fps last {seconds:.3g} s (a wrong sr or fps?)", path=path)
+
+
+def _check_probabilities(tr: Trace, L: int, path) -> None:
+    """The trace's path certainty [L] and state posteriors [L, N] (N: ``S^d``'s states) are finite, 0-1."""
+    for name, value, shape, what in (("certainty", tr.certainty, (L,), "probabilities"),
+                                     ("posteriors", tr.posteriors, (L, np.shape(tr.Sd)[-1]), "state probabilities")):
+        if value is None:
+            continue
+        if value.shape != shape or not np.isfinite(value).all() or (value.size and not 0 <= float(value.min()) <=
+                                                                    float(value.max()) <= 1.0 + 1e-6):
+            raise VSynthError(f"member {name!r} has shape {value.shape} or values outside 0-1 (or not finite); "
+                              f"expected {shape} {what}", path=path)
 
 
 def _within(positions: np.ndarray, basis: np.ndarray, mean: np.ndarray, limit: float) -> bool:
