@@ -1,4 +1,5 @@
-"""The Viterbi debugger's heatmaps: S^d (state distances) and S^D (accumulated) over time x state.
+"""The Viterbi debugger's heatmaps: S^d (state distances) and S^D (accumulated) or the state posteriors,
+over time x state.
 
 Readable at the panel's default size: the rows are the states *near the path* (every state the path
 visits plus, at each frame, the few with the smallest distance), by default in *path order* (by the
@@ -6,7 +7,10 @@ first frame each one is on the path or near it), so the path runs down a diagona
 follows the playhead: it shows the stretch of time and the rows around the path there, at a row
 height that gives every row its label (:data:`ROW_PX`); the wheel zooms and a drag pans, "whole
 matrix" shows everything, "follow the path" comes back.  Finite values are on a log10 colour scale
-with a colour bar per heatmap inside the panel; ``inf`` is dark grey.  The chosen path is magenta,
+with a colour bar per heatmap inside the panel; ``inf`` is dark grey.  The lower heatmap can show, instead
+of S^D, each frame's state posteriors (``trace.posteriors``: the states MLPG blends) on a linear 0-1 scale
+with a colour bar labelled "posterior" (:mod:`app.views.viterbi_posteriors`; the choice is disabled when the
+trace has none).  The chosen path is magenta,
 repairs are red dashes (listed; click one to go there), and a strip above S^d marks the frames of
 the contact constraint (``trace.contact``: orange bilabial, teal labiodental) and of the closure
 guard (violet).  A strip under S^D (:mod:`app.views.viterbi_strip`) shows the confidence in the audio
@@ -34,11 +38,20 @@ from PySide6.QtWidgets import (
 from app.view_data import runs
 from app.views._resize import paint_after_resize
 from app.views.viterbi_follow import ROW_PX, FollowMixin
+from app.views.viterbi_posteriors import (
+    LOWER_MODES,
+    POSTERIOR_TITLE,
+    lower_box,
+    posterior_image,
+    posterior_summary,
+    posteriors_of,
+    set_available,
+)
 from app.views.viterbi_rows import INF_COLOUR, RowAxis, heatmap_lut, log_image, near_rows, path_order
 from app.views.viterbi_strip import EvidenceStrip
 
-__all__ = ["CONTACT_COLOURS", "INF_COLOUR", "ROW_MODES", "ROW_PX", "RowAxis", "ViterbiHeatmaps", "heatmap_lut",
-           "log_image", "near_rows", "path_order"]
+__all__ = ["CONTACT_COLOURS", "INF_COLOUR", "LOWER_MODES", "ROW_MODES", "ROW_PX", "RowAxis", "ViterbiHeatmaps",
+           "heatmap_lut", "log_image", "near_rows", "path_order"]
 
 CONTACT_COLOURS = {1: "#ff9f1c", 2: "#2ec4b6"}  # bilabial, labiodental
 GUARD_COLOUR = "#9d7bd8"  # frames where the closure guard kept the path out of closed-lip states
@@ -68,6 +81,9 @@ class ViterbiHeatmaps(FollowMixin, QWidget):
         self.rows_box.setMinimumContentsLength(12)
         self.rows_box.currentIndexChanged.connect(lambda _i: self.set_trace(self._trace, self._fps, self._positions))
         bar.addWidget(self.rows_box, 1)
+        self.lower_box = lower_box()  # the lower heatmap: S^D or the state posteriors
+        self.lower_box.currentIndexChanged.connect(lambda _i: self.set_trace(self._trace, self._fps, self._positions))
+        bar.addWidget(self.lower_box)
         self.follow_box = QCheckBox("follow the path")
         self.follow_box.setChecked(True)
         self.follow_box.setToolTip("Show the stretch of time and the states around the path at the playhead, "
@@ -175,6 +191,7 @@ class ViterbiHeatmaps(FollowMixin, QWidget):
         self._trace = None
         self._fps = 60.0
         self._positions = None
+        self._posteriors_shown = False
         self._time = 0.0
         self._window: tuple[float, float] | None = None  # the x range the view follows with
         self._setting_range = False
@@ -183,6 +200,11 @@ class ViterbiHeatmaps(FollowMixin, QWidget):
     @property
     def row_mode(self) -> str:
         return self.rows_box.currentData()
+
+    @property
+    def lower_mode(self) -> str:
+        """What the lower heatmap shows: "SD" or "posteriors"."""
+        return self.lower_box.currentData()
 
     @property
     def following(self) -> bool:
@@ -209,6 +231,11 @@ class ViterbiHeatmaps(FollowMixin, QWidget):
             for line in h["repairs"]:
                 h["plot"].removeItem(line)
             h["repairs"] = []
+        P = posteriors_of(trace)
+        set_available(self.lower_box, P is not None)
+        if P is None or self.lower_mode != "posteriors":
+            P = None
+        self._lower(P is not None)
         if trace is None:
             for h in self.heat.values():
                 h["image"].clear()
@@ -241,7 +268,7 @@ class ViterbiHeatmaps(FollowMixin, QWidget):
         inf_share = {}
         for key, S in (("d", Sd), ("D", SD)):
             h = self.heat[key]
-            img, lo, hi = log_image(S[:, rows])
+            img, lo, hi = log_image(S[:, rows]) if key == "d" or P is None else (posterior_image(P[:, rows]), 0, 1)
             h["image"].setImage(img, autoLevels=False, levels=(0, 255))
             h["image"].setRect(QRectF(0.0, -0.5, L / fps, n))
             h["path"].setData(t, self._path_rows.astype(float))
@@ -254,8 +281,8 @@ class ViterbiHeatmaps(FollowMixin, QWidget):
                 h["plot"].addItem(line, ignoreBounds=True)
                 h["repairs"].append(line)
             h["plot"].setLimits(xMin=0, xMax=L / fps, yMin=-0.5, yMax=n - 0.5, minXRange=4 / fps, minYRange=2)
-        self.info.setText(f"{n} of {N} states ({ROW_MODES[mode]}); ∞: {inf_share['d']:.0f} % of S^d, "
-                          f"{inf_share['D']:.0f} % of S^D")
+        self.info.setText(f"{n} of {N} states ({ROW_MODES[mode]}); ∞: {inf_share['d']:.0f} % of S^d, " + (
+            f"{inf_share['D']:.0f} % of S^D" if P is None else posterior_summary(P, rows)))
         self.info.setToolTip(self.info.text())
         for rep in trace.repairs:
             it = QListWidgetItem(f"frame {rep.frame} ({(rep.frame + 0.5) / fps:.2f} s): {rep.method}, +{rep.added} "
@@ -271,6 +298,11 @@ class ViterbiHeatmaps(FollowMixin, QWidget):
             self.follow(self._time, force=True)
         else:
             self.show_all(keep_following=True)
+
+    def _lower(self, posteriors: bool) -> None:
+        """The lower heatmap's colour bar for S^D (log10) or the posteriors (linear 0-1, "posterior")."""
+        self._posteriors_shown = posteriors
+        self.heat["D"]["bar"].getAxis("left").setLabel("posterior" if posteriors else "log10")
 
     def _show_repairs(self, on: bool) -> None:
         self.repair_label.setVisible(on)
@@ -301,7 +333,8 @@ class ViterbiHeatmaps(FollowMixin, QWidget):
     def _set_strip(self, trace, fps: float) -> None:
         shed = self.strip.set(getattr(trace, "confidence", None), getattr(trace, "shed", None), fps,
                               certainty=getattr(trace, "certainty", None))
-        self.heat["D"]["plot"].setTitle(_NAMES["D"] + (f" — live run, frames shed ({shed})" if shed else ""),
+        name = POSTERIOR_TITLE if self._posteriors_shown else _NAMES["D"]
+        self.heat["D"]["plot"].setTitle(name + (f" — live run, frames shed ({shed})" if shed else ""),
                                         size="8pt", color="#c8ccd4")
 
     def shed_runs(self) -> int:
