@@ -79,6 +79,7 @@ class ViterbiHeatmaps(FollowMixin, QWidget):
             self.rows_box.addItem(label, key)
         self.rows_box.setSizeAdjustPolicy(QComboBox.AdjustToMinimumContentsLengthWithIcon)
         self.rows_box.setMinimumContentsLength(12)
+        self.rows_box.setMinimumWidth(114)  # (and may elide, beside the lower heatmap's choice)
         self.rows_box.currentIndexChanged.connect(lambda _i: self.set_trace(self._trace, self._fps, self._positions))
         bar.addWidget(self.rows_box, 1)
         self.lower_box = lower_box()  # the lower heatmap: S^D or the state posteriors
@@ -281,9 +282,10 @@ class ViterbiHeatmaps(FollowMixin, QWidget):
                 h["plot"].addItem(line, ignoreBounds=True)
                 h["repairs"].append(line)
             h["plot"].setLimits(xMin=0, xMax=L / fps, yMin=-0.5, yMax=n - 0.5, minXRange=4 / fps, minYRange=2)
-        self.info.setText(f"{n} of {N} states ({ROW_MODES[mode]}); ∞: {inf_share['d']:.0f} % of S^d, " + (
-            f"{inf_share['D']:.0f} % of S^D" if P is None else posterior_summary(P, rows)))
-        self.info.setToolTip(self.info.text())
+        short, more = ("", "") if P is None else posterior_summary(P, rows)
+        self.info.setText(f"{n} of {N} states ({ROW_MODES[mode]}); ∞: {inf_share['d']:.0f} % of S^d" + (
+            f", {inf_share['D']:.0f} % of S^D" if P is None else f"; posteriors: {short}"))
+        self.info.setToolTip(self.info.text() + (f"\n{more}" if more else ""))
         for rep in trace.repairs:
             it = QListWidgetItem(f"frame {rep.frame} ({(rep.frame + 0.5) / fps:.2f} s): {rep.method}, +{rep.added} "
                                  f"unit(s), phones {', '.join(str(s) for s in rep.segments)}")

@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 from PySide6.QtWidgets import QComboBox
 
-__all__ = ["LOWER_MODES", "NO_POSTERIORS", "POSTERIOR_TITLE", "SHOWN_ABOVE", "lower_box", "posterior_image",
-           "posterior_summary", "posteriors_of", "set_available"]
+__all__ = ["LOWER_MODES", "MIN_WIDTH", "NO_POSTERIORS", "POSTERIOR_TITLE", "SHOWN_ABOVE", "lower_box",
+           "posterior_image", "posterior_summary", "posteriors_of", "set_available"]
 
 LOWER_MODES = {"SD": "S^D accumulated", "posteriors": "state posteriors"}
 POSTERIOR_TITLE = "state posteriors  (the states MLPG blends, 0-1)"
@@ -23,6 +23,7 @@ _TIP = ("What the lower heatmap shows: S^D, the accumulated distance (log10), or
         "posteriors, the states MLPG blends (linear, 0-1)")
 NO_POSTERIORS = ("This result has no state posteriors: MLPG followed the best path alone "
                  "(posterior_temperature 0, --paper, a live run or an older result)")
+MIN_WIDTH = 74  # px (about three characters and the arrow)
 _TOP = 253  # the last finite colour of app.views.viterbi_rows.heatmap_lut (254 is inf's)
 
 
@@ -32,6 +33,7 @@ def lower_box() -> QComboBox:
     for key, label in LOWER_MODES.items():
         box.addItem(label, key)
     box.setSizeAdjustPolicy(QComboBox.AdjustToContents)
+    box.setMinimumWidth(MIN_WIDTH)  # a narrow panel elides its text rather than widen the panel's minimum
     box.setToolTip(_TIP)
     return box
 
@@ -60,9 +62,11 @@ def posterior_image(P: np.ndarray) -> np.ndarray:
     return np.round(np.clip(np.asarray(P, np.float64), 0.0, 1.0) * _TOP).astype(np.uint8)
 
 
-def posterior_summary(P: np.ndarray, rows: np.ndarray) -> str:
-    """The info line's words on the posteriors ``P`` [L, N] with ``rows`` shown."""
+def posterior_summary(P: np.ndarray, rows: np.ndarray) -> tuple[str, str]:
+    """The info line's words on the posteriors ``P`` [L, N] with ``rows`` shown: a few, and the rest (its tooltip)."""
     P = np.asarray(P, np.float64)
     blend = float((P > SHOWN_ABOVE).sum(axis=1).mean()) if len(P) else 0.0
     share = 100 * float(P[:, rows].sum()) / max(float(P.sum()), 1e-12)
-    return f"posteriors: {blend:.1f} states > {SHOWN_ABOVE:g} per frame, {share:.0f} % in these rows"
+    return (f"{blend:.1f} states > {SHOWN_ABOVE:g} a frame",
+            f"the posteriors: on average {blend:.1f} states above {SHOWN_ABOVE:g} per frame; {share:.0f} % of their "
+            "mass in the rows shown")

@@ -95,7 +95,9 @@ def test_the_lower_heatmap_shows_the_state_posteriors_and_back(loaded, small_res
     assert all(line.scene() is D["plot"].scene() for line in D["repairs"])
     # the info line says how many states MLPG blends
     blend = (P > 0.1).sum(axis=1).mean()
-    assert f"posteriors: {blend:.1f} states > 0.1 per frame" in vt.info.text()
+    assert f"posteriors: {blend:.1f} states > 0.1 a frame" in vt.info.text()
+    share = 100 * P[:, rows].sum() / P.sum()
+    assert f"{share:.0f} % of their mass in the rows shown" in vt.info.toolTip()
     # another row choice keeps the posteriors, on the new rows
     vt.rows_box.setFocus()
     QTest.keyClick(vt.rows_box, Qt.Key_End)  # "all states"
