@@ -73,13 +73,16 @@ class ViterbiHeatmaps(FollowMixin, QWidget):
         lay.setContentsMargins(0, 0, 0, 0)
         lay.setSpacing(2)
         bar = QHBoxLayout()
-        bar.addWidget(QLabel("rows"))
         self.rows_box = QComboBox()
         for key, label in ROW_MODES.items():
             self.rows_box.addItem(label, key)
         self.rows_box.setSizeAdjustPolicy(QComboBox.AdjustToMinimumContentsLengthWithIcon)
         self.rows_box.setMinimumContentsLength(12)
         self.rows_box.setMinimumWidth(114)  # (and may elide, beside the lower heatmap's choice)
+        # no "rows" label beside it (its items say what they are, its tooltip the rest): with the lower heatmap's
+        # choice the bar would otherwise widen the panel's least width past what the 800 x 600 layout leaves it
+        self.rows_box.setToolTip("The heatmaps' rows: the states near the path (visited, or among the closest at "
+                                 "some frame) in path order, by state id or by manifold position, or all states")
         self.rows_box.currentIndexChanged.connect(lambda _i: self.set_trace(self._trace, self._fps, self._positions))
         bar.addWidget(self.rows_box, 1)
         self.lower_box = lower_box()  # the lower heatmap: S^D or the state posteriors

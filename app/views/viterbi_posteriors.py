@@ -23,7 +23,7 @@ _TIP = ("What the lower heatmap shows: S^D, the accumulated distance (log10), or
         "posteriors, the states MLPG blends (linear, 0-1)")
 NO_POSTERIORS = ("This result has no state posteriors: MLPG followed the best path alone "
                  "(posterior_temperature 0, --paper, a live run or an older result)")
-MIN_WIDTH = 74  # px (about three characters and the arrow)
+MIN_WIDTH = 60  # px (a few characters and the arrow: the least, in a narrow panel)
 _TOP = 253  # the last finite colour of app.views.viterbi_rows.heatmap_lut (254 is inf's)
 
 
