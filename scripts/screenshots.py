@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 PANELS = ("main_window", "mesh", "manifold", "manifold_density", "manifold_phone", "manifold_cycles", "timeline",
-          "units", "states")
+          "units", "states", "states_posteriors")
 
 
 def _pump(app, seconds: float) -> None:
@@ -92,6 +92,11 @@ def take_screenshots(window, app, out_dir) -> list[Path]:
     save(window.docks["units"], "units")
     window.docks["states"].raise_()
     save(window.docks["states"], "states")
+    vt = window.states.viterbi  # the lower heatmap on the state posteriors MLPG blended, when the result has them
+    if vt.lower_box.isEnabled():
+        vt.lower_box.setCurrentIndex(vt.lower_box.findData("posteriors"))
+        save(window.docks["states"], "states_posteriors")
+        vt.lower_box.setCurrentIndex(vt.lower_box.findData("SD"))
     window.docks["units"].raise_()
     return written
 
