@@ -15,9 +15,11 @@ def test_generate_build_synthesise_inspect_swap(make_window, qtbot):
     order = []
     w.loaded.connect(order.append)
     w.open_demo(6)
-    qtbot.waitUntil(lambda: w.session.corpus is not None, timeout=60_000)
-    # the corpus and its meshes are there while the model builds behind them
-    assert w.session.utterance is not None and w.mesh_view.pair.meshes[0] is not None
+    # the corpus and its meshes are there while the model builds behind them (the mesh view takes its frames in
+    # the event loop's next pass after the corpus arrives: on a loaded machine that pass can come after the check)
+    qtbot.waitUntil(lambda: w.session.corpus is not None and w.mesh_view.pair.meshes[0] is not None,
+                    timeout=60_000)
+    assert w.session.utterance is not None
     assert w.session.model is None and w.jobs.is_running("build")
     assert "virtual speaker" in w.windowTitle()
     assert "building" in w._status_label.text()
