@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vsynth.errors import ParameterError, VSynthError
+from vsynth.io.rows import evenly_spread
 
 __all__ = [
     "ALPHA_BOUNDS",
@@ -319,8 +320,9 @@ class JawModel:
         if getattr(model, "jaw", None) is not None:
             return cls(model.jaw[0], model.jaw[1], regions=regions, **kw)
         pos = np.asarray(model.positions)
-        if len(pos) > 20000:
-            pos = pos[np.linspace(0, len(pos) - 1, 20000).round().astype(np.int64)]
+        sample = evenly_spread(len(pos), 20000)
+        if sample is not None:
+            pos = pos[sample]
         frames = model.meshes(pos)
         return cls.from_frames(frames, regions, **kw)
 

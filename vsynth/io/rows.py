@@ -18,7 +18,7 @@ import numpy as np
 from vsynth.io.files import mapped_file, read_rows
 from vsynth.jobs import checkpoint
 
-__all__ = ["row_blocks", "gather_rows"]
+__all__ = ["row_blocks", "gather_rows", "evenly_spread"]
 
 
 def row_blocks(X: np.ndarray, step: int, *, prefetch: bool = True, memory=None) -> Iterator[tuple[int, np.ndarray]]:
@@ -62,6 +62,14 @@ def row_blocks(X: np.ndarray, step: int, *, prefetch: bool = True, memory=None) 
 
 
 _IOV = 1024  # vectors a preadv call takes at most (IOV_MAX on Linux)
+
+
+def evenly_spread(n: int, at_most: int) -> np.ndarray | None:
+    """Indices of ``at_most`` of ``n`` rows evenly spread from the first to the last [shape=(at_most,)], int64 (a
+    sample for a fit that need not see every row); None when ``n <= at_most``: every row."""
+    if n <= at_most:
+        return None
+    return np.linspace(0, n - 1, at_most).round().astype(np.int64)
 
 
 def gather_rows(X: np.ndarray, idx: np.ndarray, out: np.ndarray | None = None, *, chunk_bytes: int = 64 << 20,

@@ -16,6 +16,7 @@ import numba
 import numpy as np
 
 from vsynth.errors import ParameterError
+from vsynth.io.rows import evenly_spread
 from vsynth.jobs import checkpoint
 
 __all__ = ["velocities", "StateScaling", "Manifold", "pairwise_distances", "SymmetricDistances",
@@ -436,8 +437,8 @@ class Manifold:
         m = min(self.FAST_LANDMARKS, len(M))
         idx = np.sort(rng.choice(len(M), size=m, replace=False))
         self.fast_states_ = np.asarray(M[idx], np.float32)
-        rows = (np.linspace(0, len(M) - 1, self.FAST_ROWS).round().astype(np.int64) if len(M) > self.FAST_ROWS
-                else np.arange(len(M)))
+        rows = evenly_spread(len(M), self.FAST_ROWS)
+        rows = np.arange(len(M)) if rows is None else rows
         D = pairwise_distances(M[rows], self.fast_states_)
         self.fast_mean_ = D.mean(0)
         D -= self.fast_mean_

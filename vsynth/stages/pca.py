@@ -13,7 +13,7 @@ import numba
 import numpy as np
 
 from vsynth.errors import ParameterError
-from vsynth.io.rows import row_blocks
+from vsynth.io.rows import evenly_spread, row_blocks
 from vsynth.jobs import checkpoint
 
 __all__ = ["CHUNK_WORK", "chunk_rows", "chunked_lstsq", "chunked_matmul", "column_sums", "ShapePCA", "em_pca",
@@ -260,9 +260,7 @@ class ShapePCA:
 
     def sample_index(self, n: int) -> np.ndarray | None:
         """The frames the fit uses of ``n`` (an evenly spread sample), or None for every frame."""
-        if n <= self.max_fit_frames:
-            return None
-        return np.linspace(0, n - 1, self.max_fit_frames).round().astype(np.int64)
+        return evenly_spread(n, self.max_fit_frames)
 
     def fit_frames(self, frames, *, out: np.ndarray | None = None) -> np.ndarray:
         """The frames :meth:`fit` fits on [shape=(m, D)]: ``frames`` itself (as a matrix) when they are at most
