@@ -137,6 +137,8 @@ def test_put_to_a_worker_that_has_gone_falls_back_to_the_workers_still_there(run
         return {**info, "workers": {**info["workers"], "tcp://127.0.0.1:9": {}}}
 
     monkeypatch.setattr(runner.client, "scheduler_info", with_a_gone_worker)
+    # a direct scatter waits for its workers up to the client's timeout (the connect timeout when it started, 30 s)
+    monkeypatch.setattr(runner.client, "_timeout", 2.0)
     with dask.config.set({"distributed.comm.timeouts.connect": "2s"}):
         ref = runner.put(np.arange(10.0))
     monkeypatch.undo()
