@@ -6,6 +6,7 @@ Every wait is bounded (``asyncio.wait_for``) and every loop counts; no timing is
 from __future__ import annotations
 
 import asyncio
+import concurrent.futures
 import json
 import logging
 import os
@@ -313,6 +314,165 @@ def test_a_slow_reader_is_dropped_and_the_other_sessions_carry_on(serve, small_c
     assert done["type"] == "done" and len(frames) == done["frames"] > 0 and code == 1000
     lines = [r.getMessage() for r in caplog.records if r.getMessage().startswith("session ")]
     assert any("output=vertices" in line and "end=error=too_slow" in line for line in lines), lines
+
+
+class _FakeTransport:
+    """What :class:`_FakeSocket` says about its socket: ``buffered`` bytes the client has not taken."""
+
+    def __init__(self, sock):
+        self.sock, self.buffered = sock, 0
+
+    def get_write_buffer_size(self) -> int:
+        return self.buffered
+
+    def abort(self):
+        self.sock.gone()
+
+
+class _FakeSocket:
+    """The server's side of one WebSocket, without a network, for one ``_Connection``.
+
+    The client sends ``inbox`` (then nothing).  ``send`` takes each message after ``turns`` turns of the
+    event loop (a busy loop: the socket takes it, but the server gets round to it late); with ``full`` it
+    takes none and says the socket's buffer is full (a client that does not read), until aborted."""
+
+    remote_address = ("127.0.0.1", 1)
+
+    def __init__(self, inbox=(), *, turns=0, full=False):
+        self.turns, self.full = turns, full
+        self.sent, self.closed, self.aborted = [], None, False
+        self.transport = _FakeTransport(self)
+        self.transport.buffered = 1 << 20 if full else 0
+        self._inbox: asyncio.Queue = asyncio.Queue()
+        for m in inbox:
+            self._inbox.put_nowait(m)
+        self._gone = asyncio.get_running_loop().create_future()
+
+    def gone(self):
+        self.aborted = True
+        if not self._gone.done():
+            self._gone.set_result(None)
+
+    def _check(self):
+        if self._gone.done():
+            raise websockets.ConnectionClosed(None, None)
+
+    async def send(self, m):
+        self._check()
+        for _ in range(self.turns):
+            await asyncio.sleep(0)
+        if self.full:
+            await self._gone
+        self._check()
+        self.sent.append(m)
+
+    async def close(self, code, reason):
+        self._check()
+        self.closed = (code, reason)
+
+    def __aiter__(self):
+        return self
+
+    async def __anext__(self):
+        get = asyncio.ensure_future(self._inbox.get())
+        try:
+            await asyncio.wait([get, self._gone], return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            if not get.done():
+                get.cancel()
+        if get.cancelled():
+            raise websockets.ConnectionClosed(None, None)
+        return get.result()
+
+
+class _Inline(concurrent.futures.Executor):
+    """The server's synthesis pool, on the event loop's thread: a push is done the turn after it is asked for."""
+
+    def submit(self, fn, *args, **kwargs):
+        f: concurrent.futures.Future = concurrent.futures.Future()
+        f.set_result(fn(*args, **kwargs))
+        return f
+
+
+class _StubSession:
+    """A session whose every push decides ``per_push`` frames at once."""
+
+    fmt, sr, audio_s, cancelled = "f32", 16000, 0.0, False
+
+    def __init__(self, per_push=0):
+        self.per_push, self.n = per_push, 0
+
+    def push(self, y, *, final, arrived_at):
+        frames = [json.dumps({"type": "frame", "index": self.n + i}) for i in range(self.per_push)]
+        self.n += self.per_push
+        return frames
+
+    def done(self):
+        return json.dumps({"type": "done", "frames": self.n})
+
+    def close(self):
+        pass
+
+    def summary(self):
+        return "stub"
+
+
+def _connection(ws, session, **cfg):
+    """A ``_Connection`` on ``ws`` whose ``open`` made ``session``, on a server with ``ServeConfig(**cfg)``."""
+    from types import SimpleNamespace
+
+    from vsynth.serve.server import _Connection
+
+    server = SimpleNamespace(config=ServeConfig(**cfg), pool=_Inline(), models={}, connections=set(),
+                             sessions_started=0)
+    conn = _Connection(server, ws, "s1")
+
+    async def opened():
+        conn.session = session
+        return True
+
+    conn._open = opened
+    return conn
+
+
+async def _turns_until(done, n=5000) -> bool:
+    """Let the event loop turn until ``done()`` (at most ``n`` turns: a count, not a clock)."""
+    for _ in range(n):
+        if done():
+            return True
+        await asyncio.sleep(0)
+    return done()
+
+
+@pytest.mark.parametrize("turns", [0, 1])
+def test_a_session_stopped_while_frames_go_out_ends_with_its_error_last(turns):
+    """``shutdown`` (or any stop) while the sender is sending, at every turn of the first frames: the session
+    ends, its last message is the ``error``, nothing follows it, and the frames before it are in order.  The
+    sender once lost the cancellation in asyncio.wait_for (Python < 3.12) and waited for more frames for good:
+    no error, no close (CI: a frame was the last message after SIGTERM)."""
+    async def one(k):
+        frames = [json.dumps({"type": "frame", "index": i}) for i in range(30)]
+        ws = _FakeSocket(turns=turns)
+        conn = _connection(ws, _StubSession())
+        for f in frames:
+            conn._out.put_nowait(f)
+        run = asyncio.ensure_future(conn.run())
+        for _ in range(k):
+            await asyncio.sleep(0)
+        conn.stop("shutdown", "shutdown", "the server is shutting down")
+        ended = await _turns_until(run.done)
+        run.cancel()
+        return ended, ws
+
+    async def main():
+        return [await one(k) for k in range(3 * turns + 6)]
+
+    for k, (ended, ws) in enumerate(asyncio.run(main())):
+        assert ended, k
+        *sent, last = ws.sent
+        assert json.loads(last) == {"type": "error", "code": "shutdown", "message": "the server is shutting down"}, k
+        assert sent == [json.dumps({"type": "frame", "index": i}) for i in range(len(sent))], k
+        assert ws.closed == (1001, "shutdown") and not ws.aborted, k
 
 
 def test_a_client_that_disconnects_mid_stream_frees_its_session(serve, small_corpus, caplog):

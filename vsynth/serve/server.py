@@ -341,19 +341,33 @@ class _Connection:
         self._out.put_nowait(None)
 
     async def _send(self) -> None:
+        """Send the frames in order.  ``send_timeout_s`` is a timer that stops the session, not
+        ``asyncio.wait_for``: before Python 3.12 wait_for runs the send as a task of its own, and when
+        :meth:`run` cancels this task in the turn that send finishes (every send the socket takes at once),
+        wait_for returns the send's result and the cancellation is lost (CPython gh-86296).  This loop then
+        went on, sent what was queued and waited on the empty queue for good, so :meth:`run` never got past
+        its gather: the client got neither the ``error`` nor the close (a session dropped as ``too_slow``
+        hung; one stopped by ``shutdown`` was closed by the library after ``Server.stop``'s timeout, with
+        a frame as its last message).  Awaited here, in this task, the send takes the cancellation itself."""
         from websockets.exceptions import ConnectionClosed
 
+        loop = asyncio.get_running_loop()
         try:
             while True:
                 m = await self._out.get()
                 if m is None:
                     return self.stop("done")
-                await asyncio.wait_for(self.ws.send(m), self.cfg.send_timeout_s)
+                timer = loop.call_later(self.cfg.send_timeout_s, self._send_timed_out)
+                try:
+                    await self.ws.send(m)
+                finally:
+                    timer.cancel()
         except ConnectionClosed:
             self.stop("disconnected")
-        except asyncio.TimeoutError:
-            self.stop("error", "too_slow", f"a frame waited {self.cfg.send_timeout_s:g} s for the client to read it: "
-                                           "the client is dropped")
+
+    def _send_timed_out(self) -> None:
+        self.stop("error", "too_slow", f"a frame waited {self.cfg.send_timeout_s:g} s for the client to read it: "
+                                       "the client is dropped")
 
     async def _close(self) -> None:
         reason, code, text = self.end or ("disconnected", None, None)
