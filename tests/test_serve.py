@@ -475,6 +475,37 @@ def test_a_session_stopped_while_frames_go_out_ends_with_its_error_last(turns):
         assert ws.closed == (1001, "shutdown") and not ws.aborted, k
 
 
+def _stream(*, turns=0, full=False, **cfg):
+    """A connection whose client sends ten audio chunks and ``end`` (a :class:`_FakeSocket` with ``turns`` and
+    ``full``; pushes of 60 frames): returns how it ended and the socket."""
+    async def main():
+        inbox = [*(np.zeros(1600, "<f4").tobytes() for _ in range(10)), json.dumps({"type": "end"})]
+        ws = _FakeSocket(inbox, turns=turns, full=full)
+        conn = _connection(ws, _StubSession(60), **cfg)
+        await asyncio.wait_for(conn.run(), WAIT_S)
+        return conn.end, ws
+
+    return asyncio.run(main())
+
+
+def test_frames_a_busy_server_has_not_sent_yet_do_not_make_its_client_too_slow():
+    """Pushes decide 60 frames at once and the sender takes three loop turns a frame (a loaded event loop), so
+    frames of the last push still wait when the next one is done; the socket takes every frame, so the client
+    is not to blame: no ``too_slow``, every frame then ``done``.  (It was dropped with 20 allowed, most likely
+    how CI stopped the slow-reader test's good session.)"""
+    end, ws = _stream(turns=3, max_pending_frames=20)
+    assert end == ("done", None, None)
+    frames = [json.loads(m) for m in ws.sent]
+    assert frames[-1]["type"] == "done" and [f["index"] for f in frames[:-1]] == list(range(frames[-1]["frames"]))
+    assert frames[-1]["frames"] > 20 and ws.closed == (1000, "done")
+
+
+def test_frames_piling_up_behind_a_full_socket_make_its_client_too_slow():
+    (reason, code, text), ws = _stream(full=True, max_pending_frames=20, send_timeout_s=WAIT_S)
+    assert (reason, code) == ("error", "too_slow") and "frames were not read" in text
+    assert ws.sent == [] and ws.aborted  # it could not be told: dropped
+
+
 def test_a_client_that_disconnects_mid_stream_frees_its_session(serve, small_corpus, caplog):
     srv = serve()
     caplog.set_level(logging.INFO, logger="vsynth.serve")

@@ -5,8 +5,8 @@ synthesis to any number of clients, and the browser page served from the same po
   ``GET /schema.json``; the WebSocket at ``/ws`` (protocol: :mod:`vsynth.serve.protocol`, docs/serve.md).
 * Every model is loaded once and shared read-only; every session has its own synthesiser, and its pushes
   run one at a time on a pool of worker threads, so the event loop only moves bytes.
-* **Backpressure.**  A session's frames wait in a queue for the client to read them; a client that lets
-  more than ``max_pending_frames`` pile up is sent ``too_slow`` and dropped, the others carry on.  Audio
+* **Backpressure.**  A session's frames wait in a queue for the client to read them; a client whose socket
+  is full while more than ``max_pending_frames`` pile up is sent ``too_slow`` and dropped, the others carry on.  Audio
   a session has not synthesised yet waits up to ``max_pending_audio_s`` before the server stops reading
   that socket (TCP then slows the client down).
 * **Bad input** of any kind is one ``error`` message on that session and a close; nothing a client sends
@@ -64,7 +64,7 @@ class ServeConfig:
     max_session_s : float
         Audio one session may stream (s); more gets ``session_too_long``.
     max_pending_frames : int
-        Frames a session may leave unread before it is dropped (``too_slow``).
+        Frames a session may leave unread, its socket full, before it is dropped (``too_slow``).
     send_timeout_s : float
         Longest a frame may wait for the client to take it before the client is dropped (``too_slow``).
     max_pending_audio_s : float
@@ -323,7 +323,7 @@ class _Connection:
                 final = "end" in control
                 push = functools.partial(s.push, y, final=final, arrived_at=items[0][1])
                 msgs = await loop.run_in_executor(self.server.pool, push)
-                if self._out.qsize() > self.cfg.max_pending_frames:  # what earlier pushes made is still unread
+                if self._out.qsize() > self.cfg.max_pending_frames and self._socket_full():
                     raise ProtocolError("too_slow", f"{self._out.qsize()} frames were not read: the client is "
                                                     "dropped")
                 for m in msgs:
@@ -335,6 +335,13 @@ class _Connection:
         except Exception as exc:  # a bug or a failure of this session only: the others carry on
             log.exception("session %s failed", self.sid)
             self.stop("error", "internal", f"synthesis failed: {type(exc).__name__}: {exc}"[:300])
+
+    def _socket_full(self) -> bool:
+        """The client has not taken what was sent: bytes wait in the transport's buffer because the socket's
+        is full.  Frames queued while it has room are the server's lag, not the client's (a loaded event
+        loop that has not given the sender its turns yet): they are not held against the client."""
+        transport = getattr(self.ws, "transport", None)
+        return transport is not None and transport.get_write_buffer_size() > 0
 
     def _finish(self) -> None:
         self._out.put_nowait(self.session.done())
