@@ -501,7 +501,7 @@ def test_frames_a_busy_server_has_not_sent_yet_do_not_make_its_client_too_slow()
 
 
 def test_frames_piling_up_behind_a_full_socket_make_its_client_too_slow():
-    (reason, code, text), ws = _stream(full=True, max_pending_frames=20, send_timeout_s=WAIT_S)
+    (reason, code, text), ws = _stream(full=True, max_pending_frames=20, send_timeout_s=WAIT_S, close_timeout_s=0.05)
     assert (reason, code) == ("error", "too_slow") and "frames were not read" in text
     assert ws.sent == [] and ws.aborted  # it could not be told: dropped
 

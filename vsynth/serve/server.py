@@ -71,6 +71,8 @@ class ServeConfig:
         Audio a session may have waiting for synthesis before its socket is no longer read.
     open_timeout_s : float
         Time a new connection has to send ``open``.
+    close_timeout_s : float
+        Time the client has to take a session's last message and answer the close before it is dropped.
     workers : int, optional
         Synthesis threads (default: the number of CPUs).
     """
@@ -84,6 +86,7 @@ class ServeConfig:
     send_timeout_s: float = 10.0
     max_pending_audio_s: float = 10.0
     open_timeout_s: float = 10.0
+    close_timeout_s: float = 5.0
     workers: int | None = None
 
 
@@ -117,7 +120,8 @@ class Server:
             await loop.run_in_executor(self.pool, _warm_up, model)
         self._ws_server = await serve(self._handle, self.config.host, self.config.port, process_request=self._http,
                                       compression=None, max_size=MAX_MESSAGE_BYTES, max_queue=64,
-                                      ping_interval=20, ping_timeout=20, close_timeout=5)
+                                      ping_interval=20, ping_timeout=20,
+                                      close_timeout=self.config.close_timeout_s)
         self.port = int(next(iter(self._ws_server.sockets)).getsockname()[1])
         log.info("listening on http://%s:%d/ (WebSocket /ws), models: %s", _host_url(self.config.host), self.port,
                  ", ".join(self.models))
@@ -377,18 +381,26 @@ class _Connection:
                                        "the client is dropped")
 
     async def _close(self) -> None:
+        """The ``error`` (if any), then the closing handshake, both within ``close_timeout_s``; a client that has
+        not taken them by then (its socket full, or no answer to the close) cannot be told: the connection is
+        dropped.  A timer, not ``asyncio.wait_for`` (see :meth:`_send`); the abort ends whichever is waiting."""
         reason, code, text = self.end or ("disconnected", None, None)
         if reason == "disconnected":
             return
+        timer = asyncio.get_running_loop().call_later(self.cfg.close_timeout_s, self._drop)
         try:
             if code is not None:
-                await asyncio.wait_for(self.ws.send(message("error", code=code, message=text)), 1.0)
-            await asyncio.wait_for(self.ws.close(_CLOSE_CODES.get(code, 1008 if code else 1000), (code or "done")),
-                                   2.0)
-        except Exception:  # a client that does not read cannot be told: drop the connection
-            transport = getattr(self.ws, "transport", None)
-            if transport is not None:
-                transport.abort()
+                await self.ws.send(message("error", code=code, message=text))
+            await self.ws.close(_CLOSE_CODES.get(code, 1008 if code else 1000), (code or "done"))
+        except Exception:  # ConnectionClosed after the abort, or the client went
+            self._drop()
+        finally:
+            timer.cancel()
+
+    def _drop(self) -> None:
+        transport = getattr(self.ws, "transport", None)
+        if transport is not None:
+            transport.abort()
 
     def _log(self) -> None:
         reason, code, _ = self.end or ("disconnected", None, None)
