@@ -312,8 +312,16 @@ def test_a_slow_reader_is_dropped_and_the_other_sessions_carry_on(serve, small_c
     (ready, frames, done, code), dropped = asyncio.run(main())
     assert dropped
     assert done["type"] == "done" and len(frames) == done["frames"] > 0 and code == 1000
-    lines = [r.getMessage() for r in caplog.records if r.getMessage().startswith("session ")]
-    assert any("output=vertices" in line and "end=error=too_slow" in line for line in lines), lines
+
+    def dropped_line():
+        lines = [r.getMessage() for r in caplog.records if r.getMessage().startswith("session ")]
+        return any("output=vertices" in line and "end=error=too_slow" in line for line in lines), lines
+
+    for _ in range(int(WAIT_S / 0.05)):  # the server logs a session after its socket closed: wait (bounded)
+        if dropped_line()[0]:
+            break
+        time.sleep(0.05)
+    assert dropped_line()[0], dropped_line()[1]
 
 
 class _FakeTransport:
