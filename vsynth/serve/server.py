@@ -5,8 +5,8 @@ synthesis to any number of clients, and the browser page served from the same po
   ``GET /schema.json``; the WebSocket at ``/ws`` (protocol: :mod:`vsynth.serve.protocol`, docs/serve.md).
 * Every model is loaded once and shared read-only; every session has its own synthesiser, and its pushes
   run one at a time on a pool of worker threads, so the event loop only moves bytes.
-* **Backpressure.**  A session's frames wait in a queue for the client to read them; a client that lets
-  more than ``max_pending_frames`` pile up is sent ``too_slow`` and dropped, the others carry on.  Audio
+* **Backpressure.**  A session's frames wait in a queue for the client to read them; a client whose socket
+  is full while more than ``max_pending_frames`` pile up is sent ``too_slow`` and dropped, the others carry on.  Audio
   a session has not synthesised yet waits up to ``max_pending_audio_s`` before the server stops reading
   that socket (TCP then slows the client down).
 * **Bad input** of any kind is one ``error`` message on that session and a close; nothing a client sends
@@ -64,13 +64,15 @@ class ServeConfig:
     max_session_s : float
         Audio one session may stream (s); more gets ``session_too_long``.
     max_pending_frames : int
-        Frames a session may leave unread before it is dropped (``too_slow``).
+        Frames a session may leave unread, its socket full, before it is dropped (``too_slow``).
     send_timeout_s : float
         Longest a frame may wait for the client to take it before the client is dropped (``too_slow``).
     max_pending_audio_s : float
         Audio a session may have waiting for synthesis before its socket is no longer read.
     open_timeout_s : float
         Time a new connection has to send ``open``.
+    close_timeout_s : float
+        Time the client has to take a session's last message and answer the close before it is dropped.
     workers : int, optional
         Synthesis threads (default: the number of CPUs).
     """
@@ -84,6 +86,7 @@ class ServeConfig:
     send_timeout_s: float = 10.0
     max_pending_audio_s: float = 10.0
     open_timeout_s: float = 10.0
+    close_timeout_s: float = 5.0
     workers: int | None = None
 
 
@@ -117,7 +120,8 @@ class Server:
             await loop.run_in_executor(self.pool, _warm_up, model)
         self._ws_server = await serve(self._handle, self.config.host, self.config.port, process_request=self._http,
                                       compression=None, max_size=MAX_MESSAGE_BYTES, max_queue=64,
-                                      ping_interval=20, ping_timeout=20, close_timeout=5)
+                                      ping_interval=20, ping_timeout=20,
+                                      close_timeout=self.config.close_timeout_s)
         self.port = int(next(iter(self._ws_server.sockets)).getsockname()[1])
         log.info("listening on http://%s:%d/ (WebSocket /ws), models: %s", _host_url(self.config.host), self.port,
                  ", ".join(self.models))
@@ -323,7 +327,7 @@ class _Connection:
                 final = "end" in control
                 push = functools.partial(s.push, y, final=final, arrived_at=items[0][1])
                 msgs = await loop.run_in_executor(self.server.pool, push)
-                if self._out.qsize() > self.cfg.max_pending_frames:  # what earlier pushes made is still unread
+                if self._out.qsize() > self.cfg.max_pending_frames and self._socket_full():
                     raise ProtocolError("too_slow", f"{self._out.qsize()} frames were not read: the client is "
                                                     "dropped")
                 for m in msgs:
@@ -336,38 +340,67 @@ class _Connection:
             log.exception("session %s failed", self.sid)
             self.stop("error", "internal", f"synthesis failed: {type(exc).__name__}: {exc}"[:300])
 
+    def _socket_full(self) -> bool:
+        """The client has not taken what was sent: bytes wait in the transport's buffer because the socket's
+        is full.  Frames queued while it has room are the server's lag, not the client's (a loaded event
+        loop that has not given the sender its turns yet): they are not held against the client."""
+        transport = getattr(self.ws, "transport", None)
+        return transport is not None and transport.get_write_buffer_size() > 0
+
     def _finish(self) -> None:
         self._out.put_nowait(self.session.done())
         self._out.put_nowait(None)
 
     async def _send(self) -> None:
+        """Send the frames in order.  ``send_timeout_s`` is a timer that stops the session, not
+        ``asyncio.wait_for``: before Python 3.12 wait_for runs the send as a task of its own, and when
+        :meth:`run` cancels this task in the turn that send finishes (every send the socket takes at once),
+        wait_for returns the send's result and the cancellation is lost (CPython gh-86296).  This loop then
+        went on, sent what was queued and waited on the empty queue for good, so :meth:`run` never got past
+        its gather: the client got neither the ``error`` nor the close (a session dropped as ``too_slow``
+        hung; one stopped by ``shutdown`` was closed by the library after ``Server.stop``'s timeout, with
+        a frame as its last message).  Awaited here, in this task, the send takes the cancellation itself."""
         from websockets.exceptions import ConnectionClosed
 
+        loop = asyncio.get_running_loop()
         try:
             while True:
                 m = await self._out.get()
                 if m is None:
                     return self.stop("done")
-                await asyncio.wait_for(self.ws.send(m), self.cfg.send_timeout_s)
+                timer = loop.call_later(self.cfg.send_timeout_s, self._send_timed_out)
+                try:
+                    await self.ws.send(m)
+                finally:
+                    timer.cancel()
         except ConnectionClosed:
             self.stop("disconnected")
-        except asyncio.TimeoutError:
-            self.stop("error", "too_slow", f"a frame waited {self.cfg.send_timeout_s:g} s for the client to read it: "
-                                           "the client is dropped")
+
+    def _send_timed_out(self) -> None:
+        self.stop("error", "too_slow", f"a frame waited {self.cfg.send_timeout_s:g} s for the client to read it: "
+                                       "the client is dropped")
 
     async def _close(self) -> None:
+        """The ``error`` (if any), then the closing handshake, both within ``close_timeout_s``; a client that has
+        not taken them by then (its socket full, or no answer to the close) cannot be told: the connection is
+        dropped.  A timer, not ``asyncio.wait_for`` (see :meth:`_send`); the abort ends whichever is waiting."""
         reason, code, text = self.end or ("disconnected", None, None)
         if reason == "disconnected":
             return
+        timer = asyncio.get_running_loop().call_later(self.cfg.close_timeout_s, self._drop)
         try:
             if code is not None:
-                await asyncio.wait_for(self.ws.send(message("error", code=code, message=text)), 1.0)
-            await asyncio.wait_for(self.ws.close(_CLOSE_CODES.get(code, 1008 if code else 1000), (code or "done")),
-                                   2.0)
-        except Exception:  # a client that does not read cannot be told: drop the connection
-            transport = getattr(self.ws, "transport", None)
-            if transport is not None:
-                transport.abort()
+                await self.ws.send(message("error", code=code, message=text))
+            await self.ws.close(_CLOSE_CODES.get(code, 1008 if code else 1000), (code or "done"))
+        except Exception:  # ConnectionClosed after the abort, or the client went
+            self._drop()
+        finally:
+            timer.cancel()
+
+    def _drop(self) -> None:
+        transport = getattr(self.ws, "transport", None)
+        if transport is not None:
+            transport.abort()
 
     def _log(self) -> None:
         reason, code, _ = self.end or ("disconnected", None, None)
