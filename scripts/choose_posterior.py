@@ -16,8 +16,9 @@ are never used.
 
 Rule (the front end's): admissible when bilabial closure >= 95 % and false closures <= 2.5 % on every set; the
 lowest mean hybrid LVE (mm²) over the three sets wins (the behaviour tests then act as a gate on the choice,
-docs/evaluation.md).  Live mode is not affected: it has no posteriors and runs without the gain
-(``SynthesisConfig.for_live``), and it uses no prior.  ``--cache DIR`` keeps the model and the spoken takes
+docs/evaluation.md).  Live mode runs the same temperature and gain on its fixed-lag posteriors
+(:class:`vsynth.live.posteriors.FixedLagPosteriors`; checked on validation, docs/evaluation.md), and it uses no
+prior.  ``--cache DIR`` keeps the model and the spoken takes
 (plain arrays) between runs.  Prints a Markdown table and writes every row and the choice as JSON.
 """
 

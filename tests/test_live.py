@@ -27,8 +27,8 @@ def test_a_streamed_sentence_matches_the_offline_synthesis(small_model, small_co
     y, sr = small_corpus.audio(5)
     seg = small_corpus.segments[5]
     live, frames = _stream(small_model, y, sr, seg)
-    # live mode has no phonetic-prior term yet, and runs without the offline-only levers (for_live)
-    off = synthesise(small_model, y, sr, seg, config=SynthesisConfig(prior_weight=0.0).for_live())
+    # live mode has no phonetic-prior term yet; it blends its fixed-lag posteriors where offline blends the full ones
+    off = synthesise(small_model, y, sr, seg, config=SynthesisConfig(prior_weight=0.0))
     assert [f.index for f in frames] == list(range(off.n_frames))
     states = np.array([f.state for f in frames])
     # not 1: streaming floors the log-mel spectrogram below the running peak and subtracts the running band
@@ -45,21 +45,34 @@ def test_a_streamed_sentence_matches_the_offline_synthesis(small_model, small_co
     np.testing.assert_allclose(V, small_model.meshes(live.positions), atol=1e-3)
 
 
-def test_live_mode_runs_without_the_offline_only_levers(small_model, small_corpus):
-    """The state posteriors and the articulation gain are offline settings: a live synthesiser given them
-    reports and runs the live values (the best path's MLPG on the plain state means), frame for frame."""
+def test_live_mode_blends_the_fixed_lag_posteriors_and_decides_the_same_states(small_model, small_corpus):
+    """The state posteriors and the articulation gain reach live mode: with them the decided states are the best
+    path's, frame for frame, but MLPG blends each frame's fixed-lag posteriors (several states where the evidence
+    is ambiguous), so the lips differ from the best path's; the trace keeps the posteriors for the debugger."""
+    from vsynth.live.result import live_result
+
     y, sr = small_corpus.audio(2)
     seg = small_corpus.segments[2]
     runs = {}
-    for name, cfg in (("default", None), ("offline levers", SynthesisConfig(posterior_temperature=0.3,
-                                                                           articulation_gain=1.5))):
+    for name, cfg in (("default", None), ("best path", SynthesisConfig(posterior_temperature=0.0)),
+                      ("best path, no gain", SynthesisConfig(posterior_temperature=0.0, articulation_gain=1.0))):
         live = LiveSynthesiser(small_model, sr=sr, phones=PhoneStream(seg), lag_frames=2, config=cfg)
         for i in range(0, len(y), sr // 20):
             live.push(y[i:i + sr // 20], final=i + sr // 20 >= len(y))
-        assert live.config.posterior_temperature == 0.0 and live.config.articulation_gain == 1.0
-        runs[name] = np.asarray(live.positions)
-    np.testing.assert_array_equal(runs["default"], runs["offline levers"])
-    assert SynthesisConfig().for_live() == SynthesisConfig(posterior_temperature=0.0, articulation_gain=1.0)
+        runs[name] = live
+    post, best, plain = runs["default"], runs["best path"], runs["best path, no gain"]
+    assert post.config.posterior_temperature == SynthesisConfig().posterior_temperature > 0
+    assert best.posteriors is None and best.posterior_rows == []
+    assert post.states == best.states == plain.states
+    P = np.stack(post.posterior_rows)
+    assert P.shape == (post.n_frames, small_model.states.n_states)
+    np.testing.assert_allclose(P.sum(axis=1), 1.0, atol=1e-5)
+    assert ((P > 0).sum(axis=1) > 1).mean() > 0.2  # a blend on a good share of the frames, not a one-hot path
+    assert np.abs(np.asarray(post.positions) - np.asarray(best.positions)).max() > 1e-2
+    assert np.abs(np.asarray(best.positions) - np.asarray(plain.positions)).max() > 1e-2  # the gain acts live too
+    r = live_result(post)
+    np.testing.assert_array_equal(r.trace.posteriors, P)
+    assert live_result(best).trace.posteriors is None
 
 
 def test_output_does_not_depend_on_the_chunking(small_model, small_corpus):
@@ -71,9 +84,10 @@ def test_output_does_not_depend_on_the_chunking(small_model, small_corpus):
     # the features agree to float rounding (< 1e-4: the resampler and the FFTs see other snippet edges) ...
     assert np.abs(a.features - b.features).max() < 1e-3
     # ... and every frame is decided from the same future (frame t from t + lag, however many frames a chunk
-    # brought): the same path and trajectory
+    # brought): the same path, and the same lips to within a micron (the posteriors MLPG blends follow the
+    # features' rounding continuously, where the path's argmin does not: 6e-4 in PCA coefficients)
     assert [f.state for f in fa] == [f.state for f in fb]
-    np.testing.assert_allclose(a.positions, b.positions, atol=1e-4)
+    assert np.abs(small_model.meshes(a.positions) - small_model.meshes(b.positions)).max() < 1e-3  # mm
 
 
 def test_a_typed_transcript_gives_the_same_lips_however_the_audio_is_chunked(small_model, small_corpus):
@@ -159,7 +173,8 @@ def test_a_shorter_window_lookahead_does_not_depend_on_the_chunking(small_model,
             live.push(y[i:i + step], final=i + step >= len(y))
         out.append(live)
     assert out[0].states == out[1].states
-    np.testing.assert_allclose(out[0].positions, out[1].positions, atol=1e-4)
+    # the same lips to within a micron (see test_output_does_not_depend_on_the_chunking)
+    assert np.abs(small_model.meshes(out[0].positions) - small_model.meshes(out[1].positions)).max() < 1e-3  # mm
     with pytest.raises(ParameterError, match="window_lookahead=3 is outside the allowed range 0-2"):
         LiveSynthesiser(small_model, sr=sr, window_lookahead=3)
 

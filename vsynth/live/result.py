@@ -14,8 +14,9 @@ __all__ = ["live_result"]
 def live_result(synth, *, meta: dict | None = None) -> Result:
     """The frames ``synth`` (a :class:`~vsynth.live.synthesiser.LiveSynthesiser` made with ``keep_trace``)
     decided, with their trace: ``Sd``/``SD`` rows as the fixed-lag search saw them, the state path, the
-    trajectory, the contact kinds and each frame's shed level (``trace.shed``); no unit selections (live
-    mode uses every unit of the frame's phone)."""
+    trajectory, the contact kinds, each frame's shed level (``trace.shed``) and, when live mode blended them, its
+    fixed-lag state posteriors (``trace.posteriors``); no unit selections (live mode uses every unit of the
+    frame's phone)."""
     model, L = synth.model, synth.n_frames
     if L == 0:
         raise VSynthError("the live run decided no frames yet")
@@ -32,7 +33,8 @@ def live_result(synth, *, meta: dict | None = None) -> Result:
                   repairs=[], positions=positions, velocities=velocities,
                   manifold=model.to_manifold(positions, velocities, fast=True), mfcc=np.asarray(feats, np.float32),
                   timings=dict(synth.timings), contact=synth.contact[:L],
-                  shed=np.asarray(synth.frame_shed[:L], np.int8))
+                  shed=np.asarray(synth.frame_shed[:L], np.int8),
+                  posteriors=np.stack(synth.posterior_rows[:L]) if synth.posterior_rows else None)
     segments = _clipped(synth.phones.known(synth.received_s), L / synth.fps)
     n = int(round(L / synth.fps * synth.sr))
     audio = np.asarray(synth.audio[:n], np.float32)

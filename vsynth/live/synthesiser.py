@@ -21,7 +21,11 @@ step is made causal with a small, fixed look-ahead:
    transition constraint for that row (the offline "all-states" repair).
 4. **Incremental MLPG.**  :func:`vsynth.stages.mlpg.mlpg` over the last ``mlpg_window`` decided states,
    with the offline contact term (:func:`vsynth.synthesis.stages.contact_constraints`, from the phones
-   known so far); the newly decided frames are taken from the end of that window.
+   known so far); the newly decided frames are taken from the end of that window.  With a
+   ``posterior_temperature`` (the default, as offline), MLPG blends each decided frame's fixed-lag state
+   posteriors (:class:`vsynth.live.posteriors.FixedLagPosteriors`: the forward pass to ``t`` and the
+   ``lag`` rows after it) instead of following the decided states, and the articulation gain applies as
+   offline.
 
 **Staying live.**  Given a :class:`~vsynth.live.shed.ShedPolicy`, the synthesiser measures with its
 injectable ``clock`` how long each push's audio waited before its frames were decided, and when that
@@ -40,13 +44,14 @@ engine-only (no Qt, no audio device); the app feeds it from the microphone.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from vsynth.errors import ParameterError
 from vsynth.live.align import aligned_phone_stream
+from vsynth.live.frame import LiveFrame
 from vsynth.live.frontend import CausalFrontEnd
+from vsynth.live.posteriors import FixedLagPosteriors
 from vsynth.live.shed import ShedController, ShedPolicy, reachable
 from vsynth.live.stream import PhoneStream
 from vsynth.live.trajectory import IncrementalTrajectory
@@ -55,50 +60,8 @@ from vsynth.stages.viterbi import accumulate, segment_state_distances, windowed
 from vsynth.synthesis.config import SynthesisConfig
 from vsynth.synthesis.prepare import prepare
 from vsynth.synthesis.stages import guard_labelled_rows, phone_examples
-from vsynth.threads import one_blas_thread
 
 __all__ = ["LiveFrame", "LiveSynthesiser"]
-
-
-@dataclass
-class LiveFrame:
-    """One decided output frame.
-
-    Attributes
-    ----------
-    index : int
-        Frame number (time ``index / fps``).
-    state : int
-    position : np.ndarray [shape=(k,)]
-        Shape PCA coefficients.
-    phone : str
-        The phone its state distances used (``sil`` when none was known yet).
-    ready_at : float
-        The synthesiser's clock when it was decided.
-    shed : int
-        The shed level it was decided at (0: full work; :mod:`vsynth.live.shed`).
-    skipped : bool
-        Not to be rendered (shed level >= 1 and not the newest frame of its push).
-    vertices : np.ndarray [shape=(V, 3)]
-        Its mesh (computed when first asked for).
-    """
-
-    index: int
-    state: int
-    position: np.ndarray
-    phone: str = "sil"
-    ready_at: float = 0.0
-    shed: int = 0
-    skipped: bool = False
-    pca: object = field(default=None, repr=False, compare=False)
-
-    @property
-    def vertices(self) -> np.ndarray:
-        if "_vertices" not in self.__dict__:
-            k = len(self.position)
-            with one_blas_thread():  # a tiny product: BLAS threads would only contend on a small machine
-                self.__dict__["_vertices"] = (self.position @ self.pca.components_[:k] + self.pca.mean_).reshape(-1, 3)
-        return self.__dict__["_vertices"]
 
 
 class LiveSynthesiser:
@@ -145,7 +108,7 @@ class LiveSynthesiser:
             phones = aligned_phone_stream(model, transcript, fps=float(model.fps))
         self.phones = phones or PhoneStream()
         self.lag = int(lag_frames)
-        self.config = (config or SynthesisConfig()).for_live()  # no posteriors, no articulation gain
+        self.config = config or SynthesisConfig()
         self.fps = float(model.fps)
         self._prep = prepare(model, self.config)
         self.N = int(model.states.n_states)
@@ -165,6 +128,7 @@ class LiveSynthesiser:
         self.n_rows = 0  # frames advanced (distances known)
         self.Sd_rows: list[np.ndarray] = []  # with keep_trace: state distances per frame
         self.SD_rows: list[np.ndarray] = []  # with keep_trace: accumulated distances per frame
+        self.posterior_rows: list[np.ndarray] = []  # with keep_trace and posteriors: each decided frame's
         self.frame_phones: list[str] = []  # the phone each advanced frame's distances used
         self.frame_shed: list[int] = []  # the shed level each decided frame was decided at
         self.trajectory = IncrementalTrajectory(self._prep, self.config, fps=self.fps,
@@ -172,6 +136,9 @@ class LiveSynthesiser:
         self._examples: dict[tuple[str, int], tuple[np.ndarray, np.ndarray]] = {}
         self._share = {2: 1.0, 3: 1.0}  # share of the coarse examples the beam kept, per level (last seen)
         self.free_rows = 0  # rows where the transition constraint had to be lifted
+        tau = self.config.posterior_temperature
+        self.posteriors = FixedLagPosteriors(self._T, temperature=tau) if tau > 0 else None
+        self._occupancy: list[np.ndarray] = []  # the posteriors of frames decided but not yet solved for
         self.timings = {"features": 0.0, "distances": 0.0, "viterbi": 0.0, "mlpg": 0.0}
 
     # ---- input ----------------------------------------------------------------------------
@@ -398,7 +365,9 @@ class LiveSynthesiser:
         return new
 
     # ---- 3. fixed-lag Viterbi -------------------------------------------------------------------
-    def _record(self, row: np.ndarray, SD: np.ndarray, bp: np.ndarray) -> None:
+    def _record(self, row: np.ndarray, SD: np.ndarray, bp: np.ndarray, *, free: bool = False) -> None:
+        if self.posteriors is not None:
+            self.posteriors.advance(row, free=free)
         fin = np.isfinite(SD)
         self._SD_last = SD - SD[fin].min()  # only differences matter: keep the numbers small
         self._bp.append(bp.astype(np.int32))
@@ -410,6 +379,7 @@ class LiveSynthesiser:
 
     def _advance(self, row: np.ndarray) -> None:
         row = np.asarray(row, np.float64)
+        free = False
         if self._SD_last is None:
             SD, bp = row.copy(), np.full(self.N, -1, np.int32)
             if not np.isfinite(SD).any():
@@ -424,8 +394,9 @@ class LiveSynthesiser:
                 SDm, bpm = accumulate(np.vstack([self._SD_last, fill]), self._T,
                                       free_rows=np.array([False, True]), preds=self._prep.preds)
                 self.free_rows += 1
+                free = True
             SD, bp = SDm[1], bpm[1]
-        self._record(row, SD, bp)
+        self._record(row, SD, bp, free=free)
 
     def _decide(self, n_decide: int) -> list[int]:
         """The states of frames up to ``n_decide`` (exclusive) not decided yet (they are added to
@@ -443,11 +414,15 @@ class LiveSynthesiser:
             for i in range(end, t, -1):
                 s = int(self._bp[i - self._bp0][s])
             new.append(s)
+            if self.posteriors is not None:
+                self._occupancy.append(self.posteriors.posterior(t, end))
         drop = n_decide - self._bp0  # back-pointers and rows of decided frames are never read again
         if drop > 0:
             del self._bp[:drop]
             del self._SD_recent[:drop]
             self._bp0 = n_decide
+        if self.posteriors is not None:
+            self.posteriors.drop(n_decide)
         return new
 
     # ---- 4. incremental MLPG --------------------------------------------------------------------
@@ -457,7 +432,16 @@ class LiveSynthesiser:
         if not new:
             return []
         n0 = len(self.states)
-        pos = self.trajectory.extend(new, self.phones, self._received, per_push=level >= 1)
+        occupancy = None
+        if self.posteriors is not None:  # frames decided greedily (shed level 3) have their state alone
+            occupancy = np.zeros((len(new), self.N), np.float32)
+            occupancy[np.arange(len(new)), new] = 1.0
+            if self._occupancy:
+                occupancy[:len(self._occupancy)] = self._occupancy
+            self._occupancy = []
+            if self.keep_trace:
+                self.posterior_rows.extend(occupancy)
+        pos = self.trajectory.extend(new, self.phones, self._received, per_push=level >= 1, occupancy=occupancy)
         self.frame_shed.extend([level] * len(new))
         ready = self.clock()
         pca = self.model.pca

@@ -38,6 +38,8 @@ class IncrementalTrajectory:
         self._pos: list[np.ndarray] = [np.zeros((0, n_components), np.float32)]
         self._contact: list[np.ndarray] = [np.zeros(0, np.int8)]
         self.solved = 0.0  # solves of the last :meth:`extend`, in windows (a longer one counts in proportion)
+        self._occ: list[np.ndarray] = []  # the decided frames' state posteriors (the last ones only), if given
+        self._occ0 = 0  # the frame of self._occ[0]
 
     @property
     def positions(self) -> np.ndarray:
@@ -53,16 +55,24 @@ class IncrementalTrajectory:
             self._contact = [np.concatenate(self._contact)]
         return self._contact[0]
 
-    def extend(self, new: list[int], phones, received_s: float, *, per_push: bool = False) -> np.ndarray:
+    def extend(self, new: list[int], phones, received_s: float, *, per_push: bool = False,
+               occupancy: np.ndarray | None = None) -> np.ndarray:
         """Add the decided states ``new``; returns their positions [shape=(len(new), k)].
 
         ``phones`` (a :class:`~vsynth.live.stream.PhoneStream`) gives the contact term's phones known
-        when ``received_s`` of audio had arrived; ``per_push``: one solve for all of ``new``."""
+        when ``received_s`` of audio had arrived; ``per_push``: one solve for all of ``new``.  ``occupancy``
+        [shape=(len(new), N)]: their state posteriors (:class:`~vsynth.live.posteriors.FixedLagPosteriors`),
+        which MLPG then blends instead of following the states (given for every push or for none)."""
         n0 = len(self.states)
         self.states.extend(int(s) for s in new)
         end = len(self.states)
         span = max(self.window, len(new) + 1) if per_push else self.window
         first = max((end if per_push else n0 + 1) - span, 0)
+        if occupancy is not None:
+            self._occ.extend(np.asarray(occupancy, np.float32))
+            cut = max(min(first, end - self.window) - self._occ0, 0)  # no later solve reaches before these
+            del self._occ[:cut]
+            self._occ0 += cut
         # every segment that reaches a frame of these windows has begun (the decided frames lag the
         # audio), so the contact term does not depend on the chunking
         kinds, cons = contact_constraints(self._prep.contact, phones.known(received_s, since=first / self.fps - 1.0),
@@ -85,4 +95,5 @@ class IncrementalTrajectory:
             if sel.any():
                 sub = Contact(frames=cons.frames[sel] - a, rows=cons.rows, offset=cons.offset,
                               targets=cons.targets[sel], weights=cons.weights[sel])
-        return mlpg(np.asarray(self.states[a:end], np.int64), self._prep.prec, contact=sub)
+        occupancy = np.stack(self._occ[a - self._occ0:end - self._occ0]) if self._occ else None
+        return mlpg(np.asarray(self.states[a:end], np.int64), self._prep.prec, contact=sub, occupancy=occupancy)

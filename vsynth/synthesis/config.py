@@ -8,7 +8,7 @@ so a new lever is one field here and the stage function that reads it.
 
 from __future__ import annotations
 
-from dataclasses import MISSING, asdict, dataclass, field, fields, replace
+from dataclasses import MISSING, asdict, dataclass, field, fields
 
 from vsynth.errors import ParameterError
 
@@ -20,11 +20,10 @@ MIN_TEMPERATURE = 0.05
 745 x temperature median costs behind)."""
 
 
-def lever(default, help: str, *, range=None, choices=None, flag=None, dialog: bool = True, odd: bool = False,
-          live=None):
+def lever(default, help: str, *, range=None, choices=None, flag=None, dialog: bool = True, odd: bool = False):
     """A :class:`SynthesisConfig` field with its description (see :class:`Lever`)."""
     return field(default=default, metadata={"help": help, "range": range, "choices": choices, "flag": flag,
-                                            "dialog": dialog, "odd": odd, "live": live})
+                                            "dialog": dialog, "odd": odd})
 
 
 @dataclass(frozen=True)
@@ -40,8 +39,6 @@ class Lever:
     flag: str
     dialog: bool
     odd: bool
-    live: object = None
-    """The value live mode uses whatever the setting (:meth:`SynthesisConfig.for_live`); None: the setting's."""
 
 
 @dataclass(frozen=True)
@@ -95,11 +92,12 @@ class SynthesisConfig:
     posterior_temperature: float = lever(0.2, "MLPG on each frame's state posteriors (forward-backward over S^d and "
                                               "T at this temperature, in units of the median S^d) instead of the "
                                               "single best path (0: the best path, as in the paper; else at least "
-                                              f"{MIN_TEMPERATURE}; offline only)", range=(0.0, 100.0), live=0.0)
+                                              f"{MIN_TEMPERATURE}; live mode blends the fixed-lag posteriors)",
+                                         range=(0.0, 100.0))
     articulation_gain: float = lever(1.3, "MLPG's targets articulate this much further from the rest pose: each "
                                           "state mean's deviation from the corpus's mean shape at silences, and its "
-                                          "velocity, times the gain (1: the state means, as in the paper; "
-                                          "offline only)", range=(0.5, 3.0), live=1.0)
+                                          "velocity, times the gain (1: the state means, as in the paper)",
+                                     range=(0.5, 3.0))
 
     @classmethod
     def paper(cls, **params) -> SynthesisConfig:
@@ -109,14 +107,6 @@ class SynthesisConfig:
         return cls(**{"n_units": 3, "contact": False, "context_weight": 0.0, "closure_guard": False,
                       "relevance": "units", "prior_weight": 0.0, "posterior_temperature": 0.0,
                       "articulation_gain": 1.0, **params})
-
-    def for_live(self) -> SynthesisConfig:
-        """These settings as live mode runs them: the offline-only levers (``Lever.live``) at their live values.
-
-        Live mode decides each frame's state ``lag`` frames later with no backward pass, so it has no state
-        posteriors; and the articulation gain, chosen with the posteriors' averaging, made its fixed-lag paths worse
-        on validation (docs/evaluation.md)."""
-        return replace(self, **{lv.name: lv.live for lv in levers() if lv.live is not None})
 
     @classmethod
     def from_dict(cls, d: dict) -> SynthesisConfig:
@@ -163,6 +153,5 @@ def levers() -> list[Lever]:
         default = f.default if f.default is not MISSING else f.default_factory()
         out.append(Lever(name=f.name, type=_TYPES[f.type] if isinstance(f.type, str) else f.type, default=default,
                          help=m["help"], range=m["range"], choices=m["choices"],
-                         flag=m["flag"] or "--" + f.name.replace("_", "-"), dialog=m["dialog"], odd=m["odd"],
-                         live=m["live"]))
+                         flag=m["flag"] or "--" + f.name.replace("_", "-"), dialog=m["dialog"], odd=m["odd"]))
     return out

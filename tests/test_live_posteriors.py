@@ -1,0 +1,78 @@
+"""Live mode's fixed-lag state posteriors against the offline forward-backward they approximate."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vsynth.live.posteriors import FixedLagPosteriors, RunningMedian
+from vsynth.stages.viterbi import state_posteriors
+
+
+def _distances(rng, L: int, N: int) -> np.ndarray:
+    """Rows that are each a permutation of the same values with the same number of infinities, so every row has
+    the same median and live mode's running median is the utterance's (offline's scale)."""
+    base = np.concatenate([rng.uniform(1.0, 3.0, N - 3), [np.inf] * 3])
+    return np.stack([rng.permutation(base) for _ in range(L)])
+
+
+def _transitions(rng, N: int) -> np.ndarray:
+    T = rng.random((N, N)) < 0.3
+    np.fill_diagonal(T, True)
+    return T
+
+
+def test_with_the_whole_future_they_are_the_offline_posteriors():
+    rng = np.random.default_rng(4)
+    L, N = 40, 12
+    Sd, T = _distances(rng, L, N), _transitions(rng, N)
+    free = np.zeros(L, bool)
+    free[[9, 25]] = True  # repaired breaks: any state may follow any
+    live = FixedLagPosteriors(T, temperature=0.3, floor=0.0)
+    for t in range(L):
+        live.advance(Sd[t], free=free[t])
+    off = state_posteriors(Sd, T, temperature=0.3, free_rows=free, floor=0.0)
+    got = np.stack([live.posterior(t, L - 1) for t in range(L)])
+    np.testing.assert_allclose(got, off, atol=1e-5)
+
+
+def test_a_short_lag_sees_less_of_the_future_and_the_lag_changes_the_answer():
+    rng = np.random.default_rng(5)
+    L, N = 30, 10
+    Sd, T = _distances(rng, L, N), _transitions(rng, N)
+    live = FixedLagPosteriors(T, temperature=0.3)
+    for t in range(L):
+        live.advance(Sd[t])
+    off = state_posteriors(Sd, T, temperature=0.3)
+    err = {lag: np.abs(np.stack([live.posterior(t, min(t + lag, L - 1)) for t in range(L)]) - off).max()
+           for lag in (0, 2, 8)}
+    assert err[0] > err[2] > err[8] > 0  # each frame of look-ahead brings the fixed-lag answer nearer
+    for t in range(L):
+        p = live.posterior(t, min(t + 2, L - 1))
+        assert p.dtype == np.float32 and abs(float(p.sum()) - 1.0) < 1e-5 and (p >= 0).all()
+        assert (p[np.isinf(Sd[t])] == 0).all()  # a state with no evidence at t has no posterior there
+
+
+def test_dropped_rows_cannot_be_asked_for_and_a_row_without_evidence_is_uniform():
+    T = np.ones((4, 4), bool)
+    live = FixedLagPosteriors(T, temperature=0.2)
+    live.advance(np.array([1.0, 2.0, 3.0, 4.0]))
+    live.advance(np.full(4, np.inf))  # no state has an example: every state equally likely
+    live.advance(np.array([4.0, 3.0, 2.0, 1.0]))
+    np.testing.assert_allclose(live.posterior(1, 1), 0.25, atol=1e-6)  # any state may follow: all alike
+    live.drop(2)
+    with pytest.raises(IndexError, match="frame 1 given rows up to 2: rows 2-2 are kept"):
+        live.posterior(1, 2)
+    assert live.posterior(2, 2).argmax() == 3
+    with pytest.raises(ValueError, match="temperature=0 must be positive"):
+        FixedLagPosteriors(T, temperature=0)
+
+
+def test_the_running_median_is_the_median_of_everything_so_far():
+    rng = np.random.default_rng(6)
+    x = np.concatenate([rng.normal(size=200), rng.integers(0, 5, 101).astype(float)])  # ties too
+    med = RunningMedian()
+    assert np.isnan(med.value)
+    for i, v in enumerate(x):
+        med.add(float(v))
+        assert med.value == np.median(x[:i + 1])
