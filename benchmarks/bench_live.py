@@ -67,12 +67,12 @@ def _window(model):
     return plotter, mesh
 
 
-def _synthesiser(model, sr, phones, segments, text, lag, shed, window_lookahead=None):
+def _synthesiser(model, sr, phones, segments, text, lag, shed, window_lookahead=None, config=None):
     from vsynth.live import LiveSynthesiser, PhoneStream
     from vsynth.live.recognise import RecognisedPhoneStream
     from vsynth.live.shed import ShedPolicy
 
-    kw = dict(lag_frames=lag, shed=ShedPolicy() if shed else None, window_lookahead=window_lookahead)
+    kw = dict(lag_frames=lag, shed=ShedPolicy() if shed else None, window_lookahead=window_lookahead, config=config)
     if phones == "transcript":  # eSpeak NG runs here, before the stream starts
         return LiveSynthesiser(model, sr=sr, transcript=text, **kw)
     source = PhoneStream(segments) if phones == "labels" else RecognisedPhoneStream(sr)
@@ -80,9 +80,9 @@ def _synthesiser(model, sr, phones, segments, text, lag, shed, window_lookahead=
 
 
 def measure(model, y, sr, segments, *, chunk_ms: float, lag: int, render: bool = True, phones: str = "labels",
-            text: str | None = None, shed: bool = True, window_lookahead: int | None = None) -> dict:
+            text: str | None = None, shed: bool = True, window_lookahead: int | None = None, config=None) -> dict:
     plotter, mesh = _window(model) if render else (None, None)
-    live = _synthesiser(model, sr, phones, segments, text, lag, shed, window_lookahead)
+    live = _synthesiser(model, sr, phones, segments, text, lag, shed, window_lookahead, config)
     step = max(int(round(chunk_ms / 1000 * sr)), 1)
     n_chunks = int(np.ceil(len(y) / step))
     shown_t, shown_lat, busy, pushes = [], [], 0.0, 0
@@ -151,11 +151,11 @@ def long_stream(corpus, seconds: float):
 
 def _print(title, rows):
     print(title)
-    print(f"{'front end':>16} {'phones':>10} {'lag':>4} "
+    print(f"{'front end':>26} {'phones':>10} {'lag':>4} "
           f"{'audio s':>8} {'algorithmic':>12} {'median':>7} {'p95':>7} {'max':>7} "
           f"{'slope ms/s':>11} {'busy/audio s':>13}  frames at shed level 0/1/2/3")
     for r in rows:
-        print(f"{r.get('front_end', ''):>16} {r['phones']:>10} {r['lag_frames']:>4} "
+        print(f"{r.get('front_end', ''):>26} {r['phones']:>10} {r['lag_frames']:>4} "
               f"{r['audio_s']:>8.1f} {r['algorithmic_ms']:>12.0f} "
               f"{r['latency_median_ms']:>7.0f} {r['latency_p95_ms']:>7.0f} {r['latency_max_ms']:>7.0f} "
               f"{r['slope_ms_per_s']:>11.2f} {r['busy_per_audio_s']:>13.2f}  {'/'.join(map(str, r['levels']))}"
@@ -187,6 +187,9 @@ def main(argv=None) -> int:
     ap.add_argument("--compare-frontend", nargs="+", default=[], metavar="NAME",
                     help="also models built with these articulatory front ends (bundled names or .npz files, e.g. "
                          "'articulatory', the 3-frame one), measured interleaved row by row")
+    ap.add_argument("--compare-best-path", action="store_true",
+                    help="also live mode as it was before its fixed-lag state posteriors (the decided states' MLPG "
+                         "on the plain state means), measured interleaved row by row")
     a = ap.parse_args(argv)
     from app.window_open import build_config_for
     from vsynth.corpus import load_corpus
@@ -208,20 +211,25 @@ def main(argv=None) -> int:
     if a.compare_mfcc:
         models["mfcc"] = run(cached_build_job(corpus, replace(config, features=FeatureConfig.paper())))
     model = models[name]
+    from vsynth.synthesis import SynthesisConfig
+
+    variants = {fe: (m, None) for fe, m in models.items()}  # front end -> (model, live config)
+    if a.compare_best_path:
+        variants[f"{name}, best path"] = (model, SynthesisConfig(posterior_temperature=0.0, articulation_gain=1.0))
     y, sr = corpus.audio(a.sentence)
     seg, text = corpus.segments[a.sentence], corpus.sentences[a.sentence].text
     kw = dict(chunk_ms=a.chunk_ms, render=not a.no_render, shed=not a.no_shed, window_lookahead=a.window_lookahead)
     for ph in a.phones:  # warm-up (imports, numba, the aligner's templates, pocketsphinx)
-        for m in models.values():
-            measure(m, y[: sr // 2], sr, seg, lag=2, phones=ph, text=text, **{**kw, "render": False})
+        for m, cfg in variants.values():
+            measure(m, y[: sr // 2], sr, seg, lag=2, phones=ph, text=text, config=cfg, **{**kw, "render": False})
     report = {"cpus": os.cpu_count()}
     print(f"live synthesis, {a.sentences}-sentence virtual speaker ({model.states.n_states} states), chunks of "
           f"{a.chunk_ms:g} ms, {model.fps:g} fps, {'no shedding' if a.no_shed else 'shedding on'}, "
           f"{'rendered' if not a.no_render else 'not rendered'}, {os.cpu_count()} cpus")
     if not a.no_idle:
         load0 = os.getloadavg()[0]
-        rows = [{**measure(m, y, sr, seg, lag=lag, phones=ph, text=text, **kw), "front_end": fe}
-                for ph in a.phones for lag in a.lag for fe, m in models.items()]  # front ends interleaved
+        rows = [{**measure(m, y, sr, seg, lag=lag, phones=ph, text=text, config=cfg, **kw), "front_end": fe}
+                for ph in a.phones for lag in a.lag for fe, (m, cfg) in variants.items()]  # interleaved
         _print(f"\nidle, sentence {a.sentence} ({len(y) / sr:.1f} s); load average {load0:.1f} at the start, "
                f"{os.getloadavg()[0]:.1f} at the end", rows)
         report["idle"] = rows
@@ -231,8 +239,8 @@ def main(argv=None) -> int:
     for title, n_hogs in runs:
         with Hogs(n_hogs):
             load0 = os.getloadavg()[0]
-            rows = [{**measure(m, ly, lsr, lseg, lag=a.hog_lag, phones=ph, text=ltext, **kw), "front_end": fe}
-                    for ph in a.phones for fe, m in models.items()]
+            rows = [{**measure(m, ly, lsr, lseg, lag=a.hog_lag, phones=ph, text=ltext, config=cfg, **kw),
+                     "front_end": fe} for ph in a.phones for fe, (m, cfg) in variants.items()]
             load1 = os.getloadavg()[0]
         _print(f"\n{title} ({n_hogs} hogs), {len(ly) / lsr:.1f} s stream of {a.sentences} sentences; load average "
                f"{load0:.1f} at the start, {load1:.1f} at the end", rows)
