@@ -129,3 +129,34 @@ def test_real_voices_table_names_every_recording(small_model):
     assert "arctic_a0009" in text and "| labels |" in text
     rec, sp = real_takes(recordings=RECORDINGS[:1])[0]
     assert len(sp.frames) == round(len(sp.audio) / sp.sr * 60) and sp.voice["voice"] == "arctic_a0009"
+
+
+def test_live_mode_on_a_real_recording_beats_interpolation_and_its_old_self(small_model):
+    """A real human recording streamed through live mode (its own phones, lag 2): with the fixed-lag state
+    posteriors the lips are nearer the truth than viseme interpolation's (phones alone) and than live mode's old
+    best path on the plain state means, and at least as much in step with the truth's opening."""
+    from dataclasses import replace
+
+    from vsynth.evaluation.baselines import viseme_interpolation
+    from vsynth.evaluation.metrics import score
+    from vsynth.live import LiveSynthesiser, PhoneStream
+    from vsynth.synthesis import SynthesisConfig
+
+    (rec, sp), = real_takes(recordings=RECORDINGS[:1])  # arctic_a0009, a man reading a sentence
+    runs = {}
+    for name, cfg in (("now", None), ("before", replace(SynthesisConfig(), posterior_temperature=0.0,
+                                                          articulation_gain=1.0))):
+        live = LiveSynthesiser(small_model, sr=sp.sr, phones=PhoneStream(sp.segments), lag_frames=2, config=cfg,
+                               keep_trace=False)
+        step = sp.sr // 50
+        for i in range(0, len(sp.audio), step):
+            live.push(sp.audio[i:i + step], final=i + step >= len(sp.audio))
+        runs[name] = small_model.meshes(live.positions)
+    runs["interpolation"] = viseme_interpolation(small_model, sp.audio, sp.sr, sp.segments)
+    s = {}
+    for name, p in runs.items():
+        n = min(len(p), len(sp.frames))
+        s[name] = score(p[:n], sp.frames[:n], regions=small_model.regions, fps=small_model.fps, segments=sp.segments)
+    lve = {k: v["lve_mm2"] for k, v in s.items()}
+    assert lve["now"] < lve["interpolation"] and lve["now"] < lve["before"], lve
+    assert s["now"]["lip_open_r"] >= s["interpolation"]["lip_open_r"] - 0.02, s
