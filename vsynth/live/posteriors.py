@@ -15,7 +15,7 @@ import heapq
 
 import numpy as np
 
-from vsynth.stages.viterbi import POSTERIOR_FLOOR
+from vsynth.stages.viterbi import POSTERIOR_FLOOR, state_likelihoods
 
 __all__ = ["FixedLagPosteriors"]
 
@@ -53,8 +53,7 @@ class FixedLagPosteriors:
         finite = np.isfinite(row)
         if finite.any():
             self._median.add(float(np.median(row[finite])))
-            scale = max(self._median.value, 1e-12) * self.temperature
-            E = np.where(finite, np.exp(-(np.where(finite, row, 0.0) - row[finite].min()) / scale), 0.0)
+            E = state_likelihoods(row, scale=max(self._median.value, 1e-12) * self.temperature)
         else:  # no state has evidence: every state equally likely
             E = np.ones(self.N)
         prev = self._prev

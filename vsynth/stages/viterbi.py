@@ -20,7 +20,7 @@ import numpy as np
 
 __all__ = ["gaussian_window", "windowed", "segment_state_distances", "range_state_distances",
            "range_state_distances_many", "combine", "accumulate",
-           "backtrack", "first_break", "state_posteriors"]
+           "backtrack", "first_break", "state_likelihoods", "state_posteriors"]
 
 
 def gaussian_window(width: int = 5, sigma: float = 1.0) -> np.ndarray:
@@ -350,6 +350,17 @@ validation, ``scripts/choose_posterior.py``: 0.01, 0.03 and 0.1 within 0.03 mm²
 states)."""
 
 
+def state_likelihoods(Sd: np.ndarray, *, scale: float) -> np.ndarray:
+    """``S^d`` [shape=(L, N)] (or one row [shape=(N,)]) read as a negative log-likelihood: ``exp(-(S^d - its row's
+    least) / scale)``, so each row's best state is 1 and an infinite distance 0 (a row without a finite entry: all
+    0), float64; what :func:`state_posteriors` and live mode's fixed-lag posteriors weigh the states by."""
+    Sd = np.asarray(Sd, np.float64)
+    finite = np.isfinite(Sd)
+    lo = np.where(finite, Sd, np.inf).min(axis=-1, keepdims=True)
+    lo = np.where(np.isfinite(lo), lo, 0.0)
+    return np.where(finite, np.exp(-(np.where(finite, Sd, 0.0) - lo) / scale), 0.0)
+
+
 def state_posteriors(Sd: np.ndarray, transitions: np.ndarray, *, temperature: float,
                      free_rows: np.ndarray | None = None, path: np.ndarray | None = None,
                      floor: float = POSTERIOR_FLOOR, preds=None) -> np.ndarray:
@@ -374,9 +385,7 @@ def state_posteriors(Sd: np.ndarray, transitions: np.ndarray, *, temperature: fl
     finite = np.isfinite(Sd)
     scale = float(np.median(Sd[finite])) if finite.any() else 1.0
     scale = max(scale, 1e-12) * float(temperature)
-    lo = np.where(finite, Sd, np.inf).min(axis=1, keepdims=True)
-    lo = np.where(np.isfinite(lo), lo, 0.0)
-    E = np.where(finite, np.exp(-(np.where(finite, Sd, 0.0) - lo) / scale), 0.0)   # each row's best state: 1
+    E = state_likelihoods(Sd, scale=scale)
     ptr, idx = preds if preds is not None else predecessors(transitions)
     free = np.zeros(L, np.bool_) if free_rows is None else np.asarray(free_rows, np.bool_)
     gamma, ok = _forward_backward(np.ascontiguousarray(E), np.asarray(ptr, np.int64), np.asarray(idx, np.int64),
