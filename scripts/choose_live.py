@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -52,7 +51,7 @@ def main(argv=None) -> int:
     sets = load_takes(cache / "takes.npz")
     for arm in a.arms:
         tau, gain = (float(x) for x in arm.split(","))
-        cfg = replace(SynthesisConfig(), posterior_temperature=tau, articulation_gain=gain)
+        cfg = SynthesisConfig(posterior_temperature=tau, articulation_gain=gain)
         t, res = time.perf_counter(), {}
         for name in SETS:
             for (y, sr), seg, truth in sets[name]:

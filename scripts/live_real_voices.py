@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -37,7 +36,7 @@ def main(argv=None) -> int:
     ap.add_argument("--chunk-ms", type=float, default=20.0)
     a = ap.parse_args(argv)
     model = load_model(a.model)
-    before = replace(SynthesisConfig(), posterior_temperature=0.0, articulation_gain=1.0)
+    before = SynthesisConfig(posterior_temperature=0.0, articulation_gain=1.0)
     print("| recording | live before: LVE, lip r | live now | offline interpolation | offline hybrid |")
     print("|---|---|---|---|---|")
     for rec, sp in real_takes():

@@ -135,8 +135,6 @@ def test_live_mode_on_a_real_recording_beats_interpolation_and_its_old_self(smal
     """A real human recording streamed through live mode (its own phones, lag 2): with the fixed-lag state
     posteriors the lips are nearer the truth than viseme interpolation's (phones alone) and than live mode's old
     best path on the plain state means, and at least as much in step with the truth's opening."""
-    from dataclasses import replace
-
     from vsynth.evaluation.baselines import viseme_interpolation
     from vsynth.evaluation.metrics import score
     from vsynth.live import LiveSynthesiser, PhoneStream
@@ -144,8 +142,7 @@ def test_live_mode_on_a_real_recording_beats_interpolation_and_its_old_self(smal
 
     (rec, sp), = real_takes(recordings=RECORDINGS[:1])  # arctic_a0009, a man reading a sentence
     runs = {}
-    for name, cfg in (("now", None), ("before", replace(SynthesisConfig(), posterior_temperature=0.0,
-                                                          articulation_gain=1.0))):
+    for name, cfg in (("now", None), ("before", SynthesisConfig(posterior_temperature=0.0, articulation_gain=1.0))):
         live = LiveSynthesiser(small_model, sr=sp.sr, phones=PhoneStream(sp.segments), lag_frames=2, config=cfg,
                                keep_trace=False)
         step = sp.sr // 50
