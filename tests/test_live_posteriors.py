@@ -76,3 +76,40 @@ def test_the_running_median_is_the_median_of_everything_so_far():
     for i, v in enumerate(x):
         med.add(float(v))
         assert med.value == np.median(x[:i + 1])
+
+
+def test_the_trajectory_solves_each_window_with_its_frames_posteriors_whatever_the_pushes(small_model):
+    """Live MLPG keeps each decided frame's share of the soft system (computed once, when the frame is decided) and
+    reads a window's frames from it: every frame's position is the last row of MLPG over the window of decided
+    frames ending at it, with those frames' posteriors, however many frames each push brought."""
+    from vsynth.live.stream import PhoneStream
+    from vsynth.live.trajectory import IncrementalTrajectory
+    from vsynth.stages.mlpg import mlpg
+    from vsynth.synthesis import SynthesisConfig
+    from vsynth.synthesis.prepare import prepare
+
+    config = SynthesisConfig()
+    prep = prepare(small_model, config)
+    N = small_model.states.n_states
+    rng = np.random.default_rng(3)
+    L, window = 150, 12
+    states = rng.integers(0, N, L)
+    occ = np.zeros((L, N), np.float32)
+    for t, s in enumerate(states):  # a few states per frame, the decided one the largest
+        others = rng.choice(N, 4, replace=False)
+        occ[t, others] = rng.uniform(0.05, 0.3, 4)
+        occ[t, s] = 1.0
+    occ /= occ.sum(axis=1, keepdims=True)
+    traj = IncrementalTrajectory(prep, config, fps=small_model.fps, n_components=small_model.pca.components_.shape[0],
+                                 window=window)
+    t = 0
+    while t < L:  # pushes of 0-9 frames: many wrap-arounds of the rows kept
+        n = min(int(rng.integers(0, 10)), L - t)
+        traj.extend(list(states[t:t + n]), PhoneStream(), 0.0, occupancy=occ[t:t + n])
+        t += n
+    expect = np.stack([mlpg(states[max(e - window, 0):e], prep.prec, occupancy=occ[max(e - window, 0):e])[-1]
+                       for e in range(1, L + 1)])
+    np.testing.assert_allclose(traj.positions, expect, atol=1e-4)
+    # and the posteriors matter: the decided states alone give other positions
+    plain = np.stack([mlpg(states[max(e - window, 0):e], prep.prec)[-1] for e in range(1, L + 1)])
+    assert np.abs(traj.positions - plain).max() > 1e-2

@@ -127,6 +127,15 @@ def test_when_nothing_else_helps_the_lag_is_advanced_without_the_search(small_mo
     y, sr, seg = sentence
     clock = SimClock()
     slow(monkeypatch, clock, "vsynth.live.synthesiser:accumulate", lambda *a: 0.03)  # per row: 3 rows a chunk
+    from vsynth.live.posteriors import FixedLagPosteriors
+
+    free_steps, advance = [], FixedLagPosteriors.advance
+
+    def spy(self, row, *, free=False):
+        free_steps.append(free)
+        return advance(self, row, free=free)
+
+    monkeypatch.setattr(FixedLagPosteriors, "advance", spy)
     policy = ShedPolicy()
     live, lat = stream(small_model, y, sr, seg, shed=policy, clock=clock)
     assert _after_learning(live, lat).max() <= _bound(live, policy)
@@ -138,6 +147,9 @@ def test_when_nothing_else_helps_the_lag_is_advanced_without_the_search(small_mo
     s = np.asarray(live.states)
     steps_ok = T[s[:-1], s[1:]].mean()
     assert steps_ok > 0.9
+    # a row whose constraint was lifted (greedy: no successor had an example) is a free step for the posteriors'
+    # forward pass as well, as a Viterbi break is
+    assert live.free_rows > 0 and sum(free_steps) == live.free_rows
     assert np.isfinite(live.positions).all()
 
 

@@ -348,15 +348,17 @@ class LiveSynthesiser:
             allowed = None if last is None else self._T[last]
             rows, u, o = self._distances(a + i, a + i + 1, around, labels[i:i + 1], stride=stride, allowed=allowed,
                                          first=first + i)
-            row = rows[0]
+            row, free = rows[0], False
             if not np.isfinite(row).any():  # no successor has an example of this phone: lift the constraint
                 row = self._distances(a + i, a + i + 1, around, labels[i:i + 1], stride=stride, first=first + i,
                                       record=False)[0][0]
                 self.free_rows += 1
+                free = True  # for the posteriors' forward pass too, as a Viterbi break
             used, offered, dist_s = used + u, offered + o, dist_s + self.clock() - t
             last = int(np.argmin(row)) if np.isfinite(row).any() else (last or 0)
             new.append(last)
-            self._record(row, np.where(np.arange(self.N) == last, 0.0, np.inf), np.full(self.N, last, np.int32))
+            self._record(row, np.where(np.arange(self.N) == last, 0.0, np.inf), np.full(self.N, last, np.int32),
+                         free=free)
         # the distances and the rest, each with its own cost per unit
         self._lap("distances", self.clock() - dist_s, work=used)
         self._lap("viterbi", t0 + dist_s, work=b - a, kind="greedy")

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from vsynth.stages.mlpg import Contact, mlpg
+from vsynth.stages.mlpg import Contact, expected_tables, mlpg
 from vsynth.synthesis.stages import contact_constraints
 
 __all__ = ["IncrementalTrajectory"]
@@ -38,8 +38,10 @@ class IncrementalTrajectory:
         self._pos: list[np.ndarray] = [np.zeros((0, n_components), np.float32)]
         self._contact: list[np.ndarray] = [np.zeros(0, np.int8)]
         self.solved = 0.0  # solves of the last :meth:`extend`, in windows (a longer one counts in proportion)
-        self._occ: list[np.ndarray] = []  # the decided frames' state posteriors (the last ones only), if given
-        self._occ0 = 0  # the frame of self._occ[0]
+        # the decided frames' state posteriors, if given, and their rows of expected_tables (the last ones only:
+        # each frame's row is computed once, when it is decided, and read by every window that covers it)
+        self._occ = _Rows(np.float32)
+        self._exp = _Rows(np.float64)
 
     @property
     def positions(self) -> np.ndarray:
@@ -69,10 +71,9 @@ class IncrementalTrajectory:
         span = max(self.window, len(new) + 1) if per_push else self.window
         first = max((end if per_push else n0 + 1) - span, 0)
         if occupancy is not None:
-            self._occ.extend(np.asarray(occupancy, np.float32))
-            cut = max(min(first, end - self.window) - self._occ0, 0)  # no later solve reaches before these
-            del self._occ[:cut]
-            self._occ0 += cut
+            keep = min(first, end - self.window)  # no later solve reaches before this frame
+            self._occ.append(np.asarray(occupancy, np.float32), keep=keep)
+            self._exp.append(expected_tables(self._prep.prec, self._occ.rows(n0, end)), keep=keep)
         # every segment that reaches a frame of these windows has begun (the decided frames lag the
         # audio), so the contact term does not depend on the chunking
         kinds, cons = contact_constraints(self._prep.contact, phones.known(received_s, since=first / self.fps - 1.0),
@@ -95,5 +96,40 @@ class IncrementalTrajectory:
             if sel.any():
                 sub = Contact(frames=cons.frames[sel] - a, rows=cons.rows, offset=cons.offset,
                               targets=cons.targets[sel], weights=cons.weights[sel])
-        occupancy = np.stack(self._occ[a - self._occ0:end - self._occ0]) if self._occ else None
-        return mlpg(np.asarray(self.states[a:end], np.int64), self._prep.prec, contact=sub, occupancy=occupancy)
+        soft = self._occ.end > 0
+        return mlpg(np.asarray(self.states[a:end], np.int64), self._prep.prec, contact=sub,
+                    occupancy=self._occ.rows(a, end) if soft else None,
+                    expected=self._exp.rows(a, end) if soft else None)
+
+
+class _Rows:
+    """Rows per decided frame, the latest ones only, in one growing array (so a window's rows are a view)."""
+
+    def __init__(self, dtype):
+        self._a = None
+        self.start = self.end = 0  # the frames held: [start, end)
+        self._dtype = dtype
+
+    def append(self, rows: np.ndarray, *, keep: int) -> None:
+        """Add the rows of the next frames and forget those before frame ``keep``."""
+        rows = np.asarray(rows, self._dtype)
+        if self._a is None:
+            self._a = np.empty((max(64, 2 * len(rows)),) + rows.shape[1:], self._dtype)
+        keep = min(max(keep, self.start), self.end)
+        held = self.end - keep
+        if (self.end - self.start) + len(rows) > len(self._a):
+            # no room at the end: move the kept rows to the front (and grow when they would not fit)
+            kept = self._a[keep - self.start:self.end - self.start].copy()
+            if held + len(rows) > len(self._a):
+                self._a = np.empty((2 * (held + len(rows)),) + rows.shape[1:], self._dtype)
+            self._a[:held] = kept
+            self.start = keep
+        i = self.end - self.start
+        self._a[i:i + len(rows)] = rows
+        self.end += len(rows)
+
+    def rows(self, a: int, b: int) -> np.ndarray:
+        """The rows of frames ``[a, b)`` (a view)."""
+        if not self.start <= a <= b <= self.end:
+            raise IndexError(f"frames {a}-{b} asked; frames {self.start}-{self.end} are held")
+        return self._a[a - self.start:b - self.start]

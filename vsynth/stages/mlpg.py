@@ -35,7 +35,7 @@ from scipy.linalg import solveh_banded
 
 from vsynth.threads import one_blas_thread
 
-__all__ = ["mlpg", "StatePrecisions", "Contact"]
+__all__ = ["mlpg", "StatePrecisions", "Contact", "expected_tables"]
 
 
 @dataclass(frozen=True)
@@ -154,15 +154,18 @@ class StatePrecisions:
 
 class _Rows:
     """Per-state tables of :class:`StatePrecisions` read at each frame, by name: ``table[states]`` for a path;
-    for soft occupancy (a sparse (L, N) matrix) one product of the occupancy with every table at once
-    (:meth:`StatePrecisions.packed`), unpacked per table.  :meth:`first` reads the first frame's tables."""
+    for soft occupancy the frames' rows of :func:`expected_tables` (every table at once), unpacked per table.
+    :meth:`first` reads the first frame's tables (its occupancy's non-zero states only)."""
 
-    def __init__(self, precisions: StatePrecisions, states: np.ndarray, occupancy):
+    def __init__(self, precisions: StatePrecisions, states: np.ndarray, occupancy, expected=None):
         self.pr, self.s, self.g = precisions, states, occupancy
         if occupancy is not None:
-            table, self.layout = precisions.packed()
-            self.prod = np.asarray(occupancy @ table)                 # (L, packed columns)
-            self.g0 = np.asarray(occupancy[0].todense()).ravel()      # (N,)
+            self.layout = precisions.packed()[1]
+            self.prod = expected_tables(precisions, occupancy) if expected is None else expected
+            g0 = occupancy[0]
+            g0 = np.asarray(g0.todense()).ravel() if hasattr(g0, "todense") else np.asarray(g0, np.float64)
+            self.nz0 = np.flatnonzero(g0)
+            self.w0 = g0[self.nz0]
 
     def __call__(self, name: str) -> np.ndarray:
         table = getattr(self.pr, name)
@@ -179,7 +182,7 @@ class _Rows:
         table = getattr(self.pr, name)
         if self.g is None:
             return table[self.s[0]]
-        return (self.g0 @ table.reshape(len(table), -1)).reshape(table.shape[1:])
+        return (self.w0 @ table[self.nz0].reshape(len(self.nz0), -1)).reshape(table.shape[1:])
 
 
 def _sparse_occupancy(occupancy, N: int):
@@ -189,6 +192,38 @@ def _sparse_occupancy(occupancy, N: int):
     if g.ndim != 2 or g.shape[1] != N:
         raise ValueError(f"occupancy has shape {g.shape}; expected (frames, {N})")
     return g
+
+
+def expected_tables(precisions: StatePrecisions, occupancy) -> np.ndarray:
+    """Each frame's occupancy-weighted per-state tables, side by side as :meth:`StatePrecisions.packed`: the soft
+    system's per-frame sums, one sparse product for all frames.
+
+    A frame's row depends on its own occupancy only, so a caller that solves overlapping windows (live mode's
+    :class:`~vsynth.live.trajectory.IncrementalTrajectory`) computes each frame's row once and passes the
+    window's rows to :func:`mlpg` as ``expected``.
+
+    Parameters
+    ----------
+    precisions : StatePrecisions
+    occupancy : np.ndarray or scipy sparse matrix [shape=(L, N)]
+
+    Returns
+    -------
+    np.ndarray [shape=(L, columns)], float64
+    """
+    table = precisions.packed()[0]
+    if not hasattr(occupancy, "todense") and np.ndim(occupancy) == 2 and len(occupancy) <= 4:
+        # a few rows (live mode's new frames): the products over each row's non-zero states, without a sparse
+        # matrix's construction
+        g = np.asarray(occupancy, np.float64)
+        if g.shape[1] != precisions.N:
+            raise ValueError(f"occupancy has shape {g.shape}; expected (frames, {precisions.N})")
+        out = np.empty((len(g), table.shape[1]))
+        for i, row in enumerate(g):
+            nz = np.flatnonzero(row)
+            out[i] = row[nz] @ table[nz]
+        return out
+    return np.asarray(_sparse_occupancy(occupancy, precisions.N) @ table)
 
 
 def _uncoupled(pr: StatePrecisions, s: np.ndarray, take: _Rows) -> np.ndarray:
@@ -214,7 +249,7 @@ def _uncoupled(pr: StatePrecisions, s: np.ndarray, take: _Rows) -> np.ndarray:
 
 
 def mlpg(states: np.ndarray, precisions: StatePrecisions, *, contact: Contact | None = None,
-         occupancy=None) -> np.ndarray:
+         occupancy=None, expected: np.ndarray | None = None) -> np.ndarray:
     """Smooth position trajectory for a state sequence.
 
     Parameters
@@ -227,6 +262,9 @@ def mlpg(states: np.ndarray, precisions: StatePrecisions, *, contact: Contact | 
     occupancy : np.ndarray or scipy sparse matrix [shape=(L, N)], optional
         Each frame's posterior over the states (rows sum to 1): MLPG on the expected statistics (module
         notes); ``states`` then only gives the number of frames.
+    expected : np.ndarray [shape=(L, columns)], optional
+        :func:`expected_tables` of ``occupancy``, when the caller has them already (only the occupancy's first
+        row is then read).
 
     Returns
     -------
@@ -236,10 +274,16 @@ def mlpg(states: np.ndarray, precisions: StatePrecisions, *, contact: Contact | 
     s = np.asarray(states, np.int64)
     L = len(s)
     k, m = precisions.k, precisions.m
-    g = None if occupancy is None else _sparse_occupancy(occupancy, precisions.N)
-    if g is not None and g.shape[0] != L:
-        raise ValueError(f"occupancy has {g.shape[0]} frames but there are {L} states")
-    take = _Rows(precisions, s, g)
+    g = occupancy
+    if occupancy is not None:
+        if expected is None:
+            g = _sparse_occupancy(occupancy, precisions.N)
+        elif np.shape(expected) != (L, precisions.packed()[0].shape[1]):
+            raise ValueError(f"expected has shape {np.shape(expected)}; expected ({L}, "
+                             f"{precisions.packed()[0].shape[1]})")
+        if np.shape(g) != (L, precisions.N):
+            raise ValueError(f"occupancy has shape {np.shape(g)} but there are {L} states of {precisions.N}")
+    take = _Rows(precisions, s, g, expected)
     out = np.empty((L, k))
     rest = precisions.rest
     if len(rest):
