@@ -29,10 +29,9 @@ from vsynth.stages.frontend import TOP_DB, log_mel, stack
 __all__ = ["CausalFrontEnd", "TOP_DB"]
 
 
-def _log_mel(y: np.ndarray, *, sr: int, fps: float, config) -> np.ndarray:
+def _log_mel(y: np.ndarray, *, sr: int, fps: float, config, n_mels: int) -> np.ndarray:
     """The log-mel spectrogram [shape=(n, n_mels)] of :func:`vsynth.stages.features.features` without
     its utterance-relative floor (dB, ref 1)."""
-    n_mels = config.acoustic_model().n_mels if config.kind == "articulatory" else config.n_mels
     return log_mel(y, sr=sr, fps=fps, window_s=config.window_s, n_mels=n_mels, fmin=config.fmin, fmax=config.fmax,
                    floor=False)
 
@@ -120,7 +119,7 @@ class CausalFrontEnd:
         s1 = min(len(self.audio), int(round((n_ready + self._context) * self.sr / self.fps)))
         with warnings.catch_warnings():  # the first snippets are shorter than an FFT window
             warnings.simplefilter("ignore", UserWarning)
-            S = _log_mel(self.audio[s0:s1], sr=self.sr, fps=self.fps, config=self._fcfg)
+            S = _log_mel(self.audio[s0:s1], sr=self.sr, fps=self.fps, config=self._fcfg, n_mels=self._n_mels)
         if len(S) < n:
             S = np.concatenate([S, np.repeat(S[-1:], n - len(S), axis=0)])
         return S[n_have - a:n]
