@@ -49,7 +49,8 @@ class SynthesisConfig:
     cost, closure guard, aligned relevant examples, contact) were chosen on held-back *training*
     texts (``scripts/choose_synthesis.py``, docs/evaluation.md), never on the test sentences; K, the
     prior's weight, the state posteriors and the articulation gain were chosen again together
-    (``scripts/choose_posterior.py``).
+    (``scripts/choose_posterior.py``), and the contact's share of each segment on the same split
+    (``scripts/sweep_levers.py``).
     """
 
     n_units: int = lever(4, "K, the best-ranked units per target phone whose frames are relevant examples",
@@ -77,8 +78,8 @@ class SynthesisConfig:
     contact_labiodental: bool = lever(True, "also constrain f and v (the labiodental tuck), not only p, b, m")
     contact_sd_mm: float = lever(0.1, "standard deviation of the contact constraint (mm): smaller is stiffer",
                                  range=(0.001, 100))
-    contact_fraction: float = lever(0.5, "central share of each contact phone's segment that is constrained",
-                                    range=(0.0, 1.0))
+    contact_fraction: float = lever(1.0, "central share of each contact phone's segment that is constrained (1: "
+                                         "the whole segment)", range=(0.0, 1.0))
     context_weight: float = lever(0.5, "weight of the phonetic-context target cost in the unit ranking (0: DTW "
                                        "alone, as in the paper)", range=(0.0, 100.0))
     context_width: int = lever(1, "neighbours on each side that the context cost compares", choices=(1, 2))
