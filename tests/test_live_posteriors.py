@@ -113,3 +113,19 @@ def test_the_trajectory_solves_each_window_with_its_frames_posteriors_whatever_t
     # and the posteriors matter: the decided states alone give other positions
     plain = np.stack([mlpg(states[max(e - window, 0):e], prep.prec)[-1] for e in range(1, L + 1)])
     assert np.abs(traj.positions - plain).max() > 1e-2
+
+    # with look-ahead: each push also hands over the posteriors of the frames after it (here their final ones), and
+    # frame t is its own row of MLPG over the window ending at it and the `ahead` frames after it
+    ahead = 3
+    traj = IncrementalTrajectory(prep, config, fps=small_model.fps, n_components=small_model.pca.components_.shape[0],
+                                 window=window, lookahead=ahead)
+    t = 0
+    while t < L:
+        n = min(int(rng.integers(0, 10)), L - t)
+        traj.extend(list(states[t:t + n]), PhoneStream(), 0.0, occupancy=occ[t:t + n], ahead=occ[t + n:t + n + ahead])
+        t += n
+    expect_ahead = np.stack([mlpg(states[max(e - window, 0):min(e + ahead, L)], prep.prec,
+                                  occupancy=occ[max(e - window, 0):min(e + ahead, L)])[e - 1 - max(e - window, 0)]
+                             for e in range(1, L + 1)])
+    np.testing.assert_allclose(traj.positions, expect_ahead, atol=1e-4)
+    assert np.abs(expect_ahead - expect).max() > 1e-2  # the frames ahead move the lips

@@ -19,9 +19,10 @@ step is made causal with a small, fixed look-ahead:
    :func:`vsynth.stages.viterbi.accumulate` (seeded with the previous row); the state of frame ``t - lag``
    is decided by backtracking from the best state at ``t``.  A row with no finite entry lifts the
    transition constraint for that row (the offline "all-states" repair).
-4. **Incremental MLPG.**  :func:`vsynth.stages.mlpg.mlpg` over the last ``mlpg_window`` decided states,
+4. **Incremental MLPG.**  :func:`vsynth.stages.mlpg.mlpg` over the last ``mlpg_window`` decided states
+   and the ``lag`` frames after them that have rows but no decision yet (their fixed-lag posteriors so far),
    with the offline contact term (:func:`vsynth.synthesis.stages.contact_constraints`, from the phones
-   known so far); the newly decided frames are taken from the end of that window.  With a
+   known so far); each newly decided frame is taken from its own row of that window.  With a
    ``posterior_temperature`` (the default, as offline), MLPG blends each decided frame's fixed-lag state
    posteriors (:class:`vsynth.live.posteriors.FixedLagPosteriors`: the forward pass to ``t`` and the
    ``lag`` rows after it) instead of following the decided states, and the articulation gain applies as
@@ -132,13 +133,15 @@ class LiveSynthesiser:
         self.frame_phones: list[str] = []  # the phone each advanced frame's distances used
         self.frame_shed: list[int] = []  # the shed level each decided frame was decided at
         self.trajectory = IncrementalTrajectory(self._prep, self.config, fps=self.fps,
-                                                n_components=model.pca.components_.shape[0], window=mlpg_window)
+                                                n_components=model.pca.components_.shape[0], window=mlpg_window,
+                                                lookahead=self.lag)
         self._examples: dict[tuple[str, int], tuple[np.ndarray, np.ndarray]] = {}
         self._share = {2: 1.0, 3: 1.0}  # share of the coarse examples the beam kept, per level (last seen)
         self.free_rows = 0  # rows where the transition constraint had to be lifted
         tau = self.config.posterior_temperature
         self.posteriors = FixedLagPosteriors(self._T, temperature=tau) if tau > 0 else None
         self._occupancy: list[np.ndarray] = []  # the posteriors of frames decided but not yet solved for
+        self._undecided = None  # the posteriors of the frames after the last decided one that have rows
         self.timings = {"features": 0.0, "distances": 0.0, "viterbi": 0.0, "mlpg": 0.0}
 
     # ---- input ----------------------------------------------------------------------------
@@ -425,6 +428,9 @@ class LiveSynthesiser:
             self._bp0 = n_decide
         if self.posteriors is not None:
             self.posteriors.drop(n_decide)
+            # the frames with rows but no decision yet: their posteriors so far, for MLPG's look-ahead
+            self._undecided = np.stack([self.posteriors.posterior(u, newest) for u in range(n_decide, newest + 1)]) \
+                if newest >= n_decide else None
         return new
 
     # ---- 4. incremental MLPG --------------------------------------------------------------------
@@ -443,7 +449,8 @@ class LiveSynthesiser:
             self._occupancy = []
             if self.keep_trace:
                 self.posterior_rows.extend(occupancy)
-        pos = self.trajectory.extend(new, self.phones, self._received, per_push=level >= 1, occupancy=occupancy)
+        pos = self.trajectory.extend(new, self.phones, self._received, per_push=level >= 1, occupancy=occupancy,
+                                     ahead=self._undecided if occupancy is not None else None)
         self.frame_shed.extend([level] * len(new))
         ready = self.clock()
         pca = self.model.pca

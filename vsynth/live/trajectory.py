@@ -1,7 +1,9 @@
 """Live mode's incremental MLPG (:class:`IncrementalTrajectory`): decided states in, positions out.
 
-Each decided frame's position is the last row of :func:`vsynth.stages.mlpg.mlpg` over the
-``window`` decided states ending at it, with the offline contact term
+Each decided frame's position is its row of :func:`vsynth.stages.mlpg.mlpg` over the ``window`` decided
+states ending at it and the ``lookahead`` frames after it that have rows (the frames the Viterbi lag has not
+decided yet, with their posteriors so far; without them the position would follow only the states before it:
++1.0 mm² of LVE in an offline simulation), with the offline contact term
 (:func:`vsynth.synthesis.stages.contact_constraints`, from the phones known so far), so the output does
 not depend on how the audio was chunked.  Under load (:mod:`vsynth.live.shed`, level >= 1) one solve per
 push covers all its new frames instead.
@@ -29,11 +31,15 @@ class IncrementalTrajectory:
     n_components : int
         Shape PCA coefficients per frame.
     window : int
-        Decided frames each solve covers.
+        Decided frames each solve covers, up to the frame solved for.
+    lookahead : int
+        Frames after it each solve also covers, when they have rows: decided ones, or the ``ahead`` of
+        :meth:`extend` (live mode passes its Viterbi lag).
     """
 
-    def __init__(self, prep, config, *, fps: float, n_components: int, window: int):
+    def __init__(self, prep, config, *, fps: float, n_components: int, window: int, lookahead: int = 0):
         self._prep, self.config, self.fps, self.window = prep, config, float(fps), int(window)
+        self.lookahead = int(lookahead)
         self.states: list[int] = []
         self._pos: list[np.ndarray] = [np.zeros((0, n_components), np.float32)]
         self._contact: list[np.ndarray] = [np.zeros(0, np.int8)]
@@ -42,6 +48,7 @@ class IncrementalTrajectory:
         # each frame's row is computed once, when it is decided, and read by every window that covers it)
         self._occ = _Rows(np.float32)
         self._exp = _Rows(np.float64)
+        self._ahead_states: list[int] = []  # the most likely states of the frames ahead (their rows staged)
 
     @property
     def positions(self) -> np.ndarray:
@@ -58,32 +65,45 @@ class IncrementalTrajectory:
         return self._contact[0]
 
     def extend(self, new: list[int], phones, received_s: float, *, per_push: bool = False,
-               occupancy: np.ndarray | None = None) -> np.ndarray:
+               occupancy: np.ndarray | None = None, ahead: np.ndarray | None = None) -> np.ndarray:
         """Add the decided states ``new``; returns their positions [shape=(len(new), k)].
 
         ``phones`` (a :class:`~vsynth.live.stream.PhoneStream`) gives the contact term's phones known
         when ``received_s`` of audio had arrived; ``per_push``: one solve for all of ``new``.  ``occupancy``
         [shape=(len(new), N)]: their state posteriors (:class:`~vsynth.live.posteriors.FixedLagPosteriors`),
-        which MLPG then blends instead of following the states (given for every push or for none)."""
+        which MLPG then blends instead of following the states (given for every push or for none).
+        ``ahead`` [shape=(a, N)]: the posteriors of the frames after them that are not decided yet (the Viterbi
+        lag's), given with ``occupancy``: each frame's solve then reaches up to ``lookahead`` frames past it, as
+        an offline solve sees the frames that follow (without them a frame's position follows the states before
+        it alone)."""
         n0 = len(self.states)
         self.states.extend(int(s) for s in new)
         end = len(self.states)
         span = max(self.window, len(new) + 1) if per_push else self.window
         first = max((end if per_push else n0 + 1) - span, 0)
+        n_ahead = 0
         if occupancy is not None:
             keep = min(first, end - self.window)  # no later solve reaches before this frame
             self._occ.append(np.asarray(occupancy, np.float32), keep=keep)
             self._exp.append(expected_tables(self._prep.prec, self._occ.rows(n0, end)), keep=keep)
+            if ahead is not None and len(ahead) and new:
+                n_ahead = len(ahead)
+                self._occ.stage(ahead)  # after the decided rows, until the next append
+                self._exp.stage(expected_tables(self._prep.prec, self._occ.rows(end, end + n_ahead)))
+                self._ahead_states = [int(s) for s in np.argmax(ahead, axis=1)]
         # every segment that reaches a frame of these windows has begun (the decided frames lag the
-        # audio), so the contact term does not depend on the chunking
+        # audio, and the frames ahead are the newest rows'), so the contact term does not depend on the chunking
         kinds, cons = contact_constraints(self._prep.contact, phones.known(received_s, since=first / self.fps - 1.0),
-                                          config=self.config, fps=self.fps, n_frames=end)
-        self._contact.append(kinds[n0:])
-        self.solved = max((end - first) / self.window, 1.0) if per_push else float(len(new))
+                                          config=self.config, fps=self.fps, n_frames=end + n_ahead)
+        self._contact.append(kinds[n0:end])
+        self.solved = max((end + n_ahead - first) / self.window, 1.0) if per_push else float(len(new))
         if per_push:
-            pos = self._solve(first, end, cons)[n0 - first:]
+            pos = self._solve(first, end + n_ahead, cons)[n0 - first:end - first]
         else:
-            pos = np.stack([self._solve(max(e - self.window, 0), e, cons)[-1] for e in range(n0 + 1, end + 1)]) \
+            # frame e - 1's solve: the window ending at it, and as many frames after it as have rows
+            reach = self.lookahead
+            pos = np.stack([self._solve(max(e - self.window, 0), min(e + reach, end + n_ahead), cons)
+                            [e - 1 - max(e - self.window, 0)] for e in range(n0 + 1, end + 1)]) \
                 if new else np.zeros((0, self._pos[0].shape[1]), np.float32)
         self._pos.append(pos.astype(np.float32))
         return pos
@@ -97,7 +117,9 @@ class IncrementalTrajectory:
                 sub = Contact(frames=cons.frames[sel] - a, rows=cons.rows, offset=cons.offset,
                               targets=cons.targets[sel], weights=cons.weights[sel])
         soft = self._occ.end > 0
-        return mlpg(np.asarray(self.states[a:end], np.int64), self._prep.prec, contact=sub,
+        states = self.states[a:end] if end <= len(self.states) else \
+            self.states[a:] + self._ahead_states[:end - len(self.states)]
+        return mlpg(np.asarray(states, np.int64), self._prep.prec, contact=sub,
                     occupancy=self._occ.rows(a, end) if soft else None,
                     expected=self._exp.rows(a, end) if soft else None)
 
@@ -108,6 +130,7 @@ class _Rows:
     def __init__(self, dtype):
         self._a = None
         self.start = self.end = 0  # the frames held: [start, end)
+        self.staged = 0  # rows after end, readable until the next append (:meth:`stage`)
         self._dtype = dtype
 
     def append(self, rows: np.ndarray, *, keep: int) -> None:
@@ -127,9 +150,17 @@ class _Rows:
         i = self.end - self.start
         self._a[i:i + len(rows)] = rows
         self.end += len(rows)
+        self.staged = 0
+
+    def stage(self, rows: np.ndarray) -> None:
+        """Rows for the frames after the held ones, readable by :meth:`rows` until the next :meth:`append`."""
+        rows = np.asarray(rows, self._dtype)
+        self.append(rows, keep=self.start)  # room for them, then take them back
+        self.end -= len(rows)
+        self.staged = len(rows)
 
     def rows(self, a: int, b: int) -> np.ndarray:
         """The rows of frames ``[a, b)`` (a view)."""
-        if not self.start <= a <= b <= self.end:
-            raise IndexError(f"frames {a}-{b} asked; frames {self.start}-{self.end} are held")
+        if not self.start <= a <= b <= self.end + self.staged:
+            raise IndexError(f"frames {a}-{b} asked; frames {self.start}-{self.end + self.staged} are held")
         return self._a[a - self.start:b - self.start]
