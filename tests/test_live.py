@@ -300,3 +300,46 @@ def test_the_aligner_floors_its_templates_variances(small_model):
     np.testing.assert_allclose(1.0 / al._ivar, floored)
     with pytest.raises(ParameterError, match="var_floor=0 is outside the allowed range"):
         TranscriptAligner(small_model, ["hh", "ah"], fps=small_model.fps, var_floor=0)
+
+
+def test_live_examples_are_the_units_whose_phonetic_context_matches(small_model, small_corpus):
+    """Live mode cannot rank units by DTW over a phone it has not heard yet; it ranks them by their phonetic context
+    (the neighbours known so far) and, among equal contexts, by duration, and uses every frame of the best ones."""
+    from vsynth.live.stream import unit_contexts
+    from vsynth.synthesis.prepare import prepare
+    from vsynth.synthesis.stages import context_examples
+
+    prep = prepare(small_model, SynthesisConfig())
+    u = small_model.units
+    left, right = (np.asarray(x, str) for x in u.neighbours(1))
+    phone = max(u.counts(), key=lambda p: u.counts()[p] if p != "sil" else 0)
+    cand = u.of_phone(phone)
+    lefts, counts = np.unique(left[cand], return_counts=True)
+    L = str(lefts[np.argmax(counts)])  # the commonest left neighbour of the commonest phone
+    same = cand[left[cand] == L]
+    assert len(same) >= 3
+    n = 6
+    V, lab = context_examples(small_model, prep, phone, left=L, right=None, n_frames=n, n_units=3)
+    want = same[np.argsort(np.abs((u.seg_stop[same] - u.seg_start[same]) - n), kind="stable")[:3]]
+    frames = np.concatenate([np.arange(u.start[k], u.stop[k]) for k in want])
+    np.testing.assert_array_equal(V, prep.V[frames])
+    np.testing.assert_array_equal(lab, np.asarray(small_model.states.labels_)[frames])
+    # the right neighbour counts once it is known
+    R = str(right[same][0])
+    V2, _ = context_examples(small_model, prep, phone, left=L, right=R, n_frames=n, n_units=1)
+    first = same[right[same] == R]
+    assert any(np.array_equal(V2, prep.V[np.arange(u.start[k], u.stop[k])]) for k in first)
+
+    # which neighbours a frame's ranking knows: the segments known when its row's audio had arrived
+    seg = small_corpus.segments[2]
+    fps = small_model.fps
+    j = next(i for i in range(1, len(seg.labels) - 1) if seg.labels[i] != "sil")
+    i = int(np.ceil(seg.starts[j] * fps))  # a frame of segment j, early in it
+    phones = PhoneStream(seg)
+    lab = seg.labels[j]
+    early = unit_contexts(phones, i, i + 1, [lab], fps=fps, horizons=[seg.starts[j] + 0.001])[0]
+    late = unit_contexts(phones, i, i + 1, [lab], fps=fps, horizons=[seg.ends[j] + 0.001])[0]
+    n_j = int(round((seg.ends[j] - seg.starts[j]) * fps))
+    assert early == (lab, seg.labels[j - 1], None, n_j)
+    assert late == (lab, seg.labels[j - 1], seg.labels[j + 1], n_j)
+    assert unit_contexts(phones, i, i + 1, ["sil"], fps=fps, horizons=[seg.ends[j]])[0] == "sil"

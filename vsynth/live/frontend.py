@@ -90,7 +90,11 @@ class CausalFrontEnd:
 
     def ready_s(self, frame: int) -> float:
         """How much audio had arrived when feature frame ``frame`` became computable (at most all of it)."""
-        return min((frame + self.lookahead) / self.fps + self.half_fft_s, self.received_s)
+        return min(self.due_s(frame), self.received_s)
+
+    def due_s(self, frame: int) -> float:
+        """The audio feature frame ``frame`` waits for (s), whatever has arrived."""
+        return (frame + self.lookahead) / self.fps + self.half_fft_s
 
     def push(self, chunk: np.ndarray, *, final: bool = False) -> np.ndarray:
         """Add audio ``chunk``; returns the feature frames [shape=(n, d)] that became computable

@@ -6,7 +6,7 @@ import numpy as np
 
 from vsynth.io.labels import Segments
 
-__all__ = ["PhoneStream"]
+__all__ = ["PhoneStream", "unit_contexts"]
 
 
 class PhoneStream:
@@ -73,3 +73,27 @@ class PhoneStream:
         if i >= len(starts) or starts[i] > t:
             return "sil"
         return labels[i]
+
+
+def unit_contexts(phones, a: int, b: int, labels, *, fps: float, horizons) -> list:
+    """What each frame of ``[a, b)`` (its phone ``labels[i]``) ranks its phone's units by in live mode
+    (:func:`vsynth.synthesis.stages.context_examples`): ``(phone, left, right, frames)`` of its segment among those
+    ``phones`` knew when ``horizons[i]`` seconds of audio had arrived (``right`` None until the next segment is
+    known; ``sil`` for a neighbour across a gap), or the label itself where no known segment holds the frame or it
+    is a silence (every unit of the phone).  A frame's horizon is what its row waited for, not what a push happened
+    to bring, so the examples do not depend on the chunking."""
+    out, known = [], {}
+    for i, lab, h in zip(range(a, b), labels, horizons):
+        if h not in known:
+            seg = phones.known(h, since=a / fps - 1.0)
+            known[h] = (np.asarray(seg.starts, np.float64), np.asarray(seg.ends, np.float64), list(seg.labels))
+        starts, ends, names = known[h]
+        t = (i + 0.5) / fps
+        j = int(np.searchsorted(ends, t, side="right"))
+        if j >= len(names) or starts[j] > t or names[j] != lab or lab == "sil":
+            out.append(lab)
+            continue
+        left = names[j - 1] if j > 0 and abs(ends[j - 1] - starts[j]) < 1e-6 else "sil"
+        right = (names[j + 1] if abs(starts[j + 1] - ends[j]) < 1e-6 else "sil") if j + 1 < len(names) else None
+        out.append((lab, left, right, int(round((ends[j] - starts[j]) * fps))))
+    return out

@@ -12,21 +12,18 @@ step is made causal with a small, fixed look-ahead:
    and the per-utterance cepstral mean (variance) normalisation - use running estimates over the frames
    so far (:class:`vsynth.live.frontend.CausalFrontEnd`).
 2. **State distances** for frame ``t`` need the Gaussian window of frames ``t - 2 .. t + 2``
-   (:func:`vsynth.stages.viterbi.windowed`); the relevant examples are every corpus frame of the units of
-   the frame's phone (the offline default ranks units by DTW over the *whole* phone, which a stream
-   cannot wait for).  ``window_lookahead`` below 2 waits for fewer frames (:mod:`vsynth.live.window`).
+   (:func:`vsynth.stages.viterbi.windowed`; ``window_lookahead`` below 2 waits for fewer, :mod:`vsynth.live.window`).
+   The relevant examples are every frame of the ``live_units`` units of the frame's phone whose phonetic context
+   (the neighbours known so far) and duration match best (:func:`vsynth.synthesis.stages.context_examples`; offline
+   ranks by DTW over the *whole* phone, which a stream cannot wait for).
 3. **Fixed-lag Viterbi.**  The accumulated distances advance one row per frame with
    :func:`vsynth.stages.viterbi.accumulate` (seeded with the previous row); the state of frame ``t - lag``
    is decided by backtracking from the best state at ``t``.  A row with no finite entry lifts the
    transition constraint for that row (the offline "all-states" repair).
-4. **Incremental MLPG.**  :func:`vsynth.stages.mlpg.mlpg` over the last ``mlpg_window`` decided states
-   and the ``lag`` frames after them that have rows but no decision yet (their fixed-lag posteriors so far),
-   with the offline contact term (:func:`vsynth.synthesis.stages.contact_constraints`, from the phones
-   known so far); each newly decided frame is taken from its own row of that window.  With a
-   ``posterior_temperature`` (the default, as offline), MLPG blends each decided frame's fixed-lag state
-   posteriors (:class:`vsynth.live.posteriors.FixedLagPosteriors`: the forward pass to ``t`` and the
-   ``lag`` rows after it) instead of following the decided states, and the articulation gain applies as
-   offline.
+4. **Incremental MLPG** (:class:`vsynth.live.trajectory.IncrementalTrajectory`) over the last ``mlpg_window``
+   decided frames and the ``lag`` undecided ones after them, with the offline contact term; each new frame is
+   its own row.  It blends the fixed-lag state posteriors (:class:`vsynth.live.posteriors.FixedLagPosteriors`)
+   with the articulation gain, as offline blends the full ones.
 
 **Staying live.**  Given a :class:`~vsynth.live.shed.ShedPolicy`, the synthesiser measures with its
 injectable ``clock`` how long each push's audio waited before its frames were decided, and when that
@@ -54,13 +51,13 @@ from vsynth.live.frame import LiveFrame
 from vsynth.live.frontend import CausalFrontEnd
 from vsynth.live.posteriors import FixedLagPosteriors
 from vsynth.live.shed import ShedController, ShedPolicy, reachable
-from vsynth.live.stream import PhoneStream
+from vsynth.live.stream import PhoneStream, unit_contexts
 from vsynth.live.trajectory import IncrementalTrajectory
 from vsynth.live.window import WindowCut
 from vsynth.stages.viterbi import accumulate, segment_state_distances, windowed
 from vsynth.synthesis.config import SynthesisConfig
 from vsynth.synthesis.prepare import prepare
-from vsynth.synthesis.stages import guard_labelled_rows, phone_examples
+from vsynth.synthesis.stages import context_examples, guard_labelled_rows, phone_examples
 
 __all__ = ["LiveFrame", "LiveSynthesiser"]
 
@@ -222,7 +219,7 @@ class LiveSynthesiser:
             t = self._lap("align", t)
         a, b = self.n_rows, max(n_feats if final else n_feats - self._ahead, self.n_rows)
         around, labels = self._labels(a, b)
-        level = self._choose(arrived, labels, final=final) if self.shedding is not None else 0
+        level = self._choose(arrived, self._contexts(a, b, labels), final=final) if self.shedding is not None else 0
         stride = self.shedding.policy.unit_stride if level >= 2 else 1
         if level >= 3:  # advance the lag: decide what waited for it, then go on greedily from there
             pending = self._decide(self.n_rows)
@@ -270,12 +267,25 @@ class LiveSynthesiser:
         return sh.choose(self.clock() - arrived, predicted)
 
     # ---- 2. state distances ------------------------------------------------------------------
-    def _relevant(self, phone: str, stride: int) -> tuple[np.ndarray, np.ndarray]:
+    def _relevant(self, phone, stride: int) -> tuple[np.ndarray, np.ndarray]:
+        """The examples of ``phone``: a label (every unit of it) or a key of :meth:`_contexts` (the units ranked
+        by context), cached (at most 4096: a long stream meets many contexts)."""
         key = (phone, stride)
         if key not in self._examples:
-            V, lab = phone_examples(self.model, self._prep, phone, unit_stride=stride)
+            if len(self._examples) >= 4096:
+                self._examples.pop(next(iter(self._examples)))
+            V, lab = context_examples(self.model, self._prep, phone[0], left=phone[1], right=phone[2],
+                                      n_frames=phone[3], n_units=self.config.live_units, unit_stride=stride) \
+                if isinstance(phone, tuple) else phone_examples(self.model, self._prep, phone, unit_stride=stride)
             self._examples[key] = self._cut(V), lab
         return self._examples[key]
+
+    def _contexts(self, a: int, b: int, labels: list[str]) -> list:
+        """What each frame of ``[a, b)`` ranks its phone's units by (:func:`~vsynth.live.stream.unit_contexts`,
+        at the audio each row waited for; the labels, every unit of the phone, with ``live_units`` 0)."""
+        due = [self.frontend.due_s(i + self._ahead) for i in range(a, b)]
+        return unit_contexts(self.phones, a, b, labels, fps=self.fps, horizons=due) if self.config.live_units > 0 \
+            else list(labels)
 
     def _window(self, a: int, b: int) -> np.ndarray:
         """Gaussian-windowed features of frames ``[a, b)`` (clamped to the frames so far), as the offline
@@ -310,8 +320,9 @@ class LiveSynthesiser:
             self.frame_phones.extend(labels)
         out = np.full((b - a, self.N), np.inf, np.float32)
         used = offered = 0
-        for ph in set(labels):
-            rows = np.array([i for i, lab in enumerate(labels) if lab == ph])
+        keys = self._contexts(a, b, labels)
+        for ph in set(keys):
+            rows = np.array([i for i, k in enumerate(keys) if k == ph])
             V, lab = self._relevant(ph, stride)
             offered += len(rows) * len(V)
             if allowed is not None:

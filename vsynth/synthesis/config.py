@@ -55,6 +55,9 @@ class SynthesisConfig:
 
     n_units: int = lever(4, "K, the best-ranked units per target phone whose frames are relevant examples",
                          range=(1, 1000), flag="--units")
+    live_units: int = lever(30, "live mode: the units per target phone, ranked by their phonetic context (the "
+                                "neighbours known so far) and duration, whose frames are relevant examples (0: every "
+                                "unit of the phone)", range=(0, 100_000), dialog=False)
     window: int = lever(5, "frames of the Gaussian-weighted window of eq. 2 (odd)", range=(1, 99), odd=True)
     window_sigma: float = lever(1.0, "standard deviation of that window (frames)", range=(0.01, 100))
     repair: bool = lever(True, "add next-ranked units where the state path breaks (else lift the transition "
@@ -105,7 +108,7 @@ class SynthesisConfig:
         """The original method's settings (K = 3, units ranked by DTW alone, every frame of the
         selected units relevant, no contact term, no closure guard, no phonetic prior); ``params``
         override fields."""
-        return cls(**{"n_units": 3, "contact": False, "context_weight": 0.0, "closure_guard": False,
+        return cls(**{"n_units": 3, "live_units": 0, "contact": False, "context_weight": 0.0, "closure_guard": False,
                       "relevance": "units", "prior_weight": 0.0, "posterior_temperature": 0.0,
                       "articulation_gain": 1.0, **params})
 

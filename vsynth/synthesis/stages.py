@@ -41,6 +41,7 @@ from vsynth.threads import parallel_map
 
 __all__ = ["target_features", "rank_units", "rank_units_beside", "phone_examples", "StateDistances",
            "closure_guard_frames", "guard_closed_states", "guard_labelled_rows", "state_path", "state_occupancy",
+           "context_examples",
            "contact_constraints", "trajectory"]
 
 
@@ -167,6 +168,37 @@ def phone_examples(model, prep: Prepared, phone: str, *, unit_stride: int = 1) -
     available = prep.phones_available()
     p = phone if phone in available else fallback_phone(phone, available)
     cand = units.of_phone(p)[::max(int(unit_stride), 1)]
+    ex = np.concatenate([np.arange(units.start[u], units.stop[u]) for u in cand]) if len(cand) else \
+        np.zeros(0, np.int64)
+    return prep.V[ex], np.asarray(model.states.labels_)[ex]
+
+
+def context_examples(model, prep: Prepared, phone: str, *, left: str, right: str | None, n_frames: int,
+                     n_units: int, unit_stride: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """The relevant examples of a target phone whose neighbours are known but whose audio is not (live mode): every
+    frame of the ``n_units`` units of ``phone`` (or its closest phone class) whose phonetic context best matches,
+    as :func:`phone_examples` gives them.
+
+    The units are ranked by the context cost of :func:`rank_units` (:func:`~vsynth.stages.units.context_mismatch`
+    of each neighbour: 0 the same phone, 0.5 the same viseme, 1 otherwise), the left neighbour ``left`` and the
+    right one ``right`` (None: not known yet, not compared), and among equal contexts by how close the unit's own
+    phone segment is to ``n_frames`` frames.  On validation this ranking, without the audio, is as good as the DTW
+    ranking offline (docs/evaluation.md, *What the unit ranking is worth*).  ``unit_stride`` keeps every n-th of
+    the phone's units before ranking (the coarse search under load)."""
+    units = model.units
+    available = prep.phones_available()
+    p = phone if phone in available else fallback_phone(phone, available)
+    cand = units.of_phone(p)[::max(int(unit_stride), 1)]
+    if len(cand):
+        (ul, ur, vl, vr), vocab = prep.context_codes(1)
+        cost = np.zeros(len(cand))
+        for target, codes, vis in ((left, ul, vl), (right, ur, vr)):
+            if target is not None:
+                cost += context_mismatch(vocab.get(str(target), -1), codes[cand],
+                                         target_viseme=vocab.get(str(visemes([target])[0]), -1),
+                                         candidate_visemes=vis[cand])
+        length = np.abs((units.seg_stop[cand] - units.seg_start[cand]) - int(n_frames))
+        cand = cand[np.lexsort((length, cost))[:max(int(n_units), 1)]]
     ex = np.concatenate([np.arange(units.start[u], units.stop[u]) for u in cand]) if len(cand) else \
         np.zeros(0, np.int64)
     return prep.V[ex], np.asarray(model.states.labels_)[ex]
