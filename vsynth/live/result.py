@@ -15,8 +15,8 @@ def live_result(synth, *, meta: dict | None = None) -> Result:
     """The frames ``synth`` (a :class:`~vsynth.live.synthesiser.LiveSynthesiser` made with ``keep_trace``)
     decided, with their trace: ``Sd``/``SD`` rows as the fixed-lag search saw them, the state path, the
     trajectory, the contact kinds, each frame's shed level (``trace.shed``) and, when live mode blended them, its
-    fixed-lag state posteriors (``trace.posteriors``); no unit selections (live mode uses every unit of the
-    frame's phone)."""
+    fixed-lag state posteriors (``trace.posteriors``); no unit selections (live mode chooses each frame's units by
+    phonetic context, :func:`vsynth.synthesis.stages.context_examples`, not by a ranking of the whole phone)."""
     model, L = synth.model, synth.n_frames
     if L == 0:
         raise VSynthError("the live run decided no frames yet")

@@ -219,16 +219,17 @@ class LiveSynthesiser:
             t = self._lap("align", t)
         a, b = self.n_rows, max(n_feats if final else n_feats - self._ahead, self.n_rows)
         around, labels = self._labels(a, b)
-        level = self._choose(arrived, self._contexts(a, b, labels), final=final) if self.shedding is not None else 0
+        keys = self._contexts(a, b, labels)  # what each frame's examples are chosen by
+        level = self._choose(arrived, keys, final=final) if self.shedding is not None else 0
         stride = self.shedding.policy.unit_stride if level >= 2 else 1
         if level >= 3:  # advance the lag: decide what waited for it, then go on greedily from there
             pending = self._decide(self.n_rows)
             last = pending[-1] if pending else (self.states[-1] if self.states else None)
-            new = pending + self._greedy(a, b, around, labels, last, stride=stride)  # times itself
+            new = pending + self._greedy(a, b, around, keys, last, stride=stride)  # times itself
             t = self.clock()
         else:
             allowed = self._beam(b - a) if level == 2 else None
-            rows, used, offered = self._distances(a, b, around, labels, stride=stride, allowed=allowed)
+            rows, used, offered = self._distances(a, b, around, keys, stride=stride, allowed=allowed)
             t = self._lap("distances", t, work=used)
             if level == 2 and offered:
                 self._share[2] = used / offered
@@ -244,15 +245,15 @@ class LiveSynthesiser:
             self.shedding.count(level, frames=len(new), skipped=sum(f.skipped for f in frames))
         return frames
 
-    def _choose(self, arrived: float, labels: list[str], *, final: bool = False) -> int:
+    def _choose(self, arrived: float, keys: list, *, final: bool = False) -> int:
         """The shed level of this push: each level's work predicted from the learnt costs per unit
         (:class:`~vsynth.live.shed.ShedController`).  The push decides about as many frames as it advances,
         and at the end of the stream also every frame still waiting for the lag."""
         sh = self.shedding
-        c, stride, n = sh.cost, sh.policy.unit_stride, len(labels)
+        c, stride, n = sh.cost, sh.policy.unit_stride, len(keys)
         full = coarse = 0
-        for ph in set(labels):
-            k = labels.count(ph)
+        for ph in set(keys):
+            k = keys.count(ph)
             full += k * len(self._relevant(ph, 1)[1])
             coarse += k * len(self._relevant(ph, stride)[1])
         w = self.trajectory.window
@@ -283,9 +284,9 @@ class LiveSynthesiser:
     def _contexts(self, a: int, b: int, labels: list[str]) -> list:
         """What each frame of ``[a, b)`` ranks its phone's units by (:func:`~vsynth.live.stream.unit_contexts`,
         at the audio each row waited for; the labels, every unit of the phone, with ``live_units`` 0)."""
-        due = [self.frontend.due_s(i + self._ahead) for i in range(a, b)]
-        return unit_contexts(self.phones, a, b, labels, fps=self.fps, horizons=due) if self.config.live_units > 0 \
-            else list(labels)
+        due = self.frontend.due_s
+        return list(labels) if self.config.live_units <= 0 else unit_contexts(
+            self.phones, a, b, labels, fps=self.fps, horizons=[due(i + self._ahead) for i in range(a, b)])
 
     def _window(self, a: int, b: int) -> np.ndarray:
         """Gaussian-windowed features of frames ``[a, b)`` (clamped to the frames so far), as the offline
@@ -305,22 +306,21 @@ class LiveSynthesiser:
         around = [self.phones.label_at((i + 0.5) / self.fps, self._received) for i in range(lo, b + m)]
         return around, around[a - lo:b - lo]
 
-    def _distances(self, a: int, b: int, around: list[str], labels: list[str], *, stride: int = 1,
+    def _distances(self, a: int, b: int, around: list[str], keys: list, *, stride: int = 1,
                    allowed: np.ndarray | None = None, first: int | None = None,
                    record: bool = True) -> tuple[list[np.ndarray], int, int]:
-        """State distance rows of frames ``[a, b)`` with the phones ``labels`` (``around``: the phones
-        round them, see :meth:`_labels`, where row ``a`` is at ``first``): the examples of each frame's
-        phone (every ``stride``-th unit), only for the ``allowed`` states [shape=(N,)], bool (default
-        all).  Also returns the distances computed (rows x examples) and those offered before
-        ``allowed`` was applied; ``record``: note the rows' phones in :attr:`frame_phones`."""
+        """State distance rows of frames ``[a, b)`` from the examples of their ``keys`` (:meth:`_contexts`; every
+        ``stride``-th unit; ``around``: the phones round them, :meth:`_labels`, row ``a`` at ``first``), only for
+        the ``allowed`` states [shape=(N,)], bool (default all).  Also returns the distances computed (rows x
+        examples) and those offered before ``allowed`` was applied; ``record``: note the rows' phones in
+        :attr:`frame_phones`."""
         if b <= a:
             return [], 0, 0
         U = self._window(a, b)
         if record:
-            self.frame_phones.extend(labels)
+            self.frame_phones.extend(k if isinstance(k, str) else k[0] for k in keys)
         out = np.full((b - a, self.N), np.inf, np.float32)
         used = offered = 0
-        keys = self._contexts(a, b, labels)
         for ph in set(keys):
             rows = np.array([i for i, k in enumerate(keys) if k == ph])
             V, lab = self._relevant(ph, stride)
@@ -350,7 +350,7 @@ class LiveSynthesiser:
         self._SD_last = np.where(keep, self._SD_last, np.inf)
         return reachable(self._T, keep, steps)
 
-    def _greedy(self, a: int, b: int, around: list[str], labels: list[str], last: int | None, *,
+    def _greedy(self, a: int, b: int, around: list[str], keys: list, last: int | None, *,
                 stride: int) -> list[int]:
         """Level 3: each frame of ``[a, b)`` takes the successor of the previous state with the smallest
         distance (distances only for the successors; any state when none has an example); the Viterbi
@@ -360,11 +360,11 @@ class LiveSynthesiser:
         for i in range(b - a):
             t = self.clock()
             allowed = None if last is None else self._T[last]
-            rows, u, o = self._distances(a + i, a + i + 1, around, labels[i:i + 1], stride=stride, allowed=allowed,
+            rows, u, o = self._distances(a + i, a + i + 1, around, keys[i:i + 1], stride=stride, allowed=allowed,
                                          first=first + i)
             row, free = rows[0], False
             if not np.isfinite(row).any():  # no successor has an example of this phone: lift the constraint
-                row = self._distances(a + i, a + i + 1, around, labels[i:i + 1], stride=stride, first=first + i,
+                row = self._distances(a + i, a + i + 1, around, keys[i:i + 1], stride=stride, first=first + i,
                                       record=False)[0][0]
                 self.free_rows += 1
                 free = True  # for the posteriors' forward pass too, as a Viterbi break

@@ -164,11 +164,20 @@ def phone_examples(model, prep: Prepared, phone: str, *, unit_stride: int = 1) -
     [shape=(m, window * d)] and their states [shape=(m,)] - the relevant examples when the target
     phone's whole extent is not known yet (live mode).  ``unit_stride`` keeps every n-th unit only
     (live mode's coarse search under load)."""
-    units = model.units
+    return _unit_examples(model, prep, _phone_units(model, prep, phone, unit_stride))
+
+
+def _phone_units(model, prep: Prepared, phone: str, unit_stride: int) -> np.ndarray:
+    """The units of ``phone`` (or its closest phone class), every ``unit_stride``-th."""
     available = prep.phones_available()
     p = phone if phone in available else fallback_phone(phone, available)
-    cand = units.of_phone(p)[::max(int(unit_stride), 1)]
-    ex = np.concatenate([np.arange(units.start[u], units.stop[u]) for u in cand]) if len(cand) else \
+    return model.units.of_phone(p)[::max(int(unit_stride), 1)]
+
+
+def _unit_examples(model, prep: Prepared, units_used: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every corpus frame of ``units_used`` as example windows and their states."""
+    units = model.units
+    ex = np.concatenate([np.arange(units.start[u], units.stop[u]) for u in units_used]) if len(units_used) else \
         np.zeros(0, np.int64)
     return prep.V[ex], np.asarray(model.states.labels_)[ex]
 
@@ -186,9 +195,7 @@ def context_examples(model, prep: Prepared, phone: str, *, left: str, right: str
     ranking offline (docs/evaluation.md, *What the unit ranking is worth*).  ``unit_stride`` keeps every n-th of
     the phone's units before ranking (the coarse search under load)."""
     units = model.units
-    available = prep.phones_available()
-    p = phone if phone in available else fallback_phone(phone, available)
-    cand = units.of_phone(p)[::max(int(unit_stride), 1)]
+    cand = _phone_units(model, prep, phone, unit_stride)
     if len(cand):
         (ul, ur, vl, vr), vocab = prep.context_codes(1)
         cost = np.zeros(len(cand))
@@ -199,9 +206,7 @@ def context_examples(model, prep: Prepared, phone: str, *, left: str, right: str
                                          candidate_visemes=vis[cand])
         length = np.abs((units.seg_stop[cand] - units.seg_start[cand]) - int(n_frames))
         cand = cand[np.lexsort((length, cost))[:max(int(n_units), 1)]]
-    ex = np.concatenate([np.arange(units.start[u], units.stop[u]) for u in cand]) if len(cand) else \
-        np.zeros(0, np.int64)
-    return prep.V[ex], np.asarray(model.states.labels_)[ex]
+    return _unit_examples(model, prep, cand)
 
 
 def guard_closed_states(Sd: np.ndarray, frames: np.ndarray, closed: np.ndarray) -> None:
