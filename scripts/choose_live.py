@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "scripts"))
 
-SETS = ("same", "unseen", "diphone")
+from choose_frontend import SETS  # noqa: E402
 
 
 def _join(values: dict, fmt: str) -> str:
@@ -34,8 +34,8 @@ def _join(values: dict, fmt: str) -> str:
 def main(argv=None) -> int:
     from choose_posterior import load_takes
     from compare_frontends import live_vertices
+    from sweep_levers import score_sets
 
-    from vsynth.evaluation.metrics import score
     from vsynth.model import load_model
     from vsynth.synthesis import SynthesisConfig
 
@@ -52,15 +52,9 @@ def main(argv=None) -> int:
     for arm in a.arms:
         tau, gain = (float(x) for x in arm.split(","))
         cfg = SynthesisConfig(posterior_temperature=tau, articulation_gain=gain)
-        t, res = time.perf_counter(), {}
-        for name in SETS:
-            for (y, sr), seg, truth in sets[name]:
-                p = live_vertices(model, y, sr, seg, lag=a.lag, chunk_ms=a.chunk_ms, config=cfg)
-                n = min(len(p), len(truth))
-                s = score(p[:n], truth[:n], regions=model.regions, fps=model.fps, segments=seg)
-                res.setdefault(name, []).append([s[k] for k in ("lve_mm2", "lip_open_r", "closure_rate",
-                                                                "false_closure_rate")])
-        v = {k: np.asarray(x, np.float64) for k, x in res.items()}
+        t = time.perf_counter()
+        v = score_sets(model, sets, lambda y, sr, seg, truth, cfg=cfg: live_vertices(
+            model, y, sr, seg, lag=a.lag, chunk_ms=a.chunk_ms, config=cfg))
         each = {col: {k: float(np.nanmean(v[k][:, col])) for k in SETS} for col in range(4)}
         mean = np.mean(list(each[0].values()))
         print(f"temperature {tau:g}, gain {gain:g}: LVE {_join(each[0], '.2f')} (mean {mean:.2f}) mm²; "

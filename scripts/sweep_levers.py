@@ -25,8 +25,26 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "scripts"))
 
-SETS = ("same", "unseen", "diphone")
 METRICS = ("lve_mm2", "lip_open_r", "closure_rate", "false_closure_rate")
+
+
+def score_sets(model, sets: dict, meshes_of) -> dict:
+    """``{set: [shape=(takes, len(METRICS))]}``: each validation take of ``sets`` (choose_posterior's
+    ``load_takes``) scored against its truth, its meshes from ``meshes_of(y, sr, segments, truth)``."""
+    from choose_frontend import SETS
+
+    from vsynth.evaluation.metrics import score
+
+    out = {}
+    for name in SETS:
+        rows = []
+        for (y, sr), seg, truth in sets[name]:
+            p = meshes_of(y, sr, seg, truth)
+            n = min(len(p), len(truth))
+            s = score(p[:n], truth[:n], regions=model.regions, fps=model.fps, segments=seg)
+            rows.append([s[k] for k in METRICS])
+        out[name] = np.asarray(rows, np.float64)
+    return out
 
 
 def overrides(arm: str) -> dict:
@@ -46,10 +64,10 @@ def overrides(arm: str) -> dict:
 
 
 def main(argv=None) -> int:
+    from choose_frontend import SETS
     from choose_posterior import load_takes
 
     from vsynth.evaluation.baselines import predict
-    from vsynth.evaluation.metrics import score
     from vsynth.model import load_model
     from vsynth.synthesis import SynthesisConfig
 
@@ -65,15 +83,9 @@ def main(argv=None) -> int:
     results = {}
     for arm in a.arms:
         cfg = SynthesisConfig(**overrides(arm))
-        t, res = time.perf_counter(), {}
-        for name in SETS:
-            for (y, sr), seg, truth in sets[name]:
-                p = predict("hybrid", model, y, sr, seg, truth=truth, config=cfg)
-                n = min(len(p), len(truth))
-                s = score(p[:n], truth[:n], regions=model.regions, fps=model.fps, segments=seg)
-                res.setdefault(name, []).append([s[k] for k in METRICS])
-        v = {k: np.asarray(x, np.float64) for k, x in res.items()}
-        results[arm] = v
+        t = time.perf_counter()
+        v = results[arm] = score_sets(model, sets, lambda y, sr, seg, truth, cfg=cfg: predict(
+            "hybrid", model, y, sr, seg, truth=truth, config=cfg))
         each = {col: {k: float(np.nanmean(v[k][:, col])) for k in SETS} for col in range(len(METRICS))}
         d = np.concatenate([v[k][:, 0] - results[a.arms[0]][k][:, 0] for k in SETS])
         paired = f"{d.mean():+.3f} ± {d.std(ddof=1) / np.sqrt(len(d)):.3f} mm², {(d < 0).sum()}/{len(d)} better" \
