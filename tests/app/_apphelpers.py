@@ -119,10 +119,17 @@ def click_menu(qtbot, window, *path: str) -> None:
     act = menu_action(menu, path[-1])
     # a real move along the action (QMenu takes a hover only after the pointer moved some way, or a few times)
     g = menu.actionGeometry(act)
-    qtbot.wait(20)  # the menu has popped up (its first show may have run slow aboutToShow handlers)
-    for i in range(8):
-        QTest.mouseMove(menu, QPoint(g.left() + 2 + (g.center().x() - g.left() - 2) * i // 7, g.center().y()))
-    qtbot.waitUntil(lambda: menu.activeAction() is act, timeout=5000)  # the pointer is on it, as a user sees
+    qtbot.waitUntil(lambda: menu.windowHandle() is not None and menu.windowHandle().isExposed(), timeout=5000)
+
+    def hovered() -> bool:
+        # the pointer moves along the item until the menu highlights it, as a user's would: on a busy machine the
+        # first moves can reach the popup before it is mapped and be dropped
+        for i in range(8):
+            QTest.mouseMove(menu, QPoint(g.left() + 2 + (g.center().x() - g.left() - 2) * i // 7, g.center().y()))
+        qtbot.wait(30)
+        return menu.activeAction() is act
+
+    qtbot.waitUntil(hovered, timeout=10_000)  # the pointer is on it, as a user sees
     # Return on the highlighted item: a synthetic click's release is dropped when QMenu thinks the pointer has
     # not moved since the menu popped up (it compares with the real X pointer, which QTest never moves)
     QTest.keyClick(menu, Qt.Key_Return)
