@@ -22,7 +22,7 @@ from typing import TypeVar
 from vsynth.errors import Cancelled
 
 __all__ = ["Progress", "Job", "cancel_check", "checkpoint", "checkpoints_passed", "run", "stage", "uninterrupted",
-           "defer_interrupt"]
+           "defer_interrupt", "final_output", "committed"]
 
 T = TypeVar("T")
 
@@ -118,6 +118,34 @@ def stage(job: Job[T], lo: float, hi: float, step: str | None = None) -> Job[T]:
 class _Deferral:
     depth = 0  # nesting of uninterrupted() blocks in the main thread
     pending: BaseException | None = None
+    final: str | None = None  # the output whose commit is the command's outcome (:func:`final_output`)
+    on_outcome: Callable[[], None] | None = None
+
+
+def final_output(path, *, on_outcome: Callable[[], None] | None = None) -> None:
+    """Name the output whose commit is the job's outcome (the command line's ``-o``), or none.
+
+    Once an atomic writer has put ``path`` in place (:func:`committed`), a signal deferred during that
+    commit is dropped and ``on_outcome`` runs: the output is complete, so the command succeeded, whatever
+    arrives after it.
+    """
+    import os
+
+    _Deferral.final = None if path is None else os.path.abspath(path)
+    _Deferral.on_outcome = on_outcome
+
+
+def committed(path) -> None:
+    """An atomic writer has moved ``path`` into place (called inside its :func:`uninterrupted` block)."""
+    import os
+
+    if _Deferral.final is None or os.path.abspath(path) != _Deferral.final:
+        return
+    if threading.current_thread() is threading.main_thread():
+        _Deferral.pending = None
+    hook, _Deferral.final, _Deferral.on_outcome = _Deferral.on_outcome, None, None
+    if hook is not None:
+        hook()
 
 
 def defer_interrupt(exc: BaseException) -> bool:

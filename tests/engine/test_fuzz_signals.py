@@ -106,3 +106,37 @@ def test_concurrent_cache_users_share_one_corpus(tmp_path):
     assert [rc for rc, _ in results] == [0, 0], results
     assert sum("using cached corpus" in err for _, err in results) == 1, results  # generated once, then shared
     assert "Traceback" not in "".join(err for _, err in results) and not leftovers(cache)
+
+
+@pytest.mark.parametrize("command", ["build", "export"])
+def test_a_signal_while_the_output_is_moved_into_place_comes_too_late(command, one_sentence_corpus, result_path,
+                                                                      tmp_path, monkeypatch):
+    """SIGTERM during the rename that puts the output in place (a file for build, a folder for export): the
+    output is complete, so the command succeeds (exit 0) rather than reporting a failure beside a finished
+    output; CI once saw ``corpus demo`` exit 143 with its folder complete."""
+    import os
+
+    from vsynth.cli import main
+    from vsynth.io import files
+    from vsynth.model import load_model
+
+    real = files.rename_noreplace
+
+    def rename_then_signal(tmp, target):
+        real(tmp, target)
+        os.kill(os.getpid(), signal.SIGTERM)  # handled at the next bytecode: inside the commit
+
+    monkeypatch.setattr(files, "rename_noreplace", rename_then_signal)
+    if command == "build":
+        out = tmp_path / "m.npz"
+        argv = ["build", str(one_sentence_corpus), "-o", str(out), "--states", "20", "--components", "8", "--dims",
+                "4", "-q"]
+    else:
+        out = tmp_path / "frames"
+        argv = ["export", str(result_path), "-f", "obj", "-o", str(out), "-q"]
+    assert main(argv) == 0
+    if command == "build":
+        load_model(out)
+    else:
+        assert list(out.glob("frame_*.obj"))
+    assert not leftovers(tmp_path), leftovers(tmp_path)

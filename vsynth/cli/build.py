@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from vsynth.cli import signals
 from vsynth.cli.common import add_cluster, add_quiet, cluster_runner, load_corpus_arg, run_job
 
 __all__ = ["register"]
@@ -15,6 +16,7 @@ def cmd_build(a) -> int:
 
     out = output_file(a.output, suffix=".npz", what="model", force=a.force)
     check_output_path(out)
+    signals.final_output(out)
     corpus = load_corpus_arg(a.corpus)
     levers = {k: v for k, v in {"n_states": a.states, "shrinkage": a.shrinkage, "cluster_space": a.cluster_space,
                                 "velocity_scale": a.velocity_scale}.items() if v is not None}

@@ -5,6 +5,7 @@ at start-up do not wait for numba and librosa to load.)"""
 
 from __future__ import annotations
 
+from vsynth.cli import signals
 from vsynth.cli.common import add_cluster, add_quiet, cluster_runner, run_job
 from vsynth.corpus.importers import KINDS
 from vsynth.speech.voices import DEFAULT_VOICES
@@ -25,6 +26,7 @@ def cmd_corpus_demo(a) -> int:
         minutes = 60.0 * a.hours
     with cluster_runner(a) as runner:
         if a.output:
+            signals.final_output(a.output)
             path = run_job(generate_corpus(a.output, seed=a.seed, n_sentences=a.sentences, minutes=minutes,
                                            force=a.force, voices=a.voices, runner=runner), a.quiet)
         else:
@@ -47,6 +49,7 @@ def cmd_corpus_import(a) -> int:
     from vsynth.corpus.importers import import_corpus
     from vsynth.model.report import corpus_summary
 
+    signals.final_output(a.output)
     own = {o.name: getattr(a, o.name, None) for kind in KINDS.values() for o in kind.options}
     path = run_job(import_corpus(a.kind, a.source, a.output, force=a.force, fps=a.fps, licence=a.licence,
                                  labels=a.labels, lip_index=a.lip_index, phone_map=a.phone_map, **own), a.quiet)

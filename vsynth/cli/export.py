@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from vsynth.cli import signals
 from vsynth.cli.common import run_job
 from vsynth.errors import ParameterError, VSynthError
 
@@ -76,6 +77,7 @@ def _do_export(a, fmt: str) -> int:
     from vsynth.io.files import check_output_path
 
     check_output_path(out, directory=fmt in ("obj", "ply"))
+    signals.final_output(out)
     video_only = [n for n, v in (("--side-by-side", a.side_by_side), ("--real", a.real), ("--teeth", a.teeth))
                   if v]
     if video_only and fmt != "mp4":

@@ -14,10 +14,11 @@ import signal
 import sys
 import threading
 
+from vsynth import jobs
 from vsynth.jobs import defer_interrupt
 
 __all__ = ["PENDING", "Terminated", "check_pending", "signal_exception", "start", "finish", "stop", "quiet_unraisable",
-           "install_signal_handlers"]
+           "install_signal_handlers", "final_output"]
 
 NAMES = ("SIGTERM", "SIGHUP", "SIGINT")
 
@@ -87,12 +88,19 @@ def start() -> None:
     """Handle the signals from now on, and unblock them: a launcher may block them until vsynth can
     handle them, and one that arrived meanwhile is raised here (call this inside the ``try``)."""
     PENDING.clear()
+    jobs.final_output(None)
     _STATE["active"] = True
     _STATE["saved"] = {"unraisable": sys.unraisablehook, "handlers": {}}
     _STATE["saved"]["handlers"] = install_signal_handlers()
     sys.unraisablehook = quiet_unraisable(_STATE["saved"]["unraisable"])
     if _STATE["saved"]["handlers"]:
         signal.pthread_sigmask(signal.SIG_UNBLOCK, _signals())
+
+
+def final_output(path) -> None:
+    """``path`` is the command's output: once it is in place the command has its outcome (:func:`finish`),
+    so a signal that arrives while it is being moved into place, or after, no longer makes it a failure."""
+    jobs.final_output(path, on_outcome=finish)
 
 
 def finish() -> None:
@@ -104,6 +112,7 @@ def stop(*, in_process: bool) -> None:
     """Restore the previous handlers for in-process callers; a console script that is exiting with its
     outcome ignores further signals instead."""
     finish()
+    jobs.final_output(None)
     state = _STATE.pop("saved", {})
     sys.unraisablehook = state.get("unraisable", sys.unraisablehook)
     for sig, handler in state.get("handlers", {}).items():

@@ -6,6 +6,7 @@ import shutil
 import sys
 from pathlib import Path
 
+from vsynth.cli import signals
 from vsynth.cli.common import add_cluster, add_quiet, add_synthesis_options, cluster_runner, run_job, synthesis_config
 from vsynth.errors import ParameterError, VSynthError
 
@@ -52,6 +53,7 @@ def cmd_synth(a) -> int:
     check_output_path(out)
     if a.obj:
         check_output_path(a.obj, directory=True)
+    signals.final_output(out)  # the .npz goes into place last
     model = load_model(a.model)
     result = synthesise_file(model, a.audio, phones=a.phones, text=a.text, config=synthesis_config(a),
                              alphabet=a.alphabet, phone_map=a.phone_map)

@@ -216,13 +216,16 @@ def _check_target(path: Path, error) -> None:
 def move_into_place(tmp, path, *, force: bool, error=VSynthError) -> None:
     """Rename the finished ``tmp`` to ``path``: over it with ``force``, else only while ``path``
     does not exist (another writer got there first: ``error``, and ``path`` is left untouched)."""
+    from vsynth.jobs import committed
+
     if force:
         os.replace(tmp, path)
-        return
-    try:
-        rename_noreplace(tmp, path)
-    except FileExistsError:
-        raise _exists_error(error, path) from None
+    else:
+        try:
+            rename_noreplace(tmp, path)
+        except FileExistsError:
+            raise _exists_error(error, path) from None
+    committed(path)
 
 
 @contextlib.contextmanager
@@ -379,18 +382,22 @@ def atomic_directory(target, *, force: bool = False, error=VSynthError):
 
 
 def _move_directory(tmp: Path, target: Path, *, force: bool, error) -> None:
+    from vsynth.jobs import committed
+
     try:
         if not force:
             try:
                 rename_noreplace(tmp, target)
             except FileExistsError:
                 raise _exists_error(error, target) from None
+            committed(target)
             return
         old = None
         if os.path.lexists(target):
             old = target.with_name(f".{target.name}.old-{os.getpid()}")
             os.replace(target, old)
         os.replace(tmp, target)
+        committed(target)
         if old is not None:
             if old.is_dir() and not old.is_symlink():
                 shutil.rmtree(old, ignore_errors=True)
