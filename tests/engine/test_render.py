@@ -161,3 +161,30 @@ def test_cli_render(result, tmp_path, capsys):
     assert (info["width"], info["height"], info["n_frames"]) == (320, 120, result.n_frames)
     assert main(["export", str(res), "-f", "mp4", "-o", str(tmp_path / "v.mp4"), "-q"]) == 2
     assert "already exists" in capsys.readouterr().err
+
+
+def test_the_video_renderer_leaves_the_windows_made_after_it_as_they_were(monkeypatch):
+    """The renderer draws into an off-screen EGL window, and only it: every window the process makes later
+    (the studio's views embedded in Qt, which abort as EGL windows) is the kind it was before a video was
+    rendered, and the variable that picks the kind is as it was."""
+    import os
+    import sys
+
+    from vsynth.animation.render import MeshRenderer, pyvista
+
+    monkeypatch.delenv("VTK_DEFAULT_OPENGL_WINDOW", raising=False)
+    pv = pyvista()
+
+    def kind() -> str:
+        p = pv.Plotter(off_screen=True, window_size=(16, 16))
+        try:
+            return p.ren_win.GetClassName()
+        finally:
+            p.close()
+
+    before = kind()
+    with MeshRenderer(np.array([[0, 1, 2]]), 3, size=(64, 48)) as r:
+        if sys.platform.startswith("linux"):
+            assert r.plotter.ren_win.GetClassName() == "vtkEGLRenderWindow"
+    assert "VTK_DEFAULT_OPENGL_WINDOW" not in os.environ
+    assert kind() == before != "vtkEGLRenderWindow"

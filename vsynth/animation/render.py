@@ -17,6 +17,7 @@ VOCASET/FLAME); pass ``view_up``/``view_dir`` for other captures.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 from collections.abc import Iterator
@@ -57,12 +58,23 @@ __all__ = [
 
 
 
-def _prepare_vtk() -> None:
-    """Off-screen EGL windows for the video renderer (Linux).  Only :class:`MeshRenderer` asks: the variable
-    is read whenever VTK makes a window, so setting it in the studio's process turns its embedded views
-    into EGL windows, which abort."""
-    if sys.platform.startswith("linux"):
-        os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
+@contextlib.contextmanager
+def _egl_windows():
+    """Off-screen EGL windows for the video renderer (Linux), for the windows made inside the block only.
+
+    VTK reads ``VTK_DEFAULT_OPENGL_WINDOW`` whenever it makes a window, so the variable is set while
+    :class:`MeshRenderer` makes its plotter and put back after: left set, it turned every window the process
+    made later into an EGL window, and a studio view (or a test's) embedded in Qt as one aborts.  A value the
+    user set is left alone."""
+    key = "VTK_DEFAULT_OPENGL_WINDOW"
+    if not sys.platform.startswith("linux") or key in os.environ:
+        yield
+        return
+    os.environ[key] = "vtkEGLRenderWindow"
+    try:
+        yield
+    finally:
+        os.environ.pop(key, None)
 
 
 def pyvista():
@@ -196,9 +208,9 @@ class MeshRenderer:
         self.view_dir = np.asarray(view_dir, float) / np.linalg.norm(view_dir)
         if antialias not in (None, "fxaa", "msaa"):
             raise ParameterError(f"antialias={antialias!r} is not one of fxaa, msaa, None")
-        _prepare_vtk()
         pv = pyvista()
-        with uninterrupted():  # a signal waits until the plotter is whole (close() of half a plotter crashed)
+        # a signal waits until the plotter is whole (close() of half a plotter crashed)
+        with uninterrupted(), _egl_windows():
             self.plotter = pv.Plotter(off_screen=True, window_size=(self.w * self.n_views, self.h),
                                       shape=(1, self.n_views), border=False)
             self.plotter.set_background(background)
