@@ -68,7 +68,9 @@ case "$MODE" in
     echo "setup: lint-imports (the engine's layers; no Qt in the engine)"
     .venv/bin/lint-imports
     set +e
-    .venv/bin/python -m pytest -q
+    # one worker process per core (at most 4), each test file whole in one worker (its module fixtures are
+    # built once); each worker has its own Xvfb display (pytest-xvfb)
+    .venv/bin/python -m pytest -q -n auto --maxprocesses 4 --dist loadfile
     code=$?
     set -e
     if [ "$code" -eq 5 ]; then
