@@ -8,7 +8,8 @@ of the 130 training texts unless ``--model`` is given) is streamed through :clas
 (label-file phones, ``--lag`` frames, ``--chunk-ms`` chunks, no shedding) with each arm's
 ``posterior_temperature`` and ``articulation_gain`` (a temperature of 0: the decided states alone, live mode
 before its fixed-lag posteriors).  Prints each arm's LVE, lip-opening r, closure and false closures per set and
-the mean LVE over the sets; docs/evaluation.md has the run and the choice.
+the mean LVE over the sets; docs/evaluation.md has the run and the choice.  An arm with ``=`` is a set of
+``SynthesisConfig`` overrides as ``sweep_levers.py`` takes them (``""``: the defaults).
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ def _join(values: dict, fmt: str) -> str:
 def main(argv=None) -> int:
     from choose_posterior import load_takes
     from compare_frontends import live_vertices
-    from sweep_levers import score_sets
+    from sweep_levers import overrides, score_sets
 
     from vsynth.model import load_model
     from vsynth.synthesis import SynthesisConfig
@@ -42,7 +43,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--cache", required=True, help="choose_posterior.py's --cache folder")
     ap.add_argument("--model", help="a model of the split's training texts (default: the cache's)")
-    ap.add_argument("--arms", nargs="+", default=["0,1", "0.2,1.3", "0.3,1.3"], help="temperature,gain pairs")
+    ap.add_argument("--arms", nargs="+", default=["0,1", "0.2,1.3", "0.3,1.3"],
+                    help="temperature,gain pairs, or sweep_levers.py's key=value,... overrides of the defaults")
     ap.add_argument("--lag", type=int, default=2)
     ap.add_argument("--chunk-ms", type=float, default=20.0)
     a = ap.parse_args(argv)
@@ -50,14 +52,18 @@ def main(argv=None) -> int:
     model = load_model(a.model or cache / "model.npz")
     sets = load_takes(cache / "takes.npz")
     for arm in a.arms:
-        tau, gain = (float(x) for x in arm.split(","))
-        cfg = SynthesisConfig(posterior_temperature=tau, articulation_gain=gain)
+        if "=" in arm or not arm:
+            cfg = SynthesisConfig(**overrides(arm))
+        else:
+            tau, gain = (float(x) for x in arm.split(","))
+            cfg = SynthesisConfig(posterior_temperature=tau, articulation_gain=gain)
+        name = arm or "defaults"
         t = time.perf_counter()
         v = score_sets(model, sets, lambda y, sr, seg, truth, cfg=cfg: live_vertices(
             model, y, sr, seg, lag=a.lag, chunk_ms=a.chunk_ms, config=cfg))
         each = {col: {k: float(np.nanmean(v[k][:, col])) for k in SETS} for col in range(4)}
         mean = np.mean(list(each[0].values()))
-        print(f"temperature {tau:g}, gain {gain:g}: LVE {_join(each[0], '.2f')} (mean {mean:.2f}) mm²; "
+        print(f"{name}: LVE {_join(each[0], '.2f')} (mean {mean:.2f}) mm²; "
               f"lip r {_join(each[1], '.3f')}; closure {_join(each[2], '.2f')}; "
               f"false closures {_join(each[3], '.3f')}  ({time.perf_counter() - t:.0f} s)", flush=True)
     return 0

@@ -34,6 +34,15 @@ def test_with_the_whole_future_they_are_the_offline_posteriors():
     off = state_posteriors(Sd, T, temperature=0.3, free_rows=free, floor=0.0)
     got = np.stack([live.posterior(t, L - 1) for t in range(L)])
     np.testing.assert_allclose(got, off, atol=1e-5)
+    # and with the steps weighed by transition probabilities, as synthesis weighs them by default
+    P = np.where(T, rng.uniform(0.1, 1.0, (N, N)), 0.0)
+    P /= P.sum(1, keepdims=True)
+    live = FixedLagPosteriors(P, temperature=0.3, floor=0.0)
+    for t in range(L):
+        live.advance(Sd[t], free=free[t])
+    off_p = state_posteriors(Sd, T, temperature=0.3, free_rows=free, floor=0.0, probabilities=P)
+    np.testing.assert_allclose(np.stack([live.posterior(t, L - 1) for t in range(L)]), off_p, atol=1e-5)
+    assert np.abs(off_p - off).max() > 1e-2
 
 
 def test_a_short_lag_sees_less_of_the_future_and_the_lag_changes_the_answer():

@@ -18,7 +18,8 @@ def rng():
     return np.random.default_rng(7)
 
 
-def _brute_posteriors(Sd, T, free, temperature):
+def _brute_posteriors(Sd, T, free, temperature, steps=None):
+    """Every path's likelihood summed: exp(-cost / scale) times its steps' weights (``steps[k, j]``; 1 each)."""
     L, N = Sd.shape
     scale = np.median(Sd[np.isfinite(Sd)]) * temperature
     P = np.zeros((L, N))
@@ -28,6 +29,8 @@ def _brute_posteriors(Sd, T, free, temperature):
         cost = sum(Sd[t, path[t]] for t in range(L))
         if np.isfinite(cost):
             w = np.exp(-cost / scale)
+            if steps is not None:
+                w *= np.prod([1.0 if free[t] else steps[path[t - 1], path[t]] for t in range(1, L)])
             for t in range(L):
                 P[t, path[t]] += w
     return P / P.sum(1, keepdims=True)
@@ -45,6 +48,40 @@ def test_state_posteriors_are_the_normalised_sum_over_every_allowed_path(rng):
         got = state_posteriors(Sd, T, temperature=temperature, free_rows=free, floor=0.0)
         assert np.allclose(got, _brute_posteriors(Sd, T, free, temperature), atol=1e-12)
         assert got[2, 1] == 0.0
+
+
+def test_with_transition_probabilities_the_posteriors_are_the_hmms(rng):
+    """Each path weighed by its steps' probabilities too (an HMM); the same evidence with every allowed step
+    weighing 1 gives other posteriors."""
+    L, N = 6, 3
+    Sd = rng.uniform(0.5, 2.0, (L, N))
+    T = np.array([[1, 1, 1], [0, 1, 1], [1, 0, 1]], bool)
+    P = np.where(T, rng.uniform(0.1, 1.0, (N, N)), 0.0)
+    P /= P.sum(1, keepdims=True)
+    free = np.zeros(L, bool)
+    free[3] = True
+    got = state_posteriors(Sd, T, temperature=0.5, free_rows=free, floor=0.0, probabilities=P)
+    assert np.allclose(got, _brute_posteriors(Sd, T, free, 0.5, steps=P), atol=1e-12)
+    assert not np.allclose(got, state_posteriors(Sd, T, temperature=0.5, free_rows=free, floor=0.0), atol=1e-3)
+
+
+def test_transition_probabilities_count_the_corpus_steps_within_sentences():
+    from vsynth.stages.states import transition_probabilities
+
+    labels = np.array([0, 0, 1, 2, 2, 2, 0, 1, 1, 2])   # two sentences: frames 0-5 and 6-9
+    offsets = np.array([0, 6, 10])
+    T = np.ones((3, 3), bool)
+    T[2, 1] = False                                     # a step no one took, forbidden
+    P = transition_probabilities(labels, offsets, T, smoothing=0.0)
+    # 0 -> 0 once, 0 -> 1 twice; 1 -> 2 twice, 1 -> 1 once; 2 -> 2 twice (2 -> 0 at the boundary is not a step)
+    np.testing.assert_allclose(P, [[1 / 3, 2 / 3, 0], [0, 1 / 3, 2 / 3], [0, 0, 1]])
+    S = transition_probabilities(labels, offsets, T, smoothing=1.0)
+    np.testing.assert_allclose(S[2], [1 / 4, 0, 3 / 4])  # a pseudo-step on each allowed step, none on 2 -> 1
+    np.testing.assert_allclose(S.sum(1), 1.0)
+    flat = transition_probabilities(labels, offsets, T, smoothing=1e9)
+    np.testing.assert_allclose(flat, T / T.sum(1, keepdims=True), atol=1e-8)
+    with pytest.raises(ValueError, match="smoothing"):
+        transition_probabilities(labels, offsets, T, smoothing=-1.0)
 
 
 def test_at_a_small_temperature_the_posteriors_are_the_best_path(rng):

@@ -25,8 +25,9 @@ class FixedLagPosteriors:
 
     Parameters
     ----------
-    transitions : np.ndarray [shape=(N, N)], bool
-        ``T[i, j]``: state ``j`` may follow state ``i`` (each allowed step equally likely, as offline).
+    transitions : np.ndarray [shape=(N, N)]
+        The weight of the step from state ``i`` to state ``j``, as offline: the transition probabilities
+        (:func:`vsynth.stages.states.transition_probabilities`), or ``T`` itself (bool: every allowed step 1).
     temperature : float
         In units of the median finite ``S^d`` (> 0).
     floor : float

@@ -18,7 +18,8 @@ from vsynth.errors import ParameterError
 from vsynth.jobs import checkpoint
 from vsynth.stages.kmeans import kmeans_restarts  # the states step calls it by this module's name
 
-__all__ = ["StateModel", "ClusterSpace", "CLUSTER_SPACES", "fit_cluster_space", "kmeans_restarts"]
+__all__ = ["StateModel", "ClusterSpace", "CLUSTER_SPACES", "fit_cluster_space", "kmeans_restarts",
+           "transition_probabilities"]
 
 
 CLUSTER_SPACES = ("manifold", "state", "manifold+gap")
@@ -221,3 +222,44 @@ class StateModel:
             "transition_density": float(off.sum() / max(self.n_states * (self.n_states - 1), 1)),
             "mean_out_degree": float(off.sum(1).mean()),
         }
+
+
+def transition_probabilities(labels: np.ndarray, offsets: np.ndarray, transitions: np.ndarray, *,
+                             smoothing: float) -> np.ndarray:
+    """How likely each allowed step is: ``P[k, j]`` [shape=(N, N)], float64, the probability that state ``j``
+    follows state ``k`` (beyond the paper, whose ``T`` is binary).
+
+    The corpus's steps between consecutive frames of one sentence are counted (staying in a state is a step too),
+    ``smoothing`` pseudo-steps are added to every step ``transitions`` allows, and each row is normalised; a step
+    ``T`` forbids has probability 0.  Read as an HMM's transition matrix by the state posteriors
+    (:func:`vsynth.stages.viterbi.state_posteriors`, live mode's fixed-lag smoother): every state passes on exactly
+    its own probability mass, where with ``T``'s steps weighing 1 each a state that many states may step into
+    gathered the mass of all of them, whatever the audio said.
+
+    Parameters
+    ----------
+    labels : np.ndarray [shape=(n_frames,)], int
+        Each corpus frame's state (``StateModel.labels_``).
+    offsets : np.ndarray [shape=(n_sentences + 1,)], int
+        The sentences' first frames and the end (no step is counted across a boundary).
+    transitions : np.ndarray [shape=(N, N)], bool
+        ``T`` (``StateModel.transitions_``; its diagonal is allowed).
+    smoothing : float
+        Pseudo-steps per allowed step (>= 0): large values make every allowed step of a state equally likely.
+    """
+    T = np.asarray(transitions, bool)
+    N = len(T)
+    if not smoothing >= 0:
+        raise ValueError(f"smoothing={smoothing} must be at least 0")
+    labels = np.asarray(labels, np.int64)
+    within = np.ones(max(len(labels) - 1, 0), bool)
+    ends = np.asarray(offsets, np.int64)[1:-1] - 1
+    within[ends[(ends >= 0) & (ends < len(within))]] = False
+    counts = np.zeros((N, N))
+    np.add.at(counts, (labels[:-1][within], labels[1:][within]), 1.0)
+    P = np.where(T, counts + float(smoothing), 0.0)
+    total = P.sum(1, keepdims=True)
+    empty = total[:, 0] <= 0  # a state never left in the corpus and no smoothing: it stays
+    P[empty, np.flatnonzero(empty)] = 1.0
+    return P / np.where(empty[:, None], 1.0, total)
+

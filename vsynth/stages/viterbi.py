@@ -10,7 +10,8 @@
   traces the best path; :func:`first_break` finds the first row of all-infinite S^D, where the
   caller adds the next-ranked units (see :mod:`vsynth.synthesis`).
 * :func:`state_posteriors` (beyond the paper) is the soft counterpart of eq. 3: forward-backward over the same
-  ``S^d`` and ``T``, each state's posterior occupancy per frame at a temperature, for MLPG's expected statistics.
+  ``S^d`` and the steps ``T`` allows, weighed by the corpus's step frequencies (an HMM), each state's posterior
+  occupancy per frame at a temperature, for MLPG's expected statistics.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import numpy as np
 
 __all__ = ["gaussian_window", "windowed", "segment_state_distances", "range_state_distances",
            "range_state_distances_many", "combine", "accumulate",
-           "backtrack", "first_break", "state_likelihoods", "state_posteriors"]
+           "backtrack", "first_break", "state_likelihoods", "state_posteriors", "step_weights"]
 
 
 def gaussian_window(width: int = 5, sigma: float = 1.0) -> np.ndarray:
@@ -277,9 +278,9 @@ def backtrack(SD: np.ndarray, bp: np.ndarray) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True)
-def _forward_backward(E, pred_ptr, pred_idx, free_rows):  # pragma: no cover - compiled
-    # scaled forward-backward over the predecessor lists; returns the unnormalised posteriors and whether no
-    # row lost all its mass
+def _forward_backward(E, pred_ptr, pred_idx, pred_w, free_rows):  # pragma: no cover - compiled
+    # scaled forward-backward over the predecessor lists, step p weighing pred_w[p]; returns the unnormalised
+    # posteriors and whether no row lost all its mass
     L, N = E.shape
     alpha = np.zeros((L, N))
     s = 0.0
@@ -301,7 +302,7 @@ def _forward_backward(E, pred_ptr, pred_idx, free_rows):  # pragma: no cover - c
                 if E[i, j] > 0:
                     acc = 0.0
                     for p in range(pred_ptr[j], pred_ptr[j + 1]):
-                        acc += alpha[i - 1, pred_idx[p]]
+                        acc += alpha[i - 1, pred_idx[p]] * pred_w[p]
                     alpha[i, j] = acc * E[i, j]
         s = 0.0
         for j in range(N):
@@ -331,7 +332,7 @@ def _forward_backward(E, pred_ptr, pred_idx, free_rows):  # pragma: no cover - c
             for j in range(N):
                 if m[j] > 0:
                     for p in range(pred_ptr[j], pred_ptr[j + 1]):
-                        nxt[pred_idx[p]] += m[j]
+                        nxt[pred_idx[p]] += m[j] * pred_w[p]
         top = 0.0
         for k in range(N):
             if nxt[k] > top:
@@ -342,6 +343,15 @@ def _forward_backward(E, pred_ptr, pred_idx, free_rows):  # pragma: no cover - c
             beta[k] = nxt[k] / top
             gamma[i - 1, k] = alpha[i - 1, k] * beta[k]
     return gamma, True
+
+
+def step_weights(ptr: np.ndarray, idx: np.ndarray, probabilities: np.ndarray | None) -> np.ndarray:
+    """The weight of each step of the predecessor lists ``(ptr, idx)`` [shape=(len(idx),)], float64:
+    ``probabilities[k, j]`` for the step from ``idx[p] = k`` into ``j``; all 1 when ``probabilities`` is None."""
+    if probabilities is None:
+        return np.ones(len(idx))
+    j = np.repeat(np.arange(len(ptr) - 1), np.diff(ptr))
+    return np.ascontiguousarray(np.asarray(probabilities, np.float64)[idx, j])
 
 
 POSTERIOR_FLOOR = 0.1
@@ -363,16 +373,17 @@ def state_likelihoods(Sd: np.ndarray, *, scale: float) -> np.ndarray:
 
 def state_posteriors(Sd: np.ndarray, transitions: np.ndarray, *, temperature: float,
                      free_rows: np.ndarray | None = None, path: np.ndarray | None = None,
-                     floor: float = POSTERIOR_FLOOR, preds=None) -> np.ndarray:
+                     floor: float = POSTERIOR_FLOOR, preds=None, probabilities: np.ndarray | None = None) -> np.ndarray:
     """Each state's posterior occupancy per frame [shape=(L, N)], float64, rows summing to 1 (beyond the paper).
 
     Eq. 3 keeps the single best path; this is its soft counterpart: ``S^d`` read as a negative log-likelihood at
     ``temperature`` (in units of the median finite ``S^d``, so it means the same for every front end and prior
-    weight), ``p(frame | state) = exp(-S^d / (temperature * median))``, the binary transitions ``T`` as equally
-    likely steps, and forward-backward gives ``p(state at frame | all frames)``.  Rows in ``free_rows`` (a
-    repaired break, where eq. 3 lets any state follow any) allow every step.  Occupancies below ``floor`` times
-    their row's largest are dropped and each row renormalised, so MLPG's expected statistics sum a few states per
-    frame.
+    weight), ``p(frame | state) = exp(-S^d / (temperature * median))``, the steps ``T`` allows weighed by
+    ``probabilities`` (an HMM's transition matrix, :func:`vsynth.stages.states.transition_probabilities`; None:
+    every allowed step weighs 1), and forward-backward gives ``p(state at frame | all frames)``.  Rows in
+    ``free_rows`` (a repaired break, where eq. 3 lets any state follow any) allow every step.  Occupancies below
+    ``floor`` times their row's largest are dropped and each row renormalised, so MLPG's expected statistics sum a
+    few states per frame.
 
     Where the scaled forward pass loses every state of a row (an underflow at a very small temperature), the
     rows fall back to ``path`` (one-hot; the best path of eq. 3), which is required then.  ``preds``: the
@@ -387,8 +398,9 @@ def state_posteriors(Sd: np.ndarray, transitions: np.ndarray, *, temperature: fl
     scale = max(scale, 1e-12) * float(temperature)
     E = state_likelihoods(Sd, scale=scale)
     ptr, idx = preds if preds is not None else predecessors(transitions)
+    ptr, idx = np.asarray(ptr, np.int64), np.asarray(idx, np.int64)
     free = np.zeros(L, np.bool_) if free_rows is None else np.asarray(free_rows, np.bool_)
-    gamma, ok = _forward_backward(np.ascontiguousarray(E), np.asarray(ptr, np.int64), np.asarray(idx, np.int64),
+    gamma, ok = _forward_backward(np.ascontiguousarray(E), ptr, idx, step_weights(ptr, idx, probabilities),
                                   np.ascontiguousarray(free))
     if not ok:
         if path is None:

@@ -98,6 +98,12 @@ class SynthesisConfig:
                                               "single best path (0: the best path, as in the paper; else at least "
                                               f"{MIN_TEMPERATURE}; live mode blends the fixed-lag posteriors)",
                                          range=(0.0, 100.0))
+    transitions: str = lever("frequencies", "how the state posteriors weigh T's steps: 'frequencies' - each "
+                                            "state's observed steps in the corpus, smoothed (an HMM); 'binary' - "
+                                            "every allowed step 1, as T in eq. 3", choices=("frequencies", "binary"))
+    transition_smoothing: float = lever(20.0, "pseudo-steps added to every step T allows before the frequencies "
+                                              "are normalised (large: each allowed step of a state equally likely)",
+                                        range=(0.0, 1e6))
     articulation_gain: float = lever(1.3, "MLPG's targets articulate this much further from the rest pose: each "
                                           "state mean's deviation from the corpus's mean shape at silences, and its "
                                           "velocity, times the gain (1: the state means, as in the paper)",
@@ -109,7 +115,7 @@ class SynthesisConfig:
         selected units relevant, no contact term, no closure guard, no phonetic prior); ``params``
         override fields."""
         return cls(**{"n_units": 3, "live_units": 0, "contact": False, "context_weight": 0.0, "closure_guard": False,
-                      "relevance": "units", "prior_weight": 0.0, "posterior_temperature": 0.0,
+                      "relevance": "units", "prior_weight": 0.0, "posterior_temperature": 0.0, "transitions": "binary",
                       "articulation_gain": 1.0, **params})
 
     @classmethod

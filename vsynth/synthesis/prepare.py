@@ -60,6 +60,21 @@ class Prepared:
         return cache[phone]
 
 
+    def transition_weights(self, config) -> np.ndarray:
+        """How the state posteriors weigh each step for ``config`` [shape=(N, N)], float64, once per model and
+        smoothing: the transition probabilities (:func:`vsynth.stages.states.transition_probabilities` of the
+        corpus's state labels), or for ``transitions='binary'`` ``T`` itself (1 for every allowed step)."""
+        if config.transitions == "binary":
+            return np.asarray(self.model.states.transitions_, np.float64)
+        c = self.model.__dict__.setdefault("_synthesis_cache", {}).setdefault("transitions", {})
+        a = float(config.transition_smoothing)
+        if a not in c:
+            from vsynth.stages.states import transition_probabilities
+
+            st = self.model.states
+            c[a] = transition_probabilities(st.labels_, self.model.offsets, st.transitions_, smoothing=a)
+        return c[a]
+
     def phones_available(self) -> frozenset:
         """The phones the model has units of, once per model (a phone it lacks stands in by
         :func:`vsynth.phones.fallback_phone`, which remembers its answers)."""

@@ -396,7 +396,8 @@ def state_occupancy(model, prep: Prepared, Sd: np.ndarray, path: np.ndarray, rep
         if r.method != "units":
             free[r.frame] = True
     return state_posteriors(Sd, model.states.transitions_, temperature=config.posterior_temperature,
-                            free_rows=free, path=path, preds=prep.preds)
+                            free_rows=free, path=path, preds=prep.preds,
+                            probabilities=prep.transition_weights(config))
 
 
 def contact_constraints(cm, segments: Segments, *, config: SynthesisConfig, fps: float, n_frames: int):

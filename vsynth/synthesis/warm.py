@@ -39,7 +39,7 @@ def kernel_signatures():
         (ranking._aligned_ranges_pairs, (f8, i8m, f8, i8, i8, nt.int64)),
         (viterbi._range_state_minima_many, (f4, f4, i8, i8m, i8, i8, i8, i8, f4, i8)),
         (viterbi._accumulate, (f8, i8, i8, b1)),
-        (viterbi._forward_backward, (f8, i8, i8, b1)),
+        (viterbi._forward_backward, (f8, i8, i8, f8v, b1)),
         (manifold._finish_distances, (f4, f4v, f4v)),
     ]
 
