@@ -190,6 +190,37 @@ def test_synthesis_on_the_posteriors_reports_the_best_path_and_moves_the_traject
         SynthesisConfig(posterior_temperature=0.01)
 
 
+def test_the_corpus_step_frequencies_weigh_the_posteriors_offline_and_live(small_model, small_corpus):
+    """``transitions='frequencies'``: the same best path, other posteriors (rows still distributions over states
+    the transitions allow), and live mode's smoother weighs its steps the same way."""
+    from vsynth.errors import ParameterError
+    from vsynth.live import LiveSynthesiser
+    from vsynth.synthesis import SynthesisConfig, synthesise
+
+    y, sr = small_corpus.audio(2)
+    seg = small_corpus.segments[2]
+    binary = synthesise(small_model, y, sr, seg, config=SynthesisConfig(transitions="binary"))
+    freq = synthesise(small_model, y, sr, seg, config=SynthesisConfig(transitions="frequencies"))
+    assert np.array_equal(binary.trace.state_path, freq.trace.state_path)  # eq. 3 keeps the binary T
+    g = np.asarray(freq.trace.posteriors, np.float64)
+    np.testing.assert_allclose(g.sum(1), 1.0, atol=1e-5)
+    assert np.abs(g - np.asarray(binary.trace.posteriors)).max() > 0.05
+    assert np.abs(freq.trace.positions - binary.trace.positions).max() > 1e-2
+    from vsynth.live.stream import PhoneStream
+
+    rows = {}
+    for kind in ("binary", "frequencies"):
+        live = LiveSynthesiser(small_model, sr=sr, phones=PhoneStream(seg), lag_frames=2,
+                               config=SynthesisConfig(transitions=kind))
+        for i in range(0, len(y), sr // 20):
+            live.push(y[i:i + sr // 20], final=i + sr // 20 >= len(y))
+        rows[kind] = np.stack(live.posterior_rows)
+    np.testing.assert_allclose(rows["frequencies"].sum(1), 1.0, atol=1e-5)
+    assert np.abs(rows["frequencies"] - rows["binary"]).max() > 0.05
+    with pytest.raises(ParameterError, match="transitions='uniform' is not one of frequencies, binary"):
+        SynthesisConfig(transitions="uniform")
+
+
 def test_the_articulation_gain_opens_vowels_further_and_keeps_closures(small_model, small_corpus):
     """A gain above 1 moves MLPG's targets away from the rest pose: the lips open further at the open vowels,
     every p, b, m still closes, and a gain of 1 is the state means themselves."""

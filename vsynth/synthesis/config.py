@@ -53,7 +53,7 @@ class SynthesisConfig:
     (``scripts/sweep_levers.py``).
     """
 
-    n_units: int = lever(6, "K, the best-ranked units per target phone whose frames are relevant examples",
+    n_units: int = lever(4, "K, the best-ranked units per target phone whose frames are relevant examples",
                          range=(1, 1000), flag="--units")
     live_units: int = lever(30, "live mode: the units per target phone, ranked by their phonetic context (the "
                                 "neighbours known so far) and duration, whose frames are relevant examples (0: every "
@@ -90,21 +90,21 @@ class SynthesisConfig:
                                       "frames from every phone that closes the lips (beyond the paper)")
     closure_margin: int = lever(3, "frames either side of a closing phone where closed states stay allowed",
                                 range=(0, 100))
-    prior_weight: float = lever(0.2, "weight of the phonetic prior (viseme interpolation) in S^d where the front "
+    prior_weight: float = lever(0.5, "weight of the phonetic prior (viseme interpolation) in S^d where the front "
                                      "end's confidence in the audio is low (0: acoustic evidence alone, as in the "
                                      "paper; needs the articulatory front end)", range=(0.0, 100.0))
-    posterior_temperature: float = lever(0.4, "MLPG on each frame's state posteriors (forward-backward over S^d and "
+    posterior_temperature: float = lever(0.2, "MLPG on each frame's state posteriors (forward-backward over S^d and "
                                               "T at this temperature, in units of the median S^d) instead of the "
                                               "single best path (0: the best path, as in the paper; else at least "
                                               f"{MIN_TEMPERATURE}; live mode blends the fixed-lag posteriors)",
                                          range=(0.0, 100.0))
-    transitions: str = lever("frequencies", "how the state posteriors weigh T's steps: 'frequencies' - each "
+    transitions: str = lever("binary", "how the state posteriors weigh T's steps: 'frequencies' - each "
                                             "state's observed steps in the corpus, smoothed (an HMM); 'binary' - "
                                             "every allowed step 1, as T in eq. 3", choices=("frequencies", "binary"))
     transition_smoothing: float = lever(20.0, "pseudo-steps added to every step T allows before the frequencies "
                                               "are normalised (large: each allowed step of a state equally likely)",
                                         range=(0.0, 1e6))
-    articulation_gain: float = lever(1.2, "MLPG's targets articulate this much further from the rest pose: each "
+    articulation_gain: float = lever(1.3, "MLPG's targets articulate this much further from the rest pose: each "
                                           "state mean's deviation from the corpus's mean shape at silences, and its "
                                           "velocity, times the gain (1: the state means, as in the paper)",
                                      range=(0.5, 3.0))
