@@ -220,7 +220,7 @@ def connect(spec: ClusterSpec | str | None, *, timeout_s: float = 10.0, announce
         if announce is not None:
             n = len(client.scheduler_info().get("workers", {}))
             announce(f"vsynth: Dask cluster {spec} ({n} workers), dashboard {client.dashboard_link}")
-        yield Runner(client, direct=cluster is not None)
+        yield Runner(client, direct=cluster is not None, expected_workers=None if cluster is None else spec.n_workers)
     finally:
         client.close()
         if cluster is not None:
@@ -254,9 +254,10 @@ _PUT_DIRECT = 8  # workers that Runner.put sends an object to itself
 class Runner:
     """Runs a function over items, in-process (``client`` None) or as tasks on a Dask ``client``."""
 
-    def __init__(self, client=None, *, direct: bool = False):
+    def __init__(self, client=None, *, direct: bool = False, expected_workers: int | None = None):
         self.client = client
         self.direct = direct  # put() sends straight to the workers (a cluster this process started)
+        self.expected_workers = expected_workers  # a cluster this process started: its size (put() waits for it)
 
     @property
     def distributed(self) -> bool:
@@ -286,6 +287,11 @@ class Runner:
         import uuid
         from concurrent.futures import ThreadPoolExecutor
 
+        if self.expected_workers:  # a worker that was killed and is being restarted: wait, so that it gets a copy
+            try:                   # (with the only copy on one worker, killing that one lost the object)
+                self.client.wait_for_workers(self.expected_workers, timeout=30)
+            except (OSError, TimeoutError):
+                pass
         self.client.run(_import_module, type(obj).__module__)
         workers = list(self.client.scheduler_info().get("workers", {}))
         key = f"vsynth-put-{type(obj).__name__}-{uuid.uuid4().hex}"
@@ -302,7 +308,8 @@ class Runner:
                 ref = list(pool.map(send, first))[0]  # one future of the key is enough to hold every copy
         except (OSError, TimeoutError):  # a worker left meanwhile: the scheduler picks among those still there
             return self.client.scatter(obj, broadcast=True, hash=False, direct=direct)
-        if len(workers) > len(first):
+        held = len(self.client.who_has([ref]).get(ref.key, ()))
+        if len(workers) > len(first) or held < len(first):  # beyond the first, or a copy that did not register
             self.client.replicate([ref])
         return ref
 
