@@ -68,6 +68,10 @@ case "$MODE" in
     echo "setup: lint-imports (the engine's layers; no Qt in the engine)"
     .venv/bin/lint-imports
     set +e
+    # numba's on-disk kernel caches filled by one process first (scripts/warm_caches.py: processes compiling the
+    # same kernel at once can leave a corrupt entry, which crashes every later process that loads it)
+    echo "setup: warming the compiled kernels' caches"
+    .venv/bin/python scripts/warm_caches.py
     # one worker process per core (at most 4), each test file whole in one worker (its module fixtures are
     # built once); each worker has its own Xvfb display (pytest-xvfb)
     .venv/bin/python -m pytest -q -n auto --maxprocesses 4 --dist loadfile
