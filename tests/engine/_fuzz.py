@@ -76,6 +76,7 @@ class Outcome:
     maxrss_mb: float = 0.0
     wall_s: float = 0.0
     signalled: bool = False  # the SIGTERM was sent while the process ran
+    sent_at: float | None = None  # when it was sent, seconds after launch (the harness can be late under load)
 
 
 # ----------------------------------------------------------------------------- fixtures
@@ -183,6 +184,7 @@ def snapshot(folder: Path) -> dict[str, tuple]:
 
 def _wait(p: subprocess.Popen, deadline: float, signal_at: float | None, t0: float):
     sent = False
+    p.sent_at = None
     while True:
         pid, status, ru = os.wait4(p.pid, os.WNOHANG)
         if pid:
@@ -192,7 +194,7 @@ def _wait(p: subprocess.Popen, deadline: float, signal_at: float | None, t0: flo
         now = time.monotonic()
         if signal_at is not None and not sent and now - t0 >= signal_at:
             os.kill(p.pid, signal.SIGTERM)
-            sent = True
+            sent, p.sent_at = True, now - t0
         if now > deadline:
             _kill_group(p.pid)
             pid, status, ru = os.wait4(p.pid, 0)
@@ -268,6 +270,7 @@ def run_case(case: Case, work: Path, fx: Fixtures, index: int = 0) -> Outcome:
     outcome = judge(case, d, results, before, snapshot(d), fx_before != snapshot(fx.root))
     outcome.wall_s = wall
     outcome.signalled = getattr(procs[0][0], "signalled", False)
+    outcome.sent_at = getattr(procs[0][0], "sent_at", None)
     return outcome
 
 

@@ -36,7 +36,7 @@ def sample(fx, *, seed: int = 2027) -> list:
 
 def _row(o) -> dict:
     return {"cause": o.case.cause, "name": o.case.name, "held": bool(o.held), "reason": o.reason,
-            "rc": o.rc, "signalled": bool(o.signalled), "signal_at": o.case.signal_at}
+            "rc": o.rc, "signalled": bool(o.signalled), "signal_at": o.case.signal_at, "sent_at": o.sent_at}
 
 
 def main(work: str) -> int:

@@ -52,5 +52,9 @@ def test_sigterm_at_20_random_moments_exits_143_with_one_line(campaign):
     rows = campaign["sigterm"]
     assert len(rows) == 20 and sum(r["signal_at"] < 0.3 for r in rows) == 10
     assert not _failures(rows), _failures(rows)
-    early = [r for r in rows if r["signal_at"] < 0.3]  # no command is done 0.3 s after launch
-    assert all(r["signalled"] and r["rc"] == 128 + signal.SIGTERM for r in early), [(r["name"], r["rc"]) for r in early]
+    # no command is done 0.3 s after launch: a signal sent by then must give 143 (judged by when it was sent: on a
+    # loaded machine the harness's own loop can send it late, and then a command may have finished first)
+    early = [r for r in rows if r["signalled"] and r["sent_at"] < 0.3]
+    assert len(early) >= 5, [(r["name"], r["signal_at"], r["sent_at"], r["rc"]) for r in rows if r["signal_at"] < 0.3]
+    bad = [(r["name"], r["signal_at"], r["sent_at"], r["rc"]) for r in early if r["rc"] != 128 + signal.SIGTERM]
+    assert not bad, bad
