@@ -25,6 +25,7 @@ def main() -> int:
     t = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="vsynth-warm-") as tmp:
         os.environ["VSYNTH_CACHE_DIR"] = str(Path(tmp) / "cache")
+        from vsynth.corpus import load_corpus
         from vsynth.jobs import run
         from vsynth.live import LiveSynthesiser
         from vsynth.live.stream import PhoneStream
@@ -32,10 +33,7 @@ def main() -> int:
         from vsynth.speaker.generate import generate_corpus
         from vsynth.synthesis import synthesise
 
-        corpus = run(generate_corpus(Path(tmp) / "c", n_sentences=2))
-        from vsynth.corpus import load_corpus
-
-        corpus = load_corpus(corpus)
+        corpus = load_corpus(run(generate_corpus(Path(tmp) / "c", n_sentences=2)))
         model = build(corpus, n_states=20, n_components=8, n_dims=4)
         y, sr = corpus.audio(0)
         synthesise(model, y, sr, corpus.segments[0])

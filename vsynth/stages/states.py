@@ -162,9 +162,7 @@ class StateModel:
     @staticmethod
     def _transitions(labels: np.ndarray, offsets: np.ndarray, N: int) -> np.ndarray:
         T = np.zeros((N, N), bool)
-        within = np.ones(len(labels) - 1, bool)
-        within[np.asarray(offsets[1:-1]) - 1] = False  # no step across a sentence boundary
-        T[labels[:-1][within], labels[1:][within]] = True
+        T[sentence_steps(labels, offsets)] = True
         T[np.arange(N), np.arange(N)] = True
         return T
 
@@ -224,6 +222,16 @@ class StateModel:
         }
 
 
+def sentence_steps(labels: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The corpus's steps between consecutive frames of one sentence: the state each leaves and the state it enters
+    [shape=(steps,)] each (``offsets``: the sentences' first frames and the end; no step across a boundary)."""
+    labels = np.asarray(labels, np.int64)
+    within = np.ones(max(len(labels) - 1, 0), bool)
+    ends = np.asarray(offsets, np.int64)[1:-1] - 1
+    within[ends[(ends >= 0) & (ends < len(within))]] = False
+    return labels[:-1][within], labels[1:][within]
+
+
 def transition_probabilities(labels: np.ndarray, offsets: np.ndarray, transitions: np.ndarray, *,
                              smoothing: float) -> np.ndarray:
     """How likely each allowed step is: ``P[k, j]`` [shape=(N, N)], float64, the probability that state ``j``
@@ -251,15 +259,10 @@ def transition_probabilities(labels: np.ndarray, offsets: np.ndarray, transition
     N = len(T)
     if not smoothing >= 0:
         raise ValueError(f"smoothing={smoothing} must be at least 0")
-    labels = np.asarray(labels, np.int64)
-    within = np.ones(max(len(labels) - 1, 0), bool)
-    ends = np.asarray(offsets, np.int64)[1:-1] - 1
-    within[ends[(ends >= 0) & (ends < len(within))]] = False
     counts = np.zeros((N, N))
-    np.add.at(counts, (labels[:-1][within], labels[1:][within]), 1.0)
+    np.add.at(counts, sentence_steps(labels, offsets), 1.0)
     P = np.where(T, counts + float(smoothing), 0.0)
     total = P.sum(1, keepdims=True)
     empty = total[:, 0] <= 0  # a state never left in the corpus and no smoothing: it stays
     P[empty, np.flatnonzero(empty)] = 1.0
     return P / np.where(empty[:, None], 1.0, total)
-

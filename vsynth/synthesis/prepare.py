@@ -64,14 +64,16 @@ class Prepared:
         """How the state posteriors weigh each step for ``config`` [shape=(N, N)], float64, once per model and
         smoothing: the transition probabilities (:func:`vsynth.stages.states.transition_probabilities` of the
         corpus's state labels), or for ``transitions='binary'`` ``T`` itself (1 for every allowed step)."""
-        if config.transitions == "binary":
-            return np.asarray(self.model.states.transitions_, np.float64)
         c = self.model.__dict__.setdefault("_synthesis_cache", {}).setdefault("transitions", {})
+        st = self.model.states
+        if config.transitions == "binary":
+            if "binary" not in c:
+                c["binary"] = np.asarray(st.transitions_, np.float64)
+            return c["binary"]
         a = float(config.transition_smoothing)
         if a not in c:
             from vsynth.stages.states import transition_probabilities
 
-            st = self.model.states
             c[a] = transition_probabilities(st.labels_, self.model.offsets, st.transitions_, smoothing=a)
         return c[a]
 
