@@ -215,7 +215,7 @@ def main(argv=None) -> int:
 
     variants = {fe: (m, None) for fe, m in models.items()}  # front end -> (model, live config)
     if a.compare_best_path:
-        variants[f"{name}, best path"] = (model, SynthesisConfig(posterior_temperature=0.0, articulation_gain=1.0))
+        variants[f"{name}, best path"] = (model, SynthesisConfig(live_posterior_temperature=0.0, articulation_gain=1.0))
     y, sr = corpus.audio(a.sentence)
     seg, text = corpus.segments[a.sentence], corpus.sentences[a.sentence].text
     kw = dict(chunk_ms=a.chunk_ms, render=not a.no_render, shed=not a.no_shed, window_lookahead=a.window_lookahead)

@@ -56,7 +56,7 @@ def main(argv=None) -> int:
             cfg = SynthesisConfig(**overrides(arm))
         else:
             tau, gain = (float(x) for x in arm.split(","))
-            cfg = SynthesisConfig(posterior_temperature=tau, articulation_gain=gain)
+            cfg = SynthesisConfig(live_posterior_temperature=tau, articulation_gain=gain)
         name = arm or "defaults"
         t = time.perf_counter()
         v = score_sets(model, sets, lambda y, sr, seg, truth, cfg=cfg: live_vertices(

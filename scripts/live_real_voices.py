@@ -36,7 +36,7 @@ def main(argv=None) -> int:
     ap.add_argument("--chunk-ms", type=float, default=20.0)
     a = ap.parse_args(argv)
     model = load_model(a.model)
-    before = SynthesisConfig(posterior_temperature=0.0, articulation_gain=1.0)
+    before = SynthesisConfig(live_posterior_temperature=0.0, articulation_gain=1.0)
     print("| recording | live before: LVE, lip r | live now | offline interpolation | offline hybrid |")
     print("|---|---|---|---|---|")
     for rec, sp in real_takes():

@@ -54,14 +54,14 @@ def test_live_mode_blends_the_fixed_lag_posteriors_and_decides_the_same_states(s
     y, sr = small_corpus.audio(2)
     seg = small_corpus.segments[2]
     runs = {}
-    for name, cfg in (("default", None), ("best path", SynthesisConfig(posterior_temperature=0.0)),
-                      ("best path, no gain", SynthesisConfig(posterior_temperature=0.0, articulation_gain=1.0))):
+    for name, cfg in (("default", None), ("best path", SynthesisConfig(live_posterior_temperature=0.0)),
+                      ("best path, no gain", SynthesisConfig(live_posterior_temperature=0.0, articulation_gain=1.0))):
         live = LiveSynthesiser(small_model, sr=sr, phones=PhoneStream(seg), lag_frames=2, config=cfg)
         for i in range(0, len(y), sr // 20):
             live.push(y[i:i + sr // 20], final=i + sr // 20 >= len(y))
         runs[name] = live
     post, best, plain = runs["default"], runs["best path"], runs["best path, no gain"]
-    assert post.config.posterior_temperature == SynthesisConfig().posterior_temperature > 0
+    assert post.config.live_posterior_temperature == SynthesisConfig().live_posterior_temperature > 0
     assert best.posteriors is None and best.posterior_rows == []
     assert post.states == best.states == plain.states
     P = np.stack(post.posterior_rows)

@@ -322,7 +322,7 @@ def _dask_processes(folder: Path, worker_args=()):
     info = folder / "scheduler.json"
     procs = [subprocess.Popen([bin_dir / "dask", "scheduler", "--host", "127.0.0.1", "--port", "0",
                                "--no-dashboard", "--scheduler-file", info], stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL)]
+                              stderr=subprocess.DEVNULL, start_new_session=True)]
     try:
         for _ in range(600):  # the scheduler writes its file when it listens (polled, no timing asserted)
             if info.exists() and info.stat().st_size:
@@ -331,14 +331,33 @@ def _dask_processes(folder: Path, worker_args=()):
         address = json.loads(info.read_text())["address"]
         procs += [subprocess.Popen([bin_dir / "dask", "worker", address, "--nthreads", "1", "--no-dashboard",
                                     "--name", f"w{i}", *worker_args], stdout=subprocess.DEVNULL,
-                                   stderr=subprocess.DEVNULL)
+                                   stderr=subprocess.DEVNULL, start_new_session=True)
                   for i in range(2)]
         yield address
     finally:
-        for p in procs[::-1]:
-            p.terminate()
-        for p in procs:
+        _stop_groups(procs[::-1])
+
+
+def _stop_groups(procs) -> None:
+    """SIGTERM each process's group (a ``dask worker`` is a nanny with a worker process of its own), wait, then
+    SIGKILL whatever of a group is left, so that no process outlives the test, whichever way it ended."""
+    import signal
+
+    def signal_group(p, sig):
+        try:
+            os.killpg(p.pid, sig)
+        except ProcessLookupError:
+            pass
+
+    for p in procs:
+        signal_group(p, signal.SIGTERM)
+    for p in procs:
+        try:
             p.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            pass
+        signal_group(p, signal.SIGKILL)  # the group's leftovers (or the process itself, if it hung)
+        p.wait(timeout=60)
 
 
 @pytest.fixture
@@ -363,6 +382,9 @@ def test_workers_preloaded_for_synthesis_on_a_scheduler_address(tmp_path):
             ref = runner.put(data)
             assert len(runner.client.who_has([ref])[ref.key]) == 2
             assert run(runner.map(lambda i, a: float(a[i]), [3, 99_999], ref)) == [3.0, 99_999.0]
+    # and no worker (a nanny and its worker process) outlives the cluster
+    left = subprocess.run(["pgrep", "-f", address], capture_output=True, text=True).stdout.split()
+    assert left == [], left
 
 
 def test_cli_corpus_on_a_scheduler_address_is_byte_identical(scheduler_address, tmp_path):

@@ -142,7 +142,8 @@ def test_live_mode_on_a_real_recording_beats_interpolation_and_its_old_self(smal
 
     (rec, sp), = real_takes(recordings=RECORDINGS[:1])  # arctic_a0009, a man reading a sentence
     runs = {}
-    for name, cfg in (("now", None), ("before", SynthesisConfig(posterior_temperature=0.0, articulation_gain=1.0))):
+    before = SynthesisConfig(live_posterior_temperature=0.0, articulation_gain=1.0)
+    for name, cfg in (("now", None), ("before", before)):
         live = LiveSynthesiser(small_model, sr=sp.sr, phones=PhoneStream(sp.segments), lag_frames=2, config=cfg,
                                keep_trace=False)
         step = sp.sr // 50

@@ -135,7 +135,7 @@ class LiveSynthesiser:
         self._examples: dict[tuple[str, int], tuple[np.ndarray, np.ndarray]] = {}
         self._share = {2: 1.0, 3: 1.0}  # share of the coarse examples the beam kept, per level (last seen)
         self.free_rows = 0  # rows where the transition constraint had to be lifted
-        tau, weights = self.config.posterior_temperature, self._prep.transition_weights(self.config)
+        tau, weights = self.config.live_posterior_temperature, self._prep.transition_weights(self.config)
         self.posteriors = FixedLagPosteriors(weights, temperature=tau) if tau > 0 else None
         self._occupancy: list[np.ndarray] = []  # the posteriors of frames decided but not yet solved for
         self._undecided = None  # the posteriors of the frames after the last decided one that have rows

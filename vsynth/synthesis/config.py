@@ -93,12 +93,16 @@ class SynthesisConfig:
     prior_weight: float = lever(0.5, "weight of the phonetic prior (viseme interpolation) in S^d where the front "
                                      "end's confidence in the audio is low (0: acoustic evidence alone, as in the "
                                      "paper; needs the articulatory front end)", range=(0.0, 100.0))
-    posterior_temperature: float = lever(0.2, "MLPG on each frame's state posteriors (forward-backward over S^d and "
+    posterior_temperature: float = lever(0.25, "MLPG on each frame's state posteriors (forward-backward over S^d and "
                                               "T at this temperature, in units of the median S^d) instead of the "
                                               "single best path (0: the best path, as in the paper; else at least "
                                               f"{MIN_TEMPERATURE}; live mode blends the fixed-lag posteriors)",
                                          range=(0.0, 100.0))
-    transitions: str = lever("binary", "how the state posteriors weigh T's steps: 'frequencies' - each "
+    live_posterior_temperature: float = lever(0.6, "live mode: the temperature of the fixed-lag state posteriors "
+                                                   "that MLPG blends, as posterior_temperature offline (0: the "
+                                                   "decided states alone); chosen apart, since the fixed-lag "
+                                                   "smoother sees only its lag ahead", range=(0.0, 100.0))
+    transitions: str = lever("frequencies", "how the state posteriors weigh T's steps: 'frequencies' - each "
                                             "state's observed steps in the corpus, smoothed (an HMM); 'binary' - "
                                             "every allowed step 1, as T in eq. 3", choices=("frequencies", "binary"))
     transition_smoothing: float = lever(20.0, "pseudo-steps added to every step T allows before the frequencies "
@@ -115,7 +119,8 @@ class SynthesisConfig:
         selected units relevant, no contact term, no closure guard, no phonetic prior); ``params``
         override fields."""
         return cls(**{"n_units": 3, "live_units": 0, "contact": False, "context_weight": 0.0, "closure_guard": False,
-                      "relevance": "units", "prior_weight": 0.0, "posterior_temperature": 0.0, "transitions": "binary",
+                      "relevance": "units", "prior_weight": 0.0, "posterior_temperature": 0.0,
+                      "live_posterior_temperature": 0.0, "transitions": "binary",
                       "articulation_gain": 1.0, **params})
 
     @classmethod
@@ -135,9 +140,10 @@ class SynthesisConfig:
     def __post_init__(self):
         for lv in levers():
             check_value(lv, getattr(self, lv.name))
-        if 0 < self.posterior_temperature < MIN_TEMPERATURE:
-            raise ParameterError(f"posterior_temperature={self.posterior_temperature} must be 0 (the best path) or "
-                                 f"at least {MIN_TEMPERATURE}")
+        for name in ("posterior_temperature", "live_posterior_temperature"):
+            if 0 < getattr(self, name) < MIN_TEMPERATURE:
+                raise ParameterError(f"{name}={getattr(self, name)} must be 0 (the best path) or at least "
+                                     f"{MIN_TEMPERATURE}")
 
 
 def check_value(lv: Lever, value) -> None:
