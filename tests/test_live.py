@@ -48,20 +48,25 @@ def test_a_streamed_sentence_matches_the_offline_synthesis(small_model, small_co
 def test_live_mode_blends_the_fixed_lag_posteriors_and_decides_the_same_states(small_model, small_corpus):
     """The state posteriors and the articulation gain reach live mode: with them the decided states are the best
     path's, frame for frame, but MLPG blends each frame's fixed-lag posteriors (several states where the evidence
-    is ambiguous), so the lips differ from the best path's; the trace keeps the posteriors for the debugger."""
+    is ambiguous), so the lips differ from the best path's; the trace keeps the posteriors for the debugger.  The
+    posteriors are at ``live_posterior_temperature``: offline's temperature does not change live mode."""
     from vsynth.live.result import live_result
 
     y, sr = small_corpus.audio(2)
     seg = small_corpus.segments[2]
     runs = {}
     for name, cfg in (("default", None), ("best path", SynthesisConfig(live_posterior_temperature=0.0)),
-                      ("best path, no gain", SynthesisConfig(live_posterior_temperature=0.0, articulation_gain=1.0))):
+                      ("best path, no gain", SynthesisConfig(live_posterior_temperature=0.0, articulation_gain=1.0)),
+                      ("offline best path", SynthesisConfig(posterior_temperature=0.0))):
         live = LiveSynthesiser(small_model, sr=sr, phones=PhoneStream(seg), lag_frames=2, config=cfg)
         for i in range(0, len(y), sr // 20):
             live.push(y[i:i + sr // 20], final=i + sr // 20 >= len(y))
         runs[name] = live
     post, best, plain = runs["default"], runs["best path"], runs["best path, no gain"]
     assert post.config.live_posterior_temperature == SynthesisConfig().live_posterior_temperature > 0
+    # live mode blends at its own temperature: the offline one does not reach it
+    assert post.posteriors.temperature == SynthesisConfig().live_posterior_temperature
+    np.testing.assert_array_equal(np.asarray(runs["offline best path"].positions), np.asarray(post.positions))
     assert best.posteriors is None and best.posterior_rows == []
     assert post.states == best.states == plain.states
     P = np.stack(post.posterior_rows)
