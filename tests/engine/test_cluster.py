@@ -231,6 +231,22 @@ def test_batch_on_the_cluster_equals_in_process(runner, small_model, batch_folde
     assert all(np.array_equal(a[k], b[k]) for k in a)
 
 
+def test_a_put_just_after_a_worker_died_waits_for_its_replacement(runner):
+    """A worker killed just before :meth:`Runner.put`, and gone from the scheduler: the put waits until the
+    worker's nanny has started a new one, so both workers hold a copy (with the only copy on one worker, killing
+    that one lost the object and every task that needed it)."""
+    import time
+
+    _kill_one_worker(runner)
+    for _ in range(600):  # until the scheduler has dropped it (polled, no timing asserted)
+        if len(runner.client.scheduler_info()["workers"]) < 2:
+            break
+        time.sleep(0.01)
+    ref = runner.put(np.arange(1000.0))
+    assert len(runner.client.who_has([ref])[ref.key]) == 2
+    assert run(runner.map(lambda i, a: float(a[i]), [1, 999], ref)) == [1.0, 999.0]
+
+
 def test_batch_survives_a_killed_worker_and_leaves_no_partial_file(runner, small_model, batch_folder, tmp_path):
     from vsynth.synthesis.batch import batch_job
 
