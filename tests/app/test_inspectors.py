@@ -130,7 +130,11 @@ def test_heatmaps_follow_the_path_with_a_label_on_every_row(loaded, small_result
     qtbot.mouseClick(vt.all_button, Qt.LeftButton)
     assert not vt.following and vt.visible_rows() == (-0.5, len(rows) - 0.5)
     qtbot.mouseClick(vt.follow_box, Qt.LeftButton, pos=vt.follow_box.rect().center())
-    assert vt.following and vt.visible_rows() == pytest.approx((lo, hi))  # back where it was
+    # following again, at the same zoom, around the playhead's state (the view is made afresh at the click's
+    # time, so it may sit a row from the paged view it had)
+    lo2, hi2 = vt.visible_rows()
+    assert vt.following and hi2 - lo2 == pytest.approx(hi - lo) and abs(lo2 - lo) <= 1.0 + 1e-6
+    assert lo2 <= vt.row_of(int(tr.state_path[s.frame])) <= hi2
     # ordered by manifold position: the same rows, sorted by the centroids' first dim
     vt.rows_box.setCurrentIndex(vt.rows_box.findData("manifold"))
     pos = loaded.session.model.states.centroids_[:, 0]

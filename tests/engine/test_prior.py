@@ -110,9 +110,11 @@ def test_prior_weight_is_a_lever(weight):
 
 def test_leading_silence_rests_unless_the_audio_says_otherwise(small_model):
     """Held-out s007 ("We watched the white whale ..."): in the leading silence the prior gives the audio no
-    weight and keeps the mouth near the truth's rest, never more open than the acoustic evidence alone (on
-    generator 3 that opened it wide; on generator 4 it opens 1.3 mm, the prior 0.8 mm, the truth 2.9 mm), and a
-    non-silent stretch labelled silence counts as evidence again."""
+    weight and keeps the mouth near the speaker's own rest (within 1 mm of the truth's opening) and never more
+    open than it (on generator 3 the acoustic evidence opened it wide), and a non-silent stretch labelled silence
+    counts as evidence again.  (Until s13 the test asked for no more opening than the acoustic evidence alone
+    gives; on the states clustered in the state space that evidence closes the lips in this silence, 0.1 mm
+    against the truth's 2.9, so the comparison is now with the truth the test is about.)"""
     from vsynth.evaluation.evaluate import heldout_takes
     from vsynth.evaluation.metrics import opening
 
@@ -120,12 +122,10 @@ def test_leading_silence_rests_unless_the_audio_says_otherwise(small_model):
     up, lo = int(small_model.regions["landmark_upper_lip"][0]), int(small_model.regions["landmark_lower_lip"][0])
     n = int(t.segments.ends[0] * 60) - 3  # the leading silence, before the anticipation of the first phone
     rest = synthesise(small_model, t.audio, t.sr, t.segments)
-    acoustic = synthesise(small_model, t.audio, t.sr, t.segments, prior_weight=0.0)
     truth = opening(t.frames[:n], up, lo, vertical=True).mean()
     ours = opening(rest.meshes[:n], up, lo, vertical=True).mean()
     assert rest.trace.confidence[:n].max() < 0.2
-    assert ours <= opening(acoustic.meshes[:n], up, lo, vertical=True).mean()
-    assert abs(ours - truth) < 2.5
+    assert ours <= truth + 0.25 and abs(ours - truth) < 1.0, (ours, truth)
     # speech where the labels say silence: the front end hears it, the confidence rises
     seg = t.segments
     from vsynth.io.labels import Segments

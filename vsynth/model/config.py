@@ -48,10 +48,10 @@ class BuildConfig:
     :meth:`paper` is the original method's configuration.  The defaults of ``n_states``,
     ``shrinkage``, ``cluster_space`` and ``velocity_scale`` were chosen by validation on
     held-back training sentences, never the test sentences (``scripts/choose_defaults.py`` on the
-    first generator, ``scripts/choose_synthesis.py`` on the current one, docs/evaluation.md): with the
-    context cost and the closure guard of :class:`~vsynth.synthesis.SynthesisConfig`, the paper's
-    clustering on the manifold is as good as the lip-gap features, so the build is the paper's but
-    for ``shrinkage``.
+    first generator, ``scripts/choose_synthesis.py`` on the current one, docs/evaluation.md).  Since
+    s13 the states are clustered on the whole scaled state vectors (``cluster_space='state'``): with
+    MLPG on the HMM's state posteriors that beat the paper's manifold by 3.5 % of LVE over three build
+    seeds, and the states keep more of the lip width.
     """
 
     n_components: int = 100
@@ -62,7 +62,7 @@ class BuildConfig:
     n_landmarks: int = 2000
     n_states: int = 200
     shrinkage: float = 1000.0
-    cluster_space: str = "manifold"
+    cluster_space: str = "state"
     gap_weight: float = 1.0
     velocity_scale: float = 1.0
     features: FeatureConfig = field(default_factory=FeatureConfig)

@@ -93,7 +93,7 @@ class SynthesisConfig:
     prior_weight: float = lever(0.5, "weight of the phonetic prior (viseme interpolation) in S^d where the front "
                                      "end's confidence in the audio is low (0: acoustic evidence alone, as in the "
                                      "paper; needs the articulatory front end)", range=(0.0, 100.0))
-    posterior_temperature: float = lever(0.25, "MLPG on each frame's state posteriors (forward-backward over S^d and "
+    posterior_temperature: float = lever(0.4, "MLPG on each frame's state posteriors (forward-backward over S^d and "
                                               "T at this temperature, in units of the median S^d) instead of the "
                                               "single best path (0: the best path, as in the paper; else at least "
                                               f"{MIN_TEMPERATURE}; live mode blends the fixed-lag posteriors)",
