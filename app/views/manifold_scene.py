@@ -82,7 +82,7 @@ class SceneMixin:
                                                       point_size=3 if pts.n_points < 12_000 else 2)
         self._recolour()
         yield
-        Y3c = self._Y3(m.states.centroids_)
+        Y3c = self._Y3(m.manifold_means())
         self._add("centroids", pv.PolyData(Y3c), overlay=True, color="#c8c8c8", point_size=6,
                   render_points_as_spheres=True, pickable=True)
         self._remove("edges")
@@ -151,7 +151,7 @@ class SceneMixin:
         self.meshes["points"].points[:] = facts["Y3"]
         self._recolour()
         yield
-        Y3c = self._Y3(m.states.centroids_, dims)
+        Y3c = self._Y3(m.manifold_means(), dims)
         for name in ("centroids", "edges"):
             if name in self.meshes:
                 self.meshes[name].points[:] = Y3c
@@ -239,7 +239,7 @@ class SceneMixin:
             self._add("trajectory", polyline(self._Y3(u.manifold)), overlay=True, color="#ffee88", line_width=2,
                       pickable=False)
             if u.states is not None and len(u.states):
-                pts = path_runs_to_centroids(u.states, self._Y3(m.states.centroids_))
+                pts = path_runs_to_centroids(u.states, self._Y3(m.manifold_means()))
                 if len(pts) > 1:
                     self._add("state_path", polyline(pts), overlay=True, color="#ff44cc", line_width=2,
                               pickable=False)

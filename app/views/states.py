@@ -119,7 +119,7 @@ class StatesView(QWidget):
         m = self.session.model
         pos = None
         if m is not None and r is not None and m.states.n_states == r.trace.Sd.shape[1]:
-            pos = np.asarray(m.states.centroids_)[:, 0]
+            pos = np.asarray(m.manifold_means())[:, 0]  # the states' order along the manifold
         self.viterbi.set_trace(None if r is None else r.trace, r.fps if r is not None else 60.0, pos)
         self._on_time(self.session.time)
         self._on_state(self.session.selected_state)

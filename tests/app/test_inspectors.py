@@ -135,9 +135,9 @@ def test_heatmaps_follow_the_path_with_a_label_on_every_row(loaded, small_result
     lo2, hi2 = vt.visible_rows()
     assert vt.following and hi2 - lo2 == pytest.approx(hi - lo) and abs(lo2 - lo) <= 1.0 + 1e-6
     assert lo2 <= vt.row_of(int(tr.state_path[s.frame])) <= hi2
-    # ordered by manifold position: the same rows, sorted by the centroids' first dim
+    # ordered by manifold position: the same rows, sorted by the states' mean first manifold dim
     vt.rows_box.setCurrentIndex(vt.rows_box.findData("manifold"))
-    pos = loaded.session.model.states.centroids_[:, 0]
+    pos = loaded.session.model.manifold_means()[:, 0]
     assert sorted(vt.rows.tolist()) == sorted(rows.tolist()) and np.all(np.diff(pos[vt.rows]) >= 0)
 
 

@@ -81,7 +81,7 @@ def test_click_on_a_point_seeks_to_that_frame(loaded, small_model, small_corpus,
 def test_click_on_a_centroid_selects_the_state(loaded, small_model, qtbot):
     mv = loaded.manifold
     settle(qtbot, loaded)
-    C = small_model.states.centroids_[:, :3]
+    C = small_model.manifold_means()[:, :3]
     d = np.linalg.norm(C[:, None] - C[None], axis=2)
     d[d == 0] = np.inf
     k = int(np.argmax(d.min(axis=1)))  # the most isolated centroid
@@ -210,7 +210,7 @@ def test_new_dims_are_written_into_the_existing_actors(loaded, small_model, qtbo
     settle(qtbot, loaded)  # the dims' facts come from a worker, then the scene is updated in place
     assert all(mv.actors[name] is a for name, a in kept.items())
     np.testing.assert_allclose(mv.meshes["points"].points, small_model.manifold.Y_[:, [4, 1, 2]], rtol=1e-5, atol=1e-6)
-    np.testing.assert_allclose(mv.meshes["centroids"].points, small_model.states.centroids_[:, [4, 1, 2]], rtol=1e-5,
+    np.testing.assert_allclose(mv.meshes["centroids"].points, small_model.manifold_means()[:, [4, 1, 2]], rtol=1e-5,
                                atol=1e-6)
     assert mv.axis_labels() == ("dim 5", "dim 2", "dim 3")
     assert mv.separation_text().endswith("% of frames separated")

@@ -80,6 +80,21 @@ class Model:
         M = self.state_matrix(positions, velocities)
         return self.manifold.transform_fast(M) if fast else self.manifold.transform(M)
 
+    def manifold_means(self) -> np.ndarray:
+        """Where each state sits on the speech manifold [shape=(N, n_dims)], float32: the mean manifold
+        coordinates of its corpus frames (once per model).  States clustered on the manifold (the paper) have
+        this as their centroid; states clustered elsewhere (``cluster_space='state'``, the default) have
+        centroids in another space, so views of the manifold place the states with this."""
+        c = self.__dict__.setdefault("_synthesis_cache", {})
+        if "manifold_means" not in c:
+            Y = np.asarray(self.manifold.Y_, np.float64)
+            labels = np.asarray(self.states.labels_, np.int64)
+            N = int(self.states.n_states)
+            counts = np.bincount(labels, minlength=N).astype(np.float64)
+            sums = np.stack([np.bincount(labels, weights=Y[:, d], minlength=N) for d in range(Y.shape[1])], 1)
+            c["manifold_means"] = (sums / np.maximum(counts, 1.0)[:, None]).astype(np.float32)
+        return c["manifold_means"]
+
     def meshes(self, positions: np.ndarray) -> np.ndarray:
         """Shape PCA coefficients [shape=(n, k)] -> vertices [shape=(n, V, 3)], float32."""
         return self.pca.inverse_transform(positions).reshape(len(positions), -1, 3)
