@@ -47,7 +47,7 @@ def register(sub) -> None:
     b.add_argument("--states", type=int, default=None, help="number of states N (default: see BuildConfig)")
     b.add_argument("--shrinkage", type=float, default=None, help="covariance shrinkage kappa")
     b.add_argument("--cluster-space", choices=list(CLUSTER_SPACES), default=None,
-                   help="where k-means finds the states (the paper: manifold)")
+                   help="where k-means finds the states (default: state, the state vectors; the paper: manifold)")
     b.add_argument("--velocity-scale", type=float, default=None, help="multiplies beta, the velocity scale")
     b.add_argument("--paper", action="store_true", help="the paper's configuration (levers as in the original)")
     b.add_argument("--components", type=int, default=100, help="shape PCA components (100)")
