@@ -50,7 +50,8 @@ class SynthesisConfig:
     texts (``scripts/choose_synthesis.py``, docs/evaluation.md), never on the test sentences; K, the
     prior's weight, the state posteriors and the articulation gain were chosen again together
     (``scripts/choose_posterior.py``), and the contact's share of each segment on the same split
-    (``scripts/sweep_levers.py``).
+    (``scripts/sweep_levers.py``); the posteriors' transitions and both temperatures in s13
+    (``sweep_levers.py``, ``choose_live.py``), with the suite's behaviour tests as gates.
     """
 
     n_units: int = lever(4, "K, the best-ranked units per target phone whose frames are relevant examples",
@@ -96,7 +97,7 @@ class SynthesisConfig:
     posterior_temperature: float = lever(0.4, "MLPG on each frame's state posteriors (forward-backward over S^d and "
                                               "T at this temperature, in units of the median S^d) instead of the "
                                               "single best path (0: the best path, as in the paper; else at least "
-                                              f"{MIN_TEMPERATURE}; live mode blends the fixed-lag posteriors)",
+                                              f"{MIN_TEMPERATURE}; live mode: live_posterior_temperature)",
                                          range=(0.0, 100.0))
     live_posterior_temperature: float = lever(0.6, "live mode: the temperature of the fixed-lag state posteriors "
                                                    "that MLPG blends, as posterior_temperature offline (0: the "
