@@ -146,7 +146,7 @@ def test_a_swap_whose_path_stays_the_same_says_why(loaded, small_result, small_m
         assert "nothing changed. Why:" in text and not w.session.comparing
     else:  # the posteriors moved the faces: A and B are there to compare
         assert "the state path is the same; the faces moved by up to" in text
-        assert "MLPG follows the state posteriors around the path (posterior_temperature 0.4)" in text
+        assert "MLPG follows the state posteriors around the path (posterior_temperature 0.5)" in text
         assert w.session.comparing
     assert not w.errors
 

@@ -54,7 +54,7 @@ class SynthesisConfig:
     (``sweep_levers.py``, ``choose_live.py``), with the suite's behaviour tests as gates.
     """
 
-    n_units: int = lever(4, "K, the best-ranked units per target phone whose frames are relevant examples",
+    n_units: int = lever(6, "K, the best-ranked units per target phone whose frames are relevant examples",
                          range=(1, 1000), flag="--units")
     live_units: int = lever(30, "live mode: the units per target phone, ranked by their phonetic context (the "
                                 "neighbours known so far) and duration, whose frames are relevant examples (0: every "
@@ -94,7 +94,7 @@ class SynthesisConfig:
     prior_weight: float = lever(0.5, "weight of the phonetic prior (viseme interpolation) in S^d where the front "
                                      "end's confidence in the audio is low (0: acoustic evidence alone, as in the "
                                      "paper; needs the articulatory front end)", range=(0.0, 100.0))
-    posterior_temperature: float = lever(0.4, "MLPG on each frame's state posteriors (forward-backward over S^d and "
+    posterior_temperature: float = lever(0.5, "MLPG on each frame's state posteriors (forward-backward over S^d and "
                                               "T at this temperature, in units of the median S^d) instead of the "
                                               "single best path (0: the best path, as in the paper; else at least "
                                               f"{MIN_TEMPERATURE}; live mode: live_posterior_temperature)",
@@ -109,7 +109,7 @@ class SynthesisConfig:
     transition_smoothing: float = lever(20.0, "pseudo-steps added to every step T allows before the frequencies "
                                               "are normalised (large: each allowed step of a state equally likely)",
                                         range=(0.0, 1e6))
-    articulation_gain: float = lever(1.3, "MLPG's targets articulate this much further from the rest pose: each "
+    articulation_gain: float = lever(1.2, "MLPG's targets articulate this much further from the rest pose: each "
                                           "state mean's deviation from the corpus's mean shape at silences, and its "
                                           "velocity, times the gain (1: the state means, as in the paper)",
                                      range=(0.5, 3.0))
