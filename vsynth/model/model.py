@@ -85,15 +85,12 @@ class Model:
         coordinates of its corpus frames (once per model).  States clustered on the manifold (the paper) have
         this as their centroid; states clustered elsewhere (``cluster_space='state'``, the default) have
         centroids in another space, so views of the manifold place the states with this."""
-        c = self.__dict__.setdefault("_synthesis_cache", {})
-        if "manifold_means" not in c:
-            Y = np.asarray(self.manifold.Y_, np.float64)
-            labels = np.asarray(self.states.labels_, np.int64)
-            N = int(self.states.n_states)
-            counts = np.bincount(labels, minlength=N).astype(np.float64)
-            sums = np.stack([np.bincount(labels, weights=Y[:, d], minlength=N) for d in range(Y.shape[1])], 1)
-            c["manifold_means"] = (sums / np.maximum(counts, 1.0)[:, None]).astype(np.float32)
-        return c["manifold_means"]
+        if "_manifold_means" not in self.__dict__:
+            st = self.states
+            sums = np.zeros((st.n_states, self.manifold.Y_.shape[1]))
+            np.add.at(sums, st.labels_, self.manifold.Y_)  # as the state Gaussians' means (StateModel._gaussians)
+            self._manifold_means = (sums / np.maximum(st.counts_, 1)[:, None]).astype(np.float32)
+        return self._manifold_means
 
     def meshes(self, positions: np.ndarray) -> np.ndarray:
         """Shape PCA coefficients [shape=(n, k)] -> vertices [shape=(n, V, 3)], float32."""
